@@ -1,0 +1,138 @@
+"""Dense, velocity-centric reward (spec §4), as named per-robot terms.
+
+All vectors are world frame. ``v`` is the robot's *measured* velocity after the step. With one
+robot radius R everywhere, |v_n| is the physical clearance: the gap between the shell and an
+obstacle surface, or between two shells.
+
+Terms (spec symbols in brackets), summed over every observed entity, not only the O_max slots:
+
+    time                [t_b]            constant per step
+    goal                [a]              a (v . g_hat) / v_max
+    obstacle_collision  [b, c]           -b (v . n_hat) / v_max - c           if |v_n| < tolerance
+    obstacle_proximity  [g, eta]         -g ((v . n_hat) / v_max + 1) exp(-|v_n| / (eta R))
+    robot_collision     [d, f]           -d ((v - v_j) . u) / v_max - f       if |v_n| < tolerance
+    robot_proximity     [h, mu]          -h (((v - v_j) . u) / v_max + 2) exp(-|v_n| / (mu R))
+
+plus ``reach`` (+r_reach once, on the step the robot reaches its goal, added after mixing).
+Robots that were already done before the step get zero reward.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvop_dist.config import RewardConfig
+
+TERMS = (
+    "time",
+    "goal",
+    "obstacle_collision",
+    "obstacle_proximity",
+    "robot_collision",
+    "robot_proximity",
+    "reach",
+)
+
+
+def compute_reward(
+    cfg: RewardConfig,
+    *,
+    distance: np.ndarray,
+    nearest: np.ndarray,
+    is_robot: np.ndarray,
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    goals: np.ndarray,
+    was_done: np.ndarray,
+    just_reached: np.ndarray,
+    robot_radius: float,
+    max_speed: float,
+    sensing_range: float,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Per-robot reward and its terms.
+
+    distance: (N, E) |v_n| per robot and entity, ``inf`` where not observed.
+    nearest:  (N, E, 2) v_n, the nearest-point vector (world frame).
+    is_robot: (E,) bool; robot entities are the last N entries (entity num_static + j is robot j).
+    positions, velocities, goals: (N, 2). was_done, just_reached: (N,) bool.
+    Returns (total (N,), {term: (N,)}) as float64.
+    """
+    n = len(positions)
+    observed = np.isfinite(distance)
+    dist = np.where(observed, distance, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n_hat = nearest / np.linalg.norm(nearest, axis=-1, keepdims=True)
+    n_hat = np.nan_to_num(n_hat)
+    close = observed & (dist < cfg.collision_tolerance)
+
+    to_goal = goals - positions
+    goal_dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
+    g_hat = np.divide(to_goal, goal_dist, out=np.zeros_like(to_goal), where=goal_dist > 0)
+
+    static = observed & ~is_robot[None, :]
+    v_into = np.einsum("nd,ned->ne", velocities, n_hat) / max_speed  # approach speed toward the entity
+
+    terms = {
+        "time": np.full(n, cfg.time),
+        "goal": cfg.goal * np.einsum("nd,nd->n", velocities, g_hat) / max_speed,
+        "obstacle_collision": np.where(
+            static & close, -cfg.obstacle_collision_velocity * v_into - cfg.obstacle_collision, 0.0
+        ).sum(1),
+        "obstacle_proximity": np.where(
+            static,
+            -cfg.obstacle_proximity
+            * (v_into + 1.0)
+            * np.exp(-dist / (cfg.obstacle_proximity_decay * robot_radius)),
+            0.0,
+        ).sum(1),
+    }
+
+    # Robot entities: u is the unit vector to the other robot, closing speed (v_i - v_j) . u.
+    robot_dist = dist[:, -n:]
+    robot_seen = observed[:, -n:]
+    offsets = positions[None, :, :] - positions[:, None, :]  # (N, N, 2): p_j - p_i
+    norms = np.linalg.norm(offsets, axis=-1, keepdims=True)
+    u = np.divide(offsets, norms, out=np.zeros_like(offsets), where=norms > 0)
+    closing = np.einsum("ijd,ijd->ij", velocities[:, None, :] - velocities[None, :, :], u) / max_speed
+    robot_close = robot_seen & (robot_dist < cfg.collision_tolerance)
+    terms["robot_collision"] = np.where(
+        robot_close, -cfg.robot_collision_velocity * closing - cfg.robot_collision, 0.0
+    ).sum(1)
+    terms["robot_proximity"] = np.where(
+        robot_seen,
+        -cfg.robot_proximity
+        * (closing + 2.0)
+        * np.exp(-robot_dist / (cfg.robot_proximity_decay * robot_radius)),
+        0.0,
+    ).sum(1)
+
+    active = ~was_done
+    for name in TERMS[:-1]:
+        terms[name] = np.where(active, terms[name], 0.0)
+    shaped = sum(terms[name] for name in TERMS[:-1])
+    if cfg.mixing:
+        shaped = mix_rewards(cfg, shaped, robot_dist, robot_seen & active[None, :], sensing_range)
+        shaped = np.where(active, shaped, 0.0)
+    terms["reach"] = np.where(just_reached & active, cfg.reach_bonus, 0.0)
+    return shaped + terms["reach"], terms
+
+
+def mix_rewards(
+    cfg: RewardConfig,
+    reward: np.ndarray,
+    robot_distance: np.ndarray,
+    robot_seen: np.ndarray,
+    sensing_range: float,
+) -> np.ndarray:
+    """Neighbour mixing in its fixed, normalised form (spec §4.3, commit 3ed2441).
+
+    r_mix = r_i s/(s+k') + (sum_j w_j r_j / sum_j w_j) k'/(s+k'),  w_j = w (d_max - |v_n|)/d_max + 1,
+    k' = min(k, k_max), with k the number of observed, not-done neighbours. No mixing when k = 0.
+    """
+    weights = np.where(robot_seen, cfg.mixing_distance_weight * (sensing_range - robot_distance) / sensing_range + 1.0, 0.0)
+    count = robot_seen.sum(1)
+    k = np.minimum(count, cfg.mixing_max_neighbours).astype(float)
+    total_weight = weights.sum(1)
+    neighbour_mean = np.divide(weights @ reward, total_weight, out=np.zeros_like(reward), where=total_weight > 0)
+    s = cfg.mixing_self_weight
+    return np.where(count > 0, reward * s / (s + k) + neighbour_mean * k / (s + k), reward)
