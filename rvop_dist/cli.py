@@ -1,0 +1,131 @@
+"""``rvop-dist`` command line. Thin: parse, load the config, hand over."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from rvop_dist.config import ConfigError, load_config
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", action="append", default=[], help="YAML override file (repeatable)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config value, e.g. --set sac.lr=1e-4")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rvop-dist", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sub.add_parser("scenes", help="list the named scenes")
+    scene = sub.add_parser("scene", help="scene tools")
+    scene_sub = scene.add_subparsers(dest="scene_command", required=True)
+    show = scene_sub.add_parser("show", help="draw a scene layout to a PNG")
+    show.add_argument("name", help="scene name, parametric family or scene YAML")
+    show.add_argument("--seed", type=int, default=0)
+    show.add_argument("--out", type=Path, default=None, help="PNG path (default: scene-NAME-SEED.png)")
+
+    launch = sub.add_parser("launch", help="train (local single process, or Ray with --workers N)")
+    _add_config_args(launch)
+    mode = launch.add_mutually_exclusive_group()
+    mode.add_argument("--local", action="store_true", help="one process, no Ray (debug mode)")
+    mode.add_argument("--workers", type=int, help="number of Ray rollout actors")
+    launch.add_argument("--address", default=None, help="Ray cluster address (auto|HOST:PORT); default: embedded local Ray")
+    launch.add_argument("--run-dir", default=None, help="run directory (default: run.run_dir)")
+    launch.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR")
+    launch.add_argument("--learner-device", default=None, help="cpu or cuda")
+
+    from rvop_dist.eval.cli import add_eval_parsers
+
+    add_eval_parsers(sub, _add_config_args)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except ConfigError as err:
+        print(f"rvop-dist: config error: {err}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError) as err:
+        print(f"rvop-dist: {err}", file=sys.stderr)
+        return 2
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "scenes":
+        from rvop_dist.scenes.registry import list_scenes
+
+        for name, description in list_scenes():
+            print(f"{name:12s} {description}")
+        return 0
+    if args.command == "scene":
+        from rvop_dist.scenes.draw import draw_layout
+        from rvop_dist.scenes.registry import make_layout
+
+        layout = make_layout(args.name, args.seed)
+        out = args.out or Path(f"scene-{Path(args.name).stem.replace(':', '_')}-{args.seed}.png")
+        draw_layout(layout, out, title=f"{args.name} (seed {args.seed})")
+        print(out)
+        return 0
+    if args.command == "launch":
+        return _launch(args)
+    from rvop_dist.eval.cli import run_eval_command
+
+    return run_eval_command(args)
+
+
+def _launch(args: argparse.Namespace) -> int:
+    paths, overrides = list(args.config), list(args.overrides)
+    if args.resume:
+        saved = Path(args.resume) / "config.yaml"
+        if not saved.is_file():
+            raise FileNotFoundError(f"--resume {args.resume}: no config.yaml in that run directory")
+        paths = [saved, *paths]
+        overrides.append(f"run.run_dir={args.resume}")
+    if args.run_dir:
+        overrides.append(f"run.run_dir={args.run_dir}")
+    if args.workers is not None:
+        overrides.append(f"rollout.num_workers={args.workers}")
+    if args.local:
+        overrides.append("rollout.num_workers=0")
+    if args.learner_device:
+        overrides.append(f"resources.learner_device={args.learner_device}")
+    cfg = load_config(paths, overrides)
+
+    from rvop_dist.runner import run
+
+    if cfg.rollout.num_workers == 0:
+        from rvop_dist.backends import LocalBackend
+
+        backend = LocalBackend()
+    else:
+        from rvop_dist.distributed.backend import RayBackend
+
+        backend = RayBackend(cfg.resources, address=args.address)
+    try:
+        summary = run(cfg, backend, resume=bool(args.resume))
+    finally:
+        backend.shutdown()
+    _print_summary(summary)
+    return 130 if summary.interrupted else 0
+
+
+def _print_summary(summary) -> None:
+    m, c = summary.last_metrics, summary.counters
+    print(f"\nrun directory: {summary.run_dir.resolve()}")
+    print(f"env steps {c.env_steps}  robot transitions {c.robot_transitions}  updates {c.updates}  episodes {c.episodes}")
+    for key in ("charts/success_rate", "charts/arrival_rate", "charts/collision_rate", "charts/episode_return",
+                "time/robot_steps_per_s", "time/updates_per_s", "alpha"):
+        if key in m:
+            print(f"  {key:28s} {m[key]:.4g}")
+    print(f"metrics: {summary.run_dir / 'metrics.csv'}   tensorboard --logdir {summary.run_dir / 'tb'}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

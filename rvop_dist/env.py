@@ -1,0 +1,169 @@
+"""MultiRobotEnv: MuJoCo physics + control + RVOp observation + reward, batched over robots.
+
+Every robot is an "agent row": ``reset`` returns obs of shape (num_robots, obs_dim) and ``step``
+takes actions of shape (num_robots, 2). No torch, no Ray.
+
+Episode rules (spec §4.2): a robot is done on the step it comes within ``reward.reach_distance``
+of its goal; it then gets zero commands and stays in the scene as an obstacle. The episode ends
+when every robot is done (``terminated``) or at the time limit (``truncated``). Collisions are
+physical contacts reported by MuJoCo (shell-shell, shell-obstacle), never a reward threshold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rvop_dist.config import EnvConfig
+from rvop_dist.obs.observation import build_observation
+from rvop_dist.obs.rvop import compute_rvop
+from rvop_dist.obs.contours import static_contours
+from rvop_dist.reward import compute_reward
+from rvop_dist.scenes.layout import SceneLayout
+from rvop_dist.scenes.registry import make_layout
+from rvop_dist.sim.simulator import Simulator
+
+
+@dataclass
+class StepInfo:
+    """Per-robot diagnostics of one control step, all (N,) arrays unless noted."""
+
+    reward_terms: dict[str, np.ndarray]
+    collided: np.ndarray  # bool: in contact with a robot or an obstacle after this step
+    reached: np.ndarray  # bool, sticky
+    just_reached: np.ndarray  # bool: reached on this step
+    was_done: np.ndarray  # bool: already done before this step (its transition is not stored)
+    min_clearance: np.ndarray  # nearest observed surface gap in metres (inf when nothing in range)
+
+
+@dataclass
+class StepResult:
+    obs: np.ndarray  # (N, obs_dim) float32
+    reward: np.ndarray  # (N,) float32
+    terminated: np.ndarray  # (N,) bool: reached the goal on this step
+    truncated: np.ndarray  # (N,) bool: time limit hit on this step (robots not yet done)
+    info: StepInfo
+
+    @property
+    def episode_over(self) -> bool:
+        return bool(np.all(self.info.reached) or np.any(self.truncated))
+
+
+class MultiRobotEnv:
+    """``reset(seed) -> obs``; ``step(actions) -> StepResult``.
+
+    ``scene`` is a scene name (``rvop-dist scenes``), a parametric family such as
+    ``circle:N=20,r=4``, or a path to a scene YAML. ``reset`` may switch scenes (curriculum).
+    """
+
+    def __init__(self, cfg: EnvConfig, *, scene: str | None = None) -> None:
+        self.cfg = cfg
+        self.scene = scene or cfg.scene
+        self.sim = Simulator(cfg)
+        self.layout: SceneLayout | None = None
+        self._rng = np.random.default_rng()
+
+    @property
+    def obs_dim(self) -> int:
+        return self.cfg.obs.obs_dim
+
+    @property
+    def act_dim(self) -> int:
+        return 2
+
+    @property
+    def num_robots(self) -> int:
+        assert self.layout is not None, "call reset() first"
+        return self.layout.num_robots
+
+    def reset(self, seed: int | None = None, *, scene: str | None = None, layout: SceneLayout | None = None) -> np.ndarray:
+        """Start an episode. Same seed and scene => same layout and trajectory."""
+        if scene is not None:
+            self.scene = scene
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        if layout is None:
+            layout = make_layout(
+                self.scene, self._rng, gate_ratio=self.cfg.gate_ratio, robot_radius=self.cfg.robot.radius
+            )
+        self.layout = layout
+        self.sim.reset(layout)
+        self._contours = static_contours(layout.obstacles, self.cfg.robot.radius)
+        self.goals = np.asarray(layout.goals, dtype=np.float64)
+        n = layout.num_robots
+        self.reached = np.zeros(n, dtype=bool)
+        self.steps = 0
+        self._rvop = self._observe_geometry()
+        return self._observation()
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Apply body-frame velocity commands (N, 2) in [-1, 1] (scaled by v_max) for one control period."""
+        actions = np.asarray(actions, dtype=np.float64)
+        n = self.num_robots
+        if actions.shape != (n, 2):
+            raise ValueError(f"actions must have shape ({n}, 2), got {actions.shape}")
+        was_done = self.reached.copy()
+        commands = np.clip(actions, -1.0, 1.0) * self.cfg.robot.max_speed
+        self.sim.step(commands, ~was_done)
+        self.steps += 1
+
+        positions = self.sim.positions
+        distance_to_goal = np.linalg.norm(self.goals - positions, axis=1)
+        just_reached = ~was_done & (distance_to_goal < self.cfg.reward.reach_distance)
+        self.reached |= just_reached
+
+        self._rvop = self._observe_geometry()
+        reward, terms = compute_reward(
+            self.cfg.reward,
+            distance=self._rvop.distance,
+            nearest=self._rvop.rvop[..., 6:8],
+            is_robot=self._rvop.is_robot,
+            positions=positions,
+            velocities=self.sim.velocities,
+            goals=self.goals,
+            was_done=was_done,
+            just_reached=just_reached,
+            robot_radius=self.cfg.robot.radius,
+            max_speed=self.cfg.robot.max_speed,
+            sensing_range=self.cfg.obs.sensing_range,
+        )
+        robot_robot, robot_obstacle = self.sim.contacts()
+        collided = robot_robot.any(axis=1) | robot_obstacle
+        time_up = self.steps >= self.cfg.max_steps
+        info = StepInfo(
+            reward_terms=terms,
+            collided=collided,
+            reached=self.reached.copy(),
+            just_reached=just_reached,
+            was_done=was_done,
+            min_clearance=self._rvop.distance.min(axis=1) if self._rvop.distance.size else np.full(n, np.inf),
+        )
+        return StepResult(
+            obs=self._observation(),
+            reward=reward.astype(np.float32),
+            terminated=just_reached,
+            truncated=np.full(n, time_up) & ~self.reached,
+            info=info,
+        )
+
+    def _observe_geometry(self):
+        return compute_rvop(
+            self.sim.positions,
+            self.sim.velocities,
+            self._contours,
+            robot_radius=self.cfg.robot.radius,
+            sensing_range=self.cfg.obs.sensing_range,
+            apex=self.cfg.obs.apex,
+        )
+
+    def _observation(self) -> np.ndarray:
+        return build_observation(
+            self._rvop,
+            positions=self.sim.positions,
+            headings=self.sim.headings,
+            velocities=self.sim.velocities,
+            yaw_rates=self.sim.yaw_rates,
+            goals=self.goals,
+            cfg=self.cfg.obs,
+        )

@@ -1,0 +1,95 @@
+"""LearnerLoop: SACLearner plus the shards it samples from; ``train(n)`` runs n updates.
+
+The sampler is injected: locally it calls the shards directly, in Ray mode ``actors.py``
+passes one that keeps a sample request in flight per shard (prefetch), so sampling overlaps
+the gradient step.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from rvop_dist.config import SACConfig
+from rvop_dist.sac.learner import SACLearner
+from rvop_dist.types import Batch, PolicyWeights
+
+Sampler = Callable[[int], "Batch | None"]  # rows -> batch (None: rate-limited, retry later)
+
+
+class LearnerLoop:
+    def __init__(
+        self,
+        cfg: SACConfig,
+        *,
+        obs_dim: int,
+        act_dim: int,
+        device: str = "cpu",
+        seed: int = 0,
+        total_updates: int | None = None,
+        torch_threads: int = 1,
+    ) -> None:
+        torch.set_num_threads(torch_threads)
+        self.learner = SACLearner(cfg, obs_dim=obs_dim, act_dim=act_dim, device=device, seed=seed, total_updates=total_updates)
+        self.batch_size = cfg.batch_size
+        self.sampler: Sampler | None = None
+
+    def set_sampler(self, sampler: Sampler) -> None:
+        self.sampler = sampler
+
+    def train(self, num_updates: int, *, wait_s: float = 30.0) -> dict[str, float]:
+        """Run up to ``num_updates`` SAC updates; returns averaged metrics and ``updates`` done."""
+        assert self.sampler is not None, "set_sampler() first"
+        start = time.perf_counter()
+        sums: dict[str, float] = {}
+        lags: list[np.ndarray] = []
+        done = 0
+        deadline = start + wait_s
+        while done < num_updates:
+            batch = self.sampler(self.batch_size)
+            if batch is None:  # rate-limited or empty: give the actors time
+                if time.perf_counter() > deadline:
+                    break
+                time.sleep(0.005)
+                continue
+            metrics = self.learner.update(batch)
+            for key, value in metrics.items():
+                sums[key] = sums.get(key, 0.0) + float(value)
+            stamped = batch.policy_version[batch.policy_version >= 0]
+            if len(stamped):
+                lags.append(self.learner.version - stamped)
+            done += 1
+        seconds = time.perf_counter() - start
+        out = {key: value / max(done, 1) for key, value in sums.items()}
+        out["updates"] = float(done)
+        out["time/updates_per_s"] = done / seconds if seconds > 0 else 0.0
+        out["version"] = float(self.learner.version)
+        if lags:
+            lag = np.concatenate(lags)
+            out.update({"lag/policy_min": float(lag.min()), "lag/policy_mean": float(lag.mean()), "lag/policy_max": float(lag.max())})
+        return out
+
+    def get_weights(self) -> PolicyWeights:
+        return self.learner.get_weights()
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.learner.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state)
+
+
+def shard_sampler(shards: list, *, call: Callable[[Any, int], "Batch | None"] | None = None) -> Sampler:
+    """Draw ``rows // len(shards)`` from every shard and concatenate (None if any is not ready)."""
+
+    def sample(rows: int) -> Batch | None:
+        share = max(1, rows // len(shards))
+        parts = [(call(s, share) if call else s.sample(share)) for s in shards]
+        if any(p is None for p in parts):
+            return None
+        return parts[0] if len(parts) == 1 else Batch.concat(parts)
+
+    return sample

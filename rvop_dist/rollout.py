@@ -1,0 +1,144 @@
+"""RolloutWorker: owns one MuJoCo env and a CPU copy of the policy; collects robot-transitions.
+
+Plain Python (no Ray): the local mode calls it directly, ``actors.py`` makes it remote.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rvop_dist.config import EnvConfig, TrainConfig
+from rvop_dist.env import MultiRobotEnv
+from rvop_dist.reward import TERMS
+from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.schedule import curriculum_scene, use_random_actions
+from rvop_dist.types import Batch, PolicyWeights
+
+
+@dataclass
+class EpisodeStats:
+    """One finished episode, averaged over its robots."""
+
+    scene: str
+    num_robots: int
+    steps: int
+    episode_return: float  # sum over steps of the mean reward over robots (spec §5.3)
+    success_rate: float  # reached without ever colliding
+    arrival_rate: float
+    collision_rate: float  # robots that collided at least once
+    reward_terms: dict[str, float] = field(default_factory=dict)  # per-robot episode sums, averaged
+
+
+@dataclass
+class RolloutStats:
+    env_steps: int
+    robot_transitions: int
+    seconds: float
+    policy_version: int
+    episodes: list[EpisodeStats] = field(default_factory=list)
+
+
+class RolloutWorker:
+    def __init__(
+        self,
+        env_cfg: EnvConfig,
+        train_cfg: TrainConfig,
+        hidden_sizes: tuple[int, ...],
+        *,
+        seed: int,
+        worker_id: int = 0,
+    ) -> None:
+        self.env = MultiRobotEnv(env_cfg)
+        self.train_cfg = train_cfg
+        self.worker_id = worker_id
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id]))
+        self.policy = InferencePolicy(env_cfg.obs.obs_dim, 2, hidden_sizes)
+        self._obs: np.ndarray | None = None
+        self._episode: dict = {}
+
+    @property
+    def policy_version(self) -> int:
+        return self.policy.version
+
+    def set_weights(self, weights: PolicyWeights) -> None:
+        self.policy.set_weights(weights)
+
+    def _start_episode(self, env_steps: int) -> None:
+        scene = curriculum_scene(self.train_cfg, self.env.cfg.scene, env_steps, self.rng)
+        self._obs = self.env.reset(int(self.rng.integers(2**31)), scene=scene)
+        n = self.env.num_robots
+        self._episode = {
+            "scene": scene,
+            "steps": 0,
+            "return": 0.0,
+            "collided": np.zeros(n, bool),
+            "terms": {t: np.zeros(n) for t in TERMS},
+        }
+
+    def collect(self, num_steps: int, *, env_steps_so_far: int = 0) -> tuple[Batch, RolloutStats]:
+        """Run ``num_steps`` control steps (episodes restart as needed); one row per active robot per step."""
+        start = time.perf_counter()
+        rows: list[tuple[np.ndarray, ...]] = []
+        finished: list[EpisodeStats] = []
+        for step in range(num_steps):
+            global_step = env_steps_so_far + step
+            if self._obs is None:
+                self._start_episode(global_step)
+            obs = self._obs
+            if use_random_actions(self.train_cfg, global_step) or self.policy.version < 0:
+                actions = self.rng.uniform(-1.0, 1.0, size=(len(obs), 2)).astype(np.float32)
+                version = -1
+            else:
+                actions = self.policy.act(obs, deterministic=False, rng=self.rng)
+                version = self.policy.version
+            result = self.env.step(actions)
+            active = ~result.info.was_done
+            rows.append(
+                (
+                    obs[active],
+                    actions[active],
+                    result.reward[active],
+                    result.obs[active],
+                    result.terminated[active].astype(np.float32),
+                    np.full(int(active.sum()), version, np.int64),
+                )
+            )
+            self._record(result)
+            self._obs = result.obs
+            if result.episode_over:
+                finished.append(self._finish_episode())
+                self._obs = None
+        batch = Batch(*(np.concatenate(parts) for parts in zip(*rows)))
+        stats = RolloutStats(
+            env_steps=num_steps,
+            robot_transitions=len(batch),
+            seconds=time.perf_counter() - start,
+            policy_version=self.policy.version,
+            episodes=finished,
+        )
+        return batch, stats
+
+    def _record(self, result) -> None:
+        ep = self._episode
+        ep["steps"] += 1
+        ep["return"] += float(result.reward.mean())
+        ep["collided"] |= result.info.collided & ~result.info.was_done
+        for name, values in result.info.reward_terms.items():
+            ep["terms"][name] += values
+
+    def _finish_episode(self) -> EpisodeStats:
+        ep = self._episode
+        reached = self.env.reached
+        return EpisodeStats(
+            scene=ep["scene"],
+            num_robots=len(reached),
+            steps=ep["steps"],
+            episode_return=ep["return"],
+            success_rate=float(np.mean(reached & ~ep["collided"])),
+            arrival_rate=float(np.mean(reached)),
+            collision_rate=float(np.mean(ep["collided"])),
+            reward_terms={name: float(values.mean()) for name, values in ep["terms"].items()},
+        )

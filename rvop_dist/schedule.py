@@ -1,0 +1,38 @@
+"""Pure functions of the training counters: warm-up, update-to-data ratio, curriculum.
+
+The driver asks these, so local and distributed runs follow the same schedule.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvop_dist.config import TrainConfig
+
+
+def use_random_actions(cfg: TrainConfig, env_steps: int) -> bool:
+    """Uniform random actions during the warm-up (spec §5.4)."""
+    return env_steps < cfg.warmup_env_steps
+
+
+def updates_due(cfg: TrainConfig, *, env_steps: int, transitions: int, updates_done: int) -> int:
+    """Gradient steps to run now so that updates / transitions tracks ``updates_per_transition``.
+
+    Counts robot-transitions inserted since ``update_after_env_steps``, like RLlib's
+    replay ratio and Reverb's samples-per-insert: a pure function of the counters, so a resumed
+    run continues on the same schedule.
+    """
+    if env_steps < cfg.update_after_env_steps:
+        return 0
+    return max(0, int(transitions * cfg.updates_per_transition) - updates_done)
+
+
+def curriculum_scene(cfg: TrainConfig, default_scene: str, env_steps: int, rng: np.random.Generator) -> str:
+    """Draw the next episode's scene from the curriculum phase for ``env_steps`` after warm-up."""
+    if not cfg.curriculum:
+        return default_scene
+    steps = max(0, env_steps - cfg.warmup_env_steps)
+    phase = next((p for p in cfg.curriculum if steps < p.until_env_steps), cfg.curriculum[-1])
+    names = list(phase.scenes)
+    probs = np.array([phase.scenes[n] for n in names], dtype=float)
+    return names[int(rng.choice(len(names), p=probs / probs.sum()))]
