@@ -66,7 +66,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command == "scene":
         from rvop_dist.scenes.draw import draw_layout
-        from rvop_dist.scenes.registry import make_layout
+        from rvop_dist.scenes.generators import make_layout
 
         layout = make_layout(args.name, args.seed)
         out = args.out or Path(f"scene-{Path(args.name).stem.replace(':', '_')}-{args.seed}.png")

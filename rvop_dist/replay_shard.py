@@ -69,9 +69,11 @@ class ReplayShard:
         return {"size": len(self.buffer), "inserted": self.buffer.inserted_total, "sampled": self.sampled_rows}
 
     def save_snapshot(self, path: str) -> str:
-        self.buffer.save_snapshot(path, extra={"sampled_rows": self.sampled_rows})
+        self.buffer.save_snapshot(path)
         return path
 
     def load_snapshot(self, path: str) -> None:
-        extra = self.buffer.load_snapshot(path)
-        self.sampled_rows = int((extra or {}).get("sampled_rows", 0))
+        self.buffer.load_snapshot(path)
+        # A restored shard starts with the limiter balanced: as if sampled at the target rate.
+        if self.limiter is not None:
+            self.sampled_rows = int(self.limiter.samples_per_insert * self.buffer.inserted_total)

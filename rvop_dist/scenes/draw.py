@@ -1,0 +1,114 @@
+"""Top-down drawings of scene layouts with matplotlib (Agg backend, no display needed).
+
+``draw_layout`` writes one PNG (or any format matplotlib infers from the suffix) of a layout;
+``draw_obstacles`` and ``draw_robots`` draw onto an existing axes so an episode renderer can
+reuse them frame by frame. World frame, metres; the view extent is centred on the origin.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: rollout machines and CI have no display
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
+from matplotlib.patches import Circle, Polygon  # noqa: E402
+
+from rvop_dist.scenes.layout import FloatArray, Obstacles, SceneLayout  # noqa: E402
+
+OBSTACLE_COLOR = "#b22222"  # red, as in the original renders
+ROBOT_COLOR = "#1f77b4"
+GOAL_COLOR = "#2ca02c"
+
+
+def draw_obstacles(ax: Axes, obstacles: Obstacles, *, color: str = OBSTACLE_COLOR) -> None:
+    """Cylinders and polygons as filled shapes, walls as thick lines, onto ``ax``."""
+    patches = [Circle((x, y), r) for x, y, r in obstacles.circles]
+    patches += [Polygon(np.asarray(v), closed=True) for v in obstacles.polygons]
+    if patches:
+        ax.add_collection(
+            PatchCollection(patches, facecolor=color, edgecolor="black", linewidth=0.5, zorder=2)
+        )
+    if len(obstacles.walls):
+        segments = np.asarray(obstacles.walls).reshape(-1, 2, 2)
+        ax.add_collection(LineCollection(segments, colors=color, linewidths=3.0, capstyle="butt", zorder=2))
+
+
+def draw_robots(
+    ax: Axes,
+    positions: FloatArray,
+    headings: FloatArray,
+    *,
+    robot_radius: float = 0.2,
+    goals: FloatArray | None = None,
+    labels: bool = True,
+) -> None:
+    """Robots (N, 2) as discs with a heading line and their id; optional goals (N, 2) as crosses
+    joined to their robot by a dashed line."""
+    positions = np.asarray(positions, dtype=np.float64)
+    headings = np.asarray(headings, dtype=np.float64)
+    if goals is not None:
+        goals = np.asarray(goals, dtype=np.float64)
+        ax.add_collection(
+            LineCollection(
+                np.stack([positions, goals], axis=1),
+                colors=GOAL_COLOR,
+                linestyles="--",
+                linewidths=0.7,
+                alpha=0.7,
+                zorder=1,
+            )
+        )
+        ax.scatter(goals[:, 0], goals[:, 1], marker="x", s=30, color=GOAL_COLOR, zorder=6)
+    discs = [Circle((x, y), robot_radius) for x, y in positions]
+    ax.add_collection(
+        PatchCollection(discs, facecolor=ROBOT_COLOR, edgecolor="black", linewidth=0.5, alpha=0.85, zorder=4)
+    )
+    tips = positions + robot_radius * np.stack([np.cos(headings), np.sin(headings)], axis=1)
+    ax.add_collection(
+        LineCollection(np.stack([positions, tips], axis=1), colors="white", linewidths=1.2, zorder=5)
+    )
+    if labels:
+        for i, (x, y) in enumerate(positions):
+            ax.annotate(
+                str(i),
+                (x, y),
+                xytext=(0, 6),
+                textcoords="offset points",
+                ha="center",
+                va="bottom",
+                fontsize=6,
+                zorder=6,
+            )
+
+
+def draw_layout(
+    layout: SceneLayout,
+    path: str | Path,
+    *,
+    robot_radius: float = 0.2,
+    title: str | None = None,
+) -> None:
+    """Write a top-down picture of ``layout`` to ``path`` (parent folders are created)."""
+    w, h = layout.view
+    fig, ax = plt.subplots(figsize=(max(4.0, 0.5 * w), max(4.0, 0.5 * h)))
+    try:
+        draw_obstacles(ax, layout.obstacles)
+        draw_robots(ax, layout.starts, layout.headings, robot_radius=robot_radius, goals=layout.goals)
+        ax.set_xlim(-w / 2.0, w / 2.0)
+        ax.set_ylim(-h / 2.0, h / 2.0)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.grid(True, linewidth=0.3, alpha=0.5)
+        ax.set_title(title if title is not None else f"{layout.name}: {layout.num_robots} robots")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    finally:
+        plt.close(fig)
