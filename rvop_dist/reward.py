@@ -94,7 +94,9 @@ def compute_reward(
     norms = np.linalg.norm(offsets, axis=-1, keepdims=True)
     u = np.divide(offsets, norms, out=np.zeros_like(offsets), where=norms > 0)
     closing = np.einsum("ijd,ijd->ij", velocities[:, None, :] - velocities[None, :, :], u) / max_speed
-    robot_close = robot_seen & (robot_dist < cfg.collision_tolerance)
+    # Signed shell gap from the centres: |v_n| alone cannot tell a slight overlap from a near miss.
+    gap = norms[..., 0] - 2.0 * robot_radius
+    robot_close = robot_seen & (gap < cfg.collision_tolerance)
     terms["robot_collision"] = np.where(
         robot_close, -cfg.robot_collision_velocity * closing - cfg.robot_collision, 0.0
     ).sum(1)
