@@ -1,0 +1,268 @@
+"""SACLearner: owns the networks, target critics, optimisers and temperature (spec §5.3).
+
+Plain torch, no Ray: ``actors.py`` wraps it. Batches come in as numpy (``types.Batch``) and
+weights go out as numpy (``types.PolicyWeights``); tensors live only inside.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+from typing import Any
+
+import torch
+from torch import nn
+
+from rvop_dist.config import SACConfig
+from rvop_dist.sac import losses
+from rvop_dist.sac.networks import TanhGaussianActor, TwinQCritic
+from rvop_dist.types import Batch, PolicyWeights
+
+log = logging.getLogger(__name__)
+
+STATE_FORMAT = "rvop-sac-learner-v1"
+
+
+class NonFiniteLossError(RuntimeError):
+    """Raised after ``SACConfig.max_nonfinite_in_a_row`` consecutive updates with a NaN/inf loss."""
+
+
+def lr_factor(schedule: str, step: int, total_updates: int | None, final_fraction: float) -> float:
+    """Multiplier on the base learning rate before update number ``step`` (0-based).
+
+    "constant": 1. "linear": from 1 at step 0 down to ``final_fraction`` at ``total_updates``,
+    then held there.
+    """
+    if schedule == "constant":
+        return 1.0
+    if schedule == "linear":
+        if not total_updates or total_updates <= 0:
+            raise ValueError("lr_schedule 'linear' needs total_updates > 0")
+        progress = min(step / total_updates, 1.0)
+        return 1.0 - (1.0 - final_fraction) * progress
+    raise ValueError(f"unknown lr_schedule {schedule!r}")
+
+
+class SACLearner:
+    """Soft actor-critic with twin critics, Polyak targets and a learned temperature.
+
+    Args:
+        cfg: the ``sac`` config section (network preset, gamma, tau, learning rates, ...).
+        obs_dim, act_dim: observation (180 for RVOp) and action (2) sizes.
+        device: torch device for the networks ("cpu" or "cuda").
+        seed: seeds network initialisation and the policy noise (own generator; torch's
+            global RNG is left alone).
+        total_updates: length of the linear LR schedule in gradient updates.
+    """
+
+    def __init__(
+        self,
+        cfg: SACConfig,
+        *,
+        obs_dim: int,
+        act_dim: int,
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+        total_updates: int | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.device = torch.device(device)
+        self.total_updates = total_updates
+        lr_factor(cfg.lr_schedule, 0, total_updates, cfg.lr_final_fraction)  # fail at construction
+        self.target_entropy = float(cfg.target_entropy if cfg.target_entropy is not None else -act_dim)
+
+        hidden = tuple(cfg.network_sizes)
+        with torch.random.fork_rng(devices=[]):  # deterministic init without touching the global RNG
+            torch.manual_seed(seed)
+            self.actor = TanhGaussianActor(obs_dim, act_dim, hidden).to(self.device)
+            self.critic = TwinQCritic(obs_dim, act_dim, hidden).to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), device=self.device, requires_grad=True)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed + 1)
+
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        self._base_lrs = [(self.actor_opt, cfg.lr), (self.critic_opt, cfg.lr), (self.alpha_opt, cfg.alpha_lr)]
+
+        self.version = 0  # applied updates; stamps the weights handed to rollout workers
+        self.nonfinite_skipped = 0
+        self.nonfinite_in_a_row = 0
+
+    # ------------------------------------------------------------------ update
+
+    @property
+    def alpha(self) -> float:
+        return float(self.log_alpha.detach().exp())
+
+    def _to_tensors(self, batch: Batch) -> dict[str, torch.Tensor]:
+        names = ("obs", "action", "reward", "next_obs", "done")
+        return {n: torch.as_tensor(getattr(batch, n), dtype=torch.float32).to(self.device) for n in names}
+
+    def _set_learning_rates(self) -> float:
+        factor = lr_factor(self.cfg.lr_schedule, self.version, self.total_updates, self.cfg.lr_final_fraction)
+        for opt, base in self._base_lrs:
+            for group in opt.param_groups:
+                group["lr"] = base * factor
+        return factor
+
+    def update(self, *batches: Batch) -> dict[str, float]:
+        """One gradient step on the concatenation of ``batches`` (e.g. one per replay shard).
+
+        All three losses are computed and back-propagated before any optimiser steps, so a
+        non-finite loss can skip the whole update with no parameter change. Consequently the actor
+        step uses the critics from before this step's critic update (Spinning Up's order uses the
+        updated ones; the difference is one step of a slowly moving critic).
+
+        Returns metrics: losses/critic, losses/actor, losses/alpha, alpha, entropy (-mean log pi),
+        q/mean, lr_factor, skipped_nonfinite (total so far), version; grad_norm/critic and
+        grad_norm/actor (before clipping) with cfg.grad_clip. A skipped update returns only
+        alpha, lr_factor, skipped_nonfinite and version.
+        """
+        if not batches:
+            raise ValueError("update() needs at least one batch")
+        batch = batches[0] if len(batches) == 1 else Batch.concat(list(batches))
+        t = self._to_tensors(batch)
+        cfg = self.cfg
+        factor = self._set_learning_rates()
+        alpha = self.log_alpha.detach().exp()
+
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor(t["next_obs"], generator=self.generator)
+            next_q1, next_q2 = self.critic_target(t["next_obs"], next_action)
+            target = losses.critic_target(
+                t["reward"], t["done"], next_q1, next_q2, next_log_prob, alpha, cfg.gamma
+            )
+        q1, q2 = self.critic(t["obs"], t["action"])
+        critic_loss = losses.critic_loss(q1, q2, target)
+
+        self.critic.requires_grad_(False)  # the actor's gradient must not reach the critics
+        try:
+            new_action, log_prob = self.actor(t["obs"], generator=self.generator)
+            q1_pi, q2_pi = self.critic(t["obs"], new_action)
+            actor_loss = losses.actor_loss(log_prob, q1_pi, q2_pi, alpha)
+        finally:
+            self.critic.requires_grad_(True)
+        alpha_loss = losses.alpha_loss(self.log_alpha, log_prob, self.target_entropy)
+
+        for opt in (self.critic_opt, self.actor_opt, self.alpha_opt):
+            opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        actor_loss.backward()
+        alpha_loss.backward()
+        grad_norms = self._clip_gradients()
+
+        stats = torch.stack(
+            [critic_loss.detach(), actor_loss.detach(), alpha_loss.detach(), -log_prob.detach().mean(),
+             q1.detach().mean(), *grad_norms]
+        ).tolist()  # one device sync for every metric
+        if not all(math.isfinite(v) for v in stats):
+            return self._skip(stats, factor)
+
+        self.critic_opt.step()
+        self.actor_opt.step()
+        self.alpha_opt.step()
+        losses.polyak_update(self.critic_target, self.critic, cfg.tau)
+        self.version += 1
+        self.nonfinite_in_a_row = 0
+        return self._metrics(stats, factor)
+
+    def _clip_gradients(self) -> list[torch.Tensor]:
+        """Clip actor and critic gradients to cfg.grad_clip (global L2 norm); return the norms."""
+        if self.cfg.grad_clip is None:
+            return []
+        return [
+            nn.utils.clip_grad_norm_(module.parameters(), self.cfg.grad_clip)
+            for module in (self.critic, self.actor)
+        ]
+
+    def _metrics(self, stats: list[float] | None, factor: float) -> dict[str, float]:
+        """Loss statistics (omitted for a skipped update, so averages stay finite) and counters."""
+        metrics = {
+            "alpha": self.alpha,
+            "lr_factor": factor,
+            "skipped_nonfinite": float(self.nonfinite_skipped),
+            "version": float(self.version),
+        }
+        if stats is not None:
+            metrics.update(zip(("losses/critic", "losses/actor", "losses/alpha", "entropy", "q/mean"), stats))
+            if len(stats) > 5:
+                metrics["grad_norm/critic"], metrics["grad_norm/actor"] = stats[5], stats[6]
+        return metrics
+
+    def _skip(self, stats: list[float], factor: float) -> dict[str, float]:
+        for opt in (self.critic_opt, self.actor_opt, self.alpha_opt):
+            opt.zero_grad(set_to_none=True)
+        self.nonfinite_skipped += 1
+        self.nonfinite_in_a_row += 1
+        log.warning(
+            "skipped SAC update with a non-finite loss or gradient (%d in a row, %d total): critic %s, "
+            "actor %s, alpha %s", self.nonfinite_in_a_row, self.nonfinite_skipped, *stats[:3]
+        )
+        if self.nonfinite_in_a_row >= self.cfg.max_nonfinite_in_a_row:
+            raise NonFiniteLossError(
+                f"{self.nonfinite_in_a_row} SAC updates in a row had a non-finite loss or gradient "
+                f"(critic {stats[0]}, actor {stats[1]}, alpha {stats[2]}; {self.nonfinite_skipped} skipped "
+                f"in total, at version {self.version}). Check the batch for NaN/inf observations or "
+                "rewards, or lower sac.lr / set sac.grad_clip."
+            )
+        return self._metrics(None, factor)
+
+    # ------------------------------------------------------------------ weights and state
+
+    def get_weights(self) -> PolicyWeights:
+        """The actor's current weights as CPU numpy copies, stamped with ``version``."""
+        state = {k: v.detach().cpu().numpy().copy() for k, v in self.actor.state_dict().items()}
+        return PolicyWeights(version=self.version, actor_state=state)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume bit-for-bit: networks, targets, optimisers, log alpha,
+        the noise generator and counters. Only tensors and primitive containers, so
+        ``torch.load(path, weights_only=True)`` can read it. Like ``nn.Module.state_dict`` the
+        tensors are the live ones: save (or deep-copy) it before the next ``update``."""
+        return {
+            "format": STATE_FORMAT,
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "hidden_sizes": list(self.cfg.network_sizes),
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+            "generator": self.generator.get_state(),
+            "version": self.version,
+            "nonfinite_skipped": self.nonfinite_skipped,
+            "nonfinite_in_a_row": self.nonfinite_in_a_row,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a ``state_dict()``; raises ValueError if it is for other network sizes."""
+        if state.get("format") != STATE_FORMAT:
+            raise ValueError(
+                f"not a SAC learner state (format {state.get('format')!r}, want {STATE_FORMAT!r})"
+            )
+        mine = (self.obs_dim, self.act_dim, list(self.cfg.network_sizes))
+        theirs = (state["obs_dim"], state["act_dim"], list(state["hidden_sizes"]))
+        if mine != theirs:
+            raise ValueError(
+                f"learner state is for (obs_dim, act_dim, hidden) {theirs}, this learner is {mine}"
+            )
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.alpha_opt.load_state_dict(state["alpha_opt"])
+        self.generator.set_state(state["generator"])
+        self.version = int(state["version"])
+        self.nonfinite_skipped = int(state["nonfinite_skipped"])
+        self.nonfinite_in_a_row = int(state["nonfinite_in_a_row"])
+
