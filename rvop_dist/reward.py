@@ -60,29 +60,25 @@ def compute_reward(
     n = len(positions)
     observed = np.isfinite(distance)
     dist = np.where(observed, distance, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n_hat = nearest / np.linalg.norm(nearest, axis=-1, keepdims=True)
-    n_hat = np.nan_to_num(n_hat)
-    close = observed & (dist < cfg.collision_tolerance)
+    # |v_n| is the distance, so v . n_hat = (v . v_n) / |v_n| without another norm.
+    safe = np.where(dist > 0, dist, 1.0)
+    v_into = (velocities[:, None, 0] * nearest[..., 0] + velocities[:, None, 1] * nearest[..., 1]) / (safe * max_speed)
 
     to_goal = goals - positions
-    goal_dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
-    g_hat = np.divide(to_goal, goal_dist, out=np.zeros_like(to_goal), where=goal_dist > 0)
+    goal_dist = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
+    v_goal = (velocities[:, 0] * to_goal[:, 0] + velocities[:, 1] * to_goal[:, 1]) / np.where(goal_dist > 0, goal_dist, np.inf)
 
     static = observed & ~is_robot[None, :]
-    v_into = np.einsum("nd,ned->ne", velocities, n_hat) / max_speed  # approach speed toward the entity
-
+    static_close = static & (dist < cfg.collision_tolerance)
     terms = {
         "time": np.full(n, cfg.time),
-        "goal": cfg.goal * np.einsum("nd,nd->n", velocities, g_hat) / max_speed,
+        "goal": cfg.goal * v_goal / max_speed,
         "obstacle_collision": np.where(
-            static & close, -cfg.obstacle_collision_velocity * v_into - cfg.obstacle_collision, 0.0
+            static_close, -cfg.obstacle_collision_velocity * v_into - cfg.obstacle_collision, 0.0
         ).sum(1),
         "obstacle_proximity": np.where(
             static,
-            -cfg.obstacle_proximity
-            * (v_into + 1.0)
-            * np.exp(-dist / (cfg.obstacle_proximity_decay * robot_radius)),
+            -cfg.obstacle_proximity * (v_into + 1.0) * np.exp(-dist / (cfg.obstacle_proximity_decay * robot_radius)),
             0.0,
         ).sum(1),
     }
@@ -90,21 +86,21 @@ def compute_reward(
     # Robot entities: u is the unit vector to the other robot, closing speed (v_i - v_j) . u.
     robot_dist = dist[:, -n:]
     robot_seen = observed[:, -n:]
-    offsets = positions[None, :, :] - positions[:, None, :]  # (N, N, 2): p_j - p_i
-    norms = np.linalg.norm(offsets, axis=-1, keepdims=True)
-    u = np.divide(offsets, norms, out=np.zeros_like(offsets), where=norms > 0)
-    closing = np.einsum("ijd,ijd->ij", velocities[:, None, :] - velocities[None, :, :], u) / max_speed
+    dx = positions[None, :, 0] - positions[:, None, 0]  # (N, N): p_j - p_i
+    dy = positions[None, :, 1] - positions[:, None, 1]
+    centre_dist = np.sqrt(dx * dx + dy * dy)
+    inv = 1.0 / np.where(centre_dist > 0, centre_dist, np.inf)
+    dvx = velocities[:, None, 0] - velocities[None, :, 0]
+    dvy = velocities[:, None, 1] - velocities[None, :, 1]
+    closing = (dvx * dx + dvy * dy) * inv / max_speed
     # Signed shell gap from the centres: |v_n| alone cannot tell a slight overlap from a near miss.
-    gap = norms[..., 0] - 2.0 * robot_radius
-    robot_close = robot_seen & (gap < cfg.collision_tolerance)
+    robot_close = robot_seen & (centre_dist - 2.0 * robot_radius < cfg.collision_tolerance)
     terms["robot_collision"] = np.where(
         robot_close, -cfg.robot_collision_velocity * closing - cfg.robot_collision, 0.0
     ).sum(1)
     terms["robot_proximity"] = np.where(
         robot_seen,
-        -cfg.robot_proximity
-        * (closing + 2.0)
-        * np.exp(-robot_dist / (cfg.robot_proximity_decay * robot_radius)),
+        -cfg.robot_proximity * (closing + 2.0) * np.exp(-robot_dist / (cfg.robot_proximity_decay * robot_radius)),
         0.0,
     ).sum(1)
 
