@@ -1,0 +1,150 @@
+"""Benchmark SAC learner throughput: gradient updates/s and sampled transitions/s.
+
+For each network preset, batch size and torch thread count, time the learner's loop
+(``ReplayBuffer.sample`` + ``SACLearner.update``) and ``sample`` alone. Reports the median over
+repeats (and the best repeat, which is robust to other load on a shared machine).
+Observations are 180-D (RVOp), actions 2-D.
+
+    .venv/bin/python tools/bench_learner.py                 # table
+    .venv/bin/python tools/bench_learner.py --json out.json # also write the rows as JSON ("-": stdout)
+    .venv/bin/python tools/bench_learner.py --device cuda --threads 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rvop_dist.config import SACConfig
+from rvop_dist.replay import ReplayBuffer
+from rvop_dist.sac.learner import SACLearner
+from rvop_dist.types import Batch
+
+OBS_DIM, ACT_DIM = 180, 2
+PRESETS = {
+    "2x256": (256, 256),
+    "3x256": (256, 256, 256),
+    "2x512": (512, 512),
+    "paper 4x1024": (1024,) * 4,
+}
+
+
+def filled_replay(rows: int, seed: int = 0) -> ReplayBuffer:
+    """A replay buffer of random transitions (the numbers do not matter for timing)."""
+    rng = np.random.default_rng(seed)
+    replay = ReplayBuffer(rows, OBS_DIM, ACT_DIM, seed=seed)
+    replay.add(
+        Batch(
+            obs=rng.standard_normal((rows, OBS_DIM), dtype=np.float32),
+            action=rng.uniform(-1, 1, (rows, ACT_DIM)).astype(np.float32),
+            reward=rng.standard_normal(rows, dtype=np.float32),
+            next_obs=rng.standard_normal((rows, OBS_DIM), dtype=np.float32),
+            done=(rng.random(rows) < 0.01).astype(np.float32),
+            policy_version=np.zeros(rows, np.int64),
+        )
+    )
+    return replay
+
+
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def time_updates(learner: SACLearner, replay: ReplayBuffer, batch: int, updates: int, device: str) -> float:
+    """Seconds per iteration of the learner loop (replay sample + update), over ``updates`` iterations."""
+    _sync(device)
+    start = time.perf_counter()
+    for _ in range(updates):
+        learner.update(replay.sample(batch))
+    _sync(device)
+    return (time.perf_counter() - start) / updates
+
+
+def time_sample(replay: ReplayBuffer, batch: int, n: int = 20) -> float:
+    """Seconds per ``replay.sample(batch)``."""
+    start = time.perf_counter()
+    for _ in range(n):
+        replay.sample(batch)
+    return (time.perf_counter() - start) / n
+
+
+def bench_one(name: str, hidden: tuple[int, ...], batch: int, threads: int, *, repeats: int, updates: int,
+              warmup: int, replay: ReplayBuffer, device: str) -> dict:
+    """One table row: medians (and best, robust to a shared machine) over ``repeats``."""
+    torch.set_num_threads(threads)
+    cfg = SACConfig(preset="custom", hidden_sizes=hidden, batch_size=batch)
+    learner = SACLearner(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device=device, seed=0)
+    time_updates(learner, replay, batch, warmup, device)  # allocator and Adam state
+    loop = [time_updates(learner, replay, batch, updates, device) for _ in range(repeats)]
+    sample_s = statistics.median(time_sample(replay, batch) for _ in range(repeats))
+    per_step = statistics.median(loop)
+    return {
+        "preset": name,
+        "hidden": list(hidden),
+        "batch": batch,
+        "threads": threads,
+        "device": device,
+        "updates_per_s": 1.0 / per_step,  # sample + update, the learner's real loop
+        "transitions_per_s": batch / per_step,
+        "best_updates_per_s": 1.0 / min(loop),
+        "update_ms": 1e3 * (per_step - sample_s),
+        "sample_ms": 1e3 * sample_s,
+        "repeats": repeats,
+        "updates_per_repeat": updates,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presets", nargs="+", default=list(PRESETS), choices=list(PRESETS))
+    parser.add_argument("--batches", nargs="+", type=int, default=[256, 1024])
+    parser.add_argument("--threads", nargs="+", type=int, default=[1, 2])
+    parser.add_argument("--repeats", type=int, default=3, help="repeats for the small presets")
+    parser.add_argument("--updates", type=int, default=5, help="updates per repeat for the small presets")
+    parser.add_argument("--paper-repeats", type=int, default=2)
+    parser.add_argument("--paper-updates", type=int, default=1)
+    parser.add_argument("--replay-rows", type=int, default=50_000)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument(
+        "--json", nargs="?", const="-", default=None, help="also write the rows as JSON to PATH ('-': stdout)"
+    )
+    args = parser.parse_args(argv)
+
+    replay = filled_replay(args.replay_rows)
+    rows = []
+    for name in args.presets:
+        paper = name.startswith("paper")
+        for threads in args.threads:
+            for batch in args.batches:
+                row = bench_one(
+                    name, PRESETS[name], batch, threads,
+                    repeats=args.paper_repeats if paper else args.repeats,
+                    updates=args.paper_updates if paper else args.updates,
+                    warmup=1 if paper else 2,
+                    replay=replay, device=args.device,
+                )
+                rows.append(row)
+                print(
+                    f"{name:>13} | threads {threads} | batch {batch:5d} | {row['updates_per_s']:7.2f} upd/s "
+                    f"(best {row['best_updates_per_s']:7.2f}) | {row['transitions_per_s']:8.0f} trans/s "
+                    f"| update {row['update_ms']:8.1f} ms | sample {row['sample_ms']:5.2f} ms",
+                    file=sys.stderr if args.json == "-" else sys.stdout,
+                    flush=True,
+                )
+    if args.json == "-":
+        json.dump(rows, sys.stdout, indent=1)
+    elif args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
