@@ -219,6 +219,11 @@ class ResourcesConfig:
     learner_resources: dict[str, float] = field(default_factory=dict)  # e.g. {"learner": 1}
     torch_threads: int = 1
     placement_timeout_s: float = 60.0
+    # too few CPUs/GPUs: False fails at once; True waits up to placement_timeout_s (logging a
+    # notice, asking the autoscaler for nodes) before failing
+    placement_wait: bool = False
+    rollout_cpus: float = 1.0  # CPUs reserved per rollout actor (placement and capacity checks)
+    replay_cpus: float = 0.0  # per replay shard; 0: shards share the learner bundle (mostly idle NumPy)
 
 
 @dataclass(frozen=True, slots=True)
