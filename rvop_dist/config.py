@@ -166,7 +166,7 @@ class SACConfig:
 
     @property
     def network_sizes(self) -> tuple[int, ...]:
-        return {"cpu": (256, 256), "paper": (1024,) * 4}.get(self.preset, self.hidden_sizes)
+        return {"cpu": (128, 128), "paper": (1024,) * 4}.get(self.preset, self.hidden_sizes)
 
     def __post_init__(self) -> None:
         if self.preset == "custom" and not self.hidden_sizes:

@@ -29,6 +29,8 @@ from rvop_dist.types import Batch
 
 OBS_DIM, ACT_DIM = 180, 2
 PRESETS = {
+    "2x64": (64, 64),
+    "2x128": (128, 128),
     "2x256": (256, 256),
     "3x256": (256, 256, 256),
     "2x512": (512, 512),
