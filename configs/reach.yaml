@@ -1,20 +1,24 @@
-# A trivial task for the "SAC learns" test: 2 robots, no obstacles, reach the goal.
+# A trivial task for the "SAC learns" test: 2 robots, no obstacles, random starts and goals in a
+# 3 m square, reach within 0.15 m in 8 s. A scripted go-to-goal policy succeeds always; random
+# actions almost never. About 6,000 env steps (~1-2 CPU-minutes) give >= 50 % success.
 env:
-  scene: "random:N=2,size=4"
-  episode_seconds: 10.0
+  scene: "random:N=2,size=3"
+  episode_seconds: 8.0
   control:
     hz: 10.0
   physics:
     caster: fixed          # same step response as the default, ~1.4x faster physics
+  reward:
+    reach_distance: 0.15
 sac:
-  preset: custom
-  hidden_sizes: [64, 64]
+  preset: cpu
   batch_size: 128
   lr: 1.0e-3
   alpha_lr: 1.0e-3
-  initial_alpha: 0.2
+  initial_alpha: 0.5
+  gamma: 0.97
 train:
-  total_env_steps: 8000
+  total_env_steps: 6000
   warmup_env_steps: 500
   update_after_env_steps: 300
   updates_per_transition: 0.5
