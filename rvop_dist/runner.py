@@ -28,6 +28,10 @@ from rvop_dist.schedule import updates_due
 
 log = logging.getLogger(__name__)
 
+# Distributed mode: at most this many updates per learner call, so weights are published (and
+# Ctrl-C is answered) at least this often. The local mode runs the exact schedule in one call.
+MAX_UPDATES_PER_TRAIN_CALL = 64
+
 
 @dataclass
 class Counters:
@@ -47,6 +51,8 @@ class RunSummary:
     counters: Counters
     interrupted: bool = False
     last_metrics: dict[str, float] = field(default_factory=dict)
+    worker_chunks: list[int] = field(default_factory=list)  # chunks counted per rollout worker
+    worker_restarts: int = 0  # lost collect calls (actor crashed or its node went away)
 
 
 class _EpisodeWindow:
@@ -89,7 +95,8 @@ def run(cfg: Config, backend: Backend, *, resume: bool = False) -> RunSummary:
         trainer.interrupted = True
     finally:
         trainer.close()
-    return RunSummary(run_dir, trainer.counters, trainer.interrupted, trainer.last_metrics)
+    return RunSummary(run_dir, trainer.counters, trainer.interrupted, trainer.last_metrics,
+                      list(trainer.worker_chunks), trainer.worker_restarts)
 
 
 class _Trainer:
@@ -104,6 +111,14 @@ class _Trainer:
         obs_dim, act_dim = cfg.env.obs.obs_dim, 2
         num_workers = max(1, cfg.rollout.num_workers)
         num_shards = cfg.replay.num_shards
+        # A backend whose shards can restart on their own learns where the snapshots are.
+        if hasattr(backend, "bind_run_dir"):
+            backend.bind_run_dir(run_dir)
+        self._failures: tuple[type[BaseException], ...] = tuple(getattr(backend, "failure_types", ()))
+        self.worker_chunks = [0] * num_workers
+        self.worker_restarts = 0
+        self.shard_failures = 0
+        self._weights_ref: Any = None
         self.workers = [
             backend.spawn(
                 RolloutWorker, cfg.env, cfg.train, cfg.sac.network_sizes,
@@ -203,8 +218,16 @@ class _Trainer:
                 done, _ = backend.wait(list(inflight), num_returns=1, timeout=1.0)
                 for ref in done:
                     i, add_ref = inflight.pop(ref)
-                    self._on_chunk(backend.get(ref))
-                    (throttled if backend.get(add_ref) else ready_workers).append(i)
+                    try:
+                        stats = backend.get(ref)
+                    except self._failures as err:  # worker lost: Ray restarts it, resubmit there
+                        submitted -= cfg.rollout.steps_per_chunk
+                        self._on_worker_lost(i, err)
+                        ready_workers.append(i)
+                        continue
+                    self.worker_chunks[i] += 1
+                    self._on_chunk(stats)
+                    (throttled if self._add_result(add_ref) else ready_workers).append(i)
             if train_ref is not None:
                 done, _ = backend.wait([train_ref], num_returns=1, timeout=0.0 if inflight else 5.0)
                 if done:
@@ -213,6 +236,8 @@ class _Trainer:
             if train_ref is None:
                 due = updates_due(cfg.train, env_steps=self.counters.env_steps,
                                   transitions=self.counters.robot_transitions, updates_done=self.counters.updates)
+                if backend.name != "local":
+                    due = min(due, MAX_UPDATES_PER_TRAIN_CALL)
                 if due > 0:
                     train_ref = self.learner.call("train", due)
                 # Throttled workers wait only while the learner is catching up.
@@ -220,6 +245,22 @@ class _Trainer:
                 throttled = throttled if train_ref is not None else []
             if time.monotonic() - self._last_checkpoint > cfg.run.checkpoint_minutes * 60:
                 self.checkpoint()
+
+    def _on_worker_lost(self, i: int, err: BaseException) -> None:
+        self.worker_restarts += 1
+        log.warning("rollout worker %d lost its chunk (%s); resubmitting with the latest weights",
+                    i, type(err).__name__)
+        if self._weights_ref is not None:  # queued before the next collect on the restarted actor
+            self.workers[i].call("set_weights", self._weights_ref)
+
+    def _add_result(self, add_ref: Any) -> bool:
+        """The shard's throttle flag; a dead shard loses that chunk (it restarts from its snapshot)."""
+        try:
+            return bool(self.backend.get(add_ref))
+        except self._failures as err:
+            self.shard_failures += 1
+            log.warning("replay shard lost a chunk (%s); it restarts from its last snapshot", type(err).__name__)
+            return False
 
     def _on_chunk(self, stats: RolloutStats) -> None:
         c = self.counters
@@ -242,6 +283,7 @@ class _Trainer:
     def _publish_weights(self) -> None:
         # One put per version: the same reference goes to every worker.
         weights_ref = self.learner.call("get_weights")
+        self._weights_ref = weights_ref  # kept to re-send to a restarted worker
         for worker in self.workers:
             worker.call("set_weights", weights_ref)
 
@@ -260,6 +302,8 @@ class _Trainer:
             "time/episodes": c.episodes,
             "time/robot_steps_per_s": c.robot_transitions / max(elapsed, 1e-9),
             "time/worker_robot_steps_per_s": getattr(self, "_chunk_rate", 0.0),
+            "workers/restarts": self.worker_restarts,
+            "workers/shard_failures": self.shard_failures,
         })
         self.writer.write(c.env_steps, metrics)
         self.last_metrics = metrics
@@ -283,7 +327,10 @@ class _Trainer:
     def close(self) -> None:
         try:
             self._maybe_log(force=True)
-            self.checkpoint()
+            try:
+                self.checkpoint()
+            except self._failures as err:  # e.g. the learner died: keep the previous checkpoint
+                log.error("final checkpoint failed (%s); --resume continues from the previous one", err)
         finally:
             if self._bar is not None:
                 self._bar.close()

@@ -1,0 +1,169 @@
+"""Distributed mode: wire format, actor options, the Ray boundary, and the same code path as local."""
+
+from __future__ import annotations
+
+import ast
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rvop_dist.backends import LocalBackend
+from rvop_dist.config import ResourcesConfig
+from rvop_dist.distributed.wire import WireError, decode_batch, encode_batch
+from rvop_dist.runner import run
+from rvop_dist.types import Batch
+
+PACKAGE = Path(__file__).resolve().parents[1] / "rvop_dist"
+
+
+def make_batch(rows: int, obs_dim: int, seed: int = 0) -> Batch:
+    rng = np.random.default_rng(seed)
+    return Batch(
+        rng.standard_normal((rows, obs_dim), dtype=np.float32),
+        rng.uniform(-1, 1, (rows, 2)).astype(np.float32),
+        rng.standard_normal(rows, dtype=np.float32),
+        rng.standard_normal((rows, obs_dim), dtype=np.float32),
+        (rng.random(rows) < 0.1).astype(np.float32),
+        rng.integers(-1, 50, rows).astype(np.int64),
+    )
+
+
+@settings(max_examples=50, deadline=None)
+@given(rows=st.integers(0, 300), obs_dim=st.integers(1, 200), fmt=st.sampled_from(["msgpack", "arrow"]),
+       seed=st.integers(0, 2**16))
+def test_wire_round_trip_is_exact(rows, obs_dim, fmt, seed):
+    batch = make_batch(rows, obs_dim, seed)
+    decoded = decode_batch(encode_batch(batch, fmt))
+    for name in Batch.FIELDS:
+        got, want = getattr(decoded, name), getattr(batch, name)
+        assert got.dtype == want.dtype and got.shape == want.shape
+        np.testing.assert_array_equal(got, want)
+
+
+def test_wire_rejects_bad_chunks():
+    data = encode_batch(make_batch(10, 8))
+    with pytest.raises(WireError):
+        decode_batch(b"PICK" + data[4:])  # unknown magic
+    with pytest.raises(WireError):
+        decode_batch(data[: len(data) // 2])  # truncated
+    bad = make_batch(10, 8)
+    bad.policy_version = bad.policy_version.astype(np.float64)  # wrong dtype on the wire
+    import msgpack
+
+    from rvop_dist.distributed import wire
+
+    fields = {n: [np.asarray(getattr(bad, n)).dtype.str, list(np.shape(getattr(bad, n))),
+                  np.ascontiguousarray(getattr(bad, n)).tobytes()] for n in Batch.FIELDS}
+    forged = wire.MSGPACK_MAGIC + msgpack.packb({"format": "rvop-chunk-1", "rows": 10, "fields": fields})
+    with pytest.raises(WireError):
+        decode_batch(forged)
+    fields["policy_version"] = ["|O", [10], b"\x00" * 80]  # object dtype never gets through
+    with pytest.raises(WireError):
+        decode_batch(wire.MSGPACK_MAGIC + msgpack.packb({"format": "rvop-chunk-1", "rows": 10, "fields": fields}))
+
+
+def test_decoded_copy_is_writable():
+    batch = decode_batch(encode_batch(make_batch(5, 4)), copy=True)
+    assert all(getattr(batch, n).flags.writeable for n in Batch.FIELDS)
+
+
+def test_only_the_distributed_package_imports_ray():
+    offenders = []
+    for path in PACKAGE.rglob("*.py"):
+        if "distributed" in path.relative_to(PACKAGE).parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            if any(n == "ray" or n.startswith("ray.") for n in names):
+                offenders.append(str(path))
+    assert offenders == []
+
+
+def test_actor_options_per_role():
+    from rvop_dist.distributed.backend import actor_options
+
+    rollout = actor_options("rollout", 0, ResourcesConfig())
+    assert rollout["num_cpus"] == 1 and rollout["max_restarts"] == -1 and rollout["max_task_retries"] == 0
+    replay = actor_options("replay", 1, ResourcesConfig())
+    assert replay["num_cpus"] <= 0.1 and replay["max_restarts"] > 0
+    assert "num_gpus" not in actor_options("learner", 0, ResourcesConfig())
+    gpu = actor_options("learner", 0, ResourcesConfig(learner_device="cuda:0", learner_resources={"learner": 1}))
+    assert gpu["num_gpus"] == 1 and gpu["resources"] == {"learner": 1}
+    with pytest.raises(ValueError):
+        actor_options("critic", 0, ResourcesConfig())
+
+
+def read_metrics(run_dir: Path) -> dict[str, list[float]]:
+    out: dict[str, list[float]] = {}
+    with open(run_dir / "metrics.csv") as f:
+        for row in csv.DictReader(f):
+            out.setdefault(row["name"], []).append(float(row["value"]))
+    return out
+
+
+@pytest.mark.ray
+def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
+    from rvop_dist.distributed.actors import PrefetchSampler, ReplayShardActor
+    from rvop_dist.replay_shard import RateLimiter
+
+    limiter = RateLimiter(samples_per_insert=1.0, tolerance=0.0, min_size=8)
+    shards = [ray_local.remote(ReplayShardActor).remote(100, 4, 2, seed=j, limiter=limiter) for j in range(2)]
+    ray_local.get([s.size.remote() for s in shards])  # actors are up
+    sampler = PrefetchSampler(shards, wait_s=5.0)
+    assert sampler(8) is None  # empty shards
+    ray_local.get([s.add.remote(encode_batch(make_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
+    batch = sampler(8)  # 4 rows from each shard; then a prefetch of 4 more is in flight
+    assert batch is not None and len(batch) == 8
+    # The prefetched request fits the ratio (8 inserted, 8 sampled); the one after it does not.
+    assert sampler(8) is not None
+    assert sampler(8) is None
+    ray_local.get([s.add.remote(encode_batch(make_batch(8, 4))) for s in shards])
+    assert sampler(8) is not None
+
+
+@pytest.mark.ray
+def test_local_and_ray_take_the_same_code_path(tmp_path, ray_local, tiny_config):
+    """Same config, warm-up over the whole run: identical data, so counters match exactly.
+
+    What may differ: which rows the learner draws (Ray prefetches one sample per shard, and the
+    rate limiter decides when), so the learner metrics agree only within a tolerance.
+    """
+    from rvop_dist.distributed.backend import RayBackend
+
+    extra = ("train.warmup_env_steps=400", "rollout.num_workers=1")
+    local = run(tiny_config(tmp_path / "local", *extra, "rollout.num_workers=0"), LocalBackend())
+    backend = RayBackend(ResourcesConfig())
+    try:
+        distributed = run(tiny_config(tmp_path / "ray", *extra), backend)
+    finally:
+        backend.shutdown()
+    assert ray_local.is_initialized()  # the backend did not stop a Ray it did not start
+    assert local.counters.env_steps == distributed.counters.env_steps == 400
+    assert local.counters.robot_transitions == distributed.counters.robot_transitions
+    assert local.counters.episodes == distributed.counters.episodes
+    assert local.counters.updates == distributed.counters.updates > 0
+    local_m, ray_m = read_metrics(tmp_path / "local"), read_metrics(tmp_path / "ray")
+    assert set(local_m) == set(ray_m)
+    assert abs(local_m["alpha"][-1] - ray_m["alpha"][-1]) < 0.03
+    assert distributed.worker_restarts == 0
+
+
+@pytest.mark.ray
+def test_two_workers_two_shards_train_with_lag_metrics(tmp_path, ray_local, tiny_config):
+    from rvop_dist.distributed.backend import RayBackend
+
+    cfg = tiny_config(tmp_path, "rollout.num_workers=2", "replay.num_shards=2", "train.total_env_steps=600")
+    summary = run(cfg, RayBackend(cfg.resources))
+    assert summary.counters.env_steps == 600
+    assert all(n > 0 for n in summary.worker_chunks)
+    metrics = read_metrics(tmp_path)
+    assert summary.counters.updates == int(summary.counters.robot_transitions * 0.25)
+    assert {"lag/policy_min", "lag/policy_mean", "lag/policy_max"} <= set(metrics)
+    assert min(metrics["lag/policy_min"]) >= 0
+    assert (tmp_path / "checkpoints" / "LATEST").is_file()
+    assert len(list((tmp_path / "checkpoints").glob("ckpt-*/replay-*.arrow"))) >= 2

@@ -1,0 +1,226 @@
+"""Fault tolerance: a crashed rollout actor, a dead replay shard, a lost node, a killed driver."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from rvop_dist.runner import run
+
+pytestmark = pytest.mark.ray
+REPO = Path(__file__).resolve().parents[1]
+
+
+class RecordingBackend:
+    """A RayBackend that remembers the handles it spawned, so a test can kill them."""
+
+    def __new__(cls, *args, **kwargs):
+        from rvop_dist.distributed.backend import RayBackend
+
+        class _Recording(RayBackend):
+            def __init__(self, *a, **kw):
+                super().__init__(*a, **kw)
+                self.handles: dict[str, list] = {}
+
+            def spawn(self, *a, role, index=0, **kw):
+                handle = super().spawn(*a, role=role, index=index, **kw)
+                self.handles.setdefault(role, []).append(handle)
+                return handle
+
+        return _Recording(*args, **kwargs)
+
+
+def run_in_thread(cfg, backend):
+    result: dict = {}
+
+    def target():
+        try:
+            result["summary"] = run(cfg, backend)
+        except BaseException as err:  # surfaced by the test
+            result["error"] = err
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread, result
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.2)
+
+
+def env_steps_logged(run_dir: Path) -> int:
+    path = run_dir / "metrics.csv"
+    if not path.is_file():
+        return 0
+    steps = [int(line.split(",")[0]) for line in path.read_text().splitlines()[1:] if ",time/env_steps," in line]
+    return max(steps, default=0)
+
+
+def test_killed_rollout_actor_restarts_and_the_run_completes(tmp_path, ray_local, tiny_config):
+    cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=800")
+    backend = RecordingBackend(cfg.resources)
+    thread, result = run_in_thread(cfg, backend)
+    wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
+    victim = backend.handles["rollout"][0]
+    backend.kill(victim, restart=True)
+    thread.join(180)
+    assert "error" not in result, result.get("error")
+    summary = result["summary"]
+    assert summary.counters.env_steps == 800
+    assert summary.worker_restarts >= 1
+    # The restarted actor got weights again (a fresh actor starts at version -1).
+    assert ray_local.get(victim.actor.version.remote()) >= 0
+
+
+def _make_batch(rows: int, obs_dim: int):
+    import numpy as np
+
+    from rvop_dist.types import Batch
+
+    rng = np.random.default_rng(0)
+    return Batch(rng.random((rows, obs_dim), dtype=np.float32), rng.random((rows, 2), dtype=np.float32),
+                 rng.random(rows, dtype=np.float32), rng.random((rows, obs_dim), dtype=np.float32),
+                 np.zeros(rows, np.float32), np.zeros(rows, np.int64))
+
+
+def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
+    from rvop_dist.checkpoint import save_checkpoint
+    from rvop_dist.distributed.backend import RayBackend
+    from rvop_dist.distributed.wire import encode_batch
+    from rvop_dist.config import ResourcesConfig
+    from rvop_dist.replay_shard import ReplayShard
+
+    backend = RayBackend(ResourcesConfig())
+    backend.bind_run_dir(tmp_path)
+    shard = backend.spawn(ReplayShard, 1000, 6, 2, seed=0, role="replay", index=1)
+    ray_local.get(shard.call("add", encode_batch(_make_batch(40, 6))))
+
+    def write_replay(folder: Path) -> None:
+        ray_local.get(shard.call("save_snapshot", str(folder / "replay-1.arrow")))
+
+    save_checkpoint(tmp_path, learner_state={}, counters={"updates": 1, "env_steps": 20}, write_replay=write_replay)
+    ray_local.get(shard.call("add", encode_batch(_make_batch(10, 6))))  # after the snapshot: lost
+    assert ray_local.get(shard.call("size")) == 50
+    backend.kill(shard, restart=True)
+    seen: list[dict] = []
+    wait_for(lambda: _restored_stats(ray_local, shard, seen), 60, "the shard to restart")  # ray.kill is async
+    assert seen[-1]["size"] == 40 and seen[-1]["restored_from"].endswith("replay-1.arrow")
+
+
+def _restored_stats(ray, handle, seen: list) -> bool:
+    try:
+        stats = ray.get(handle.call("stats"), timeout=5)
+    except Exception:  # still restarting
+        return False
+    seen.append(stats)
+    return stats["restored_from"] is not None
+
+
+def test_driver_killed_then_resumed_continues_the_counters(tmp_path, ray_local, tiny_overrides):
+    """SIGKILL the driver (joined to our Ray via --address), then --resume: counters go on."""
+    address = ray_local.get_runtime_context().gcs_address
+    run_dir = tmp_path / "run"
+    sets = [a for o in tiny_overrides for a in ("--set", o)]
+    command = [sys.executable, "-m", "rvop_dist.cli", "launch", "--workers", "1", "--address", address, *sets,
+               "--set", "train.total_env_steps=100000", "--set", "run.checkpoint_minutes=0.005",
+               "--run-dir", str(run_dir)]
+    first = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        latest = run_dir / "checkpoints" / "LATEST"
+        wait_for(lambda: latest.is_file() and _checkpoint_steps(run_dir) >= 200, 150, "a checkpoint")
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait(30)
+    before = _checkpoint_steps(run_dir)
+    resumed = subprocess.run([sys.executable, "-m", "rvop_dist.cli", "launch", "--resume", str(run_dir),
+                              "--workers", "1", "--address", address,
+                              "--set", f"train.total_env_steps={before + 200}"],
+                             cwd=REPO, capture_output=True, text=True, timeout=150)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "resumed from" in resumed.stderr
+    assert _checkpoint_steps(run_dir) == before + 200
+
+
+def _checkpoint_steps(run_dir: Path) -> int:
+    try:
+        name = (run_dir / "checkpoints" / "LATEST").read_text().strip()
+        counters = json.loads((run_dir / "checkpoints" / name / "counters.json").read_text())
+    except (OSError, ValueError):
+        return 0
+    return int(counters["env_steps"])
+
+
+def test_sigint_is_a_clean_shutdown_with_a_final_checkpoint(tmp_path, tiny_overrides):
+    """Embedded Ray: Ctrl-C writes a final checkpoint, exits 130, leaves no Ray process."""
+    run_dir = tmp_path / "run"
+    sets = [a for o in tiny_overrides for a in ("--set", o)]
+    proc = subprocess.Popen([sys.executable, "-m", "rvop_dist.cli", "launch", "--workers", "1", *sets,
+                             "--set", "train.total_env_steps=100000", "--run-dir", str(run_dir)],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        wait_for(lambda: env_steps_logged(run_dir) >= 100, 150, "training to start")
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, out[-2000:]
+    assert "run directory:" in out
+    assert _checkpoint_steps(run_dir) >= 100
+    wait_for(lambda: not _session_processes(proc.pid), 20, "Ray processes to exit")
+
+
+def _session_processes(pid: int) -> list[str]:
+    out = subprocess.run(["pgrep", "-af", f"session_[0-9_-]*_{pid}"], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if "pgrep" not in line]
+
+
+def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_config):
+    """Two nodes; lose the one with a rollout actor: the other keeps going; add a node back."""
+    import ray
+    from ray.cluster_utils import Cluster
+
+    from rvop_dist.distributed.backend import RayBackend
+
+    if ray.is_initialized():
+        ray.shutdown()
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 3, "resources": {"learner": 1}})
+    try:
+        worker_node = cluster.add_node(num_cpus=1)
+        ray.init(address=cluster.address)
+        cluster.wait_for_nodes()
+        cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=1200",
+                          "resources.learner_resources={learner: 1}")
+        backend = RecordingBackend(cfg.resources)
+        thread, result = run_in_thread(cfg, backend)
+        wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
+        workers = backend.handles["rollout"]
+        nodes = ray.get([w.actor.node_id.remote() for w in workers])
+        remote = [w for w, n in zip(workers, nodes) if n == worker_node.node_id]
+        assert remote, "SPREAD put no rollout actor on the second node"
+        cluster.remove_node(worker_node)
+        lost_at = env_steps_logged(tmp_path)
+        wait_for(lambda: env_steps_logged(tmp_path) >= lost_at + 150, 90, "progress with fewer actors")
+        assert thread.is_alive()
+        cluster.add_node(num_cpus=1)
+        thread.join(180)
+        assert "error" not in result, result.get("error")
+        summary = result["summary"]
+        assert summary.counters.env_steps == 1200 and summary.worker_restarts >= 1
+        assert ray.get(remote[0].actor.version.remote(), timeout=60) >= 0  # restarted, has weights
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
