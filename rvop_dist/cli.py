@@ -107,7 +107,8 @@ def _launch(args: argparse.Namespace) -> int:
     else:
         from rvop_dist.distributed.backend import RayBackend
 
-        backend = RayBackend(cfg.resources, address=args.address)
+        backend = RayBackend(cfg.resources, address=args.address, num_workers=cfg.rollout.num_workers,
+                             num_shards=cfg.replay.num_shards)
     try:
         summary = run(cfg, backend, resume=bool(args.resume))
     finally:

@@ -178,13 +178,16 @@ class SACConfig:
 class ReplayConfig:
     capacity: int = 1_000_000  # transitions, summed over shards
     num_shards: int = 1
-    # samples-per-insert rate limiter (Reverb): sampled rows per inserted row, with slack
-    samples_per_insert: float = 64.0
+    # samples-per-insert rate limiter (Reverb): sampled rows per inserted row, with slack.
+    # None: sac.batch_size x train.updates_per_transition, i.e. exactly the training schedule.
+    samples_per_insert: float | None = None
     rate_tolerance: float = 0.5  # allowed relative deviation before blocking one side
     snapshot: bool = True  # write an Arrow snapshot with every checkpoint
 
     def __post_init__(self) -> None:
-        _check_positive(self, "capacity", "num_shards", "samples_per_insert")
+        _check_positive(self, "capacity", "num_shards")
+        if self.samples_per_insert is not None and self.samples_per_insert <= 0:
+            raise ConfigError("replay.samples_per_insert must be > 0 (or null to derive it)")
 
 
 @dataclass(frozen=True, slots=True)

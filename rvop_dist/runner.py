@@ -127,7 +127,7 @@ class _Trainer:
             for i in range(num_workers)
         ]
         limiter = RateLimiter(
-            samples_per_insert=cfg.replay.samples_per_insert,
+            samples_per_insert=cfg.replay.samples_per_insert or cfg.sac.batch_size * cfg.train.updates_per_transition,
             tolerance=cfg.replay.rate_tolerance,
             min_size=max(cfg.sac.batch_size, 1),
         ) if backend.name != "local" else None  # locally the schedule is exact; no limiter needed

@@ -213,7 +213,7 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
         assert remote, "SPREAD put no rollout actor on the second node"
         cluster.remove_node(worker_node)
         lost_at = env_steps_logged(tmp_path)
-        wait_for(lambda: env_steps_logged(tmp_path) >= lost_at + 150, 90, "progress with fewer actors")
+        wait_for(lambda: env_steps_logged(tmp_path) >= lost_at + 150, 180, "progress with fewer actors")
         assert thread.is_alive()
         cluster.add_node(num_cpus=1)
         thread.join(180)

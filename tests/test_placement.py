@@ -226,17 +226,7 @@ def test_cli_launch_places_actors_by_role(three_nodes, tmp_path, monkeypatch):
     from rvop_dist.distributed.placement import Placement
 
     seen: dict[tuple[str, int], str] = {}
-    backends: list = []
-    original_init, original_spawn = RayBackend.__init__, RayBackend.spawn
-
-    def init(self, *args, **kwargs):
-        original_init(self, *args, **kwargs)
-        backends.append(self)
-        if getattr(self, "placement", None) is None:  # backend without the placement hook (yet)
-            self.placement = Placement.create(self.resources, num_workers=2, num_shards=1)
-            base = self.actor_options
-            placed = self.placement.actor_options
-            self.actor_options = lambda role, index: {**base(role, index), **placed(role, index)}
+    original_spawn = RayBackend.spawn
 
     def node_id_inside(actor) -> str:  # runs in the actor process; local, so pickled by value
         import ray
@@ -248,17 +238,12 @@ def test_cli_launch_places_actors_by_role(three_nodes, tmp_path, monkeypatch):
         seen[(role, index)] = ray.get(handle.actor.__ray_call__.remote(node_id_inside), timeout=120)
         return handle
 
-    monkeypatch.setattr(RayBackend, "__init__", init)
     monkeypatch.setattr(RayBackend, "spawn", spawn)
     debug = Path(__file__).resolve().parents[1] / "configs" / "debug.yaml"
-    try:
-        rc = cli.main(["launch", "--address", three_nodes["address"], "--workers", "2",
-                       "--config", str(debug),
-                       "--run-dir", str(tmp_path / "run"), "--set", "train.total_env_steps=60",
-                       "--set", "train.warmup_env_steps=20", "--set", "train.update_after_env_steps=20"])
-    finally:
-        for backend in backends:
-            backend.placement.remove()
+    rc = cli.main(["launch", "--address", three_nodes["address"], "--workers", "2",
+                   "--config", str(debug),
+                   "--run-dir", str(tmp_path / "run"), "--set", "train.total_env_steps=60",
+                   "--set", "train.warmup_env_steps=20", "--set", "train.update_after_env_steps=20"])
     assert rc == 0
     assert seen[("learner", 0)] == seen[("replay", 0)] == three_nodes["learner"]
     assert {seen[("rollout", 0)], seen[("rollout", 1)]} == {three_nodes["plain"], three_nodes["learner"]}

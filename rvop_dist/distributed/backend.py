@@ -17,6 +17,7 @@ import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from rvop_dist.config import ResourcesConfig
+from rvop_dist.distributed.placement import Placement
 from rvop_dist.distributed.actors import ACTOR_CLASSES, ACTOR_FAILURES
 
 log = logging.getLogger(__name__)
@@ -72,7 +73,7 @@ class RayBackend:
     failure_types = ACTOR_FAILURES  # the runner treats these as "actor lost, Ray restarts it"
 
     def __init__(self, resources_cfg: ResourcesConfig, *, address: str | None = None,
-                 num_cpus: int | None = None) -> None:
+                 num_cpus: int | None = None, num_workers: int = 0, num_shards: int = 1) -> None:
         self.resources = resources_cfg
         self.run_dir: Path | None = None
         self._started = False
@@ -89,13 +90,25 @@ class RayBackend:
             ray.init(address=address, namespace="rvop-dist", configure_logging=False)
             self._started = True
         self.home_node = ray.get_runtime_context().get_node_id()
+        # With the run's shape known, reserve it up front: learner + shards packed on one node (the
+        # `learner` node when there is one), rollouts spread; too little capacity fails fast.
+        self.placement: Placement | None = None
+        if num_workers > 0:
+            try:
+                self.placement = Placement.create(resources_cfg, num_workers=num_workers, num_shards=num_shards)
+            except BaseException:
+                self.shutdown()
+                raise
 
     def bind_run_dir(self, run_dir: Path) -> None:
         """Where restarted replay shards look for their last snapshot (the run's checkpoints)."""
         self.run_dir = Path(run_dir)
 
     def actor_options(self, role: str, index: int) -> dict[str, Any]:
-        return actor_options(role, index, self.resources, home_node=self.home_node)
+        options = actor_options(role, index, self.resources, home_node=self.home_node)
+        if self.placement is not None:  # placement decides where; restart policy stays ours
+            options.update(self.placement.actor_options(role, index))
+        return options
 
     def spawn(self, cls: type, *args: Any, role: str, index: int = 0, **kwargs: Any) -> RayHandle:
         actor_cls = ACTOR_CLASSES[role]
@@ -122,6 +135,9 @@ class RayBackend:
         ray.kill(handle.actor, no_restart=not restart)
 
     def shutdown(self) -> None:
+        if getattr(self, "placement", None) is not None and ray.is_initialized():
+            self.placement.remove()
+            self.placement = None
         if self._started and ray.is_initialized():
             ray.shutdown()
         self._started = False
