@@ -223,7 +223,6 @@ def test_cli_launch_places_actors_by_role(three_nodes, tmp_path, monkeypatch):
 
     from rvop_dist import cli
     from rvop_dist.distributed.backend import RayBackend
-    from rvop_dist.distributed.placement import Placement
 
     seen: dict[tuple[str, int], str] = {}
     original_spawn = RayBackend.spawn
