@@ -1,0 +1,220 @@
+"""``rvop-dist eval`` and ``rvop-dist render``: argument parsing and the result files.
+
+eval writes to ``--out``: ``results.parquet`` (one row per scene, every ``metrics.aggregate``
+column), ``episodes.parquet`` (one row per episode), ``results.md`` and ``results.json``, and the
+resolved ``config.yaml``. It prints the Markdown table on stdout, or with ``--json`` only one JSON
+object ``{scene: {metric: value}}`` (NaN/inf as null); progress and the table go to stderr then.
+With ``--sweep KEY=V1,V2`` the files are ``sweep-KEY.{parquet,md,png}`` and the JSON object is
+``{"KEY=V": {scene: {metric: value}}}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from rvop_dist.eval.policies import PolicySpec, eval_config
+
+MARKDOWN_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("robot_success_rate", "robot success [95 %]"),
+    ("episode_success_rate", "episode success [95 %]"),
+    ("arrival_rate", "arrival"),
+    ("robot_collision_rate", "robot coll."),
+    ("episode_collision_rate", "episode coll."),
+    ("avg_speed", "speed (m/s)"),
+    ("avg_speed_norm", "speed / v_max"),
+    ("extra_distance", "extra dist."),
+    ("time_to_goal", "time to goal (s)"),
+    ("min_separation", "min sep. (m)"),
+)
+
+
+def _add_policy_args(p: argparse.ArgumentParser) -> None:
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--checkpoint", metavar="PATH", help="checkpoint folder or run directory (latest)")
+    which.add_argument("--policy", choices=["orca"], help="a non-learning baseline")
+    p.add_argument("--orca-margin", type=float, default=0.03,
+                   help="ORCA safety margin added to the robot radius, m (spec §8: 0.03)")
+    p.add_argument("--seed", type=int, default=0, help="base seed; episode k of a scene gets its own seed")
+    p.add_argument("--control-hz", type=float, default=None, help="control rate (default: the config's, 25)")
+
+
+def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParser], None]) -> None:
+    """Register the ``eval`` and ``render`` subcommands on the main parser's subparsers."""
+    ev = sub.add_parser("eval", help="evaluate a checkpoint or ORCA on scenes (metrics table)")
+    _add_policy_args(ev)
+    ev.add_argument("--scenes", default="all",
+                    help="all|training|control|difference|2-0,6-1|circle:N=20,r=4[,obstacles=10]"
+                         "|random:N=10,size=8")
+    ev.add_argument("--episodes", type=int, default=100, help="episodes per scene")
+    ev.add_argument("--out", type=Path, default=Path("eval_results"), help="output folder")
+    ev.add_argument("--json", action="store_true", help="print only a JSON object on stdout")
+    ev.add_argument("--workers", type=int, default=1, help="parallel processes (multiprocessing, spawn)")
+    ev.add_argument("--sweep", default=None, metavar="KEY=V1,V2",
+                    help="control_hz=25,10 | added_mass=0,50,100,300 | robots=10,16,20 | obstacles=0,5,10")
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_config_args(ev)
+
+    rd = sub.add_parser("render", help="render one episode to .gif/.mp4 (animation) or .png (summary)")
+    _add_policy_args(rd)
+    rd.add_argument("--scene", default="6-0")
+    rd.add_argument("--episode", type=int, default=0, help="episode k: the same layout as eval's episode k")
+    rd.add_argument("--out", type=Path, default=Path("demo.gif"))
+    rd.add_argument("--every", type=int, default=3, help="draw every n-th control step")
+    add_config_args(rd)
+
+
+def run_eval_command(args: argparse.Namespace) -> int:
+    if args.orca_margin < 0:
+        raise ValueError("--orca-margin must be >= 0")
+    if args.policy:
+        spec = PolicySpec("orca", margin=args.orca_margin)
+    else:
+        spec = PolicySpec("checkpoint", str(args.checkpoint))
+    if spec.kind == "checkpoint" and not Path(spec.path).exists():
+        raise FileNotFoundError(f"--checkpoint {spec.path}: no such file or folder")
+    overrides = list(args.overrides)
+    if args.control_hz is not None:
+        overrides.append(f"env.control.hz={args.control_hz}")
+    if args.command == "render":
+        return _render(args, spec, overrides)
+    if args.episodes < 1 or args.workers < 1:
+        raise ValueError("--episodes and --workers must be >= 1")
+    from rvop_dist.scenes.registry import resolve_scenes
+
+    scenes = resolve_scenes(args.scenes)
+    (Path(args.out) / "partial.jsonl").unlink(missing_ok=True)
+    if args.sweep:
+        return _sweep(args, spec, scenes, overrides)
+    cfg = eval_config(spec, list(args.config), overrides)
+    start = time.perf_counter()
+    rows, episodes = _evaluate(args, spec, cfg, scenes)
+    wall = time.perf_counter() - start
+    out = Path(args.out)
+    _write_outputs(out, "results", rows, episodes, cfg)
+    table = markdown_table(rows)
+    _emit(args, table + f"\n\n{len(scenes)} scenes x {args.episodes} episodes in {wall:.1f} s wall",
+          {r["scene"]: _json_row(r) for r in rows}, out / "results.json")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequence[str],
+              labels: dict[str, Any] | None = None) -> tuple[list[dict], list[dict]]:
+    from rvop_dist.eval.runner import evaluate
+
+    partial = Path(args.out) / "partial.jsonl"  # one line per finished scene, for long runs
+    partial.parent.mkdir(parents=True, exist_ok=True)
+
+    def on_scene(row: dict[str, Any]) -> None:
+        with partial.open("a") as fh:
+            fh.write(json.dumps({k: _clean(v) for k, v in row.items()}) + "\n")
+
+    return evaluate(cfg.env, spec, scenes, episodes=args.episodes, seed=args.seed, workers=args.workers,
+                    progress=not args.no_progress, labels=labels, on_scene=on_scene)
+
+
+def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str]) -> int:
+    from rvop_dist.eval.sweep import base_scene_label, parse_sweep, plot_sweep, sweep_points
+
+    key, values = parse_sweep(args.sweep)
+    points = sweep_points(key, values, scenes)
+    rows, episodes, by_value = [], [], {}
+    for point in points:
+        cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides])
+        labels = {"sweep_key": key, "sweep_value": point.value}
+        new_rows, new_eps = _evaluate(args, spec, cfg, point.scenes, labels)
+        for r in new_rows:
+            r["sweep_scene"] = base_scene_label(key, r["scene"])
+        rows += new_rows
+        episodes += new_eps
+        by_value[f"{key}={point.value:g}"] = {r["scene"]: _json_row(r) for r in new_rows}
+    out = Path(args.out)
+    _write_outputs(out, f"sweep-{key}", rows, episodes, cfg)
+    plot_sweep(rows, key, out / f"sweep-{key}.png")
+    table = markdown_table(rows, first=("sweep_value", f"swept {key}"))
+    _emit(args, table, by_value, out / f"sweep-{key}.json")
+    return 0
+
+
+def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict], cfg: Any) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from rvop_dist.config import dump_config
+
+    out.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.Table.from_pylist(rows), out / f"{stem}.parquet")
+    episodes_name = "episodes.parquet" if stem == "results" else f"{stem}-episodes.parquet"
+    pq.write_table(pa.Table.from_pylist(episodes), out / episodes_name)
+    first = ("sweep_value", f"swept {rows[0]['sweep_key']}") if "sweep_key" in rows[0] else None
+    (out / f"{stem}.md").write_text(markdown_table(rows, first=first) + "\n")
+    dump_config(cfg, out / "config.yaml")
+
+
+def _emit(args: argparse.Namespace, table: str, payload: dict, json_path: Path) -> None:
+    text = json.dumps(payload, indent=None if args.json else 2, allow_nan=False)
+    json_path.write_text(text + "\n")
+    if args.json:
+        print(table, file=sys.stderr)
+        print(text)
+    else:
+        print(table)
+        print(f"\nresults in {Path(args.out).resolve()}")
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _json_row(row: dict[str, Any]) -> dict[str, Any]:
+    return {k: _clean(v) for k, v in row.items() if k != "scene"}
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    if isinstance(value, float) and math.isinf(value):
+        return "∞"
+    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
+
+
+def markdown_table(rows: Sequence[dict[str, Any]], *, first: tuple[str, str] | None = None) -> str:
+    """One Markdown row per scene row; rates with their 95 % interval."""
+    head = (["scene"] + ([first[1]] if first else []) + ["robots", "episodes"]
+            + [title for _, title in MARKDOWN_COLUMNS])
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [str(r["scene"])] + ([_fmt(r[first[0]], 4).rstrip("0").rstrip(".")] if first else [])
+        cells += [str(int(r["num_robots"] // max(r["num_episodes"], 1))), str(int(r["num_episodes"]))]
+        for key, _ in MARKDOWN_COLUMNS:
+            cell = _fmt(r.get(key))
+            if f"{key}_lo" in r and key.endswith("rate"):
+                cell += f" [{_fmt(r[f'{key}_lo'], 2)}, {_fmt(r[f'{key}_hi'], 2)}]"
+            cells.append(cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) -> int:
+    from rvop_dist.env import MultiRobotEnv
+    from rvop_dist.eval.render import render_episode
+    from rvop_dist.eval.runner import episode_seed, run_episode
+
+    if args.every < 1:
+        raise ValueError("--every must be >= 1")
+    cfg = eval_config(spec, list(args.config), overrides)
+    env = MultiRobotEnv(cfg.env)
+    seed = episode_seed(args.seed, args.scene, args.episode)
+    trajectory = run_episode(env, spec.build(cfg.env), scene=args.scene, seed=seed)
+    title = f"{spec.label} on {args.scene} (seed {args.seed}, episode {args.episode})"
+    path = render_episode(trajectory, args.out, robot_radius=cfg.env.robot.radius, every=args.every,
+                          title=title)
+    print(path)
+    return 0

@@ -1,0 +1,172 @@
+"""Evaluation runner: episodes -> ``EpisodeRecord`` -> per-scene metric rows.
+
+* ``episode_seed(seed, scene, k)``: a distinct deterministic seed per (scene, episode), from a
+  ``SeedSequence`` over (seed, crc32(scene), k), so results do not depend on which worker ran
+  which episode, on the scene order, or on Python's salted ``hash``.
+* ``run_episode``: one episode until every robot has reached its goal or the time limit.
+* ``run_episodes``: many (scene, k) tasks, in-process or on a ``multiprocessing`` spawn pool
+  of ``workers`` processes (each builds its env and policy once). Ray is not used here: only
+  ``rvop_dist/distributed`` may import it.
+* ``evaluate``: scenes x episodes -> one row per scene (``metrics.aggregate`` plus labels).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import sys
+import time
+import zlib
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Iterator, Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from rvop_dist.config import EnvConfig
+from rvop_dist.env import MultiRobotEnv
+from rvop_dist.eval.metrics import EpisodeRecord, aggregate, episode_metrics
+from rvop_dist.eval.policies import Policy, PolicySpec
+
+
+def episode_seed(seed: int, scene: str, k: int) -> int:
+    """Layout/episode seed of episode ``k`` of ``scene`` (32-bit, deterministic)."""
+    entropy = [int(seed) & 0xFFFFFFFF, zlib.crc32(scene.encode()), int(k)]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
+
+
+@dataclass
+class Trajectory:
+    """An episode with what rendering needs beyond ``EpisodeRecord``: headings (T+1, N) rad."""
+
+    record: EpisodeRecord
+    headings: npt.NDArray[np.float64]
+    layout: Any  # SceneLayout
+
+
+def run_episode(env: MultiRobotEnv, policy: Policy, *, scene: str, seed: int) -> Trajectory:
+    """One episode of ``scene`` (layout from ``seed``), stepping until every robot reached its goal
+    or ``env.cfg.max_steps`` control steps. World frame, metres, seconds."""
+    obs = env.reset(seed, scene=scene)
+    policy.reset(env)
+    sim, n, limit = env.sim, env.num_robots, env.cfg.max_steps
+    positions = np.empty((limit + 1, n, 2))
+    velocities = np.empty((limit + 1, n, 2))
+    headings = np.empty((limit + 1, n))
+    collided = np.zeros((limit, n), dtype=bool)
+    reached_step = np.full(n, -1, dtype=np.int64)
+    positions[0], velocities[0], headings[0] = sim.positions, sim.velocities, sim.headings
+    t = 0
+    while t < limit and not env.reached.all():
+        result = env.step(policy.act(env, obs))
+        obs = result.obs
+        t += 1
+        positions[t], velocities[t], headings[t] = sim.positions, sim.velocities, sim.headings
+        collided[t - 1] = result.info.collided
+        reached_step[result.info.just_reached] = t
+    record = EpisodeRecord(
+        positions=positions[: t + 1], velocities=velocities[: t + 1], collided=collided[:t],
+        reached_step=reached_step, goals=env.goals.copy(), dt=1.0 / env.cfg.control.hz,
+        max_speed=env.cfg.robot.max_speed, time_limit_steps=limit, obstacles=env.layout.obstacles,
+    )
+    return Trajectory(record=record, headings=headings[: t + 1], layout=env.layout)
+
+
+# --------------------------------------------------------------------------- parallel episodes
+
+Task = tuple[str, int, int]  # (scene, k, seed)
+
+_worker_env: MultiRobotEnv | None = None
+_worker_policy: Policy | None = None
+
+
+def _init_worker(env_cfg: EnvConfig, spec: PolicySpec) -> None:
+    global _worker_env, _worker_policy
+    _worker_env = MultiRobotEnv(env_cfg)
+    _worker_policy = spec.build(env_cfg)
+
+
+def _run_task(task: Task) -> tuple[str, int, EpisodeRecord, float]:
+    scene, k, seed = task
+    assert _worker_env is not None and _worker_policy is not None
+    start = time.perf_counter()
+    record = run_episode(_worker_env, _worker_policy, scene=scene, seed=seed).record
+    return scene, k, record, time.perf_counter() - start
+
+
+def run_episodes(
+    env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task], *, workers: int = 1,
+) -> Iterator[tuple[str, int, EpisodeRecord, float]]:
+    """Yield (scene, k, record, compute seconds) for every task, in completion order.
+    ``workers`` > 1 uses a spawn pool (fork is unsafe with MuJoCo/torch threads already started
+    in the parent)."""
+    if workers <= 1 or len(tasks) <= 1:
+        _init_worker(env_cfg, spec)
+        for task in tasks:
+            yield _run_task(task)
+        return
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(min(workers, len(tasks)), initializer=_init_worker, initargs=(env_cfg, spec)) as pool:
+        yield from pool.imap_unordered(_run_task, tasks, chunksize=1)
+
+
+def _progress(items: Iterable, total: int, desc: str, enabled: bool) -> Iterable:
+    if not enabled:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, total=total, desc=desc, file=sys.stderr, smoothing=0.1)
+
+
+def _scene_rows(
+    scene: str, records: Sequence[EpisodeRecord], *, base: dict[str, Any], seed: int, radius: float,
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The aggregate row of one scene and its per-episode rows (records in episode order k)."""
+    row = {**base, **aggregate(records, robot_radius=radius, seed=seed)}
+    episode_rows = []
+    for k, rec in enumerate(records):
+        m = episode_metrics(rec, radius)
+        episode_rows.append({
+            "scene": scene, **{key: v for key, v in base.items() if key.startswith("sweep_")},
+            "k": k, "seed": episode_seed(seed, scene, k), "num_robots": rec.num_robots,
+            "steps": rec.num_steps,
+            "robot_success": float(np.mean(m["success"])), "arrived": float(np.mean(m["arrived"])),
+            "collided": float(np.mean(m["collided"])), "episode_success": bool(m["episode_success"]),
+            "episode_collision": bool(m["episode_collision"]), "episode_time": float(m["episode_time"]),
+            "min_separation": float(np.min(m["min_separation"])),
+        })
+    return row, episode_rows
+
+
+def evaluate(
+    env_cfg: EnvConfig, spec: PolicySpec, scenes: Sequence[str], *, episodes: int, seed: int,
+    workers: int = 1, progress: bool = True, labels: dict[str, Any] | None = None,
+    on_scene: Callable[[dict[str, Any]], None] | None = None,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Evaluate ``episodes`` episodes of each scene.
+
+    Returns (scene_rows, episode_rows): one dict per scene (``aggregate`` metrics, plus scene,
+    ``labels``, policy, control_hz, added_mass, episodes, seed and compute_seconds, the episode
+    compute time summed over workers), and one per episode (scene, k, seed and episode-level
+    scalars), both in the order of ``scenes`` / k. ``on_scene(row)`` is called as soon as a scene's
+    last episode is in (tasks run in scene order), so a long run reports partial results.
+    """
+    tasks = [(s, k, episode_seed(seed, s, k)) for s in scenes for k in range(episodes)]
+    pending: dict[str, dict[int, EpisodeRecord]] = {s: {} for s in scenes}
+    compute = {s: 0.0 for s in scenes}
+    done: dict[str, tuple[dict[str, Any], list[dict[str, Any]]]] = {}
+    stream = run_episodes(env_cfg, spec, tasks, workers=workers)
+    for scene, k, record, seconds in _progress(stream, len(tasks), "eval episodes", progress):
+        pending[scene][k] = record
+        compute[scene] += seconds
+        if len(pending[scene]) < episodes:
+            continue
+        finished = pending.pop(scene)  # frees the trajectories once aggregated
+        records = [finished[j] for j in range(episodes)]
+        base = {"scene": scene, **(labels or {}), "policy": spec.label, "control_hz": env_cfg.control.hz,
+                "added_mass": env_cfg.robot.added_mass, "episodes": episodes, "seed": seed}
+        row, episode_rows = _scene_rows(scene, records, base=base, seed=seed, radius=env_cfg.robot.radius)
+        row["compute_seconds"] = compute[scene]
+        done[scene] = (row, episode_rows)
+        if on_scene is not None:
+            on_scene(row)
+    return [done[s][0] for s in scenes], [e for s in scenes for e in done[s][1]]

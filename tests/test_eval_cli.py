@@ -1,0 +1,175 @@
+"""Evaluation CLI end to end on tiny scenes, the output schemas, sweeps, seeds and policies."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from rvop_dist.cli import main
+from rvop_dist.config import dump_config, load_config
+from rvop_dist.env import MultiRobotEnv
+from rvop_dist.eval.policies import CheckpointPolicy, OrcaPolicy, PolicySpec, run_config_path, world_to_body
+from rvop_dist.eval.runner import episode_seed, evaluate
+from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points
+
+SMALL = "circle:N=4,r=2"
+SHORT = ["--set", "env.episode_seconds=2", "--no-progress"]
+
+
+def run_json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> dict:
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    return json.loads(out)  # --json: stdout holds exactly one JSON document
+
+
+def test_eval_orca_json_parquet_and_markdown(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    result = run_json(capsys, ["eval", "--policy", "orca", "--scenes", f"{SMALL},2-2", "--episodes", "2",
+                               "--out", str(tmp_path), "--json", *SHORT])
+    assert list(result) == [SMALL, "2-2"]
+    for scene, metrics in result.items():
+        assert metrics["num_episodes"] == 2 and metrics["num_robots"] == 8
+        for rate in ("robot_success_rate", "episode_success_rate", "arrival_rate", "robot_collision_rate",
+                     "episode_collision_rate"):
+            lo, value, hi = metrics[f"{rate}_lo"], metrics[rate], metrics[f"{rate}_hi"]
+            assert 0.0 <= lo <= value <= hi <= 1.0, (scene, rate, lo, value, hi)
+        for key in ("avg_speed", "avg_speed_norm", "extra_distance", "time_to_goal", "min_separation"):
+            assert key in metrics
+    table = pq.read_table(tmp_path / "results.parquet").to_pylist()
+    assert [r["scene"] for r in table] == [SMALL, "2-2"]
+    assert table[0]["robot_success_rate"] == result[SMALL]["robot_success_rate"]
+    episodes = pq.read_table(tmp_path / "episodes.parquet").to_pylist()
+    assert [(e["scene"], e["k"]) for e in episodes] == [(SMALL, 0), (SMALL, 1), ("2-2", 0), ("2-2", 1)]
+    assert all(e["steps"] <= 50 for e in episodes)  # 2 s at 25 Hz: the --set reached the env
+    assert len((tmp_path / "partial.jsonl").read_text().splitlines()) == 2
+    md = (tmp_path / "results.md").read_text().splitlines()
+    assert md[0].startswith("| scene |") and len(md) == 4
+    assert load_config([tmp_path / "config.yaml"]).env.episode_seconds == 2.0
+
+
+def test_eval_prints_markdown_without_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", "--policy", "orca", "--scenes", SMALL, "--episodes", "1", "--out", str(tmp_path),
+                 "--control-hz", "10", "--orca-margin", "0.1", *SHORT]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("| scene |") and f"| {SMALL} | 4 | 1 |" in out
+    row = pq.read_table(tmp_path / "results.parquet").to_pylist()[0]
+    assert row["control_hz"] == 10.0 and row["policy"] == "orca(margin=0.1)"
+
+
+def test_episode_seeds_are_distinct_and_deterministic() -> None:
+    seeds = {(s, k): episode_seed(0, s, k) for s in ("2-0", "2-1", SMALL) for k in range(50)}
+    assert len(set(seeds.values())) == len(seeds)
+    assert episode_seed(0, "2-0", 3) == seeds[("2-0", 3)]
+    assert episode_seed(1, "2-0", 3) != seeds[("2-0", 3)]
+
+
+def test_parallel_workers_give_the_same_rows_as_in_process() -> None:
+    env = load_config([], ["env.episode_seconds=1.2"]).env
+    kwargs = dict(episodes=2, seed=3, progress=False)
+    local, local_eps = evaluate(env, PolicySpec("orca"), [SMALL], workers=1, **kwargs)
+    pooled, pooled_eps = evaluate(env, PolicySpec("orca"), [SMALL], workers=2, **kwargs)
+    drop = {"compute_seconds"}
+    assert [{k: v for k, v in r.items() if k not in drop} for r in local] == \
+           [{k: v for k, v in r.items() if k not in drop} for r in pooled]
+    assert local_eps == pooled_eps
+
+
+def test_world_to_body_and_orca_heads_for_the_goal() -> None:
+    np.testing.assert_allclose(world_to_body(np.array([[1.0, 0.0]]), np.array([np.pi / 2])), [[0.0, -1.0]],
+                               atol=1e-12)
+    cfg = load_config([], []).env
+    env = MultiRobotEnv(cfg)
+    env.reset(0, scene="circle:N=1,r=2")
+    policy = OrcaPolicy(cfg)
+    policy.reset(env)
+    action = policy.act(env, None)
+    goal_body = world_to_body(env.goals - env.sim.positions, env.sim.headings)
+    assert action.shape == (1, 2) and np.all(np.abs(action) <= 1.0)
+    unit = goal_body / np.linalg.norm(goal_body)
+    np.testing.assert_allclose(action / np.linalg.norm(action), unit, atol=1e-5)
+    assert np.linalg.norm(action) == pytest.approx(1.0, abs=1e-5)  # 2 m away: full speed
+
+
+def _tiny_run(run_dir: Path, *, episode_seconds: float) -> "SACLearner":  # noqa: F821
+    from rvop_dist.checkpoint import save_checkpoint
+    from rvop_dist.sac.learner import SACLearner
+
+    cfg = load_config([], ["sac.preset=custom", "sac.hidden_sizes=[16]",
+                           f"env.episode_seconds={episode_seconds}", "env.gate_ratio=0.33"])
+    learner = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2, seed=1)
+    run_dir.mkdir(parents=True)
+    dump_config(cfg, run_dir / "config.yaml")
+    save_checkpoint(run_dir, learner_state=learner.state_dict(), counters={"updates": 7, "env_steps": 70})
+    return learner
+
+
+def test_checkpoint_policy_is_the_deterministic_actor(tmp_path: Path) -> None:
+    learner = _tiny_run(tmp_path / "run", episode_seconds=1.0)
+    ckpt = next((tmp_path / "run" / "checkpoints").glob("ckpt-*"))
+    assert run_config_path(ckpt) == run_config_path(tmp_path / "run") == tmp_path / "run" / "config.yaml"
+    policy = PolicySpec("checkpoint", str(ckpt)).build(load_config([], []).env)
+    assert isinstance(policy, CheckpointPolicy)
+    obs = np.random.default_rng(0).standard_normal((5, learner.obs_dim)).astype(np.float32)
+    with torch.no_grad():
+        mu, _ = learner.actor.distribution_params(torch.from_numpy(obs))
+    np.testing.assert_allclose(policy.act(None, obs), torch.tanh(mu).numpy(), atol=1e-6)
+    np.testing.assert_array_equal(policy.act(None, obs), policy.act(None, obs))
+
+
+def test_eval_checkpoint_uses_the_runs_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _tiny_run(tmp_path / "run", episode_seconds=1.0)
+    result = run_json(capsys, ["eval", "--checkpoint", str(tmp_path / "run"), "--scenes", SMALL,
+                               "--episodes", "1", "--out", str(tmp_path / "out"), "--json", "--no-progress"])
+    assert result[SMALL]["policy"] == f"checkpoint:{tmp_path / 'run'}"
+    episodes = pq.read_table(tmp_path / "out" / "episodes.parquet").to_pylist()
+    assert episodes[0]["steps"] <= 25  # 1 s from the run's config.yaml, not the 30 s default
+    resolved = load_config([tmp_path / "out" / "config.yaml"])
+    assert resolved.env.gate_ratio is None  # evaluation gate ratio, not the run's training one
+
+
+def test_eval_missing_checkpoint_is_a_clean_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", "--checkpoint", str(tmp_path / "nope"), "--scenes", SMALL, "--episodes", "1"]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_sweep_control_hz_table_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    result = run_json(capsys, ["eval", "--policy", "orca", "--scenes", SMALL, "--episodes", "1",
+                               "--sweep", "control_hz=25,10", "--out", str(tmp_path), "--json",
+                               "--set", "env.episode_seconds=1", "--no-progress"])
+    assert list(result) == ["control_hz=25", "control_hz=10"]
+    rows = pq.read_table(tmp_path / "sweep-control_hz.parquet").to_pylist()
+    assert [(r["sweep_value"], r["control_hz"]) for r in rows] == [(25.0, 25.0), (10.0, 10.0)]
+    assert (tmp_path / "sweep-control_hz.png").stat().st_size > 1000
+    assert "| swept control_hz |" in (tmp_path / "sweep-control_hz.md").read_text()
+
+
+def test_sweep_points() -> None:
+    assert parse_sweep("added_mass=0,50,300") == ("added_mass", [0.0, 50.0, 300.0])
+    mass = sweep_points("added_mass", [0.0, 50.0], ["6-3"])
+    assert [p.overrides for p in mass] == [("env.robot.added_mass=0",), ("env.robot.added_mass=50",)]
+    robots = sweep_points("robots", [10, 16], ["2-2", "circle:N=20,r=4,obstacles=5"])
+    assert [p.scenes for p in robots] == [("circle:N=10,r=4,obstacles=5",), ("circle:N=16,r=4,obstacles=5",)]
+    assert sweep_points("obstacles", [3], ["6-0"])[0].scenes == ("circle:N=20,r=4,obstacles=3",)
+    assert base_scene_label("robots", "circle:N=10,r=4,obstacles=5") == "circle:r=4,obstacles=5"
+    assert sweep_points("env.robot.radius", [0.18], ["2-2"])[0].overrides == ("env.robot.radius=0.18",)
+    for bad in ("mass=1", "control_hz", "control_hz=fast"):
+        with pytest.raises(ValueError):
+            parse_sweep(bad)
+    with pytest.raises(ValueError):
+        sweep_points("robots", [2.5], [SMALL])
+
+
+def test_policy_spec_is_picklable_and_rejects_unknown_kinds() -> None:
+    import pickle
+
+    spec = PolicySpec("checkpoint", "/x")
+    assert pickle.loads(pickle.dumps(spec)) == spec
+    assert pickle.loads(pickle.dumps(load_config([], []).env)) == load_config([], []).env
+    with pytest.raises(ValueError):
+        PolicySpec("magic").build(load_config([], []).env)
+    assert dataclasses.is_dataclass(spec)
