@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import subprocess
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,12 +81,16 @@ class _EpisodeWindow:
         return out
 
 
-def run(cfg: Config, backend: Backend, *, resume: bool = False) -> RunSummary:
-    """Train until ``cfg.train.total_env_steps``; Ctrl-C stops cleanly with a final checkpoint."""
+def run(cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.Event | None = None) -> RunSummary:
+    """Train until ``cfg.train.total_env_steps``; Ctrl-C stops cleanly with a final checkpoint.
+
+    ``stop``: setting this event from another thread stops the run the same way as Ctrl-C.
+    """
     run_dir = Path(cfg.run.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, run_dir / "config.yaml")
     trainer = _Trainer(cfg, backend, run_dir)
+    trainer.stop = stop
     if resume:
         trainer.restore()
     try:
@@ -104,6 +109,7 @@ class _Trainer:
         self.cfg, self.backend, self.run_dir = cfg, backend, run_dir
         self.counters = Counters()
         self.interrupted = False
+        self.stop: threading.Event | None = None
         self.last_metrics: dict[str, float] = {}
         self.window = _EpisodeWindow()
         seeds = np.random.SeedSequence(cfg.run.seed)
@@ -204,6 +210,8 @@ class _Trainer:
         throttled: list[int] = []
         train_ref = None
         while True:
+            if self.stop is not None and self.stop.is_set():
+                raise KeyboardInterrupt
             while ready_workers and submitted < total:
                 i = ready_workers.pop(0)
                 batch_ref, stats_ref = self.workers[i].call(

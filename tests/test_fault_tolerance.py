@@ -39,17 +39,24 @@ class RecordingBackend:
 
 
 def run_in_thread(cfg, backend):
-    result: dict = {}
+    """Start ``run`` in a thread; ``result["stop"].set()`` ends it cleanly (call before ray.shutdown:
+    a run left going would auto-connect to a dead cluster and take the test process down)."""
+    result: dict = {"stop": threading.Event()}
 
     def target():
         try:
-            result["summary"] = run(cfg, backend)
+            result["summary"] = run(cfg, backend, stop=result["stop"])
         except BaseException as err:  # surfaced by the test
             result["error"] = err
 
     thread = threading.Thread(target=target, daemon=True)
     thread.start()
     return thread, result
+
+
+def stop_thread(thread, result, timeout: float = 60.0) -> None:
+    result["stop"].set()
+    thread.join(timeout)
 
 
 def wait_for(predicate, timeout: float, what: str) -> None:
@@ -72,10 +79,13 @@ def test_killed_rollout_actor_restarts_and_the_run_completes(tmp_path, ray_local
     cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=800")
     backend = RecordingBackend(cfg.resources)
     thread, result = run_in_thread(cfg, backend)
-    wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
-    victim = backend.handles["rollout"][0]
-    backend.kill(victim, restart=True)
-    thread.join(180)
+    try:
+        wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
+        victim = backend.handles["rollout"][0]
+        backend.kill(victim, restart=True)
+        thread.join(180)
+    finally:
+        stop_thread(thread, result)
     assert "error" not in result, result.get("error")
     summary = result["summary"]
     assert summary.counters.env_steps == 800
@@ -198,6 +208,7 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
     if ray.is_initialized():
         ray.shutdown()
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 3, "resources": {"learner": 1}})
+    thread = result = None
     try:
         worker_node = cluster.add_node(num_cpus=1)
         ray.init(address=cluster.address)
@@ -222,5 +233,7 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
         assert summary.counters.env_steps == 1200 and summary.worker_restarts >= 1
         assert ray.get(remote[0].actor.version.remote(), timeout=60) >= 0  # restarted, has weights
     finally:
+        if thread is not None:
+            stop_thread(thread, result)
         ray.shutdown()
         cluster.shutdown()
