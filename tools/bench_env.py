@@ -51,7 +51,12 @@ def time_env(env: MultiRobotEnv, steps: int) -> float:
 
 
 def time_physics(env: MultiRobotEnv, steps: int) -> float:
+    """mj_step only, with the robots driving (servo targets of the go-to-goal command held)."""
+    from rvop_dist.sim.control import wheel_targets
+
     model, data, k = env.sim.model, env.sim.data, env.sim.physics_steps_per_control
+    commands = goal_actions(env) * env.cfg.robot.max_speed
+    data.ctrl[env.sim._ctrl] = wheel_targets(commands, robot=env.cfg.robot, control=env.cfg.control)
     start = time.perf_counter()
     for _ in range(steps):
         mujoco.mj_step(model, data, nstep=k)
