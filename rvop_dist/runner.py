@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 # Distributed mode: at most this many updates per learner call, so weights are published (and
 # Ctrl-C is answered) at least this often. The local mode runs the exact schedule in one call.
 MAX_UPDATES_PER_TRAIN_CALL = 64
+ROBOTS_PER_STEP_ESTIMATE = 20  # curriculum scenes hold 4-30 robots
 
 
 @dataclass
@@ -89,8 +90,7 @@ def run(cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.
     run_dir = Path(cfg.run.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, run_dir / "config.yaml")
-    trainer = _Trainer(cfg, backend, run_dir)
-    trainer.stop = stop
+    trainer = _Trainer(cfg, backend, run_dir, stop=stop)
     if resume:
         trainer.restore()
     try:
@@ -105,11 +105,10 @@ def run(cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.
 
 
 class _Trainer:
-    def __init__(self, cfg: Config, backend: Backend, run_dir: Path) -> None:
-        self.cfg, self.backend, self.run_dir = cfg, backend, run_dir
+    def __init__(self, cfg: Config, backend: Backend, run_dir: Path, *, stop: threading.Event | None = None) -> None:
+        self.cfg, self.backend, self.run_dir, self.stop = cfg, backend, run_dir, stop
         self.counters = Counters()
         self.interrupted = False
-        self.stop: threading.Event | None = None
         self.last_metrics: dict[str, float] = {}
         self.window = _EpisodeWindow()
         seeds = np.random.SeedSequence(cfg.run.seed)
@@ -144,7 +143,8 @@ class _Trainer:
             )
             for j in range(num_shards)
         ]
-        total_updates = int(cfg.train.total_env_steps * 20 * cfg.train.updates_per_transition)
+        # The linear LR schedule needs a horizon in updates before robot counts are known.
+        total_updates = int(cfg.train.total_env_steps * ROBOTS_PER_STEP_ESTIMATE * cfg.train.updates_per_transition)
         self.learner = backend.spawn(
             LearnerLoop, cfg.sac, obs_dim=obs_dim, act_dim=act_dim, device=cfg.resources.learner_device,
             seed=int(learner_seed.generate_state(1)[0]), total_updates=total_updates,
