@@ -137,7 +137,7 @@ class MultiRobotEnv:
             reached=self.reached.copy(),
             just_reached=just_reached,
             was_done=was_done,
-            min_clearance=self._rvop.distance.min(axis=1) if self._rvop.distance.size else np.full(n, np.inf),
+            min_clearance=self._rvop.distance.min(axis=1),  # every robot sees the others' columns
         )
         return StepResult(
             obs=self._observation(),
