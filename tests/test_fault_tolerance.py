@@ -213,8 +213,11 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
         worker_node = cluster.add_node(num_cpus=1)
         ray.init(address=cluster.address)
         cluster.wait_for_nodes()
+        # A light update schedule: progress after the node loss should measure the actors, not a
+        # learner backlog (a learner behind schedule holds the actors back by design).
         cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=1200",
-                          "resources.learner_resources={learner: 1}")
+                          "resources.learner_resources={learner: 1}",
+                          "train.updates_per_transition=0.05", "replay.samples_per_insert=3.2")
         backend = RecordingBackend(cfg.resources)
         thread, result = run_in_thread(cfg, backend)
         wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
