@@ -11,14 +11,18 @@ With ``--sweep KEY=V1,V2`` the files are ``sweep-KEY.{parquet,md,png}`` and the 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, matching_scenes, read_scenes, set_aside
 from rvop_dist.eval.policies import PolicySpec, eval_config
+from rvop_dist.io import atomic_write, atomic_write_text
 
 MARKDOWN_COLUMNS: tuple[tuple[str, str], ...] = (
     ("robot_success_rate", "robot success [95 %]"),
@@ -54,7 +58,15 @@ def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParse
     ev.add_argument("--episodes", type=int, default=100, help="episodes per scene")
     ev.add_argument("--out", type=Path, default=Path("eval_results"), help="output folder")
     ev.add_argument("--json", action="store_true", help="print only a JSON object on stdout")
-    ev.add_argument("--workers", type=int, default=1, help="parallel processes (multiprocessing, spawn)")
+    ev.add_argument("--workers", type=int, default=None,
+                    help="parallel episode workers (default: 1 process locally, one per CPU on Ray)")
+    ev.add_argument("--backend", choices=["auto", "processes", "ray"], default="auto",
+                    help="where episodes run: ray (actors; a private local Ray unless --address), processes "
+                         "(this machine, spawn pool), auto (default): ray when --address or RAY_ADDRESS "
+                         "names a cluster, else processes")
+    ev.add_argument("--address", default=None, help="Ray cluster address (auto|HOST:PORT) for --backend ray")
+    ev.add_argument("--resume", action="store_true",
+                    help="keep the scenes already finished in OUT/partial.jsonl and run only the rest")
     ev.add_argument("--sweep", default=None, metavar="KEY=V1,V2",
                     help="control_hz=25,10 | added_mass=0,50,100,300 | robots=10,16,20 | obstacles=0,5,10")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -83,17 +95,20 @@ def run_eval_command(args: argparse.Namespace) -> int:
         overrides.append(f"env.control.hz={args.control_hz}")
     if args.command == "render":
         return _render(args, spec, overrides)
-    if args.episodes < 1 or args.workers < 1:
+    if args.episodes < 1 or (args.workers is not None and args.workers < 1):
         raise ValueError("--episodes and --workers must be >= 1")
     from rvop_dist.scenes.registry import resolve_scenes
 
     scenes = resolve_scenes(args.scenes)
-    (Path(args.out) / "partial.jsonl").unlink(missing_ok=True)
-    if args.sweep:
-        return _sweep(args, spec, scenes, overrides)
-    cfg = eval_config(spec, list(args.config), overrides)
-    start = time.perf_counter()
-    rows, episodes = _evaluate(args, spec, cfg, scenes)
+    partial = Path(args.out) / FILE_NAME
+    if not args.resume and (previous := set_aside(partial)) is not None:
+        print(f"previous partial results moved to {previous} (use --resume to continue them)", file=sys.stderr)
+    with _executor(args) as executor:
+        if args.sweep:
+            return _sweep(args, spec, scenes, overrides, executor)
+        cfg = eval_config(spec, list(args.config), overrides)
+        start = time.perf_counter()
+        rows, episodes = _evaluate(args, spec, cfg, scenes, executor)
     wall = time.perf_counter() - start
     out = Path(args.out)
     _write_outputs(out, "results", rows, episodes, cfg)
@@ -103,22 +118,55 @@ def run_eval_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequence[str],
+def _executor(args: argparse.Namespace) -> Any:
+    """The ``EpisodeExecutor`` for ``--backend``, as a context manager (Ray is started once)."""
+    backend = args.backend
+    if backend == "auto":
+        backend = "ray" if (args.address or os.environ.get("RAY_ADDRESS")) else "processes"
+    if backend == "processes":
+        if args.address:
+            raise ValueError("--address needs --backend ray (or auto)")
+        from rvop_dist.eval.runner import ProcessExecutor
+
+        return contextlib.nullcontext(ProcessExecutor(args.workers or 1))
+    from rvop_dist.distributed.eval_pool import RayEpisodeExecutor
+
+    return RayEpisodeExecutor(workers=args.workers, address=args.address or os.environ.get("RAY_ADDRESS"))
+
+
+def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequence[str], executor: Any,
               labels: dict[str, Any] | None = None) -> tuple[list[dict], list[dict]]:
+    """Rows for ``scenes``: those already in ``OUT/partial.jsonl`` when ``--resume``, the rest
+    evaluated now (each appended to ``partial.jsonl`` as soon as it is done)."""
     from rvop_dist.eval.runner import evaluate
 
-    partial = Path(args.out) / "partial.jsonl"  # one line per finished scene, for long runs
-    partial.parent.mkdir(parents=True, exist_ok=True)
+    partial = Path(args.out) / FILE_NAME
+    digest = env_digest(cfg.env)
+    expected = {"policy": spec.label, "control_hz": cfg.env.control.hz, "added_mass": cfg.env.robot.added_mass,
+                "episodes": args.episodes, "seed": args.seed, **(labels or {})}
+    done = matching_scenes(read_scenes(partial), expected, digest) if args.resume else {}
+    done = {s: done[s] for s in scenes if s in done}
+    todo = [s for s in scenes if s not in done]
+    if done:
+        print(f"resuming: {len(done)} of {len(scenes)} scenes already in {partial}", file=sys.stderr)
 
-    def on_scene(row: dict[str, Any]) -> None:
-        with partial.open("a") as fh:
-            fh.write(json.dumps({k: _clean(v) for k, v in row.items()}) + "\n")
+    def on_scene(row: dict[str, Any], episode_rows: list[dict[str, Any]]) -> None:
+        row["env_digest"] = digest
+        append_scene(partial, row, episode_rows)
 
-    return evaluate(cfg.env, spec, scenes, episodes=args.episodes, seed=args.seed, workers=args.workers,
-                    progress=not args.no_progress, labels=labels, on_scene=on_scene)
+    new_rows, new_episodes = ([], [])
+    if todo:
+        new_rows, new_episodes = evaluate(cfg.env, spec, todo, episodes=args.episodes, seed=args.seed,
+                                          progress=not args.no_progress, labels=labels, on_scene=on_scene,
+                                          executor=executor)
+    by_scene = {r["scene"]: (r, [e for e in new_episodes if e["scene"] == r["scene"]]) for r in new_rows}
+    by_scene.update(done)
+    rows = [by_scene[s][0] for s in scenes]
+    return rows, [e for s in scenes for e in by_scene[s][1]]
 
 
-def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str]) -> int:
+def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str],
+           executor: Any) -> int:
     from rvop_dist.eval.sweep import base_scene_label, parse_sweep, plot_sweep, sweep_points
 
     key, values = parse_sweep(args.sweep)
@@ -127,7 +175,7 @@ def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], ov
     for point in points:
         cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides])
         labels = {"sweep_key": key, "sweep_value": point.value}
-        new_rows, new_eps = _evaluate(args, spec, cfg, point.scenes, labels)
+        new_rows, new_eps = _evaluate(args, spec, cfg, point.scenes, executor, labels)
         for r in new_rows:
             r["sweep_scene"] = base_scene_label(key, r["scene"])
         rows += new_rows
@@ -147,18 +195,23 @@ def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict],
 
     from rvop_dist.config import dump_config
 
+    def table(items: list[dict]) -> Any:
+        # Columns are the union over rows (rows resumed from an older partial.jsonl may lack some).
+        names = list(dict.fromkeys(k for item in items for k in item))
+        return pa.table({name: [item.get(name) for item in items] for name in names})
+
     out.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pylist(rows), out / f"{stem}.parquet")
+    atomic_write(out / f"{stem}.parquet", lambda tmp: pq.write_table(table(rows), tmp))
     episodes_name = "episodes.parquet" if stem == "results" else f"{stem}-episodes.parquet"
-    pq.write_table(pa.Table.from_pylist(episodes), out / episodes_name)
+    atomic_write(out / episodes_name, lambda tmp: pq.write_table(table(episodes), tmp))
     first = ("sweep_value", f"swept {rows[0]['sweep_key']}") if "sweep_key" in rows[0] else None
-    (out / f"{stem}.md").write_text(markdown_table(rows, first=first) + "\n")
+    atomic_write_text(out / f"{stem}.md", markdown_table(rows, first=first) + "\n")
     dump_config(cfg, out / "config.yaml")
 
 
 def _emit(args: argparse.Namespace, table: str, payload: dict, json_path: Path) -> None:
     text = json.dumps(payload, indent=None if args.json else 2, allow_nan=False)
-    json_path.write_text(text + "\n")
+    atomic_write_text(json_path, text + "\n")
     if args.json:
         print(table, file=sys.stderr)
         print(text)

@@ -4,9 +4,10 @@
   ``SeedSequence`` over (seed, crc32(scene), k), so results do not depend on which worker ran
   which episode, on the scene order, or on Python's salted ``hash``.
 * ``run_episode``: one episode until every robot has reached its goal or the time limit.
-* ``run_episodes``: many (scene, k) tasks, in-process or on a ``multiprocessing`` spawn pool
-  of ``workers`` processes (each builds its env and policy once). Ray is not used here: only
-  ``rvop_dist/distributed`` may import it.
+* ``run_episodes``: many (scene, k) tasks on an ``EpisodeExecutor``: ``ProcessExecutor`` (in
+  this process or a ``multiprocessing`` spawn pool) or ``RayEpisodeExecutor`` (Ray actors, in
+  ``rvop_dist/distributed/eval_pool.py``: only that package imports Ray). Every worker builds its
+  env and policy once; results do not depend on the executor (seeds are per task).
 * ``evaluate``: scenes x episodes -> one row per scene (``metrics.aggregate`` plus labels).
 """
 
@@ -17,7 +18,7 @@ import sys
 import time
 import zlib
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Protocol, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -74,39 +75,69 @@ def run_episode(env: MultiRobotEnv, policy: Policy, *, scene: str, seed: int) ->
 # --------------------------------------------------------------------------- parallel episodes
 
 Task = tuple[str, int, int]  # (scene, k, seed)
-
-_worker_env: MultiRobotEnv | None = None
-_worker_policy: Policy | None = None
+Result = tuple[str, int, EpisodeRecord, float]  # (scene, k, record, compute seconds)
 
 
-def _init_worker(env_cfg: EnvConfig, spec: PolicySpec) -> None:
-    global _worker_env, _worker_policy
-    _worker_env = MultiRobotEnv(env_cfg)
-    _worker_policy = spec.build(env_cfg)
+class EpisodeWorker:
+    """Builds its env and policy once, then runs tasks. The same class runs in-process, in a
+    spawn-pool process and as a Ray actor (``rvop_dist/distributed/eval_pool.py``)."""
+
+    def __init__(self, env_cfg: EnvConfig, spec: PolicySpec) -> None:
+        self.env = MultiRobotEnv(env_cfg)
+        self.policy = spec.build(env_cfg)
+
+    def run(self, task: Task) -> Result:
+        scene, k, seed = task
+        start = time.perf_counter()
+        record = run_episode(self.env, self.policy, scene=scene, seed=seed).record
+        return scene, k, record, time.perf_counter() - start
 
 
-def _run_task(task: Task) -> tuple[str, int, EpisodeRecord, float]:
-    scene, k, seed = task
-    assert _worker_env is not None and _worker_policy is not None
-    start = time.perf_counter()
-    record = run_episode(_worker_env, _worker_policy, scene=scene, seed=seed).record
-    return scene, k, record, time.perf_counter() - start
+class EpisodeExecutor(Protocol):
+    """Runs tasks somewhere and yields their results in completion order."""
+
+    def map(self, env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task]) -> Iterator[Result]: ...
+
+
+_pool_worker: EpisodeWorker | None = None  # one per spawn-pool process
+
+
+def _init_pool_worker(env_cfg: EnvConfig, spec: PolicySpec) -> None:
+    global _pool_worker
+    _pool_worker = EpisodeWorker(env_cfg, spec)
+
+
+def _run_pool_task(task: Task) -> Result:
+    assert _pool_worker is not None
+    return _pool_worker.run(task)
+
+
+@dataclass(frozen=True)
+class ProcessExecutor:
+    """Local: in this process (``workers`` = 1) or a ``multiprocessing`` spawn pool (fork is unsafe
+    with MuJoCo/torch threads already started in the parent)."""
+
+    workers: int = 1
+
+    def map(self, env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task]) -> Iterator[Result]:
+        if self.workers <= 1 or len(tasks) <= 1:
+            worker = EpisodeWorker(env_cfg, spec)
+            for task in tasks:
+                yield worker.run(task)
+            return
+        ctx = mp.get_context("spawn")
+        n = min(self.workers, len(tasks))
+        with ctx.Pool(n, initializer=_init_pool_worker, initargs=(env_cfg, spec)) as pool:
+            yield from pool.imap_unordered(_run_pool_task, tasks, chunksize=1)
 
 
 def run_episodes(
     env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task], *, workers: int = 1,
-) -> Iterator[tuple[str, int, EpisodeRecord, float]]:
-    """Yield (scene, k, record, compute seconds) for every task, in completion order.
-    ``workers`` > 1 uses a spawn pool (fork is unsafe with MuJoCo/torch threads already started
-    in the parent)."""
-    if workers <= 1 or len(tasks) <= 1:
-        _init_worker(env_cfg, spec)
-        for task in tasks:
-            yield _run_task(task)
-        return
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(min(workers, len(tasks)), initializer=_init_worker, initargs=(env_cfg, spec)) as pool:
-        yield from pool.imap_unordered(_run_task, tasks, chunksize=1)
+    executor: EpisodeExecutor | None = None,
+) -> Iterator[Result]:
+    """Yield (scene, k, record, compute seconds) for every task, in completion order, on
+    ``executor`` (default: ``ProcessExecutor(workers)``)."""
+    yield from (executor or ProcessExecutor(workers)).map(env_cfg, spec, tasks)
 
 
 def _progress(items: Iterable, total: int, desc: str, enabled: bool) -> Iterable:
@@ -140,7 +171,8 @@ def _scene_rows(
 def evaluate(
     env_cfg: EnvConfig, spec: PolicySpec, scenes: Sequence[str], *, episodes: int, seed: int,
     workers: int = 1, progress: bool = True, labels: dict[str, Any] | None = None,
-    on_scene: Callable[[dict[str, Any]], None] | None = None,
+    on_scene: Callable[[dict[str, Any], list[dict[str, Any]]], None] | None = None,
+    executor: EpisodeExecutor | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Evaluate ``episodes`` episodes of each scene.
 
@@ -148,13 +180,14 @@ def evaluate(
     ``labels``, policy, control_hz, added_mass, episodes, seed and compute_seconds, the episode
     compute time summed over workers), and one per episode (scene, k, seed and episode-level
     scalars), both in the order of ``scenes`` / k. ``on_scene(row)`` is called as soon as a scene's
-    last episode is in (tasks run in scene order), so a long run reports partial results.
+    last episode is in (tasks run in scene order), with the scene's episode rows, so a long run
+    reports (and the CLI saves) partial results.
     """
     tasks = [(s, k, episode_seed(seed, s, k)) for s in scenes for k in range(episodes)]
     pending: dict[str, dict[int, EpisodeRecord]] = {s: {} for s in scenes}
     compute = {s: 0.0 for s in scenes}
     done: dict[str, tuple[dict[str, Any], list[dict[str, Any]]]] = {}
-    stream = run_episodes(env_cfg, spec, tasks, workers=workers)
+    stream = run_episodes(env_cfg, spec, tasks, workers=workers, executor=executor)
     for scene, k, record, seconds in _progress(stream, len(tasks), "eval episodes", progress):
         pending[scene][k] = record
         compute[scene] += seconds
@@ -168,5 +201,5 @@ def evaluate(
         row["compute_seconds"] = compute[scene]
         done[scene] = (row, episode_rows)
         if on_scene is not None:
-            on_scene(row)
+            on_scene(row, episode_rows)
     return [done[s][0] for s in scenes], [e for s in scenes for e in done[s][1]]

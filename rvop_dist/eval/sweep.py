@@ -21,6 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from rvop_dist.io import atomic_write
 from rvop_dist.scenes.families import parse_family
 
 DEFAULT_FAMILY = "circle:N=20,r=4"
@@ -111,9 +112,7 @@ def plot_sweep(rows: Sequence[dict[str, Any]], key: str, path: str | Path) -> No
         if metric != "avg_speed_norm":
             ax.set_ylim(-0.02, 1.02)
     axes[0].legend(fontsize=7)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    atomic_write(Path(path), lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
 
 
