@@ -108,13 +108,16 @@ def run_eval_command(args: argparse.Namespace) -> int:
             return _sweep(args, spec, scenes, overrides, executor)
         cfg = eval_config(spec, list(args.config), overrides)
         start = time.perf_counter()
-        rows, episodes = _evaluate(args, spec, cfg, scenes, executor)
+        rows, episodes, resumed = _evaluate(args, spec, cfg, scenes, executor)
     wall = time.perf_counter() - start
     out = Path(args.out)
     _write_outputs(out, "results", rows, episodes, cfg)
-    table = markdown_table(rows)
-    _emit(args, table + f"\n\n{len(scenes)} scenes x {args.episodes} episodes in {wall:.1f} s wall",
-          {r["scene"]: _json_row(r) for r in rows}, out / "results.json")
+    compute = sum(float(r.get("compute_seconds") or 0.0) for r in rows)
+    summary = (f"{len(scenes)} scenes x {args.episodes} episodes: {len(scenes) - resumed} evaluated now in "
+               f"{wall:.1f} s wall" + (f", {resumed} resumed from {FILE_NAME}" if resumed else "")
+               + f"; episode compute {compute:.0f} s summed over workers")
+    _emit(args, markdown_table(rows) + "\n\n" + summary, {r["scene"]: _json_row(r) for r in rows},
+          out / "results.json")
     return 0
 
 
@@ -135,9 +138,10 @@ def _executor(args: argparse.Namespace) -> Any:
 
 
 def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequence[str], executor: Any,
-              labels: dict[str, Any] | None = None) -> tuple[list[dict], list[dict]]:
-    """Rows for ``scenes``: those already in ``OUT/partial.jsonl`` when ``--resume``, the rest
-    evaluated now (each appended to ``partial.jsonl`` as soon as it is done)."""
+              labels: dict[str, Any] | None = None) -> tuple[list[dict], list[dict], int]:
+    """(scene rows, episode rows, how many scenes were resumed) for ``scenes``: those already in
+    ``OUT/partial.jsonl`` when ``--resume``, the rest evaluated now (each appended to
+    ``partial.jsonl`` as soon as it is done)."""
     from rvop_dist.eval.runner import evaluate
 
     partial = Path(args.out) / FILE_NAME
@@ -162,7 +166,7 @@ def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequ
     by_scene = {r["scene"]: (r, [e for e in new_episodes if e["scene"] == r["scene"]]) for r in new_rows}
     by_scene.update(done)
     rows = [by_scene[s][0] for s in scenes]
-    return rows, [e for s in scenes for e in by_scene[s][1]]
+    return rows, [e for s in scenes for e in by_scene[s][1]], len(done)
 
 
 def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str],
@@ -175,7 +179,7 @@ def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], ov
     for point in points:
         cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides])
         labels = {"sweep_key": key, "sweep_value": point.value}
-        new_rows, new_eps = _evaluate(args, spec, cfg, point.scenes, executor, labels)
+        new_rows, new_eps, _ = _evaluate(args, spec, cfg, point.scenes, executor, labels)
         for r in new_rows:
             r["sweep_scene"] = base_scene_label(key, r["scene"])
         rows += new_rows
