@@ -26,6 +26,22 @@ REPLAY_SHARD_CPUS = 0  # shards mostly copy memory and wait (Ape-X: num_cpus=0);
 REPLAY_SHARD_RESTARTS = 3
 
 
+def connect_ray(address: str | None, *, num_cpus: int) -> bool:
+    """Join ``address`` ("auto" or "HOST:PORT"), or with None start a private local Ray of
+    ``num_cpus`` CPUs with the dashboard off (``address="local"``: private even if another
+    cluster is recorded in /tmp/ray). An already initialised Ray (a test fixture, a caller) is
+    used as it is. True if this call started or joined Ray, i.e. the caller shuts it down."""
+    if ray.is_initialized():
+        log.info("using the already initialised Ray")
+        return False
+    if address is None:
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True,
+                 configure_logging=False, namespace="rvop-dist")
+    else:
+        ray.init(address=address, namespace="rvop-dist", configure_logging=False)
+    return True
+
+
 class RayHandle:
     """``Handle`` over a Ray actor: ``call`` returns ObjectRef(s). Picklable (for connect_shards)."""
 
@@ -77,18 +93,8 @@ class RayBackend:
         self.resources = resources_cfg
         self.run_dir: Path | None = None
         self._started = False
-        if ray.is_initialized():  # e.g. a test fixture already connected us: use that
-            log.info("using the already initialised Ray")
-        elif address is None:
-            # address="local": always a private instance, even if another cluster is recorded in
-            # /tmp/ray. The driver mostly waits, so the machine's cores plus one CPU for the learner.
-            cpus = num_cpus or (os.cpu_count() or 1) + 1
-            ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=True,
-                     configure_logging=False, namespace="rvop-dist")
-            self._started = True
-        else:
-            ray.init(address=address, namespace="rvop-dist", configure_logging=False)
-            self._started = True
+        # The driver mostly waits, so locally: the machine's cores plus one CPU for the learner.
+        self._started = connect_ray(address, num_cpus=num_cpus or (os.cpu_count() or 1) + 1)
         self.home_node = ray.get_runtime_context().get_node_id()
         # With the run's shape known, reserve it up front: learner + shards packed on one node (the
         # `learner` node when there is one), rollouts spread; too little capacity fails fast.

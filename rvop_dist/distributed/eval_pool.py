@@ -15,6 +15,7 @@ from typing import Any, Iterator, Sequence
 import ray
 
 from rvop_dist.config import EnvConfig
+from rvop_dist.distributed.backend import connect_ray
 from rvop_dist.eval.policies import PolicySpec
 from rvop_dist.eval.runner import EpisodeWorker, Result, Task
 
@@ -26,14 +27,7 @@ class RayEpisodeExecutor:
         self._started = False
 
     def __enter__(self) -> "RayEpisodeExecutor":
-        if not ray.is_initialized():
-            if self.address is None:
-                cpus = self.requested_workers or os.cpu_count() or 1
-                ray.init(address="local", num_cpus=cpus, include_dashboard=False,
-                         configure_logging=False, namespace="rvop-dist")
-            else:
-                ray.init(address=self.address, namespace="rvop-dist", configure_logging=False)
-            self._started = True
+        self._started = connect_ray(self.address, num_cpus=self.requested_workers or os.cpu_count() or 1)
         return self
 
     def __exit__(self, *exc: Any) -> None:
