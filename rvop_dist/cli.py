@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR")
     launch.add_argument("--learner-device", default=None, help="cpu or cuda")
 
-    from rvop_dist.eval.cli import add_eval_parsers
+    from rvop_dist.eval.commands import add_eval_parsers
 
     add_eval_parsers(sub, _add_config_args)
     return parser
@@ -75,7 +75,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command == "launch":
         return _launch(args)
-    from rvop_dist.eval.cli import run_eval_command
+    from rvop_dist.eval.commands import run_eval_command
 
     return run_eval_command(args)
 
@@ -98,14 +98,14 @@ def _launch(args: argparse.Namespace) -> int:
         overrides.append(f"resources.learner_device={args.learner_device}")
     cfg = load_config(paths, overrides)
 
-    from rvop_dist.runner import run
+    from rvop_dist.train.driver import run
 
     if cfg.rollout.num_workers == 0:
-        from rvop_dist.backends import LocalBackend
+        from rvop_dist.train.backend import LocalBackend
 
         backend = LocalBackend()
     else:
-        from rvop_dist.distributed.backend import RayBackend
+        from rvop_dist.distributed.ray_backend import RayBackend
 
         backend = RayBackend(cfg.resources, address=args.address, num_workers=cfg.rollout.num_workers,
                              num_shards=cfg.replay.num_shards)

@@ -20,7 +20,7 @@ from rvop_dist.obs.observation import build_observation
 from rvop_dist.obs.rvop import compute_rvop
 from rvop_dist.obs.contours import static_contours
 from rvop_dist.reward import compute_reward
-from rvop_dist.scenes.layout import SceneLayout
+from rvop_dist.layout import SceneLayout
 from rvop_dist.scenes.generators import make_layout
 from rvop_dist.sim.simulator import Simulator
 

@@ -33,20 +33,20 @@ def test_only_the_distributed_package_imports_ray():
 
 
 def test_simulation_core_does_not_import_torch_or_ray():
-    for part in ("sim", "obs", "scenes", "reward.py", "env.py"):
+    for part in ("sim", "obs", "scenes", "layout.py", "reward.py", "env.py"):
         for path in modules(part):
             bad = imported_modules(path) & {"torch", "ray"}
             assert not bad, f"{path.relative_to(PACKAGE)} imports {bad}"
 
 
 def test_obs_and_scenes_do_not_import_mujoco():
-    for part in ("obs", "scenes", "reward.py"):
+    for part in ("obs", "scenes", "layout.py", "reward.py"):
         for path in modules(part):
             assert "mujoco" not in imported_modules(path), path
 
 
 def test_sac_and_replay_do_not_import_mujoco_or_ray():
-    for part in ("sac", "replay.py", "replay_shard.py", "learner_loop.py"):
+    for part in ("sac", "train/replay.py", "train/shard.py", "train/learner_loop.py"):
         for path in modules(part):
             bad = imported_modules(path) & {"mujoco", "ray"}
             assert not bad, f"{path.relative_to(PACKAGE)} imports {bad}"

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rvop_dist.backends import LocalBackend
+from rvop_dist.train.backend import LocalBackend
 from rvop_dist.config import ResourcesConfig
 from rvop_dist.distributed.wire import WireError, decode_batch, encode_batch
-from rvop_dist.runner import run
+from rvop_dist.train.driver import run
 from rvop_dist.types import Batch
 
 PACKAGE = Path(__file__).resolve().parents[1] / "rvop_dist"
@@ -85,7 +85,7 @@ def test_only_the_distributed_package_imports_ray():
 
 
 def test_actor_options_per_role():
-    from rvop_dist.distributed.backend import actor_options
+    from rvop_dist.distributed.ray_backend import actor_options
 
     rollout = actor_options("rollout", 0, ResourcesConfig())
     assert rollout["num_cpus"] == 1 and rollout["max_restarts"] == -1 and rollout["max_task_retries"] == 0
@@ -109,7 +109,7 @@ def read_metrics(run_dir: Path) -> dict[str, list[float]]:
 @pytest.mark.ray
 def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
     from rvop_dist.distributed.actors import PrefetchSampler, ReplayShardActor
-    from rvop_dist.replay_shard import RateLimiter
+    from rvop_dist.train.shard import RateLimiter
 
     limiter = RateLimiter(samples_per_insert=1.0, tolerance=0.0, min_size=8)
     shards = [ray_local.remote(ReplayShardActor).remote(100, 4, 2, seed=j, limiter=limiter) for j in range(2)]
@@ -133,7 +133,7 @@ def test_local_and_ray_take_the_same_code_path(tmp_path, ray_local, tiny_config)
     What may differ: which rows the learner draws (Ray prefetches one sample per shard, and the
     rate limiter decides when), so the learner metrics agree only within a tolerance.
     """
-    from rvop_dist.distributed.backend import RayBackend
+    from rvop_dist.distributed.ray_backend import RayBackend
 
     extra = ("train.warmup_env_steps=400", "rollout.num_workers=1")
     local = run(tiny_config(tmp_path / "local", *extra, "rollout.num_workers=0"), LocalBackend())
@@ -155,7 +155,7 @@ def test_local_and_ray_take_the_same_code_path(tmp_path, ray_local, tiny_config)
 
 @pytest.mark.ray
 def test_two_workers_two_shards_train_with_lag_metrics(tmp_path, ray_local, tiny_config):
-    from rvop_dist.distributed.backend import RayBackend
+    from rvop_dist.distributed.ray_backend import RayBackend
 
     cfg = tiny_config(tmp_path, "rollout.num_workers=2", "replay.num_shards=2", "train.total_env_steps=600")
     summary = run(cfg, RayBackend(cfg.resources))

@@ -10,7 +10,7 @@ import pytest
 from rvop_dist.config import ControlConfig, EnvConfig
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.reward import TERMS
-from rvop_dist.scenes.layout import Obstacles, SceneLayout
+from rvop_dist.layout import Obstacles, SceneLayout
 
 
 def two_robot_layout(starts, goals, headings=(0.0, np.pi), obstacles=None) -> SceneLayout:

@@ -15,7 +15,7 @@ from rvop_dist.cli import main
 from rvop_dist.config import dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.policies import CheckpointPolicy, OrcaPolicy, PolicySpec, run_config_path, world_to_body
-from rvop_dist.eval.runner import episode_seed, evaluate
+from rvop_dist.eval.episodes import episode_seed, evaluate
 from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points
 
 SMALL = "circle:N=4,r=2"
@@ -96,7 +96,7 @@ def test_world_to_body_and_orca_heads_for_the_goal() -> None:
 
 
 def _tiny_run(run_dir: Path, *, episode_seconds: float) -> "SACLearner":  # noqa: F821
-    from rvop_dist.checkpoint import save_checkpoint
+    from rvop_dist.train.checkpoint import save_checkpoint
     from rvop_dist.sac.learner import SACLearner
 
     cfg = load_config([], ["sac.preset=custom", "sac.hidden_sizes=[16]",

@@ -9,7 +9,7 @@ import pytest
 
 from rvop_dist.eval.intervals import bootstrap_interval, wilson_interval
 from rvop_dist.eval.metrics import EpisodeRecord, aggregate, episode_metrics, obstacle_distance
-from rvop_dist.scenes.layout import Obstacles
+from rvop_dist.layout import Obstacles
 
 R = 0.2
 DT = 0.5

@@ -11,10 +11,10 @@ import pytest
 
 from rvop_dist.cli import main
 from rvop_dist.config import load_config
-from rvop_dist.eval import runner
+from rvop_dist.eval import episodes as runner
 from rvop_dist.eval.partial import env_digest, matching_scenes, read_scenes
 from rvop_dist.eval.policies import PolicySpec
-from rvop_dist.eval.runner import evaluate
+from rvop_dist.eval.episodes import evaluate
 
 A, B, C = "circle:N=2,r=1.5", "circle:N=3,r=1.5", "circle:N=4,r=2"
 SHORT = ["--set", "env.episode_seconds=1", "--no-progress", "--json"]

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from rvop_dist.runner import run
+from rvop_dist.train.driver import run
 
 pytestmark = pytest.mark.ray
 REPO = Path(__file__).resolve().parents[1]
@@ -23,7 +23,7 @@ class RecordingBackend:
     """A RayBackend that remembers the handles it spawned, so a test can kill them."""
 
     def __new__(cls, *args, **kwargs):
-        from rvop_dist.distributed.backend import RayBackend
+        from rvop_dist.distributed.ray_backend import RayBackend
 
         class _Recording(RayBackend):
             def __init__(self, *a, **kw):
@@ -106,11 +106,11 @@ def _make_batch(rows: int, obs_dim: int):
 
 
 def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
-    from rvop_dist.checkpoint import save_checkpoint
-    from rvop_dist.distributed.backend import RayBackend
+    from rvop_dist.train.checkpoint import save_checkpoint
+    from rvop_dist.distributed.ray_backend import RayBackend
     from rvop_dist.distributed.wire import encode_batch
     from rvop_dist.config import ResourcesConfig
-    from rvop_dist.replay_shard import ReplayShard
+    from rvop_dist.train.shard import ReplayShard
 
     backend = RayBackend(ResourcesConfig())
     backend.bind_run_dir(tmp_path)
@@ -203,7 +203,7 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
     import ray
     from ray.cluster_utils import Cluster
 
-    from rvop_dist.distributed.backend import RayBackend
+    from rvop_dist.distributed.ray_backend import RayBackend
 
     if ray.is_initialized():
         ray.shutdown()

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from rvop_dist.config import SACConfig
-from rvop_dist.replay import ReplayBuffer
+from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.sac import losses
 from rvop_dist.sac.learner import NonFiniteLossError, SACLearner, lr_factor
 from rvop_dist.sac.policy import InferencePolicy

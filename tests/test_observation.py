@@ -11,7 +11,7 @@ from rvop_dist.config import ObsConfig
 from rvop_dist.obs.contours import static_contours
 from rvop_dist.obs.observation import SELF_DIM, SLOT_DIM, build_observation, rotate_to_body
 from rvop_dist.obs.rvop import compute_rvop
-from rvop_dist.scenes.layout import Obstacles
+from rvop_dist.layout import Obstacles
 
 R = 0.2
 CFG = ObsConfig()

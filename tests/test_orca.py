@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rvop_dist.eval.orca import ObstacleEdges, OrcaPlanner, obstacle_polygons
-from rvop_dist.scenes.layout import Obstacles
+from rvop_dist.layout import Obstacles
 
 PARAMS = dict(radius=0.23, max_speed=1.0, neighbor_dist=3.0, max_neighbors=16,
               time_horizon=2.0, time_horizon_obst=2.0, time_step=0.04)

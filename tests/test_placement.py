@@ -222,7 +222,7 @@ def test_cli_launch_places_actors_by_role(three_nodes, tmp_path, monkeypatch):
     import ray
 
     from rvop_dist import cli
-    from rvop_dist.distributed.backend import RayBackend
+    from rvop_dist.distributed.ray_backend import RayBackend
 
     seen: dict[tuple[str, int], str] = {}
     original_spawn = RayBackend.spawn

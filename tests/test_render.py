@@ -12,9 +12,9 @@ import pytest
 from rvop_dist.cli import main
 from rvop_dist.eval.metrics import EpisodeRecord
 from rvop_dist.eval.render import frame_steps, render_episode, render_frames
-from rvop_dist.eval.runner import Trajectory
-from rvop_dist.metrics import CsvWriter
-from rvop_dist.scenes.layout import Obstacles, SceneLayout
+from rvop_dist.eval.episodes import Trajectory
+from rvop_dist.train.sinks import CsvWriter
+from rvop_dist.layout import Obstacles, SceneLayout
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 from plot_training import main as plot_main  # noqa: E402

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rvop_dist.replay import ReplayBuffer, SnapshotError
+from rvop_dist.train.replay import ReplayBuffer, SnapshotError
 from rvop_dist.types import Batch
 
 OBS, ACT = 5, 2

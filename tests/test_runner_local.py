@@ -10,12 +10,12 @@ import pytest
 import torch
 
 from rvop_dist import cli
-from rvop_dist.backends import LocalBackend
-from rvop_dist.checkpoint import latest_checkpoint, load_checkpoint
+from rvop_dist.train.backend import LocalBackend
+from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint
 from rvop_dist.config import load_config
-from rvop_dist.metrics import read_metrics_csv
-from rvop_dist.rollout import RolloutWorker
-from rvop_dist.runner import run
+from rvop_dist.train.sinks import read_metrics_csv
+from rvop_dist.train.rollout import RolloutWorker
+from rvop_dist.train.driver import run
 
 DEBUG = Path(__file__).resolve().parents[1] / "configs" / "debug.yaml"
 

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from rvop_dist.obs.contours import robot_arcs, static_contours
 from rvop_dist.obs.reference import reference_rvop
 from rvop_dist.obs.rvop import compute_rvop
-from rvop_dist.scenes.layout import Obstacles
+from rvop_dist.layout import Obstacles
 
 R_SPEC = 0.17  # robot radius of the spec's test vectors
 D_MAX = 3.0

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rvop_dist.config import ControlConfig, EnvConfig, PhysicsConfig, RobotConfig
-from rvop_dist.scenes.layout import Obstacles, SceneLayout
+from rvop_dist.layout import Obstacles, SceneLayout
 from rvop_dist.sim.model import WALL_HALF_THICKNESS, build_model, obstacle_signature
 from rvop_dist.sim.simulator import Simulator
 from rvop_dist.sim.step_response import wheel_step

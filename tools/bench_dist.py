@@ -22,9 +22,9 @@ import numpy as np
 
 from rvop_dist.config import load_config
 from rvop_dist.distributed.wire import decode_batch, encode_batch
-from rvop_dist.learner_loop import LearnerLoop, shard_sampler
-from rvop_dist.replay_shard import ReplayShard
-from rvop_dist.rollout import RolloutWorker
+from rvop_dist.train.learner_loop import LearnerLoop, shard_sampler
+from rvop_dist.train.shard import ReplayShard
+from rvop_dist.train.rollout import RolloutWorker
 
 
 def config(scene: str, run_dir: str, *extra: str):
@@ -74,7 +74,7 @@ def wire_numbers(cfg) -> dict[str, float]:
 def ray_numbers(cfg, seconds: float) -> dict[str, float]:
     import ray
 
-    from rvop_dist.distributed.backend import RayBackend
+    from rvop_dist.distributed.ray_backend import RayBackend
 
     backend = RayBackend(cfg.resources)
     out: dict[str, float] = {}
@@ -132,8 +132,8 @@ def ray_numbers(cfg, seconds: float) -> dict[str, float]:
 
 
 def lag_numbers(scene: str) -> dict[str, float]:
-    from rvop_dist.distributed.backend import RayBackend
-    from rvop_dist.runner import run
+    from rvop_dist.distributed.ray_backend import RayBackend
+    from rvop_dist.train.driver import run
 
     with tempfile.TemporaryDirectory() as run_dir:
         cfg = config(scene, run_dir, "rollout.num_workers=2", "train.total_env_steps=1500",

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from rvop_dist.config import SACConfig
-from rvop_dist.replay import ReplayBuffer
+from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.sac.learner import SACLearner
 from rvop_dist.types import Batch
 

@@ -20,7 +20,7 @@ from rvop_dist.config import ObsConfig
 from rvop_dist.obs.contours import static_contours
 from rvop_dist.obs.observation import build_observation
 from rvop_dist.obs.rvop import compute_rvop
-from rvop_dist.scenes.layout import Obstacles
+from rvop_dist.layout import Obstacles
 
 ROBOT_RADIUS = 0.2
 

@@ -31,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rvop_dist.config import EnvConfig, PhysicsConfig  # noqa: E402
-from rvop_dist.scenes.layout import Obstacles, SceneLayout  # noqa: E402
+from rvop_dist.layout import Obstacles, SceneLayout  # noqa: E402
 from rvop_dist.sim.simulator import Simulator  # noqa: E402
 from rvop_dist.sim.step_response import wheel_step  # noqa: E402
 

@@ -1,7 +1,7 @@
 """Training curves of a run: ``python tools/plot_training.py RUN_DIR [--out PNG]``.
 
 Reads ``RUN_DIR/metrics.csv`` (long format ``step,wall_time,name,value``, written by the
-driver's CsvWriter; see ``rvop_dist.metrics.read_metrics_csv``) and draws one panel per group:
+driver's CsvWriter; see ``rvop_dist.train.sinks.read_metrics_csv``) and draws one panel per group:
 episode return, success/arrival, collisions, the SAC losses, the temperature alpha and the
 throughput, against environment steps. Missing series leave their panel empty with a note, so a
 short or CPU-only run still gives a picture. Writes ``RUN_DIR/training.png`` by default.
@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rvop_dist.metrics import read_metrics_csv  # noqa: E402
+from rvop_dist.train.sinks import read_metrics_csv  # noqa: E402
 
 # panel title -> (series names, y label)
 PANELS: tuple[tuple[str, tuple[str, ...], str], ...] = (

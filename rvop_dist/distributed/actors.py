@@ -19,11 +19,11 @@ import numpy as np
 import ray
 import torch
 
-from rvop_dist.checkpoint import latest_checkpoint
+from rvop_dist.train.checkpoint import latest_checkpoint
 from rvop_dist.distributed.wire import DEFAULT_FORMAT, decode_batch, encode_batch
-from rvop_dist.learner_loop import LearnerLoop
-from rvop_dist.replay_shard import ReplayShard
-from rvop_dist.rollout import RolloutStats, RolloutWorker
+from rvop_dist.train.learner_loop import LearnerLoop
+from rvop_dist.train.shard import ReplayShard
+from rvop_dist.train.rollout import RolloutStats, RolloutWorker
 from rvop_dist.types import Batch, PolicyWeights
 
 log = logging.getLogger(__name__)

@@ -1,6 +1,6 @@
 """Evaluation episodes on Ray: ``EpisodeWorker`` actors fed one task at a time.
 
-``RayEpisodeExecutor`` is an ``EpisodeExecutor`` (``rvop_dist/eval/runner.py``). As a context
+``RayEpisodeExecutor`` is an ``EpisodeExecutor`` (``rvop_dist/eval/episodes.py``). As a context
 manager it joins a cluster (``address="auto"`` or ``"HOST:PORT"``) or starts a private local Ray
 (dashboard off) and stops what it started on exit; one Ray session serves every ``map`` call of
 a command (a sweep evaluates several configs). Episodes are deterministic functions of their
@@ -15,9 +15,9 @@ from typing import Any, Iterator, Sequence
 import ray
 
 from rvop_dist.config import EnvConfig
-from rvop_dist.distributed.backend import connect_ray
+from rvop_dist.distributed.ray_backend import connect_ray
 from rvop_dist.eval.policies import PolicySpec
-from rvop_dist.eval.runner import EpisodeWorker, Result, Task
+from rvop_dist.eval.episodes import EpisodeWorker, Result, Task
 
 
 class RayEpisodeExecutor:

@@ -49,7 +49,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.eval.intervals import bootstrap_interval, wilson_interval
-from rvop_dist.scenes.layout import Obstacles
+from rvop_dist.layout import Obstacles
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -113,7 +113,7 @@ class PolicySpec:
         if self.kind == "orca":
             return OrcaPolicy(env_cfg, margin=self.margin)
         if self.kind == "checkpoint":
-            from rvop_dist.checkpoint import load_checkpoint
+            from rvop_dist.train.checkpoint import load_checkpoint
 
             state, _ = load_checkpoint(Path(str(self.path)))
             return CheckpointPolicy(state)

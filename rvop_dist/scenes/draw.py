@@ -19,7 +19,7 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
 
-from rvop_dist.scenes.layout import FloatArray, Obstacles, SceneLayout  # noqa: E402
+from rvop_dist.layout import FloatArray, Obstacles, SceneLayout  # noqa: E402
 
 OBSTACLE_COLOR = "#b22222"  # red, as in the original renders
 ROBOT_COLOR = "#1f77b4"

@@ -23,7 +23,7 @@ import numpy as np
 
 from rvop_dist.scenes import primitives as P
 from rvop_dist.scenes.generators import draw_valid, random_headings
-from rvop_dist.scenes.layout import FloatArray, SceneLayout
+from rvop_dist.layout import FloatArray, SceneLayout
 from rvop_dist.scenes.validation import SceneError, validate_layout
 
 START_JITTER = 0.05  # m, per axis, circle family

@@ -26,7 +26,7 @@ from typing import Literal
 import numpy as np
 
 from rvop_dist.scenes import primitives as P
-from rvop_dist.scenes.layout import FloatArray, SceneLayout
+from rvop_dist.layout import FloatArray, SceneLayout
 from rvop_dist.scenes.validation import SceneError, validate_layout
 
 Target = Literal["circle", "line", "spin"]

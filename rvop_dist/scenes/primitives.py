@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rvop_dist.scenes.layout import FloatArray, Obstacles
+from rvop_dist.layout import FloatArray, Obstacles
 
 SMALL_CIRCUMRADIUS = 0.25  # m, small polygon obstacles (``obs_r`` in the original)
 SMALL_CYLINDER_RADIUS = 0.125  # m, = SMALL_CIRCUMRADIUS / 2

@@ -33,7 +33,7 @@ import numpy as np
 import yaml
 
 from rvop_dist.io import atomic_write_text
-from rvop_dist.scenes.layout import FloatArray, Obstacles, SceneLayout
+from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 from rvop_dist.scenes.validation import SceneError, check_polygon, validate_layout
 
 TOP_FIELDS = {"name": False, "view": False, "robots": True, "obstacles": False}  # field → required

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rvop_dist.scenes.layout import FloatArray, Obstacles, SceneLayout
+from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 
 _EPS = 1e-9  # m; below this a length counts as zero
 

@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.config import PhysicsConfig, RobotConfig
-from rvop_dist.scenes.layout import OBSTACLE_HEIGHT, Obstacles
+from rvop_dist.layout import OBSTACLE_HEIGHT, Obstacles
 from rvop_dist.sim.robot import FLOOR_BIT, FLOOR_FRICTION, SHELL_BIT, SHELL_FRICTION, RobotIndex, add_robot
 
 FloatArray = npt.NDArray[np.float64]

@@ -12,7 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.config import EnvConfig
-from rvop_dist.scenes.layout import SceneLayout
+from rvop_dist.layout import SceneLayout
 from rvop_dist.sim.control import wheel_targets
 from rvop_dist.sim.model import CompiledScene, ModelCache, place_obstacles
 

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.config import PhysicsConfig, RobotConfig
-from rvop_dist.scenes.layout import Obstacles
+from rvop_dist.layout import Obstacles
 from rvop_dist.sim.model import build_model
 
 FloatArray = npt.NDArray[np.float64]

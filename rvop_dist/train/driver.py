@@ -18,14 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from rvop_dist.backends import Backend
-from rvop_dist.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from rvop_dist.train.backend import Backend
+from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from rvop_dist.config import Config, dump_config
-from rvop_dist.learner_loop import LearnerLoop
-from rvop_dist.metrics import CsvWriter, Fanout, TensorBoardWriter
-from rvop_dist.replay_shard import RateLimiter, ReplayShard
-from rvop_dist.rollout import RolloutStats, RolloutWorker
-from rvop_dist.schedule import updates_due
+from rvop_dist.train.learner_loop import LearnerLoop
+from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter
+from rvop_dist.train.shard import RateLimiter, ReplayShard
+from rvop_dist.train.rollout import RolloutStats, RolloutWorker
+from rvop_dist.train.schedule import updates_due
 
 log = logging.getLogger(__name__)
 
@@ -346,7 +346,7 @@ class _Trainer:
 
 
 def _local_sampler(shards: list):
-    from rvop_dist.learner_loop import shard_sampler
+    from rvop_dist.train.learner_loop import shard_sampler
 
     return shard_sampler([s.obj for s in shards])
 

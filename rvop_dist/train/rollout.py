@@ -14,7 +14,7 @@ from rvop_dist.config import EnvConfig, TrainConfig
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.reward import TERMS
 from rvop_dist.sac.policy import InferencePolicy
-from rvop_dist.schedule import curriculum_scene, use_random_actions
+from rvop_dist.train.schedule import curriculum_scene, use_random_actions
 from rvop_dist.types import Batch, PolicyWeights
 
 

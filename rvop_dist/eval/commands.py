@@ -129,7 +129,7 @@ def _executor(args: argparse.Namespace) -> Any:
     if backend == "processes":
         if args.address:
             raise ValueError("--address needs --backend ray (or auto)")
-        from rvop_dist.eval.runner import ProcessExecutor
+        from rvop_dist.eval.episodes import ProcessExecutor
 
         return contextlib.nullcontext(ProcessExecutor(args.workers or 1))
     from rvop_dist.distributed.eval_pool import RayEpisodeExecutor
@@ -142,7 +142,7 @@ def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequ
     """(scene rows, episode rows, how many scenes were resumed) for ``scenes``: those already in
     ``OUT/partial.jsonl`` when ``--resume``, the rest evaluated now (each appended to
     ``partial.jsonl`` as soon as it is done)."""
-    from rvop_dist.eval.runner import evaluate
+    from rvop_dist.eval.episodes import evaluate
 
     partial = Path(args.out) / FILE_NAME
     digest = env_digest(cfg.env)
@@ -262,7 +262,7 @@ def markdown_table(rows: Sequence[dict[str, Any]], *, first: tuple[str, str] | N
 def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) -> int:
     from rvop_dist.env import MultiRobotEnv
     from rvop_dist.eval.render import render_episode
-    from rvop_dist.eval.runner import episode_seed, run_episode
+    from rvop_dist.eval.episodes import episode_seed, run_episode
 
     if args.every < 1:
         raise ValueError("--every must be >= 1")

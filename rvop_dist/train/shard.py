@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rvop_dist.replay import ReplayBuffer
+from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.types import Batch
 
 
