@@ -24,12 +24,19 @@ with 6 or 60, values that real entries also take: spec §10.11).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import numpy.typing as npt
 
-from rvop_dist.config import ObsConfig
 from rvop_dist.obs.rvop import RVOpResult
 
+if TYPE_CHECKING:  # only numpy at run time: rvop_dist/deploy builds observations on robots
+    from rvop_dist.config import ObsConfig
+
+# Bump when the index map above changes meaning: exported policies record it and the on-robot
+# runtime (rvop_dist/deploy) refuses weights made for another one.
+INDEX_MAP_VERSION = 1
 SELF_DIM = 4
 SLOT_DIM = 11
 # offsets inside one slot
@@ -64,15 +71,31 @@ def build_observation(
     result: ``compute_rvop`` output for the same robots. positions, velocities, goals (N, 2)
     world frame; headings, yaw_rates (N,). Goals of other robots are their communicated intent.
     """
+    return assemble_observation(result, positions=positions, headings=headings, velocities=velocities,
+                                yaw_rates=yaw_rates, goals=goals, max_entities=cfg.max_entities)
+
+
+def assemble_observation(
+    result: RVOpResult,
+    *,
+    positions: npt.ArrayLike,
+    headings: npt.ArrayLike,
+    velocities: npt.ArrayLike,
+    yaw_rates: npt.ArrayLike,
+    goals: npt.ArrayLike,
+    max_entities: int,
+) -> npt.NDArray[np.float32]:
+    """``build_observation`` with the slot count as a plain number (no config object):
+    (N, 4 + 11 * max_entities) float32."""
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     phi = np.asarray(headings, dtype=np.float64).reshape(-1)
     vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
     n, n_entities = result.distance.shape
-    keep = min(cfg.max_entities, n_entities)
+    keep = min(max_entities, n_entities)
     # vectors as complex numbers x + iy: multiplying by exp(-i phi) is Rot(-phi)
     to_body = np.exp(-1j * phi)
 
-    obs = np.zeros((n, cfg.obs_dim), dtype=np.float32)
+    obs = np.zeros((n, SELF_DIM + max_entities * SLOT_DIM), dtype=np.float32)
     to_goal = np.asarray(goals, dtype=np.float64).reshape(-1, 2) - p
     goal_world = to_goal[:, 0] + 1j * to_goal[:, 1]
     goal_body = goal_world * to_body
@@ -89,7 +112,7 @@ def build_observation(
     intent = np.concatenate([np.zeros(n_entities - n), goal_world])  # robots' own goal vectors
     chosen[:, :, 4] = intent[order] * present
     chosen *= to_body[:, None, None]
-    block = obs[:, SELF_DIM:].reshape(n, cfg.max_entities, SLOT_DIM)  # a view into obs
+    block = obs[:, SELF_DIM:].reshape(n, max_entities, SLOT_DIM)  # a view into obs
     block[:, :keep, FLAG] = present
     block[:, :keep, APEX:] = chosen.view(np.float64)
     return obs

@@ -28,10 +28,13 @@ Positive Ω turns the robot counter-clockwise.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import numpy.typing as npt
 
-from rvop_dist.config import ControlConfig, RobotConfig
+if TYPE_CHECKING:  # only numpy at run time: rvop_dist/deploy runs this on robots without the config stack
+    from rvop_dist.config import ControlConfig, RobotConfig
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -48,19 +51,37 @@ def wheel_speeds(commands: FloatArray, *, robot: RobotConfig, control: ControlCo
 
     Steps 0-3 of the module docstring: left = S − Ω, right = S + Ω, each within ±W.
     """
-    a = clip_norm(np.asarray(commands, dtype=np.float64).reshape(-1, 2), robot.max_speed)
+    return differential_wheel_speeds(
+        commands, max_speed=robot.max_speed, wheel_radius=robot.wheel_radius,
+        wheel_separation=robot.wheel_separation, heading_tau=control.heading_tau,
+        wheel_formula=control.wheel_formula,
+    )
+
+
+def differential_wheel_speeds(
+    commands: FloatArray,
+    *,
+    max_speed: float,
+    wheel_radius: float,
+    wheel_separation: float,
+    heading_tau: float,
+    wheel_formula: str = "thesis",
+) -> FloatArray:
+    """``wheel_speeds`` from plain numbers (m, m/s, s), for callers without config objects
+    (the on-robot runtime in ``rvop_dist/deploy``). W = max_speed / wheel_radius."""
+    a = clip_norm(np.asarray(commands, dtype=np.float64).reshape(-1, 2), max_speed)
     heading_error = np.arctan2(a[:, 1], a[:, 0])  # atan2(0, 0) = 0: a zero command gives no turn
-    turn_rate = heading_error / control.heading_tau
-    if control.wheel_formula == "thesis":
-        half_diff = turn_rate * robot.wheel_separation / (2 * robot.wheel_radius)
-    elif control.wheel_formula == "original_code":
-        half_diff = turn_rate / (2 * robot.wheel_separation * robot.wheel_radius)
+    turn_rate = heading_error / heading_tau
+    if wheel_formula == "thesis":
+        half_diff = turn_rate * wheel_separation / (2 * wheel_radius)
+    elif wheel_formula == "original_code":
+        half_diff = turn_rate / (2 * wheel_separation * wheel_radius)
     else:
-        raise ValueError(f"unknown wheel_formula {control.wheel_formula!r}")
-    limit = robot.max_wheel_speed
+        raise ValueError(f"unknown wheel_formula {wheel_formula!r}")
+    limit = max_speed / wheel_radius
     half_diff = np.clip(half_diff, -limit, limit)
     headroom = limit - np.abs(half_diff)
-    common = np.clip(a[:, 0] / robot.wheel_radius, -headroom, headroom)
+    common = np.clip(a[:, 0] / wheel_radius, -headroom, headroom)
     return np.stack([common - half_diff, common + half_diff], axis=1)
 
 
