@@ -16,8 +16,16 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
                    help="override one config value, e.g. --set sac.lr=1e-4")
 
 
+DESCRIPTION = """\
+Decentralised multi-robot collision avoidance (RVOp-SAC) in MuJoCo: train with SAC, locally or
+on a Ray cluster, evaluate against ORCA, render episodes, and export a trained policy to run on
+robots. Start with `rvop-dist launch --local --config configs/debug.yaml` (seconds); each
+command has its own --help."""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rvop-dist", description=__doc__)
+    parser = argparse.ArgumentParser(prog="rvop-dist", description=DESCRIPTION,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 
     sub.add_parser("scenes", help="list the named scenes")
@@ -41,6 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
     from rvop_dist.eval.commands import add_eval_parsers
 
     add_eval_parsers(sub, _add_config_args)
+
+    export = sub.add_parser("export", help="write a checkpoint's policy as ONNX + npz/JSON for robots")
+    export.add_argument("--checkpoint", metavar="PATH", required=True,
+                        help="checkpoint folder or run directory (latest)")
+    export.add_argument("--out", type=Path, default=Path("policy.onnx"),
+                        help="ONNX file; the .npz weights and .json sidecar go beside it")
+    _add_config_args(export)
     return parser
 
 
@@ -75,6 +90,12 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command == "launch":
         return _launch(args)
+    if args.command == "export":
+        from rvop_dist.export import export_config, export_policy
+
+        files = export_policy(args.checkpoint, args.out, export_config(args.checkpoint, args.config, args.overrides))
+        print(f"{files.onnx}\n{files.npz}\n{files.json}")
+        return 0
     from rvop_dist.eval.commands import run_eval_command
 
     return run_eval_command(args)

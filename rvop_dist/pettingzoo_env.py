@@ -3,14 +3,19 @@
 Agents are ``robot_0 … robot_{N-1}`` for the scene's robot count. A robot that reached its goal is
 terminated and leaves ``agents`` (it stays in the physics as a parked obstacle); at the time limit
 every remaining agent is truncated.
+
+``reset(seed=s)`` fixes the layout and so the whole episode (the physics is deterministic);
+``reset()`` without a seed draws the next layout from the generator seeded last (seed 0 at
+construction). ``render_mode="rgb_array"`` makes ``render()`` return the current state as an
+(H, W, 3) uint8 frame drawn by ``rvop_dist/eval/render.py`` (the ``rvop-dist render`` pictures).
 """
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
+from gymnasium.logger import warn
 from pettingzoo import ParallelEnv
 
 from rvop_dist.config import EnvConfig
@@ -18,29 +23,41 @@ from rvop_dist.env import MultiRobotEnv
 
 
 class RVOpParallelEnv(ParallelEnv):
-    metadata = {"name": "rvop_multi_robot_v0", "render_modes": []}
+    metadata = {"name": "rvop_multi_robot_v0", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
-    def __init__(self, cfg: EnvConfig | None = None, *, scene: str | None = None) -> None:
+    def __init__(self, cfg: EnvConfig | None = None, *, scene: str | None = None,
+                 render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
         self.env = MultiRobotEnv(cfg or EnvConfig(), scene=scene)
+        # frames are one control period apart: video writers play them in real time
+        self.metadata = {**type(self).metadata, "render_fps": self.env.cfg.control.hz}
         # The robot count is fixed per scene name; a reset fixes it for this adapter.
         self.env.reset(seed=0)
         self.possible_agents = [f"robot_{i}" for i in range(self.env.num_robots)]
         self.agents: list[str] = []
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
+        # one space object per agent, so seeding ``action_space(a)`` sticks (PettingZoo's seed test)
+        obs_box = (-np.inf, np.inf, (self.env.obs_dim,), np.float32)
+        self._observation_spaces = {a: spaces.Box(*obs_box) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
+        self._history: dict[str, list] = {}
 
-    @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
-        return spaces.Box(-np.inf, np.inf, shape=(self.env.obs_dim,), dtype=np.float32)
+        return self._observation_spaces[agent]
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        return self._action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs = self.env.reset(seed)
         if self.env.num_robots != len(self.possible_agents):
             raise ValueError(f"scene {self.env.scene!r} changed its robot count; use a fixed-size scene")
         self.agents = list(self.possible_agents)
+        self._history = {"positions": [], "velocities": [], "headings": [], "collided": [],
+                         "reached_step": np.full(self.env.num_robots, -1, dtype=np.int64)}
+        self._record_state()
         return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
 
     def step(self, actions: dict):
@@ -48,6 +65,7 @@ class RVOpParallelEnv(ParallelEnv):
         for agent, action in actions.items():
             full[self._index[agent]] = action
         result = self.env.step(full)
+        self._record_state(result.info.collided, result.info.just_reached)
         out_obs, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         for agent in self.agents:
             i = self._index[agent]
@@ -58,3 +76,40 @@ class RVOpParallelEnv(ParallelEnv):
             infos[agent] = {"collided": bool(result.info.collided[i])}
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         return out_obs, rewards, terminations, truncations, infos
+
+    def render(self) -> npt.NDArray[np.uint8] | None:
+        """The current state as an RGB frame (H, W, 3) uint8 with 3 s trails, or None without a render mode."""
+        if self.render_mode is None:
+            warn("RVOpParallelEnv.render() without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if not self._history:
+            raise RuntimeError("call reset() before render()")
+        from rvop_dist.eval.episodes import Trajectory  # lazy: matplotlib only when rendering
+        from rvop_dist.eval.metrics import EpisodeRecord
+        from rvop_dist.eval.render import render_frames
+
+        env, h = self.env, self._history
+        record = EpisodeRecord(
+            positions=np.asarray(h["positions"]), velocities=np.asarray(h["velocities"]),
+            collided=np.asarray(h["collided"], dtype=bool).reshape(-1, env.num_robots),
+            reached_step=h["reached_step"].copy(), goals=env.goals.copy(), dt=1.0 / env.cfg.control.hz,
+            max_speed=env.cfg.robot.max_speed, time_limit_steps=env.cfg.max_steps, obstacles=env.layout.obstacles,
+        )
+        trajectory = Trajectory(record=record, headings=np.asarray(h["headings"]), layout=env.layout)
+        return render_frames(trajectory, robot_radius=env.cfg.robot.radius, steps=[record.num_steps],
+                             title=env.scene)[0]
+
+    def close(self) -> None:
+        self._history = {}
+
+    def _record_state(self, collided: np.ndarray | None = None, just_reached: np.ndarray | None = None) -> None:
+        """Keep the trajectory so far (a few floats per robot and step) for ``render``."""
+        if self.render_mode is None:
+            return
+        h, sim = self._history, self.env.sim
+        h["positions"].append(sim.positions.copy())
+        h["velocities"].append(sim.velocities.copy())
+        h["headings"].append(sim.headings.copy())
+        if collided is not None:
+            h["collided"].append(collided.copy())
+            h["reached_step"][just_reached] = len(h["positions"]) - 1

@@ -15,6 +15,7 @@ the robot artists, which keeps a 250-frame GIF of 30 robots to seconds of drawin
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Sequence
 
 import matplotlib
 
@@ -65,13 +66,16 @@ def _axes(trajectory: Trajectory, title: str, *, width_px: int = 480):
 
 def _first_collision(collided: npt.NDArray[np.bool_]) -> npt.NDArray[np.int64]:
     """(N,) state index of each robot's first collision (collided[t-1] is state t), -1 if none."""
+    if len(collided) == 0:  # no step yet (the PettingZoo adapter renders right after reset)
+        return np.full(collided.shape[1], -1, dtype=np.int64)
     hit = collided.any(axis=0)
     return np.where(hit, collided.argmax(axis=0) + 1, -1)
 
 
 def render_frames(trajectory: Trajectory, *, robot_radius: float, every: int = 3, title: str = "",
-                  width_px: int = 480) -> list[npt.NDArray[np.uint8]]:
-    """RGB frames (H, W, 3) uint8 of the episode, one per ``frame_steps``."""
+                  width_px: int = 480, steps: Sequence[int] | None = None) -> list[npt.NDArray[np.uint8]]:
+    """RGB frames (H, W, 3) uint8 of the episode, one per ``frame_steps`` (or per state index in
+    ``steps``: the PettingZoo adapter draws only the latest state)."""
     rec = trajectory.record
     pos, heading, n = rec.positions, trajectory.headings, rec.num_robots
     colors = robot_colors(n)
@@ -94,7 +98,7 @@ def render_frames(trajectory: Trajectory, *, robot_radius: float, every: int = 3
     try:
         fig.canvas.draw()
         background = fig.canvas.copy_from_bbox(fig.bbox)
-        for t in frame_steps(rec.num_steps, every):
+        for t in frame_steps(rec.num_steps, every) if steps is None else steps:
             p = pos[t]
             trails.set_segments([pos[max(0, t - trail_len): t + 1, i] for i in range(n)])
             discs.set_paths([Circle(tuple(c), robot_radius) for c in p])

@@ -1,0 +1,179 @@
+"""``rvop-dist export``: a checkpoint's deterministic actor, tanh(mu), for use outside this project.
+
+Writes three files next to each other (``--out policy.onnx``):
+
+* ``policy.onnx``: input ``obs`` float32 [N, obs_dim], output ``action`` float32 [N, 2], N dynamic;
+  ONNX opset ``ONNX_OPSET``, made by torch's torch.export-based exporter.
+* ``policy.npz``: the same weights as plain float32 arrays (``rvop_dist/deploy/network.py``).
+* ``policy.json``: what the numbers mean: layer sizes and order, observation index map version
+  and settings, robot and controller settings and the control rate the policy was trained at,
+  and where it came from.
+
+The checkpoint is read with the project's loader (``torch.load(weights_only=True)``); the robot
+and observation settings come from the run's ``config.yaml`` next to the checkpoint, or from
+``--config`` / ``--set`` when exporting a bare checkpoint folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from rvop_dist.config import Config, load_config, to_dict
+from rvop_dist.deploy.network import FORMAT, FORMAT_VERSION, exported_paths
+from rvop_dist.eval.policies import run_config_path
+from rvop_dist.io import atomic_write, atomic_write_text
+from rvop_dist.obs.observation import INDEX_MAP_VERSION, SELF_DIM, SLOT_DIM
+from rvop_dist.sac.networks import TanhGaussianActor
+from rvop_dist.train.checkpoint import load_checkpoint
+
+ONNX_OPSET = 18  # the lowest the torch.export-based exporter writes; onnxruntime >= 1.14 runs it
+INPUT_NAME, OUTPUT_NAME = "obs", "action"
+
+
+class DeterministicActor(nn.Module):
+    """obs (N, obs_dim) -> tanh(mu) (N, act_dim): the actor without its log-std head."""
+
+    def __init__(self, actor: TanhGaussianActor) -> None:
+        super().__init__()
+        self.trunk, self.mu_head = actor.trunk, actor.mu_head
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.mu_head(self.trunk(obs)))
+
+
+def load_actor(checkpoint: str | Path) -> tuple[TanhGaussianActor, dict[str, Any], dict[str, Any]]:
+    """(actor in eval mode, learner_state, counters) of a checkpoint folder or run directory (latest)."""
+    state, counters = load_checkpoint(Path(checkpoint))
+    actor = TanhGaussianActor(int(state["obs_dim"]), int(state["act_dim"]), list(state["hidden_sizes"]))
+    actor.load_state_dict(state["actor"], strict=True)
+    return actor.eval().requires_grad_(False), state, counters
+
+
+def export_config(checkpoint: str | Path, paths: Sequence[str | Path] = (), overrides: Sequence[str] = ()) -> Config:
+    """Defaults, then the run's config.yaml, then ``paths`` and ``overrides``. A checkpoint without
+    a run config needs ``paths`` or ``overrides``: the defaults alone could silently describe
+    another robot or control rate than the one the policy was trained for."""
+    found = run_config_path(checkpoint)
+    if found is None and not paths and not overrides:
+        raise FileNotFoundError(
+            f"{checkpoint}: no config.yaml of its run found (looked in it and two folders up); pass the "
+            "training config with --config RUN_DIR/config.yaml so the export records the right robot and rate")
+    return load_config([*([found] if found else []), *paths], overrides)
+
+
+def layer_arrays(actor: TanhGaussianActor) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
+    """The deterministic path's weights as named float32 arrays, and their JSON layer list."""
+    linears = [m for m in actor.trunk if isinstance(m, nn.Linear)] + [actor.mu_head]
+    arrays: dict[str, np.ndarray] = {}
+    layers = []
+    for k, linear in enumerate(linears):
+        last = k == len(linears) - 1
+        weight, bias = f"layer{k}_weight", f"layer{k}_bias"
+        arrays[weight] = linear.weight.detach().cpu().numpy().astype(np.float32)
+        arrays[bias] = linear.bias.detach().cpu().numpy().astype(np.float32)
+        layers.append({"weight": weight, "bias": bias, "in": linear.in_features, "out": linear.out_features,
+                       "activation": "tanh" if last else "relu", "torch": "mu_head" if last else "trunk"})
+    return arrays, layers
+
+
+def export_metadata(cfg: Config, state: dict[str, Any], counters: dict[str, Any], layers: list[dict[str, Any]],
+                    *, checkpoint: str | Path, onnx_name: str, npz_sha256: str) -> dict[str, Any]:
+    env = cfg.env
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "network": {"obs_dim": int(state["obs_dim"]), "act_dim": int(state["act_dim"]),
+                    "hidden_sizes": [int(h) for h in state["hidden_sizes"]], "layers": layers,
+                    "output": "tanh(mu): the SAC actor's deterministic action"},
+        "action": "body-frame velocity command (x forward, y left) divided by robot.max_speed, in [-1, 1]",
+        "observation": {"index_map_version": INDEX_MAP_VERSION, "self_dim": SELF_DIM, "slot_dim": SLOT_DIM,
+                        "max_entities": env.obs.max_entities, "sensing_range": env.obs.sensing_range,
+                        "apex": env.obs.apex, "index_map": "README 'Observation index map'"},
+        "robot": {"radius": env.robot.radius, "max_speed": env.robot.max_speed,
+                  "wheel_radius": env.robot.wheel_radius, "wheel_separation": env.robot.wheel_separation,
+                  "added_mass": env.robot.added_mass},
+        "control": {**to_dict(env.control), "period_s": 1.0 / env.control.hz},
+        "onnx": {"file": onnx_name, "opset": ONNX_OPSET, "input": f"{INPUT_NAME} float32 [N, {state['obs_dim']}]",
+                 "output": f"{OUTPUT_NAME} float32 [N, {state['act_dim']}]"},
+        "weights_sha256": npz_sha256,
+        "source": {"checkpoint": str(checkpoint), "learner_version": int(state.get("version", 0)),
+                   "updates": counters.get("updates"), "env_steps": counters.get("env_steps"),
+                   "trained_scene": env.scene},
+    }
+
+
+@dataclass(frozen=True)
+class ExportedFiles:
+    onnx: Path
+    npz: Path
+    json: Path
+
+
+def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> ExportedFiles:
+    """Write ``out`` (.onnx) and its .npz / .json siblings; every file is written atomically."""
+    out = Path(out)
+    if out.suffix.lower() != ".onnx":
+        raise ValueError(f"--out {out}: use a file name ending in .onnx (the .npz and .json go beside it)")
+    actor, state, counters = load_actor(checkpoint)
+    if int(state["obs_dim"]) != cfg.env.obs.obs_dim:
+        raise ValueError(f"{checkpoint}: actor takes obs_dim {state['obs_dim']}, the config's env.obs gives "
+                         f"{cfg.env.obs.obs_dim} (is --config the run's training config?)")
+    npz_path, json_path = exported_paths(out)
+    arrays, layers = layer_arrays(actor)
+
+    def write_npz(tmp: Path) -> None:
+        with open(tmp, "wb") as fh:  # np.savez would append ".npz" to a path
+            np.savez(fh, **arrays)
+
+    atomic_write(npz_path, write_npz)
+    digest = hashlib.sha256(npz_path.read_bytes()).hexdigest()
+    atomic_write(out, lambda tmp: _write_onnx(DeterministicActor(actor), int(state["obs_dim"]), tmp))
+    meta = export_metadata(cfg, state, counters, layers, checkpoint=checkpoint, onnx_name=out.name,
+                           npz_sha256=digest)
+    atomic_write_text(json_path, json.dumps(meta, indent=2) + "\n")
+    return ExportedFiles(out, npz_path, json_path)
+
+
+def _write_onnx(model: DeterministicActor, obs_dim: int, path: Path) -> None:
+    try:
+        import onnx  # noqa: F401  (the exporter needs onnx and onnxscript)
+        import onnxscript  # noqa: F401
+    except ImportError as err:
+        raise RuntimeError(f"rvop-dist export needs the onnx and onnxscript packages ({err}); "
+                           "pip install 'rvop-dist[export]'") from err
+    example = torch.zeros(2, obs_dim)  # batch 2, not 1: torch.export would specialise a size-1 batch
+    with _quiet_exporter():
+        program = torch.onnx.export(
+            model.eval(), (example,), input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
+            dynamic_shapes=({0: torch.export.Dim("N")},), opset_version=ONNX_OPSET, dynamo=True, verbose=False,
+        )
+    program.save(str(path))
+
+
+@contextlib.contextmanager
+def _quiet_exporter() -> Iterator[None]:
+    """The exporter logs its graph passes at INFO and warns about optional torchvision ops and
+    its own deprecations; none of that concerns an MLP. Errors still raise."""
+    loggers = [logging.getLogger(name) for name in ("torch.onnx", "torch.export", "onnx_ir", "onnxscript")]
+    levels = [logger.level for logger in loggers]
+    try:
+        for logger in loggers:
+            logger.setLevel(logging.ERROR)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            yield
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)

@@ -1,0 +1,87 @@
+"""The PettingZoo adapter with real outside clients: PettingZoo's own API, seed and render tests,
+and SuperSuit -> Stable-Baselines3 PPO (the route a new user takes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rvop_dist.config import EnvConfig
+from rvop_dist.pettingzoo_env import RVOpParallelEnv
+
+SHORT = EnvConfig(episode_seconds=1.0)
+
+
+def test_parallel_api_test_with_rendering():
+    from pettingzoo.test import parallel_api_test
+
+    env = RVOpParallelEnv(SHORT, scene="circle:N=3,r=2", render_mode="rgb_array")
+    parallel_api_test(env, num_cycles=30)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+
+
+def test_parallel_seed_test():
+    from pettingzoo.test import parallel_seed_test
+
+    parallel_seed_test(lambda: RVOpParallelEnv(SHORT, scene="random:N=3,size=6"), num_cycles=30)
+
+
+def test_reset_seed_picks_the_layout():
+    env = RVOpParallelEnv(SHORT, scene="random:N=3,size=6")
+    first, _ = env.reset(seed=1)
+    again, _ = env.reset(seed=1)
+    other, _ = env.reset(seed=2)
+    assert all(np.array_equal(first[a], again[a]) for a in env.possible_agents)
+    assert not all(np.array_equal(first[a], other[a]) for a in env.possible_agents)
+
+
+def test_render_test_through_the_aec_conversion():
+    from pettingzoo.test import render_test
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    def env_fn(render_mode=None):
+        # render_test builds one env with "human" only to read metadata["render_modes"], then one
+        # per listed mode; this env draws off-screen only, so "human" is not one of them.
+        mode = None if render_mode == "human" else render_mode
+        return parallel_to_aec(RVOpParallelEnv(SHORT, scene="circle:N=2,r=1.5", render_mode=mode))
+
+    render_test(env_fn)
+
+
+def test_render_frames_follow_the_robots_and_reject_unknown_modes():
+    env = RVOpParallelEnv(SHORT, scene="circle:N=2,r=1.5", render_mode="rgb_array")
+    assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] == SHORT.control.hz
+    env.reset(seed=0)
+    start = env.render()
+    for _ in range(10):
+        env.step({a: np.array([1.0, 0.0], np.float32) for a in env.agents})
+    moved = env.render()
+    assert start.shape == moved.shape and not np.array_equal(start, moved)
+    with pytest.warns(UserWarning, match="render_mode"):  # no mode: gymnasium's rule, warn and return None
+        assert RVOpParallelEnv(SHORT, scene="circle:N=2,r=1.5").render() is None
+    with pytest.raises(ValueError, match="render_mode 'human'"):
+        RVOpParallelEnv(SHORT, scene="circle:N=2,r=1.5", render_mode="human")
+
+
+def test_supersuit_to_stable_baselines3_ppo_trains():
+    import supersuit as ss
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+
+    torch.set_num_threads(1)
+    set_random_seed(0)  # not PPO(seed=...): that calls VecEnv.seed, which SuperSuit's ConcatVecEnv lacks
+    env = RVOpParallelEnv(EnvConfig(episode_seconds=2.0), scene="circle:N=2,r=1.5")
+    vec = ss.pettingzoo_env_to_vec_env_v1(ss.black_death_v3(env))
+    vec = ss.concat_vec_envs_v1(vec, 1, num_cpus=0, base_class="stable_baselines3")
+    model = PPO("MlpPolicy", vec, n_steps=128, batch_size=64, n_epochs=1, device="cpu",
+                policy_kwargs={"net_arch": [32, 32]})
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(total_timesteps=256)
+    assert model.num_timesteps >= 256
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))
+    obs, _ = env.reset(seed=3)
+    action, _ = model.predict(obs["robot_0"], deterministic=True)
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
+    vec.close()
