@@ -50,3 +50,63 @@ def test_sac_and_replay_do_not_import_mujoco_or_ray():
         for path in modules(part):
             bad = imported_modules(path) & {"mujoco", "ray"}
             assert not bad, f"{path.relative_to(PACKAGE)} imports {bad}"
+
+
+def runtime_imports(path: Path) -> set[str]:
+    """Absolute module names imported when ``path`` runs (``if TYPE_CHECKING:`` blocks skipped)."""
+    names: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+            for child in node.orelse:
+                visit(child)
+            return
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(ast.parse(path.read_text()))
+    return names
+
+
+def test_deploy_runtime_needs_only_numpy_and_the_standard_library():
+    """rvop_dist/deploy and every rvop_dist module it pulls in (obs/, sim/control.py, layout.py,
+    package __init__ files), followed transitively: no MuJoCo, torch, Ray, YAML or anything else."""
+    import sys
+
+    seen: set[Path] = set()
+    outside: dict[str, str] = {}
+    todo = modules("deploy")
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        for name in runtime_imports(path):
+            top = name.split(".")[0]
+            if top != "rvop_dist":
+                outside.setdefault(top, str(path.relative_to(PACKAGE)))
+                continue
+            parts = name.split(".")[1:]
+            for depth in range(len(parts) + 1):  # the package __init__ files run too
+                base = PACKAGE.joinpath(*parts[:depth])
+                for candidate in (base / "__init__.py", base.with_suffix(".py")):
+                    if candidate.is_file() and candidate not in seen:
+                        todo.append(candidate)
+    assert PACKAGE / "sim" / "control.py" in seen and PACKAGE / "obs" / "rvop.py" in seen
+    allowed = set(sys.stdlib_module_names) | {"numpy"}
+    assert {top: where for top, where in outside.items() if top not in allowed} == {}
+
+
+def test_importing_the_deploy_runtime_loads_no_heavy_package():
+    import subprocess
+    import sys
+
+    probe = ("import sys, rvop_dist.deploy; print(sorted({m.split('.')[0] for m in sys.modules} & "
+             "{'torch', 'mujoco', 'ray', 'yaml', 'matplotlib', 'gymnasium', 'pettingzoo'}))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                         cwd=PACKAGE.parent).stdout
+    assert out.strip() == "[]"

@@ -1,0 +1,167 @@
+"""``rvop-dist export`` and the on-robot runtime (``rvop_dist/deploy``).
+
+One tiny checkpoint (a freshly initialised 64x64 learner, saved with the project's checkpoint
+writer next to its run's config.yaml) is exported once through the CLI; the ONNX graph, the
+numpy runner and the deploy runtime are then checked against the torch actor and the env.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from rvop_dist.cli import main
+from rvop_dist.config import dump_config, load_config
+from rvop_dist.deploy import RobotPolicy, load_exported
+from rvop_dist.env import MultiRobotEnv
+from rvop_dist.export import ONNX_OPSET, load_actor
+from rvop_dist.sac.learner import SACLearner
+from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.sim.control import wheel_speeds
+from rvop_dist.train.checkpoint import save_checkpoint
+from rvop_dist.types import PolicyWeights
+
+SCENE = "1-2"  # 6 robots, a corridor (walls), a barrier (polygon) and small cylinders
+OVERRIDES = ["sac.preset=custom", "sac.hidden_sizes=[64,64]", "env.control.hz=10", "env.episode_seconds=4",
+             f"env.scene={SCENE}"]
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("export")
+    cfg = load_config([], OVERRIDES)
+    learner = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2, seed=3)
+    run_dir = root / "run"
+    save_checkpoint(run_dir, learner_state=learner.state_dict(), counters={"updates": 7, "env_steps": 70})
+    dump_config(cfg, run_dir / "config.yaml")
+    out = root / "policy.onnx"
+    assert main(["export", "--checkpoint", str(run_dir), "--out", str(out)]) == 0
+    return cfg, run_dir, out
+
+
+def real_observations(cfg, steps: int = 25) -> np.ndarray:
+    env = MultiRobotEnv(cfg.env)
+    obs, rows = env.reset(seed=5), []
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        rows.append(obs)
+        obs = env.step(rng.uniform(-1, 1, (env.num_robots, 2))).obs
+    return np.concatenate(rows)
+
+
+def torch_actions(run_dir, obs: np.ndarray) -> np.ndarray:
+    actor, _, _ = load_actor(run_dir)
+    with torch.inference_mode():
+        return actor(torch.from_numpy(obs), deterministic=True)[0].numpy()
+
+
+def test_export_writes_onnx_npz_and_a_sidecar_that_describes_them(exported):
+    import onnx
+
+    cfg, run_dir, out = exported
+    model = onnx.load(str(out))
+    onnx.checker.check_model(model)
+    assert [op.version for op in model.opset_import if op.domain in ("", "ai.onnx")] == [ONNX_OPSET]
+    (inp,), (outp,) = model.graph.input, model.graph.output
+    assert inp.name == "obs" and outp.name == "action"
+    assert [d.dim_param or d.dim_value for d in inp.type.tensor_type.shape.dim] == ["N", 180]
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["network"]["hidden_sizes"] == [64, 64]
+    assert [(la["in"], la["out"]) for la in meta["network"]["layers"]] == [(180, 64), (64, 64), (64, 2)]
+    assert meta["observation"]["index_map_version"] == 1 and meta["observation"]["sensing_range"] == 3.0
+    assert meta["control"]["hz"] == 10.0 and meta["robot"]["radius"] == cfg.env.robot.radius
+    assert meta["source"]["updates"] == 7 and meta["onnx"]["opset"] == ONNX_OPSET
+
+
+@pytest.mark.parametrize("kind", ["random", "real"])
+def test_onnxruntime_and_numpy_runner_equal_the_torch_actor(exported, kind):
+    import onnxruntime as ort
+
+    cfg, run_dir, out = exported
+    if kind == "random":
+        obs = (np.random.default_rng(1).normal(size=(64, 180)) * 3).astype(np.float32)
+    else:
+        obs = real_observations(cfg)
+    expected = torch_actions(run_dir, obs)
+    assert np.abs(expected).max() > 0.05  # a network whose output is ~0 everywhere would prove little
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    np.testing.assert_allclose(session.run(["action"], {"obs": obs})[0], expected, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(session.run(["action"], {"obs": obs[:1]})[0], expected[:1], atol=1e-5, rtol=0)
+    network, _ = load_exported(out)
+    np.testing.assert_allclose(network(obs), expected, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(network(obs[3]), expected[3], atol=1e-5, rtol=0)
+
+
+def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exported):
+    """A MuJoCo episode driven by the training stack (env obs -> InferencePolicy, as evaluation
+    does); at every step each robot's RobotPolicy, fed only what that robot knows, must give the
+    same observation, action and wheel speeds."""
+    cfg, run_dir, out = exported
+    state = torch.load(next((run_dir / "checkpoints").glob("ckpt-*")) / "learner.pt", weights_only=True)
+    stack = InferencePolicy(180, 2, [64, 64])
+    stack.set_weights(PolicyWeights(0, {k: v.numpy() for k, v in state["actor"].items()}))
+    robot = RobotPolicy.load(out.with_suffix(".npz"))
+    assert robot.control_hz == 10.0
+
+    env = MultiRobotEnv(cfg.env)
+    obs = env.reset(seed=11)
+    n, reach = env.num_robots, 2.0 * cfg.env.robot.radius + cfg.env.obs.sensing_range
+    checked = 0
+    for _ in range(30):
+        actions = stack.act(obs, deterministic=True)
+        wheels = wheel_speeds(np.clip(actions.astype(np.float64), -1, 1) * cfg.env.robot.max_speed,
+                              robot=cfg.env.robot, control=cfg.env.control)
+        sim = env.sim
+        for i in range(n):
+            own = [*sim.positions[i], sim.headings[i], *sim.velocities[i], sim.yaw_rates[i]]
+            others = [j for j in range(n) if j != i and np.linalg.norm(sim.positions[j] - sim.positions[i]) <= reach]
+            neighbours = [[*sim.positions[j], *sim.velocities[j], *env.goals[j]] for j in others]
+            local_obs = robot.observe(own, env.goals[i], neighbours, env.layout.obstacles)
+            np.testing.assert_allclose(local_obs, obs[i], atol=1e-6, rtol=0)
+            command = robot.act(own, env.goals[i], neighbours, env.layout.obstacles)
+            np.testing.assert_allclose(command.action, actions[i], atol=1e-6, rtol=0)
+            # the same controller: exactly the training controller's wheel speeds for this action; the
+            # stack's own differ by the float32 action difference times the controller's gain, which
+            # grows like 1/|action| (atan2 of the command), so that comparison is only a loose one
+            mine = np.array([command.wheel_left, command.wheel_right])
+            same_controller = wheel_speeds(np.clip(command.action.astype(np.float64), -1, 1)[None]
+                                           * cfg.env.robot.max_speed, robot=cfg.env.robot, control=cfg.env.control)
+            np.testing.assert_array_equal(mine, same_controller[0])
+            np.testing.assert_allclose(mine, wheels[i], atol=1e-3, rtol=0)
+            r, track = cfg.env.robot.wheel_radius, cfg.env.robot.wheel_separation
+            assert command.v == pytest.approx(r * mine.mean(), abs=1e-12)
+            assert command.omega == pytest.approx(r * (mine[1] - mine[0]) / track, abs=1e-12)
+            checked += 1
+        result = env.step(actions)
+        obs = result.obs
+        if result.episode_over:
+            break
+    assert checked >= 6 * 20
+
+
+def test_export_refuses_a_bare_checkpoint_without_a_config_and_a_wrong_suffix(exported, tmp_path, capsys):
+    cfg, run_dir, out = exported
+    bare = tmp_path / "ckpt"
+    bare.mkdir()
+    ckpt = next((run_dir / "checkpoints").glob("ckpt-*"))
+    for name in ("learner.pt", "counters.json"):
+        (bare / name).write_bytes((ckpt / name).read_bytes())
+    assert main(["export", "--checkpoint", str(bare), "--out", str(tmp_path / "p.onnx")]) == 2
+    assert "--config" in capsys.readouterr().err
+    assert main(["export", "--checkpoint", str(run_dir), "--out", str(tmp_path / "p.pt")]) == 2
+    assert "ending in .onnx" in capsys.readouterr().err
+    assert not list(tmp_path.glob("p.*"))
+
+
+def test_robot_policy_refuses_weights_for_another_index_map(exported, tmp_path):
+    _, _, out = exported
+    meta = json.loads(out.with_suffix(".json").read_text())
+    meta["observation"]["index_map_version"] = 99
+    (tmp_path / "policy.json").write_text(json.dumps(meta))
+    (tmp_path / "policy.npz").write_bytes(out.with_suffix(".npz").read_bytes())
+    with pytest.raises(ValueError, match="index map version 99"):
+        RobotPolicy.load(tmp_path / "policy.npz")
