@@ -21,9 +21,10 @@ import hashlib
 import json
 import logging
 import warnings
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -60,7 +61,9 @@ def load_actor(checkpoint: str | Path) -> tuple[TanhGaussianActor, dict[str, Any
     return actor.eval().requires_grad_(False), state, counters
 
 
-def export_config(checkpoint: str | Path, paths: Sequence[str | Path] = (), overrides: Sequence[str] = ()) -> Config:
+def export_config(
+    checkpoint: str | Path, paths: Sequence[str | Path] = (), overrides: Sequence[str] = ()
+) -> Config:
     """Defaults, then the run's config.yaml, then ``paths`` and ``overrides``. A checkpoint without
     a run config needs ``paths`` or ``overrides``: the defaults alone could silently describe
     another robot or control rate than the one the policy was trained for."""
@@ -68,7 +71,8 @@ def export_config(checkpoint: str | Path, paths: Sequence[str | Path] = (), over
     if found is None and not paths and not overrides:
         raise FileNotFoundError(
             f"{checkpoint}: no config.yaml of its run found (looked in it and two folders up); pass the "
-            "training config with --config RUN_DIR/config.yaml so the export records the right robot and rate")
+            "training config with --config RUN_DIR/config.yaml so the export records the right robot and rate"
+        )
     return load_config([*([found] if found else []), *paths], overrides)
 
 
@@ -82,34 +86,72 @@ def layer_arrays(actor: TanhGaussianActor) -> tuple[dict[str, np.ndarray], list[
         weight, bias = f"layer{k}_weight", f"layer{k}_bias"
         arrays[weight] = linear.weight.detach().cpu().numpy().astype(np.float32)
         arrays[bias] = linear.bias.detach().cpu().numpy().astype(np.float32)
-        layers.append({"weight": weight, "bias": bias, "in": linear.in_features, "out": linear.out_features,
-                       "activation": "tanh" if last else "relu", "torch": "mu_head" if last else "trunk"})
+        layers.append(
+            {
+                "weight": weight,
+                "bias": bias,
+                "in": linear.in_features,
+                "out": linear.out_features,
+                "activation": "tanh" if last else "relu",
+                "torch": "mu_head" if last else "trunk",
+            }
+        )
     return arrays, layers
 
 
-def export_metadata(cfg: Config, state: dict[str, Any], counters: dict[str, Any], layers: list[dict[str, Any]],
-                    *, checkpoint: str | Path, onnx_name: str, npz_sha256: str) -> dict[str, Any]:
+def export_metadata(
+    cfg: Config,
+    state: dict[str, Any],
+    counters: dict[str, Any],
+    layers: list[dict[str, Any]],
+    *,
+    checkpoint: str | Path,
+    onnx_name: str,
+    npz_sha256: str,
+) -> dict[str, Any]:
     env = cfg.env
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
-        "network": {"obs_dim": int(state["obs_dim"]), "act_dim": int(state["act_dim"]),
-                    "hidden_sizes": [int(h) for h in state["hidden_sizes"]], "layers": layers,
-                    "output": "tanh(mu): the SAC actor's deterministic action"},
+        "network": {
+            "obs_dim": int(state["obs_dim"]),
+            "act_dim": int(state["act_dim"]),
+            "hidden_sizes": [int(h) for h in state["hidden_sizes"]],
+            "layers": layers,
+            "output": "tanh(mu): the SAC actor's deterministic action",
+        },
         "action": "body-frame velocity command (x forward, y left) divided by robot.max_speed, in [-1, 1]",
-        "observation": {"index_map_version": INDEX_MAP_VERSION, "self_dim": SELF_DIM, "slot_dim": SLOT_DIM,
-                        "max_entities": env.obs.max_entities, "sensing_range": env.obs.sensing_range,
-                        "apex": env.obs.apex, "index_map": "README 'Observation index map'"},
-        "robot": {"radius": env.robot.radius, "max_speed": env.robot.max_speed,
-                  "wheel_radius": env.robot.wheel_radius, "wheel_separation": env.robot.wheel_separation,
-                  "added_mass": env.robot.added_mass},
+        "observation": {
+            "index_map_version": INDEX_MAP_VERSION,
+            "self_dim": SELF_DIM,
+            "slot_dim": SLOT_DIM,
+            "max_entities": env.obs.max_entities,
+            "sensing_range": env.obs.sensing_range,
+            "apex": env.obs.apex,
+            "index_map": "README 'Observation index map'",
+        },
+        "robot": {
+            "radius": env.robot.radius,
+            "max_speed": env.robot.max_speed,
+            "wheel_radius": env.robot.wheel_radius,
+            "wheel_separation": env.robot.wheel_separation,
+            "added_mass": env.robot.added_mass,
+        },
         "control": {**to_dict(env.control), "period_s": 1.0 / env.control.hz},
-        "onnx": {"file": onnx_name, "opset": ONNX_OPSET, "input": f"{INPUT_NAME} float32 [N, {state['obs_dim']}]",
-                 "output": f"{OUTPUT_NAME} float32 [N, {state['act_dim']}]"},
+        "onnx": {
+            "file": onnx_name,
+            "opset": ONNX_OPSET,
+            "input": f"{INPUT_NAME} float32 [N, {state['obs_dim']}]",
+            "output": f"{OUTPUT_NAME} float32 [N, {state['act_dim']}]",
+        },
         "weights_sha256": npz_sha256,
-        "source": {"checkpoint": str(checkpoint), "learner_version": int(state.get("version", 0)),
-                   "updates": counters.get("updates"), "env_steps": counters.get("env_steps"),
-                   "trained_scene": env.scene},
+        "source": {
+            "checkpoint": str(checkpoint),
+            "learner_version": int(state.get("version", 0)),
+            "updates": counters.get("updates"),
+            "env_steps": counters.get("env_steps"),
+            "trained_scene": env.scene,
+        },
     }
 
 
@@ -127,8 +169,10 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
         raise ValueError(f"--out {out}: use a file name ending in .onnx (the .npz and .json go beside it)")
     actor, state, counters = load_actor(checkpoint)
     if int(state["obs_dim"]) != cfg.env.obs.obs_dim:
-        raise ValueError(f"{checkpoint}: actor takes obs_dim {state['obs_dim']}, the config's env.obs gives "
-                         f"{cfg.env.obs.obs_dim} (is --config the run's training config?)")
+        raise ValueError(
+            f"{checkpoint}: actor takes obs_dim {state['obs_dim']}, the config's env.obs gives "
+            f"{cfg.env.obs.obs_dim} (is --config the run's training config?)"
+        )
     npz_path, json_path = exported_paths(out)
     arrays, layers = layer_arrays(actor)
 
@@ -139,8 +183,9 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
     atomic_write(npz_path, write_npz)
     digest = hashlib.sha256(npz_path.read_bytes()).hexdigest()
     atomic_write(out, lambda tmp: _write_onnx(DeterministicActor(actor), int(state["obs_dim"]), tmp))
-    meta = export_metadata(cfg, state, counters, layers, checkpoint=checkpoint, onnx_name=out.name,
-                           npz_sha256=digest)
+    meta = export_metadata(
+        cfg, state, counters, layers, checkpoint=checkpoint, onnx_name=out.name, npz_sha256=digest
+    )
     atomic_write_text(json_path, json.dumps(meta, indent=2) + "\n")
     return ExportedFiles(out, npz_path, json_path)
 
@@ -150,13 +195,21 @@ def _write_onnx(model: DeterministicActor, obs_dim: int, path: Path) -> None:
         import onnx  # noqa: F401  (the exporter needs onnx and onnxscript)
         import onnxscript  # noqa: F401
     except ImportError as err:
-        raise RuntimeError(f"rvop-dist export needs the onnx and onnxscript packages ({err}); "
-                           "pip install 'rvop-dist[export]'") from err
+        raise RuntimeError(
+            f"rvop-dist export needs the onnx and onnxscript packages ({err}); "
+            "pip install 'rvop-dist[export]'"
+        ) from err
     example = torch.zeros(2, obs_dim)  # batch 2, not 1: torch.export would specialise a size-1 batch
     with _quiet_exporter():
         program = torch.onnx.export(
-            model.eval(), (example,), input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
-            dynamic_shapes=({0: torch.export.Dim("N")},), opset_version=ONNX_OPSET, dynamo=True, verbose=False,
+            model.eval(),
+            (example,),
+            input_names=[INPUT_NAME],
+            output_names=[OUTPUT_NAME],
+            dynamic_shapes=({0: torch.export.Dim("N")},),
+            opset_version=ONNX_OPSET,
+            dynamo=True,
+            verbose=False,
         )
     program.save(str(path))
 

@@ -25,8 +25,13 @@ from rvop_dist.train.checkpoint import save_checkpoint
 from rvop_dist.types import PolicyWeights
 
 SCENE = "1-2"  # 6 robots, a corridor (walls), a barrier (polygon) and small cylinders
-OVERRIDES = ["sac.preset=custom", "sac.hidden_sizes=[64,64]", "env.control.hz=10", "env.episode_seconds=4",
-             f"env.scene={SCENE}"]
+OVERRIDES = [
+    "sac.preset=custom",
+    "sac.hidden_sizes=[64,64]",
+    "env.control.hz=10",
+    "env.episode_seconds=4",
+    f"env.scene={SCENE}",
+]
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +67,7 @@ def torch_actions(run_dir, obs: np.ndarray) -> np.ndarray:
 def test_export_writes_onnx_npz_and_a_sidecar_that_describes_them(exported):
     import onnx
 
-    cfg, run_dir, out = exported
+    cfg, _, out = exported
     model = onnx.load(str(out))
     onnx.checker.check_model(model)
     assert [op.version for op in model.opset_import if op.domain in ("", "ai.onnx")] == [ONNX_OPSET]
@@ -113,12 +118,17 @@ def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exp
     checked = 0
     for _ in range(30):
         actions = stack.act(obs, deterministic=True)
-        wheels = wheel_speeds(np.clip(actions.astype(np.float64), -1, 1) * cfg.env.robot.max_speed,
-                              robot=cfg.env.robot, control=cfg.env.control)
+        wheels = wheel_speeds(
+            np.clip(actions.astype(np.float64), -1, 1) * cfg.env.robot.max_speed,
+            robot=cfg.env.robot,
+            control=cfg.env.control,
+        )
         sim = env.sim
         for i in range(n):
             own = [*sim.positions[i], sim.headings[i], *sim.velocities[i], sim.yaw_rates[i]]
-            others = [j for j in range(n) if j != i and np.linalg.norm(sim.positions[j] - sim.positions[i]) <= reach]
+            others = [
+                j for j in range(n) if j != i and np.linalg.norm(sim.positions[j] - sim.positions[i]) <= reach
+            ]
             neighbours = [[*sim.positions[j], *sim.velocities[j], *env.goals[j]] for j in others]
             local_obs = robot.observe(own, env.goals[i], neighbours, env.layout.obstacles)
             np.testing.assert_allclose(local_obs, obs[i], atol=1e-6, rtol=0)
@@ -128,8 +138,11 @@ def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exp
             # stack's own differ by the float32 action difference times the controller's gain, which
             # grows like 1/|action| (atan2 of the command), so that comparison is only a loose one
             mine = np.array([command.wheel_left, command.wheel_right])
-            same_controller = wheel_speeds(np.clip(command.action.astype(np.float64), -1, 1)[None]
-                                           * cfg.env.robot.max_speed, robot=cfg.env.robot, control=cfg.env.control)
+            same_controller = wheel_speeds(
+                np.clip(command.action.astype(np.float64), -1, 1)[None] * cfg.env.robot.max_speed,
+                robot=cfg.env.robot,
+                control=cfg.env.control,
+            )
             np.testing.assert_array_equal(mine, same_controller[0])
             np.testing.assert_allclose(mine, wheels[i], atol=1e-3, rtol=0)
             r, track = cfg.env.robot.wheel_radius, cfg.env.robot.wheel_separation
@@ -144,7 +157,7 @@ def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exp
 
 
 def test_export_refuses_a_bare_checkpoint_without_a_config_and_a_wrong_suffix(exported, tmp_path, capsys):
-    cfg, run_dir, out = exported
+    _, run_dir, _ = exported
     bare = tmp_path / "ckpt"
     bare.mkdir()
     ckpt = next((run_dir / "checkpoints").glob("ckpt-*"))

@@ -75,8 +75,15 @@ def test_supersuit_to_stable_baselines3_ppo_trains():
     env = RVOpParallelEnv(EnvConfig(episode_seconds=2.0), scene="circle:N=2,r=1.5")
     vec = ss.pettingzoo_env_to_vec_env_v1(ss.black_death_v3(env))
     vec = ss.concat_vec_envs_v1(vec, 1, num_cpus=0, base_class="stable_baselines3")
-    model = PPO("MlpPolicy", vec, n_steps=128, batch_size=64, n_epochs=1, device="cpu",
-                policy_kwargs={"net_arch": [32, 32]})
+    model = PPO(
+        "MlpPolicy",
+        vec,
+        n_steps=128,
+        batch_size=64,
+        n_epochs=1,
+        device="cpu",
+        policy_kwargs={"net_arch": [32, 32]},
+    )
     before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(total_timesteps=256)
     assert model.num_timesteps >= 256

@@ -8,4 +8,4 @@ wheel speeds and twist; see ``robot.py``. No MuJoCo, torch, Ray or YAML is impor
 from rvop_dist.deploy.network import ActorNetwork, load_exported
 from rvop_dist.deploy.robot import NEIGHBOUR_FIELDS, Command, OwnState, RobotPolicy
 
-__all__ = ["ActorNetwork", "Command", "NEIGHBOUR_FIELDS", "OwnState", "RobotPolicy", "load_exported"]
+__all__ = ["NEIGHBOUR_FIELDS", "ActorNetwork", "Command", "OwnState", "RobotPolicy", "load_exported"]

@@ -11,10 +11,12 @@ Loaded with ``allow_pickle=False``: a weights file cannot run code.
 
 from __future__ import annotations
 
+import itertools
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -47,10 +49,12 @@ class ActorNetwork:
     def __init__(self, layers: Sequence[Layer]) -> None:
         if not layers:
             raise ValueError("an actor network needs at least one layer")
-        for k, (prev, layer) in enumerate(zip(layers, layers[1:]), start=1):
+        for k, (prev, layer) in enumerate(itertools.pairwise(layers), start=1):
             if layer.weight.shape[1] != prev.weight.shape[0]:
-                raise ValueError(f"layer {k} takes {layer.weight.shape[1]} inputs, layer {k - 1} gives "
-                                 f"{prev.weight.shape[0]}")
+                raise ValueError(
+                    f"layer {k} takes {layer.weight.shape[1]} inputs, layer {k - 1} gives "
+                    f"{prev.weight.shape[0]}"
+                )
         self.layers = list(layers)
         self.obs_dim = int(layers[0].weight.shape[1])
         self.act_dim = int(layers[-1].weight.shape[0])
@@ -62,7 +66,9 @@ class ActorNetwork:
         single = x.ndim == 1
         x = x.reshape(1, -1) if single else x
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
-            raise ValueError(f"obs must have shape (N, {self.obs_dim}) or ({self.obs_dim},), got {np.shape(obs)}")
+            raise ValueError(
+                f"obs must have shape (N, {self.obs_dim}) or ({self.obs_dim},), got {np.shape(obs)}"
+            )
         for layer, weight_t in zip(self.layers, self._weights_t):
             x = x @ weight_t + layer.bias
             x = np.maximum(x, 0.0) if layer.activation == "relu" else np.tanh(x)
@@ -77,14 +83,18 @@ def load_exported(path: str | Path) -> tuple[ActorNetwork, dict[str, Any]]:
             raise FileNotFoundError(f"{p}: missing (an export is policy.onnx + policy.npz + policy.json)")
     meta = json.loads(json_path.read_text())
     if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{json_path}: format {meta.get('format')!r} version {meta.get('format_version')!r}, "
-                         f"expected {FORMAT!r} version {FORMAT_VERSION}")
+        raise ValueError(
+            f"{json_path}: format {meta.get('format')!r} version {meta.get('format_version')!r}, "
+            f"expected {FORMAT!r} version {FORMAT_VERSION}"
+        )
     layers = []
     with np.load(npz_path, allow_pickle=False) as arrays:
         for k, spec in enumerate(meta["network"]["layers"]):
             if spec["activation"] not in ACTIVATIONS:
-                raise ValueError(f"{json_path}: network.layers[{k}].activation {spec['activation']!r}, "
-                                 f"expected one of {ACTIVATIONS}")
+                raise ValueError(
+                    f"{json_path}: network.layers[{k}].activation {spec['activation']!r}, "
+                    f"expected one of {ACTIVATIONS}"
+                )
             for key in (spec["weight"], spec["bias"]):
                 if key not in arrays:
                     raise ValueError(f"{npz_path}: no array {key!r} (named in {json_path.name} layer {k})")
@@ -96,6 +106,8 @@ def load_exported(path: str | Path) -> tuple[ActorNetwork, dict[str, Any]]:
     network = ActorNetwork(layers)
     expected = (meta["network"]["obs_dim"], meta["network"]["act_dim"])
     if (network.obs_dim, network.act_dim) != tuple(expected):
-        raise ValueError(f"{npz_path}: weights map {network.obs_dim} -> {network.act_dim}, "
-                         f"{json_path.name} says {expected[0]} -> {expected[1]}")
+        raise ValueError(
+            f"{npz_path}: weights map {network.obs_dim} -> {network.act_dim}, "
+            f"{json_path.name} says {expected[0]} -> {expected[1]}"
+        )
     return network, meta

@@ -15,9 +15,10 @@ rad/s. Imports numpy and the pure-numpy parts of rvop_dist only: no MuJoCo, torc
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -63,11 +64,16 @@ class RobotModel:
     wheel_formula: str
 
     @classmethod
-    def from_metadata(cls, meta: dict[str, Any]) -> "RobotModel":
+    def from_metadata(cls, meta: dict[str, Any]) -> RobotModel:
         robot, control = meta["robot"], meta["control"]
-        return cls(radius=float(robot["radius"]), max_speed=float(robot["max_speed"]),
-                   wheel_radius=float(robot["wheel_radius"]), wheel_separation=float(robot["wheel_separation"]),
-                   heading_tau=float(control["heading_tau"]), wheel_formula=str(control["wheel_formula"]))
+        return cls(
+            radius=float(robot["radius"]),
+            max_speed=float(robot["max_speed"]),
+            wheel_radius=float(robot["wheel_radius"]),
+            wheel_separation=float(robot["wheel_separation"]),
+            heading_tau=float(control["heading_tau"]),
+            wheel_formula=str(control["wheel_formula"]),
+        )
 
 
 class RobotPolicy:
@@ -76,8 +82,10 @@ class RobotPolicy:
     def __init__(self, network: ActorNetwork, meta: dict[str, Any]) -> None:
         obs = meta["observation"]
         if obs["index_map_version"] != INDEX_MAP_VERSION:
-            raise ValueError(f"policy observation index map version {obs['index_map_version']}, this runtime "
-                             f"builds version {INDEX_MAP_VERSION}: re-export with a matching rvop-dist")
+            raise ValueError(
+                f"policy observation index map version {obs['index_map_version']}, this runtime "
+                f"builds version {INDEX_MAP_VERSION}: re-export with a matching rvop-dist"
+            )
         self.network, self.meta = network, meta
         self.robot = RobotModel.from_metadata(meta)
         self.max_entities = int(obs["max_entities"])
@@ -85,13 +93,15 @@ class RobotPolicy:
         self.apex = str(obs["apex"])
         self.control_hz = float(meta["control"]["hz"])
         if network.obs_dim != 4 + 11 * self.max_entities:
-            raise ValueError(f"network takes obs_dim {network.obs_dim}, max_entities {self.max_entities} "
-                             f"gives {4 + 11 * self.max_entities}")
+            raise ValueError(
+                f"network takes obs_dim {network.obs_dim}, max_entities {self.max_entities} "
+                f"gives {4 + 11 * self.max_entities}"
+            )
         self._obstacles: Obstacles | None = None
         self._contours: Contours = static_contours(Obstacles(), self.robot.radius)
 
     @classmethod
-    def load(cls, path: str | Path) -> "RobotPolicy":
+    def load(cls, path: str | Path) -> RobotPolicy:
         """From an export: ``policy.npz`` (or the ``.json`` / ``.onnx`` beside it)."""
         return cls(*load_exported(path))
 
@@ -113,20 +123,35 @@ class RobotPolicy:
         own = np.asarray(own_state, dtype=np.float64).reshape(6)
         others = np.asarray(neighbours, dtype=np.float64).reshape(-1, 6)
         if obstacles is not self._obstacles:
-            self._contours = static_contours(obstacles if obstacles is not None else Obstacles(), self.robot.radius)
+            self._contours = static_contours(
+                obstacles if obstacles is not None else Obstacles(), self.robot.radius
+            )
             self._obstacles = obstacles
         positions = np.concatenate([own[None, :2], others[:, 0:2]])
         velocities = np.concatenate([own[None, 3:5], others[:, 2:4]])
         goals = np.concatenate([np.asarray(goal, dtype=np.float64).reshape(1, 2), others[:, 4:6]])
         # every robot in the list is an observer in compute_rvop; only row 0 (this robot) is kept
-        rvop = compute_rvop(positions, velocities, self._contours, robot_radius=self.robot.radius,
-                            sensing_range=self.sensing_range, apex=self.apex)
+        rvop = compute_rvop(
+            positions,
+            velocities,
+            self._contours,
+            robot_radius=self.robot.radius,
+            sensing_range=self.sensing_range,
+            apex=self.apex,
+        )
         headings = np.zeros(len(positions))
         headings[0] = own[2]
         yaw_rates = np.zeros(len(positions))
         yaw_rates[0] = own[5]
-        obs = assemble_observation(rvop, positions=positions, headings=headings, velocities=velocities,
-                                   yaw_rates=yaw_rates, goals=goals, max_entities=self.max_entities)
+        obs = assemble_observation(
+            rvop,
+            positions=positions,
+            headings=headings,
+            velocities=velocities,
+            yaw_rates=yaw_rates,
+            goals=goals,
+            max_entities=self.max_entities,
+        )
         return obs[0]
 
     def command(self, action: npt.ArrayLike) -> Command:
@@ -135,8 +160,12 @@ class RobotPolicy:
         r = self.robot
         velocity = np.clip(action.astype(np.float64), -1.0, 1.0) * r.max_speed  # as MultiRobotEnv.step
         left, right = differential_wheel_speeds(
-            velocity[None], max_speed=r.max_speed, wheel_radius=r.wheel_radius,
-            wheel_separation=r.wheel_separation, heading_tau=r.heading_tau, wheel_formula=r.wheel_formula,
+            velocity[None],
+            max_speed=r.max_speed,
+            wheel_radius=r.wheel_radius,
+            wheel_separation=r.wheel_separation,
+            heading_tau=r.heading_tau,
+            wheel_formula=r.wheel_formula,
         )[0]
         v = r.wheel_radius * (left + right) / 2.0
         omega = r.wheel_radius * (right - left) / r.wheel_separation
