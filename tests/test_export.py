@@ -178,3 +178,11 @@ def test_robot_policy_refuses_weights_for_another_index_map(exported, tmp_path):
     (tmp_path / "policy.npz").write_bytes(out.with_suffix(".npz").read_bytes())
     with pytest.raises(ValueError, match="index map version 99"):
         RobotPolicy.load(tmp_path / "policy.npz")
+
+
+def test_cli_help_is_written_for_users_and_lists_export(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["--help"])
+    assert stop.value.code == 0
+    text = capsys.readouterr().out
+    assert "collision avoidance" in text and "export" in text and "Thin:" not in text
