@@ -21,7 +21,7 @@ from rvop_dist.export import ONNX_OPSET, load_actor
 from rvop_dist.sac.learner import SACLearner
 from rvop_dist.sac.policy import InferencePolicy
 from rvop_dist.sim.control import wheel_speeds
-from rvop_dist.train.checkpoint import save_checkpoint
+from rvop_dist.train.checkpoint import load_checkpoint, save_checkpoint
 from rvop_dist.types import PolicyWeights
 
 SCENE = "1-2"  # 6 robots, a corridor (walls), a barrier (polygon) and small cylinders
@@ -106,7 +106,7 @@ def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exp
     does); at every step each robot's RobotPolicy, fed only what that robot knows, must give the
     same observation, action and wheel speeds."""
     cfg, run_dir, out = exported
-    state = torch.load(next((run_dir / "checkpoints").glob("ckpt-*")) / "learner.pt", weights_only=True)
+    state, _ = load_checkpoint(run_dir)
     stack = InferencePolicy(180, 2, [64, 64])
     stack.set_weights(PolicyWeights(0, {k: v.numpy() for k, v in state["actor"].items()}))
     robot = RobotPolicy.load(out.with_suffix(".npz"))
