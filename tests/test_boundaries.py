@@ -1,11 +1,19 @@
-"""Import boundaries: Ray only at the edge, no torch in the simulation core, no MuJoCo in SAC."""
+"""Import boundaries: Ray only at the edge, no torch in the simulation core, no MuJoCo in SAC,
+and no import cycle between any two modules of the package."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
+import pytest
+
 PACKAGE = Path(__file__).resolve().parents[1] / "rvop_dist"
+
+# eval/commands.py imports distributed/eval_pool.py, which imports eval back: no module cycle,
+# but a package one. Removed on the "seam" branch (the top-level CLI chooses the Ray executor);
+# delete this edge and the xfail below at merge.
+KNOWN_PACKAGE_EDGE = ("rvop_dist.eval", "rvop_dist.distributed")
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -50,3 +58,152 @@ def test_sac_and_replay_do_not_import_mujoco_or_ray():
         for path in modules(part):
             bad = imported_modules(path) & {"mujoco", "ray"}
             assert not bad, f"{path.relative_to(PACKAGE)} imports {bad}"
+
+
+# --------------------------------------------------------------------------- import cycles
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _runtime_nodes(tree: ast.AST):
+    """Every node except those under ``if TYPE_CHECKING:`` (never executed, so never a cycle)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            stack.extend(node.orelse)
+            continue
+        yield node
+        stack.extend(ast.iter_child_nodes(node))
+
+
+def package_imports(path: Path, known: set[str]) -> set[str]:
+    """Modules of the package that ``path`` imports anywhere: top level, in functions, lazily."""
+    here = module_name(path)
+    package = here if path.name == "__init__.py" else here.rpartition(".")[0]
+    found: set[str] = set()
+    for node in _runtime_nodes(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                base = ".".join([*anchor, *([base] if base else [])])
+            for alias in node.names:  # "from pkg import module" imports the module
+                found.add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in known else base)
+    return {name for name in found if name in known and name != here}
+
+
+def import_graph() -> dict[str, set[str]]:
+    paths = modules()
+    known = {module_name(p) for p in paths}
+    return {module_name(p): package_imports(p, known) for p in paths}
+
+
+def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """One cycle (as a path a -> ... -> a) per strongly connected component with a cycle."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    components: list[set[str]] = []
+
+    def visit(v: str) -> None:  # Tarjan; the package is small enough for recursion
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = set()
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.add(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                components.append(component)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return [_cycle_through(graph, component) for component in components]
+
+
+def _cycle_through(graph: dict[str, set[str]], component: set[str]) -> list[str]:
+    start = min(component)
+    paths = {start: [start]}
+    frontier = [start]
+    while frontier:  # breadth first inside the component, back to start
+        nxt = []
+        for v in frontier:
+            for w in sorted(graph[v] & component):
+                if w == start:
+                    return [*paths[v], start]
+                if w not in paths:
+                    paths[w] = [*paths[v], w]
+                    nxt.append(w)
+        frontier = nxt
+    raise AssertionError("a strongly connected component always has a cycle")
+
+
+def without(graph: dict[str, set[str]], edge: tuple[str, str]) -> dict[str, set[str]]:
+    return {v: targets - {edge[1]} if v == edge[0] else targets for v, targets in graph.items()}
+
+
+def test_cycle_finder_sees_function_level_and_relative_imports(tmp_path: Path):
+    assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c", "a"]]
+    assert find_cycles({"a": {"b"}, "b": set()}) == []
+    pkg = tmp_path / "rvop_dist" / "pkg"
+    pkg.mkdir(parents=True)
+    (pkg / "one.py").write_text("def f():\n    from . import two\n")
+    (pkg / "two.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import rvop_dist.x\n")
+    known = {"rvop_dist.pkg.one", "rvop_dist.pkg.two", "rvop_dist.x"}
+    global PACKAGE
+    saved, PACKAGE = PACKAGE, tmp_path / "rvop_dist"
+    try:
+        assert package_imports(pkg / "one.py", known) == {"rvop_dist.pkg.two"}
+        assert package_imports(pkg / "two.py", known) == set()  # TYPE_CHECKING only
+    finally:
+        PACKAGE = saved
+
+
+def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The module graph with each subpackage (``rvop_dist.scenes``) collapsed into one node."""
+
+    def node(name: str) -> str:
+        return ".".join(name.split(".")[:2])
+
+    out: dict[str, set[str]] = {node(v): set() for v in graph}
+    for v, targets in graph.items():
+        out[node(v)].update(node(w) for w in targets if node(w) != node(v))
+    return out
+
+
+def describe(cycles: list[list[str]]) -> str:
+    return "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
+
+
+def test_no_import_cycles_between_modules():
+    cycles = find_cycles(import_graph())
+    assert cycles == [], describe(cycles)
+
+
+def test_no_import_cycles_between_packages():
+    cycles = find_cycles(without(package_graph(import_graph()), KNOWN_PACKAGE_EDGE))
+    assert cycles == [], describe(cycles)
+
+
+@pytest.mark.xfail(strict=True, reason="eval -> distributed goes away on the seam branch; then drop this marker")
+def test_known_eval_distributed_package_cycle_is_gone():
+    cycles = find_cycles(package_graph(import_graph()))
+    assert cycles == [], describe(cycles)

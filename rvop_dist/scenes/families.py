@@ -15,16 +15,16 @@ naming it. Omitted parameters take the defaults in ``FAMILIES``.
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from rvop_dist.scenes import primitives as P
-from rvop_dist.scenes.generators import draw_valid, random_headings
 from rvop_dist.layout import FloatArray, SceneLayout
-from rvop_dist.scenes.validation import SceneError, validate_layout
+from rvop_dist.scenes import primitives as P
+from rvop_dist.scenes.primitives import random_headings
+from rvop_dist.scenes.validation import SceneError, draw_valid, validate_layout
+from rvop_dist.suggest import did_you_mean
 
 START_JITTER = 0.05  # m, per axis, circle family
 RANDOM_SEPARATION_MARGIN = 0.1  # m, added to 2R in the random family
@@ -71,9 +71,7 @@ def parse_family(name: str) -> tuple[str, dict[str, Any]]:
     """``"circle:N=20,r=4"`` → ``("circle", {"N": 20, "r": 4.0, "obstacles": 0})``; strict."""
     family, _, rest = name.partition(":")
     if family not in FAMILIES:
-        close = difflib.get_close_matches(family, list(FAMILIES), n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ValueError(f"unknown scene family {family!r}{hint}")
+        raise ValueError(f"unknown scene family {family!r}{did_you_mean(family, FAMILIES)}")
     schema = FAMILIES[family]
     params = {key: default for key, (_, default, _) in schema.items()}
     seen: set[str] = set()
@@ -82,10 +80,7 @@ def parse_family(name: str) -> tuple[str, dict[str, Any]]:
         if not eq or not key:
             raise ValueError(f"scene {name!r}: parameter {item.strip()!r} is not of the form key=value")
         if key not in schema:
-            # Case-insensitive match, so that "n=20" suggests "N".
-            lower = {k.lower(): k for k in schema}
-            close = difflib.get_close_matches(key.lower(), list(lower), n=1)
-            hint = f" (did you mean {lower[close[0]]!r}?)" if close else ""
+            hint = did_you_mean(key, schema, ignore_case=True)  # so that "n=20" suggests "N"
             raise ValueError(f"scene {name!r}: unknown parameter {key!r}{hint}; known: {', '.join(schema)}")
         if key in seen:
             raise ValueError(f"scene {name!r}: parameter {key!r} given twice")

@@ -12,12 +12,11 @@ Names:
 Same seed ⇒ same layout. Every draw is checked with :func:`validate_layout`; the original rules
 cannot produce overlaps at robot radius 0.2 m (minimum slot spacing 0.4375 m), but a larger
 radius or gate ratio can, so a failing draw is redrawn from the same generator up to
-``MAX_ATTEMPTS`` times (deterministic), then the last error is raised.
+``validation.MAX_ATTEMPTS`` times (deterministic, :func:`draw_valid`), then the last error is raised.
 """
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,16 +24,18 @@ from typing import Literal
 
 import numpy as np
 
-from rvop_dist.scenes import primitives as P
 from rvop_dist.layout import FloatArray, SceneLayout
-from rvop_dist.scenes.validation import SceneError, validate_layout
+from rvop_dist.scenes import primitives as P
+from rvop_dist.scenes.families import FAMILIES, make_family_layout
+from rvop_dist.scenes.scene_file import load_scene_file
+from rvop_dist.scenes.validation import draw_valid
+from rvop_dist.suggest import did_you_mean
 
 Target = Literal["circle", "line", "spin"]
 Builder = Callable[[np.random.Generator, float], tuple[FloatArray, Target, P.ObstacleBuilder]]
 
 TRAIN_GATE_RATIO = 1.0 / 3.0  # spec §1.6, base_config.py
 EVAL_GATE_RATIO = 1.0 / 4.0  # spec §7.1, nornntest_statistic.py
-MAX_ATTEMPTS = 20
 
 
 def goals_for(starts: FloatArray, target: Target) -> FloatArray:
@@ -47,11 +48,6 @@ def goals_for(starts: FloatArray, target: Target) -> FloatArray:
     if target == "spin":
         return np.stack([-y, x], axis=1)
     raise ValueError(f"unknown target type {target!r}")
-
-
-def random_headings(rng: np.random.Generator, n: int) -> FloatArray:
-    """Uniform headings in [0, 2π), (n,)."""
-    return rng.random(n) * (2.0 * np.pi)
 
 
 @dataclass(frozen=True)
@@ -312,26 +308,11 @@ def _draw_named(scene: NamedScene, rng: np.random.Generator, gate_ratio: float) 
     return SceneLayout(
         name=scene.name,
         starts=starts,
-        headings=random_headings(rng, len(starts)),
+        headings=P.random_headings(rng, len(starts)),
         goals=goals_for(starts, target),
         obstacles=obs.build(),
         view=scene.view,
     )
-
-
-def draw_valid(draw: Callable[[], SceneLayout], robot_radius: float) -> SceneLayout:
-    """Call ``draw()`` until the layout validates (at most ``MAX_ATTEMPTS``); re-raise the last error."""
-    for attempt in range(MAX_ATTEMPTS):
-        layout = draw()
-        try:
-            validate_layout(layout, robot_radius)
-            return layout
-        except SceneError as err:
-            if attempt == MAX_ATTEMPTS - 1:
-                raise SceneError(
-                    f"scene {layout.name!r}: no valid draw in {MAX_ATTEMPTS} tries: {err}"
-                ) from err
-    raise AssertionError("unreachable")
 
 
 def make_layout(
@@ -350,19 +331,14 @@ def make_layout(
     layout can be drawn.
     """
     if name.endswith((".yaml", ".yml")):
-        from rvop_dist.scenes.scene_file import load_scene_file  # lazy: scene_file imports us
-
         return load_scene_file(Path(name), robot_radius=robot_radius)
-    from rvop_dist.scenes.families import FAMILIES, make_family_layout
-
     rng = as_generator(seed)
     if ":" in name or name in FAMILIES:  # parametric; an unknown family gets its own suggestion
         return make_family_layout(name, rng, robot_radius=robot_radius)
     scene = SCENES.get(name)
     if scene is None:
         known = [*SCENES, *FAMILIES]
-        close = difflib.get_close_matches(name, known, n=3, cutoff=0.5)
-        hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
+        hint = did_you_mean(name, known, n=3, cutoff=0.5)
         raise ValueError(f"unknown scene {name!r}{hint}; known: {', '.join(known)} or a .yaml path")
     g = resolve_gate_ratio(scene, gate_ratio)
     return draw_valid(lambda: _draw_named(scene, rng, g), robot_radius)

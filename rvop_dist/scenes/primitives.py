@@ -70,6 +70,11 @@ def small_obstacles(obs: ObstacleBuilder, rng: np.random.Generator, centers: Flo
 # --------------------------------------------------------------------------- rings and columns
 
 
+def random_headings(rng: np.random.Generator, n: int) -> FloatArray:
+    """Uniform headings in [0, 2π), (n,)."""
+    return rng.random(n) * (2.0 * np.pi)
+
+
 def ring_points(radius: float, angles: FloatArray) -> FloatArray:
     """Points ``radius·(cos a, sin a)`` for ``angles`` (n,). Returns (n, 2)."""
     angles = np.asarray(angles, dtype=np.float64)

@@ -7,10 +7,9 @@ Groups (spec §7.2): ``training`` = 2-0…2-4, ``control`` = 5-0…5-4, ``differ
 
 from __future__ import annotations
 
-import difflib
-
 from rvop_dist.scenes.families import FAMILIES, parse_family
 from rvop_dist.scenes.generators import SCENES
+from rvop_dist.suggest import did_you_mean
 
 FAMILY_EXAMPLES: tuple[tuple[str, str], ...] = (
     ("circle:N=20,r=4", "N robots evenly on a circle of radius r, antipodal goals (baseline)"),
@@ -69,8 +68,7 @@ def resolve_scenes(spec: str) -> list[str]:
             resolved = [item]
         else:
             known = [*GROUPS, *SCENES, *FAMILIES]
-            close = difflib.get_close_matches(item, known, n=3, cutoff=0.5)
-            hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
+            hint = did_you_mean(item, known, n=3, cutoff=0.5)
             raise ValueError(f"unknown scene or group {item!r}{hint}; groups: {', '.join(GROUPS)}")
         names += [n for n in resolved if n not in names]
     return names

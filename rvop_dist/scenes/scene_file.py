@@ -23,7 +23,6 @@ or ``"scene.yaml: robot 1: start overlaps robot 0 (distance 0.30 m < 0.40 m)"``.
 
 from __future__ import annotations
 
-import difflib
 import re
 from collections.abc import Mapping
 from pathlib import Path
@@ -35,6 +34,7 @@ import yaml
 from rvop_dist.io import atomic_write_text
 from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 from rvop_dist.scenes.validation import SceneError, check_polygon, validate_layout
+from rvop_dist.suggest import did_you_mean
 
 TOP_FIELDS = {"name": False, "view": False, "robots": True, "obstacles": False}  # field → required
 ROBOT_FIELDS = {"start": True, "goal": True, "heading": False}
@@ -48,8 +48,7 @@ VIEW_MARGIN = 1.0  # m, added on each side of the default view
 
 
 def _suggest(word: str, options: list[str]) -> str:
-    close = difflib.get_close_matches(word, options, n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else f" (expected one of: {', '.join(options)})"
+    return did_you_mean(word, options, cutoff=0.5) or f" (expected one of: {', '.join(options)})"
 
 
 def _check_fields(item: str, data: object, fields: Mapping[str, bool]) -> Mapping[str, Any]:

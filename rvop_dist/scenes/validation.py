@@ -1,18 +1,22 @@
 """Checks that a :class:`SceneLayout` is physically sensible before anyone simulates it.
 
-One function, :func:`validate_layout`, is used by the scene generators (which resample when a
-draw fails) and by the scene-file loader (which reports the first problem to the user). Every
+One function, :func:`validate_layout`, is used by the scene generators (which resample with
+:func:`draw_valid` when a draw fails) and by the scene-file loader (which reports the first
+problem to the user). Every
 message names the offending item, e.g. ``"robot 3: start overlaps robot 1 (distance 0.31 m <
 0.40 m)"``. Pure numpy geometry in the world frame, metres.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 
 _EPS = 1e-9  # m; below this a length counts as zero
+MAX_ATTEMPTS = 20  # draws of one generated scene before its last error is raised
 
 
 class SceneError(ValueError):
@@ -158,3 +162,16 @@ def validate_layout(layout: SceneLayout, robot_radius: float) -> None:
     _check_pairwise(goals, 2.0 * robot_radius, "goal overlaps the goal of robot {i}")
     _check_points_vs_obstacles(starts, "start", layout.obstacles, robot_radius)
     _check_points_vs_obstacles(goals, "goal", layout.obstacles, robot_radius)
+
+
+def draw_valid(draw: Callable[[], SceneLayout], robot_radius: float) -> SceneLayout:
+    """Call ``draw()`` until the layout validates (at most ``MAX_ATTEMPTS``); re-raise the last error."""
+    for attempt in range(MAX_ATTEMPTS):
+        layout = draw()
+        try:
+            validate_layout(layout, robot_radius)
+            return layout
+        except SceneError as err:
+            if attempt == MAX_ATTEMPTS - 1:
+                raise SceneError(f"scene {layout.name!r}: no valid draw in {MAX_ATTEMPTS} tries: {err}") from err
+    raise AssertionError("unreachable")
