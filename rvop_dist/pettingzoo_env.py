@@ -34,7 +34,7 @@ class RVOpParallelEnv(ParallelEnv):
 
     @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        return spaces.Box(-1.0, 1.0, shape=(self.env.act_dim,), dtype=np.float32)
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs = self.env.reset(seed)
@@ -44,7 +44,7 @@ class RVOpParallelEnv(ParallelEnv):
         return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
 
     def step(self, actions: dict):
-        full = np.zeros((self.env.num_robots, 2), dtype=np.float32)
+        full = np.zeros((self.env.num_robots, self.env.act_dim), dtype=np.float32)
         for agent, action in actions.items():
             full[self._index[agent]] = action
         result = self.env.step(full)

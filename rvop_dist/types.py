@@ -12,13 +12,16 @@ import numpy.typing as npt
 
 F32 = npt.NDArray[np.float32]
 
+# Width of one robot's action: the body-frame velocity command (v_x, v_y) / v_max in [-1, 1].
+ACTION_DIM = 2
+
 
 @dataclass
 class Batch:
     """A flat batch of robot-transitions (one row per robot per control step).
 
     obs, next_obs: (B, obs_dim) float32, robot frame (see README "Observation index map").
-    action:        (B, 2) float32, body-frame velocity command in [-1, 1] (times v_max).
+    action:        (B, ACTION_DIM) float32, body-frame velocity command in [-1, 1] (times v_max).
     reward:        (B,) float32.
     done:          (B,) float32, 1.0 only on the step the robot reached its goal; time-outs are 0
                    (bootstrapped).

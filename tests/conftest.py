@@ -1,4 +1,8 @@
-"""Shared fixtures: tiny training configs and a local Ray that always shuts down.
+"""Shared fixtures and fakes: tiny training configs, random batches, the metrics CSV of a run,
+and a local Ray that always shuts down.
+
+The fakes are plain functions (``from conftest import random_batch``) so that hypothesis tests
+can call them too.
 
 Ray tests start a private Ray (``address="local"``, never an existing cluster). At the end of the
 session we check that no process of a Ray session started by this pytest process is left.
@@ -6,14 +10,17 @@ session we check that no process of a Ray session started by this pytest process
 
 from __future__ import annotations
 
+import csv
 import os
 import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rvop_dist.config import Config, load_config
+from rvop_dist.types import ACTION_DIM, Batch
 
 # Scene with 2 robots, 32x32 nets, batch 64: a few seconds of training.
 TINY_OVERRIDES = [
@@ -46,6 +53,37 @@ def tiny_overrides():
     return list(TINY_OVERRIDES)
 
 
+def random_batch(rows: int, obs_dim: int, *, seed: int = 0, act_dim: int = ACTION_DIM) -> Batch:
+    """Random, well-formed robot-transitions: actions in [-1, 1], about 10 % done, policy
+    versions in [-1, 50) (-1 = random warm-up action)."""
+    rng = np.random.default_rng(seed)
+    return Batch(
+        obs=rng.standard_normal((rows, obs_dim), dtype=np.float32),
+        action=rng.uniform(-1, 1, (rows, act_dim)).astype(np.float32),
+        reward=rng.standard_normal(rows, dtype=np.float32),
+        next_obs=rng.standard_normal((rows, obs_dim), dtype=np.float32),
+        done=(rng.random(rows) < 0.1).astype(np.float32),
+        policy_version=rng.integers(-1, 50, rows).astype(np.int64),
+    )
+
+
+def logged_metrics(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """``run_dir/metrics.csv`` as name -> [(step, value), ...]; ``{}`` before the run wrote it.
+
+    Safe to call while a run appends to the file: a row still being written is skipped.
+    """
+    path = Path(run_dir) / "metrics.csv"
+    if not path.is_file():
+        return {}
+    series: dict[str, list[tuple[int, float]]] = {}
+    for row in csv.DictReader(path.read_text().splitlines()):
+        try:
+            series.setdefault(row["name"], []).append((int(row["step"]), float(row["value"])))
+        except (KeyError, TypeError, ValueError):
+            continue
+    return series
+
+
 def start_local_ray(num_cpus: int = 3) -> None:
     import ray
 
@@ -71,6 +109,17 @@ def our_ray_processes() -> list[str]:
     """Processes of Ray sessions started by this pytest process (session names end in our pid)."""
     out = subprocess.run(["pgrep", "-af", f"session_[0-9_-]*_{os.getpid()}"], capture_output=True, text=True).stdout
     return [line[:160] for line in out.splitlines() if "pgrep" not in line]
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that starts Ray must carry the ``ray`` marker, or the fast tier would start Ray."""
+    unmarked = [
+        item.nodeid
+        for item in items
+        if "ray_local" in getattr(item, "fixturenames", ()) and not item.get_closest_marker("ray")
+    ]
+    if unmarked:
+        raise pytest.UsageError("tests use ray_local without @pytest.mark.ray: " + ", ".join(unmarked))
 
 
 def pytest_sessionfinish(session, exitstatus):

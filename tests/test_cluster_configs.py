@@ -9,9 +9,11 @@ pair/subnet/AMI checks) need boto3 and an account, so they are not run here.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
+import shlex
 import subprocess
 import tomllib
 from pathlib import Path
@@ -151,11 +153,47 @@ def test_torch_wheel_follows_the_gpu(tmp_path, path, gpu):
     assert ("https://download.pytorch.org/whl/cpu" in call) is (not gpu)
 
 
-def test_readme_covers_the_whole_path():
+def readme_cli_calls(text: str) -> list[list[str]]:
+    """Arguments of every ``rvop-dist ...`` call in the README's code (blocks and inline), also
+    inside ``ray exec '...'`` quotes and after ``ray submit ... rvop_dist/cli.py --``."""
+    blocks = re.findall(r"```\w*\n(.*?)```", text, flags=re.S)
+    inline = re.findall(r"`([^`\n]+)`", re.sub(r"```.*?```", "", text, flags=re.S))
+    lines = [ln for b in blocks for ln in re.sub(r"\\\n\s*", " ", b).splitlines()] + inline
+    calls: list[list[str]] = []
+
+    def collect(tokens: list[str]) -> None:
+        for tok in tokens:
+            if " " in tok and "rvop-dist " in tok:  # a quoted shell command
+                collect(shlex.split(tok))
+        for i, tok in enumerate(tokens):
+            start = i + 1 if tok == "rvop-dist" else i + 2 if tok == "rvop_dist/cli.py" else None
+            if start is not None:
+                args = list(itertools.takewhile(lambda t: t not in ("&&", ";", "|"), tokens[start:]))
+                calls.append(args[1:] if args[:1] == ["--"] else args)
+
+    for line in lines:
+        collect(shlex.split(line, comments=True))
+    return calls
+
+
+def test_readme_commands_parse_and_their_configs_load():
+    """What the README tells a user to run is accepted by the real CLI parser, and the config it
+    builds (files, ``--set`` overrides) loads: a renamed flag or config key fails here."""
+    from rvop_dist.cli import build_parser
+    from rvop_dist.config import load_config
+
     text = (CLUSTER / "README.md").read_text()
-    for needle in ("ray up cluster/aws.yaml", "ray attach", "ray submit", "ray down",
-                   "rvop-dist launch --address auto --workers", "tensorboard", "-p 6006",
-                   "ray dashboard", "$/h", "aws configure", "ImageId", "quota"):
-        assert needle in text, needle
+    calls = [c for c in readme_cli_calls(text) if "..." not in c and c != ["launch"]]
+    assert len(calls) >= 4, calls  # the two launches, the ray submit and the resume
+    for call in calls:
+        try:
+            args = build_parser().parse_args(call)
+        except SystemExit:
+            pytest.fail(f"cluster/README.md: rvop-dist {' '.join(call)}: rejected by the CLI")
+        if args.command == "launch" and not args.resume:  # a resumed run reads its own config
+            files = [ROOT / re.sub(r"^rvop-dist/", "", c) for c in args.config]  # submit: from ~
+            load_config(files, args.overrides)
     for ref in re.findall(r"cluster/[\w.-]+\.yaml", text):
         assert (ROOT / ref).is_file(), ref
+
+

@@ -1,9 +1,9 @@
-"""Distributed mode: wire format, actor options, the Ray boundary, and the same code path as local."""
+"""Distributed mode: wire format, actor options and the same code path as local.
+
+The Ray import boundary is tested in test_boundaries.py."""
 
 from __future__ import annotations
 
-import ast
-import csv
 from pathlib import Path
 
 import numpy as np
@@ -17,26 +17,14 @@ from rvop_dist.distributed.wire import WireError, decode_batch, encode_batch
 from rvop_dist.train.driver import run
 from rvop_dist.types import Batch
 
-PACKAGE = Path(__file__).resolve().parents[1] / "rvop_dist"
-
-
-def make_batch(rows: int, obs_dim: int, seed: int = 0) -> Batch:
-    rng = np.random.default_rng(seed)
-    return Batch(
-        rng.standard_normal((rows, obs_dim), dtype=np.float32),
-        rng.uniform(-1, 1, (rows, 2)).astype(np.float32),
-        rng.standard_normal(rows, dtype=np.float32),
-        rng.standard_normal((rows, obs_dim), dtype=np.float32),
-        (rng.random(rows) < 0.1).astype(np.float32),
-        rng.integers(-1, 50, rows).astype(np.int64),
-    )
+from conftest import logged_metrics, random_batch
 
 
 @settings(max_examples=50, deadline=None)
 @given(rows=st.integers(0, 300), obs_dim=st.integers(1, 200), fmt=st.sampled_from(["msgpack", "arrow"]),
        seed=st.integers(0, 2**16))
 def test_wire_round_trip_is_exact(rows, obs_dim, fmt, seed):
-    batch = make_batch(rows, obs_dim, seed)
+    batch = random_batch(rows, obs_dim, seed=seed)
     decoded = decode_batch(encode_batch(batch, fmt))
     for name in Batch.FIELDS:
         got, want = getattr(decoded, name), getattr(batch, name)
@@ -45,12 +33,12 @@ def test_wire_round_trip_is_exact(rows, obs_dim, fmt, seed):
 
 
 def test_wire_rejects_bad_chunks():
-    data = encode_batch(make_batch(10, 8))
+    data = encode_batch(random_batch(10, 8))
     with pytest.raises(WireError):
         decode_batch(b"PICK" + data[4:])  # unknown magic
     with pytest.raises(WireError):
         decode_batch(data[: len(data) // 2])  # truncated
-    bad = make_batch(10, 8)
+    bad = random_batch(10, 8)
     bad.policy_version = bad.policy_version.astype(np.float64)  # wrong dtype on the wire
     import msgpack
 
@@ -67,21 +55,8 @@ def test_wire_rejects_bad_chunks():
 
 
 def test_decoded_copy_is_writable():
-    batch = decode_batch(encode_batch(make_batch(5, 4)), copy=True)
+    batch = decode_batch(encode_batch(random_batch(5, 4)), copy=True)
     assert all(getattr(batch, n).flags.writeable for n in Batch.FIELDS)
-
-
-def test_only_the_distributed_package_imports_ray():
-    offenders = []
-    for path in PACKAGE.rglob("*.py"):
-        if "distributed" in path.relative_to(PACKAGE).parts:
-            continue
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            if any(n == "ray" or n.startswith("ray.") for n in names):
-                offenders.append(str(path))
-    assert offenders == []
 
 
 def test_actor_options_per_role():
@@ -98,14 +73,6 @@ def test_actor_options_per_role():
         actor_options("critic", 0, ResourcesConfig())
 
 
-def read_metrics(run_dir: Path) -> dict[str, list[float]]:
-    out: dict[str, list[float]] = {}
-    with open(run_dir / "metrics.csv") as f:
-        for row in csv.DictReader(f):
-            out.setdefault(row["name"], []).append(float(row["value"]))
-    return out
-
-
 @pytest.mark.ray
 def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
     from rvop_dist.distributed.actors import PrefetchSampler, ReplayShardActor
@@ -116,13 +83,13 @@ def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
     ray_local.get([s.size.remote() for s in shards])  # actors are up
     sampler = PrefetchSampler(shards, wait_s=5.0)
     assert sampler(8) is None  # empty shards
-    ray_local.get([s.add.remote(encode_batch(make_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
+    ray_local.get([s.add.remote(encode_batch(random_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
     batch = sampler(8)  # 4 rows from each shard; then a prefetch of 4 more is in flight
     assert batch is not None and len(batch) == 8
     # The prefetched request fits the ratio (8 inserted, 8 sampled); the one after it does not.
     assert sampler(8) is not None
     assert sampler(8) is None
-    ray_local.get([s.add.remote(encode_batch(make_batch(8, 4))) for s in shards])
+    ray_local.get([s.add.remote(encode_batch(random_batch(8, 4))) for s in shards])
     assert sampler(8) is not None
 
 
@@ -147,9 +114,9 @@ def test_local_and_ray_take_the_same_code_path(tmp_path, ray_local, tiny_config)
     assert local.counters.robot_transitions == distributed.counters.robot_transitions
     assert local.counters.episodes == distributed.counters.episodes
     assert local.counters.updates == distributed.counters.updates > 0
-    local_m, ray_m = read_metrics(tmp_path / "local"), read_metrics(tmp_path / "ray")
+    local_m, ray_m = logged_metrics(tmp_path / "local"), logged_metrics(tmp_path / "ray")
     assert set(local_m) == set(ray_m)
-    assert abs(local_m["alpha"][-1] - ray_m["alpha"][-1]) < 0.03
+    assert abs(local_m["alpha"][-1][1] - ray_m["alpha"][-1][1]) < 0.03
     assert distributed.worker_restarts == 0
 
 
@@ -161,9 +128,9 @@ def test_two_workers_two_shards_train_with_lag_metrics(tmp_path, ray_local, tiny
     summary = run(cfg, RayBackend(cfg.resources))
     assert summary.counters.env_steps == 600
     assert all(n > 0 for n in summary.worker_chunks)
-    metrics = read_metrics(tmp_path)
+    metrics = logged_metrics(tmp_path)
     assert summary.counters.updates == int(summary.counters.robot_transitions * 0.25)
     assert {"lag/policy_min", "lag/policy_mean", "lag/policy_max"} <= set(metrics)
-    assert min(metrics["lag/policy_min"]) >= 0
+    assert min(value for _, value in metrics["lag/policy_min"]) >= 0
     assert (tmp_path / "checkpoints" / "LATEST").is_file()
     assert len(list((tmp_path / "checkpoints").glob("ckpt-*/replay-*.arrow"))) >= 2

@@ -95,12 +95,24 @@ def test_obstacle_contact_is_a_collision_but_passing_by_is_not():
     assert hits.tolist() == [True, False]
 
 
-def test_thesis_and_original_wheel_formulas_both_run():
-    for formula in ("thesis", "original_code"):
-        cfg = EnvConfig(scene="2-2", control=dataclasses.replace(ControlConfig(), wheel_formula=formula))
-        env = MultiRobotEnv(cfg)
-        env.reset(seed=0)
-        assert np.isfinite(env.step(np.full((4, 2), 0.5)).obs).all()
+@pytest.mark.parametrize(
+    "formula, turn_target",
+    [
+        # Robot 0: action (0, 0.5) = a pure left turn, e = pi/2, omega_c = e / tau = pi rad/s.
+        # thesis: Omega = pi * L / (2 R_w) = pi * 0.28 / 0.08 = 3.5 pi; targets G * (-Omega, Omega), G = 7.
+        ("thesis", 7.0 * 3.5 * np.pi),
+        # original_code: Omega = pi / (2 L R_w) = pi / 0.0224 = 140.2 > W = 25 -> 25; targets 7 * 25.
+        ("original_code", 175.0),
+    ],
+)
+def test_the_configured_wheel_formula_drives_the_servos(formula, turn_target):
+    cfg = EnvConfig(control=dataclasses.replace(ControlConfig(), wheel_formula=formula))
+    env = MultiRobotEnv(cfg)
+    env.reset(layout=two_robot_layout([[0.0, 0.0], [3.0, 3.0]], [[5.0, 0.0], [-3.0, 3.0]], headings=(0.0, 0.0)))
+    env.step(np.array([[0.0, 0.5], [1.0, 0.0]]))  # robot 1: full speed ahead, W = 25 -> 7 * 25 both
+    targets = env.sim.data.ctrl[env.sim._ctrl]  # (N, 2): left, right
+    np.testing.assert_allclose(targets, [[-turn_target, turn_target], [175.0, 175.0]])
+    assert env.sim.yaw_rates[0] > 0.0  # counter-clockwise, toward the command
 
 
 def test_pettingzoo_parallel_api():

@@ -90,6 +90,7 @@ def test_env_digest_tracks_the_env_config() -> None:
     assert env_digest(load_config([], []).env) != env_digest(load_config([], ["env.robot.radius=0.18"]).env)
 
 
+@pytest.mark.ray
 def test_ray_actors_give_the_same_rows_as_in_process(ray_local, tmp_path: Path,
                                                      capsys: pytest.CaptureFixture[str]) -> None:
     from rvop_dist.distributed.eval_pool import RayEpisodeExecutor

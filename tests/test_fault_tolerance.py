@@ -15,6 +15,8 @@ import pytest
 
 from rvop_dist.train.driver import run
 
+from conftest import logged_metrics, random_batch
+
 pytestmark = pytest.mark.ray
 REPO = Path(__file__).resolve().parents[1]
 
@@ -68,11 +70,7 @@ def wait_for(predicate, timeout: float, what: str) -> None:
 
 
 def env_steps_logged(run_dir: Path) -> int:
-    path = run_dir / "metrics.csv"
-    if not path.is_file():
-        return 0
-    steps = [int(line.split(",")[0]) for line in path.read_text().splitlines()[1:] if ",time/env_steps," in line]
-    return max(steps, default=0)
+    return max((step for step, _ in logged_metrics(run_dir).get("time/env_steps", [])), default=0)
 
 
 def test_killed_rollout_actor_restarts_and_the_run_completes(tmp_path, ray_local, tiny_config):
@@ -94,17 +92,6 @@ def test_killed_rollout_actor_restarts_and_the_run_completes(tmp_path, ray_local
     assert ray_local.get(victim.actor.version.remote()) >= 0
 
 
-def _make_batch(rows: int, obs_dim: int):
-    import numpy as np
-
-    from rvop_dist.types import Batch
-
-    rng = np.random.default_rng(0)
-    return Batch(rng.random((rows, obs_dim), dtype=np.float32), rng.random((rows, 2), dtype=np.float32),
-                 rng.random(rows, dtype=np.float32), rng.random((rows, obs_dim), dtype=np.float32),
-                 np.zeros(rows, np.float32), np.zeros(rows, np.int64))
-
-
 def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
     from rvop_dist.train.checkpoint import save_checkpoint
     from rvop_dist.distributed.ray_backend import RayBackend
@@ -115,13 +102,13 @@ def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
     backend = RayBackend(ResourcesConfig())
     backend.bind_run_dir(tmp_path)
     shard = backend.spawn(ReplayShard, 1000, 6, 2, seed=0, role="replay", index=1)
-    ray_local.get(shard.call("add", encode_batch(_make_batch(40, 6))))
+    ray_local.get(shard.call("add", encode_batch(random_batch(40, 6))))
 
     def write_replay(folder: Path) -> None:
         ray_local.get(shard.call("save_snapshot", str(folder / "replay-1.arrow")))
 
     save_checkpoint(tmp_path, learner_state={}, counters={"updates": 1, "env_steps": 20}, write_replay=write_replay)
-    ray_local.get(shard.call("add", encode_batch(_make_batch(10, 6))))  # after the snapshot: lost
+    ray_local.get(shard.call("add", encode_batch(random_batch(10, 6))))  # after the snapshot: lost
     assert ray_local.get(shard.call("size")) == 50
     backend.kill(shard, restart=True)
     seen: list[dict] = []

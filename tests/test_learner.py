@@ -4,7 +4,6 @@ and a "learns a trivial task" check with no simulator."""
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -15,9 +14,11 @@ from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.sac import losses
 from rvop_dist.sac.learner import NonFiniteLossError, SACLearner, lr_factor
 from rvop_dist.sac.policy import InferencePolicy
-from rvop_dist.types import Batch
+from rvop_dist.types import ACTION_DIM, Batch
 
-OBS, ACT = 6, 2
+from conftest import random_batch
+
+OBS, ACT = 6, ACTION_DIM
 TINY = SACConfig(preset="custom", hidden_sizes=(32, 32), batch_size=64)
 
 
@@ -30,18 +31,6 @@ def one_torch_thread():
     torch.set_num_threads(threads)
 
 
-def random_batch(n: int = 64, seed: int = 0) -> Batch:
-    rng = np.random.default_rng(seed)
-    return Batch(
-        obs=rng.standard_normal((n, OBS)).astype(np.float32),
-        action=rng.uniform(-1, 1, (n, ACT)).astype(np.float32),
-        reward=rng.standard_normal(n).astype(np.float32),
-        next_obs=rng.standard_normal((n, OBS)).astype(np.float32),
-        done=(rng.random(n) < 0.1).astype(np.float32),
-        policy_version=np.zeros(n, np.int64),
-    )
-
-
 def params(learner: SACLearner) -> list[torch.Tensor]:
     modules = (learner.actor, learner.critic, learner.critic_target)
     tensors = [p for m in modules for p in m.parameters()] + [learner.log_alpha]
@@ -51,7 +40,8 @@ def params(learner: SACLearner) -> list[torch.Tensor]:
 def test_update_metrics_version_and_targets_move_slowly():
     learner = SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=0)
     target_before = [p.clone() for p in learner.critic_target.parameters()]
-    metrics = learner.update(random_batch(32, 1), random_batch(32, 2))  # two shards, concatenated
+    # two shards, concatenated
+    metrics = learner.update(random_batch(32, OBS, seed=1), random_batch(32, OBS, seed=2))
     expected = {"losses/critic", "losses/actor", "losses/alpha", "alpha", "entropy", "q/mean"}
     expected.add("skipped_nonfinite")
     assert expected <= set(metrics)
@@ -70,7 +60,7 @@ def test_each_optimiser_moves_its_own_parameters():
     actor0 = [p.clone() for p in learner.actor.parameters()]
     critic0 = [p.clone() for p in learner.critic.parameters()]
     alpha0 = learner.alpha
-    learner.update(random_batch())
+    learner.update(random_batch(64, OBS))
     assert all(not torch.equal(a, b) for a, b in zip(learner.actor.parameters(), actor0))
     assert all(not torch.equal(a, b) for a, b in zip(learner.critic.parameters(), critic0))
     assert learner.alpha != alpha0
@@ -80,11 +70,11 @@ def test_each_optimiser_moves_its_own_parameters():
 
 def test_actor_loss_does_not_leak_into_critic_or_alpha_updates(monkeypatch):
     reference = SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=0)
-    reference.update(random_batch())
+    reference.update(random_batch(64, OBS))
     original = losses.actor_loss
     monkeypatch.setattr(losses, "actor_loss", lambda *args: 1e3 * original(*args))
     scaled = SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=0)
-    scaled.update(random_batch())
+    scaled.update(random_batch(64, OBS))
     assert all(torch.equal(a, b) for a, b in zip(scaled.critic.parameters(), reference.critic.parameters()))
     assert scaled.alpha == reference.alpha
     # the actor did see the scaled loss (Adam is scale-invariant only up to its epsilon)
@@ -93,13 +83,13 @@ def test_actor_loss_does_not_leak_into_critic_or_alpha_updates(monkeypatch):
 
 def test_get_weights_is_numpy_and_loads_into_inference_policy():
     learner = SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=0)
-    learner.update(random_batch())
+    learner.update(random_batch(64, OBS))
     weights = learner.get_weights()
     assert weights.version == 1
     assert all(isinstance(v, np.ndarray) for v in weights.actor_state.values())
     policy = InferencePolicy(OBS, ACT, TINY.network_sizes)
     policy.set_weights(weights)
-    obs = random_batch().obs
+    obs = random_batch(64, OBS).obs
     expected = learner.actor(torch.from_numpy(obs), deterministic=True)[0].detach().numpy()
     np.testing.assert_allclose(policy.act(obs, deterministic=True), expected, rtol=1e-6, atol=1e-6)
     next(iter(weights.actor_state.values()))[:] = 0  # a copy: learner unaffected
@@ -114,10 +104,10 @@ def test_same_seed_same_updates_and_global_rng_untouched():
     b = SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=3)
     assert torch.equal(torch.random.get_rng_state(), state)
     for i in range(3):
-        assert a.update(random_batch(seed=i)) == b.update(random_batch(seed=i))
+        assert a.update(random_batch(64, OBS, seed=i)) == b.update(random_batch(64, OBS, seed=i))
     c = SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=4)
-    assert c.update(random_batch(seed=0)) != SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=3).update(
-        random_batch(seed=0)
+    assert c.update(random_batch(64, OBS, seed=0)) != SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=3).update(
+        random_batch(64, OBS, seed=0)
     )
 
 
@@ -125,14 +115,14 @@ def test_state_dict_round_trip_gives_identical_updates(tmp_path):
     cfg = dataclasses.replace(TINY, lr_schedule="linear", grad_clip=1.0)
     learner = SACLearner(cfg, obs_dim=OBS, act_dim=ACT, seed=0, total_updates=50)
     for i in range(4):
-        learner.update(random_batch(seed=i))
+        learner.update(random_batch(64, OBS, seed=i))
     path = tmp_path / "learner.pt"
     torch.save(learner.state_dict(), path)
     restored = SACLearner(cfg, obs_dim=OBS, act_dim=ACT, seed=123, total_updates=50)
     restored.load_state_dict(torch.load(path, weights_only=True))
     assert restored.version == learner.version == 4
     for i in range(4, 8):
-        assert restored.update(random_batch(seed=i)) == learner.update(random_batch(seed=i))
+        assert restored.update(random_batch(64, OBS, seed=i)) == learner.update(random_batch(64, OBS, seed=i))
     assert all(torch.equal(x, y) for x, y in zip(params(restored), params(learner)))
 
 
@@ -146,9 +136,9 @@ def test_load_state_dict_rejects_other_network_sizes():
 def test_nonfinite_loss_skips_update_counts_and_finally_raises():
     cfg = dataclasses.replace(TINY, max_nonfinite_in_a_row=3)
     learner = SACLearner(cfg, obs_dim=OBS, act_dim=ACT, seed=0)
-    learner.update(random_batch())
+    learner.update(random_batch(64, OBS))
     before = params(learner)
-    bad = random_batch()
+    bad = random_batch(64, OBS)
     bad.reward[5] = np.nan
     for expected_in_a_row in (1, 2):
         metrics = learner.update(bad)
@@ -157,9 +147,9 @@ def test_nonfinite_loss_skips_update_counts_and_finally_raises():
         assert learner.nonfinite_in_a_row == expected_in_a_row
     assert learner.version == 1
     assert all(torch.equal(x, y) for x, y in zip(params(learner), before))  # no parameter change
-    learner.update(random_batch(seed=9))  # a good update resets the streak, not the total
+    learner.update(random_batch(64, OBS, seed=9))  # a good update resets the streak, not the total
     assert learner.nonfinite_in_a_row == 0 and learner.nonfinite_skipped == 2
-    inf_obs = random_batch()
+    inf_obs = random_batch(64, OBS)
     inf_obs.obs[0, 0] = np.inf
     learner.update(inf_obs)
     learner.update(inf_obs)
@@ -178,14 +168,14 @@ def test_linear_lr_schedule():
     linear = dataclasses.replace(TINY, lr_schedule="linear")
     learner = SACLearner(linear, obs_dim=OBS, act_dim=ACT, total_updates=4)
     for _ in range(3):
-        metrics = learner.update(random_batch())
+        metrics = learner.update(random_batch(64, OBS))
     assert metrics["lr_factor"] == pytest.approx(1 - 0.99 * 2 / 4)
     assert learner.actor_opt.param_groups[0]["lr"] == pytest.approx(TINY.lr * metrics["lr_factor"])
     assert learner.alpha_opt.param_groups[0]["lr"] == pytest.approx(TINY.alpha_lr * metrics["lr_factor"])
 
 
 def test_grad_clip_bounds_the_step():
-    batch = random_batch()
+    batch = random_batch(64, OBS)
     batch.reward *= 1e4  # huge critic gradient
     clipped = SACLearner(dataclasses.replace(TINY, grad_clip=0.5), obs_dim=OBS, act_dim=ACT, seed=0)
     metrics = clipped.update(batch)
@@ -227,21 +217,22 @@ def reach_evaluate(act, n: int = 256) -> tuple[float, float]:
 
 
 def test_learns_point_mass_reach():
-    """ReplayBuffer + SACLearner + InferencePolicy solve a 2-D reach task in a few seconds.
+    """ReplayBuffer + SACLearner + InferencePolicy solve a 2-D reach task within 400 updates.
 
     obs = goal offset, action = velocity, gamma 0.9, episodes of 12 steps. Random actions reach
     the goal about 1% of the time (return about -11); the greedy oracle always does (return 3.70).
     Threshold: >= 95% success and a mean return within 0.5 of the oracle's after 400 updates
-    (seeds 0-4 all reach 100% and 3.55-3.58 already after 300; about 5 s on one core).
+    (seeds 0-4 all reach 100% and 3.55-3.58 already after 300; about 5 s on one core). The budget
+    is counted in updates, not seconds, so a loaded machine cannot fail it.
     """
-    success, mean_return, oracle_return, seconds = _train_reach()  # on one thread (fixture)
+    success, mean_return, oracle_return, version = _train_reach(updates=400)  # one thread (fixture)
     assert success >= 0.95, f"success {success:.2f}"
     assert mean_return >= oracle_return - 0.5, f"return {mean_return:.2f} vs oracle {oracle_return:.2f}"
-    assert seconds < 60
+    assert version == 400  # evaluated with the weights of exactly the 400th update
 
 
-def _train_reach(updates: int = 400, seed: int = 0) -> tuple[float, float, float, float]:
-    started = time.perf_counter()
+def _train_reach(updates: int, seed: int = 0) -> tuple[float, float, float, int]:
+    """(success, mean return, oracle return, version of the evaluated policy)."""
     cfg = SACConfig(preset="custom", hidden_sizes=(64, 64), lr=3e-3, alpha_lr=3e-3, gamma=0.9,
                     batch_size=256, initial_alpha=0.1)
     learner = SACLearner(cfg, obs_dim=2, act_dim=2, seed=seed)
@@ -273,4 +264,4 @@ def _train_reach(updates: int = 400, seed: int = 0) -> tuple[float, float, float
     oracle_success, oracle_return = reach_evaluate(lambda o: np.clip(o / STEP, -1, 1))
     success, mean_return = reach_evaluate(lambda o: policy.act(o, deterministic=True))
     assert random_success < 0.1 and oracle_success == 1.0  # the task is neither trivial nor impossible
-    return success, mean_return, oracle_return, time.perf_counter() - started
+    return success, mean_return, oracle_return, policy.version

@@ -15,7 +15,7 @@ from rvop_dist.env import MultiRobotEnv
 from rvop_dist.reward import TERMS
 from rvop_dist.sac.policy import InferencePolicy
 from rvop_dist.train.schedule import curriculum_scene, use_random_actions
-from rvop_dist.types import Batch, PolicyWeights
+from rvop_dist.types import ACTION_DIM, Batch, PolicyWeights
 
 
 @dataclass
@@ -55,7 +55,7 @@ class RolloutWorker:
         self.train_cfg = train_cfg
         self.worker_id = worker_id
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id]))
-        self.policy = InferencePolicy(env_cfg.obs.obs_dim, 2, hidden_sizes)
+        self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
         self._obs: np.ndarray | None = None
         self._episode: dict = {}
 
@@ -89,7 +89,7 @@ class RolloutWorker:
                 self._start_episode(global_step)
             obs = self._obs
             if use_random_actions(self.train_cfg, global_step) or self.policy.version < 0:
-                actions = self.rng.uniform(-1.0, 1.0, size=(len(obs), 2)).astype(np.float32)
+                actions = self.rng.uniform(-1.0, 1.0, size=(len(obs), ACTION_DIM)).astype(np.float32)
                 version = -1
             else:
                 actions = self.policy.act(obs, deterministic=False, rng=self.rng)
