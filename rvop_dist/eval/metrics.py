@@ -15,6 +15,7 @@ Per robot i, with k = reached_step[i] and L = time_limit_steps:
   after arrival do not count, the robot is parked; the robot that hits a parked one does count).
 * **success**: arrived and not collided.
 * **timeout**: neither arrived nor collided (stuck or too slow).
+  (These four flags are computed by :mod:`rvop_dist.outcomes`, which training uses too.)
 * **time_to_goal** (s): k * dt for arrived robots, NaN otherwise.
 * **path_length** (m): sum of |p_{t+1} - p_t| over t < e (no accumulation after arrival).
 * **extra_distance**: path_length / |p_k - p_0|, for arrived robots (NaN otherwise). The
@@ -43,13 +44,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.eval.intervals import bootstrap_interval, wilson_interval
 from rvop_dist.layout import Obstacles
+from rvop_dist.outcomes import OUTCOME_RATES, outcome_rates, robot_outcomes
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -141,8 +143,8 @@ def episode_metrics(record: EpisodeRecord, robot_radius: float) -> dict[str, Flo
     end = np.where(arrived, k, min(record.time_limit_steps, horizon))  # last counted state
     steps = np.arange(1, horizon + 1)[:, None]  # state index of collided[t - 1]
     counted = steps <= end[None, :]  # (T, N)
-    collided = np.any(np.asarray(record.collided, bool) & counted, axis=0)
-    success = arrived & ~collided
+    outcomes = robot_outcomes(arrived, np.any(np.asarray(record.collided, bool) & counted, axis=0))
+    collided, success = outcomes["collided"], outcomes["success"]
 
     pos = np.asarray(record.positions, dtype=float)
     step_len = np.linalg.norm(np.diff(pos, axis=0), axis=-1)  # (T, N)
@@ -165,10 +167,7 @@ def episode_metrics(record: EpisodeRecord, robot_radius: float) -> dict[str, Flo
         obst_sep = np.full(n, np.inf)
 
     return {
-        "arrived": arrived,
-        "collided": collided,
-        "success": success,
-        "timeout": ~arrived & ~collided,
+        **outcomes,
         "time_to_goal": time_to_goal,
         "path_length": path_length,
         "straight_distance": straight,
@@ -203,9 +202,9 @@ def aggregate(
     robots = np.array([p["num_robots"] for p in per], dtype=float)
     out: dict[str, float] = {"num_episodes": float(len(per)), "num_robots": float(robots.sum())}
 
-    for name, key in (("robot_success_rate", "success"), ("arrival_rate", "arrived"),
-                      ("robot_collision_rate", "collided"), ("timeout_rate", "timeout")):
-        frac = np.array([np.mean(p[key]) for p in per])
+    per_episode = [outcome_rates(p) for p in per]
+    for name in OUTCOME_RATES:
+        frac = np.array([rates[name] for rates in per_episode])
         out[name] = float((frac * robots).sum() / robots.sum())
         out[f"{name}_lo"], out[f"{name}_hi"] = bootstrap_interval(frac, robots, n_boot=n_boot, seed=seed)
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from rvop_dist.config import EnvConfig, TrainConfig
 from rvop_dist.env import MultiRobotEnv
+from rvop_dist.outcomes import outcome_rates, robot_outcomes
 from rvop_dist.reward import TERMS
 from rvop_dist.sac.policy import InferencePolicy
 from rvop_dist.train.schedule import curriculum_scene, use_random_actions
@@ -132,13 +133,14 @@ class RolloutWorker:
     def _finish_episode(self) -> EpisodeStats:
         ep = self._episode
         reached = self.env.reached
+        rates = outcome_rates(robot_outcomes(reached, ep["collided"]))  # as in evaluation
         return EpisodeStats(
             scene=ep["scene"],
             num_robots=len(reached),
             steps=ep["steps"],
             episode_return=ep["return"],
-            success_rate=float(np.mean(reached & ~ep["collided"])),
-            arrival_rate=float(np.mean(reached)),
-            collision_rate=float(np.mean(ep["collided"])),
+            success_rate=rates["robot_success_rate"],
+            arrival_rate=rates["arrival_rate"],
+            collision_rate=rates["robot_collision_rate"],
             reward_terms={name: float(values.mean()) for name, values in ep["terms"].items()},
         )
