@@ -37,4 +37,4 @@ def robot_outcomes(arrived: npt.ArrayLike, collided: npt.ArrayLike) -> dict[str,
 
 def outcome_rates(outcomes: Mapping[str, npt.ArrayLike]) -> dict[str, float]:
     """The robot-level rates of one episode (``OUTCOME_RATES`` names): each flag's mean over robots."""
-    return {name: float(np.mean(outcomes[flag])) for name, flag in OUTCOME_RATES.items()}
+    return {name: float(np.mean(np.asarray(outcomes[flag], bool))) for name, flag in OUTCOME_RATES.items()}

@@ -48,6 +48,12 @@ class StraightTerms(NamedTuple):
     edge_sq: FloatArray  # |p2 - p1|^2
     length: FloatArray  # |p2 - p1|
 
+    def take(self, rows: IntArray) -> StraightTerms:
+        """Only the pieces ``rows``."""
+        return StraightTerms(
+            self.normal[rows], self.p1[rows], self.p2[rows], self.edge[rows], self.edge_sq[rows], self.length[rows]
+        )
+
 
 class ArcTerms(NamedTuple):
     """Arcs as complex numbers, (A,) each. w1, w2: the lines (c, a1), (c, a2) as directions
@@ -59,6 +65,10 @@ class ArcTerms(NamedTuple):
     a2: ComplexArray
     w1: ComplexArray
     w2: ComplexArray
+
+    def take(self, rows: IntArray) -> ArcTerms:
+        """Only the arcs ``rows``."""
+        return ArcTerms(self.centre[rows], self.rho[rows], self.a1[rows], self.a2[rows], self.w1[rows], self.w2[rows])
 
 
 def straight_terms(straight: FloatArray) -> StraightTerms:

@@ -140,7 +140,8 @@ def reference_rvop(
     if best is None or best_dist > sensing_range:
         return False, np.zeros(8)
     v_n = _sub(best, p)
-    left, left_theta, right, right_theta = None, -math.inf, None, math.inf
+    # v_n itself (theta = 0) is among the points, so both sides are always overwritten below
+    left, left_theta, right, right_theta = v_n, -math.inf, v_n, math.inf
     for q in all_points:
         s = _sub(q, p)
         theta = math.atan2(_cross(v_n, s), _dot(v_n, s))

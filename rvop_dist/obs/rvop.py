@@ -276,7 +276,7 @@ def _straight_candidates(
     Returns points (M, 5) and validity (M, 5), slots in the spec's insertion order: p1, p2,
     intersection (+), intersection (-), foot of the perpendicular.
     """
-    normal, p1, p2, edge, edge_sq, length = (t[rows] for t in terms)
+    normal, p1, p2, edge, edge_sq, length = terms.take(rows)
     d_sq = d_max**2
     foot = p1 + edge * (_dot(p - p1, edge) / edge_sq)
     to_foot = foot - p
@@ -304,7 +304,7 @@ def _arc_candidates(p: ComplexArray, terms: ArcTerms, rows: IntArray, d_max: flo
     tangent (-), intersection (+), intersection (-), a1, a2, x0. The tangent branch uses slots
     0, 1, 6; the other branch slots 2..6.
     """
-    centre, rho, a1, a2, w1, w2 = (t[rows] for t in terms)
+    centre, rho, a1, a2, w1, w2 = terms.take(rows)
     d_sq = d_max**2
     rel = p - centre
     dist = np.abs(rel)
@@ -324,9 +324,9 @@ def _arc_candidates(p: ComplexArray, terms: ArcTerms, rows: IntArray, d_max: flo
     points[:, 1:4:2] = centre[:, None] + radial[:, None] * turn.conjugate()
     points[:, 4], points[:, 5], points[:, 6] = a1, a2, centre + radial
     to_point = points - p[:, None]
-    near = to_point.real**2 + to_point.imag**2  # squared distances, then "closer than d_max"
-    keep = near[:, 6] <= d_sq
-    near = near < d_sq
+    dist_sq = to_point.real**2 + to_point.imag**2
+    keep = dist_sq[:, 6] <= d_sq
+    near = dist_sq < d_sq
     from_centre = points - centre[:, None]
     on_arc = (_cross(w1[:, None], from_centre) >= 0.0) & (_cross(w2[:, None], from_centre) >= 0.0)
 

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
-from matplotlib.patches import Circle, Polygon  # noqa: E402
+from matplotlib.patches import Circle, Patch, Polygon  # noqa: E402
 
 from rvop_dist.layout import FloatArray, Obstacles, SceneLayout  # noqa: E402
 
@@ -28,14 +28,14 @@ GOAL_COLOR = "#2ca02c"
 
 def draw_obstacles(ax: Axes, obstacles: Obstacles, *, color: str = OBSTACLE_COLOR) -> None:
     """Cylinders and polygons as filled shapes, walls as thick lines, onto ``ax``."""
-    patches = [Circle((x, y), r) for x, y, r in obstacles.circles]
+    patches: list[Patch] = [Circle((x, y), r) for x, y, r in obstacles.circles]
     patches += [Polygon(np.asarray(v), closed=True) for v in obstacles.polygons]
     if patches:
         ax.add_collection(
             PatchCollection(patches, facecolor=color, edgecolor="black", linewidth=0.5, zorder=2)
         )
     if len(obstacles.walls):
-        segments = np.asarray(obstacles.walls).reshape(-1, 2, 2)
+        segments = list(np.asarray(obstacles.walls).reshape(-1, 2, 2))  # LineCollection takes a sequence
         ax.add_collection(LineCollection(segments, colors=color, linewidths=3.0, capstyle="butt", zorder=2))
 
 
@@ -56,7 +56,7 @@ def draw_robots(
         goals = np.asarray(goals, dtype=np.float64)
         ax.add_collection(
             LineCollection(
-                np.stack([positions, goals], axis=1),
+                list(np.stack([positions, goals], axis=1)),
                 colors=GOAL_COLOR,
                 linestyles="--",
                 linewidths=0.7,
@@ -71,7 +71,7 @@ def draw_robots(
     )
     tips = positions + robot_radius * np.stack([np.cos(headings), np.sin(headings)], axis=1)
     ax.add_collection(
-        LineCollection(np.stack([positions, tips], axis=1), colors="white", linewidths=1.2, zorder=5)
+        LineCollection(list(np.stack([positions, tips], axis=1)), colors="white", linewidths=1.2, zorder=5)
     )
     if labels:
         for i, (x, y) in enumerate(positions):

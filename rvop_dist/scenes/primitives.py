@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from rvop_dist.layout import FloatArray, Obstacles
 
@@ -31,7 +32,7 @@ class ObstacleBuilder:
     def cylinder(self, center: FloatArray, radius: float) -> None:
         self.circles.append((float(center[0]), float(center[1]), float(radius)))
 
-    def polygon(self, center: FloatArray, radius: float, angles: FloatArray) -> None:
+    def polygon(self, center: npt.ArrayLike, radius: float, angles: npt.ArrayLike) -> None:
         """Polygon with vertices ``center + radius·(cos a, sin a)``; ``angles`` ascending (→ CCW)."""
         angles = np.asarray(angles, dtype=np.float64)
         verts = np.asarray(center, dtype=np.float64) + radius * np.stack([np.cos(angles), np.sin(angles)], 1)
@@ -75,7 +76,7 @@ def random_headings(rng: np.random.Generator, n: int) -> FloatArray:
     return rng.random(n) * (2.0 * np.pi)
 
 
-def ring_points(radius: float, angles: FloatArray) -> FloatArray:
+def ring_points(radius: float, angles: npt.ArrayLike) -> FloatArray:
     """Points ``radius·(cos a, sin a)`` for ``angles`` (n,). Returns (n, 2)."""
     angles = np.asarray(angles, dtype=np.float64)
     return radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)

@@ -104,8 +104,8 @@ def _check_obstacles(obstacles: Obstacles) -> None:
     circles = _check_shape("obstacle cylinders", obstacles.circles, (None, 3))
     for i in np.flatnonzero(circles[:, 2] <= 0.0):
         raise SceneError(f"obstacle cylinder {i}: radius must be positive, got {circles[i, 2]:g}")
-    for i, verts in enumerate(obstacles.polygons):
-        check_polygon(f"obstacle polygon {i}", verts)
+    for k, verts in enumerate(obstacles.polygons):
+        check_polygon(f"obstacle polygon {k}", verts)
     walls = _check_shape("obstacle walls", obstacles.walls, (None, 4))
     for i in np.flatnonzero(np.hypot(walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]) < _EPS):
         raise SceneError(f"obstacle wall {i}: has zero length")

@@ -57,7 +57,7 @@ class Simulator:
             self.data = mujoco.MjData(model)
             self._geom_owner = _geom_owner(scene)
         self._scene, self.model = scene, model
-        data = self.data
+        data = self._live
         idx = scene.robots
         self._qpos_xy = idx.qpos_adr[:, None] + np.arange(2)
         self._qpos_quat = idx.qpos_adr[:, None] + np.arange(3, 7)
@@ -116,6 +116,13 @@ class Simulator:
     # ------------------------------------------------------------------ state read-out
 
     @property
+    def _live(self) -> mujoco.MjData:
+        """The current MjData; only ``reset`` creates one."""
+        if self.data is None:
+            raise RuntimeError("call reset() before reading the simulation state")
+        return self.data
+
+    @property
     def physics_steps_per_control(self) -> int:
         return self._steps_per_control
 
@@ -126,28 +133,28 @@ class Simulator:
     @property
     def positions(self) -> FloatArray:
         """(N, 2) world positions of the robot origins, m."""
-        return self.data.qpos[self._qpos_xy]
+        return self._live.qpos[self._qpos_xy]
 
     @property
     def headings(self) -> FloatArray:
         """(N,) yaw in (−π, π], rad, from the root quaternion (exact for any tilt)."""
-        w, x, y, z = self.data.qpos[self._qpos_quat].T
+        w, x, y, z = self._live.qpos[self._qpos_quat].T
         return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
     @property
     def velocities(self) -> FloatArray:
         """(N, 2) world-frame linear velocities, m/s (freejoint qvel[0:2])."""
-        return self.data.qvel[self._qvel_xy]
+        return self._live.qvel[self._qvel_xy]
 
     @property
     def yaw_rates(self) -> FloatArray:
         """(N,) body-z angular velocities, rad/s (freejoint qvel[5], body frame; = world yaw rate upright)."""
-        return self.data.qvel[self._qvel_yaw]
+        return self._live.qvel[self._qvel_yaw]
 
     @property
     def time(self) -> float:
         """Simulated time since reset, s."""
-        return float(self.data.time)
+        return float(self._live.time)
 
     def contacts(self) -> tuple[BoolArray, BoolArray]:
         """Collisions at any contact check during the last ``step`` (see ``current_contacts``)."""
@@ -163,11 +170,11 @@ class Simulator:
         n = self.num_robots
         robot_robot = np.zeros((n, n), dtype=bool)
         robot_obstacle = np.zeros(n, dtype=bool)
-        ncon = self.data.ncon
+        ncon = self._live.ncon
         if ncon == 0:
             return robot_robot, robot_obstacle
-        geoms = self.data.contact.geom[:ncon]
-        touching = self.data.contact.dist[:ncon] <= 0
+        geoms = self._live.contact.geom[:ncon]
+        touching = self._live.contact.dist[:ncon] <= 0
         owner = self._geom_owner[geoms]  # (ncon, 2): robot id of a shell, -1 obstacle, -2 anything else
         both = touching & (owner[:, 0] >= 0) & (owner[:, 1] >= 0)
         robot_robot[owner[both, 0], owner[both, 1]] = True

@@ -68,7 +68,7 @@ def wheel_step(
     for k in range(steps):  # one robot, one value per step: a loop over time, not over robots
         mujoco.mj_step(model, data)
         values[k] = data.qvel[adr + 5] if spin else np.hypot(data.qvel[adr], data.qvel[adr + 1])
-    times = physics.timestep * np.arange(1, steps + 1)
+    times = physics.timestep * np.arange(1, steps + 1, dtype=np.float64)
     return summarize(times, values)
 
 
