@@ -50,9 +50,10 @@ def test_update_metrics_version_and_targets_move_slowly():
     assert metrics["alpha"] == pytest.approx(learner.alpha)
     # Polyak with tau = 0.005: targets moved, but only by tau of the online change
     online_params = learner.critic.parameters()
-    for tgt, old, online in zip(learner.critic_target.parameters(), target_before, online_params):
+    target_params = list(learner.critic_target.parameters())
+    for tgt, old, online in zip(target_params, target_before, online_params, strict=True):
         torch.testing.assert_close(tgt, 0.995 * old + 0.005 * online)
-    assert any(not torch.equal(t, o) for t, o in zip(learner.critic_target.parameters(), target_before))
+    assert any(not torch.equal(t, o) for t, o in zip(target_params, target_before, strict=True))
 
 
 def test_each_optimiser_moves_its_own_parameters():
@@ -61,8 +62,8 @@ def test_each_optimiser_moves_its_own_parameters():
     critic0 = [p.clone() for p in learner.critic.parameters()]
     alpha0 = learner.alpha
     learner.update(random_batch(64, OBS))
-    assert all(not torch.equal(a, b) for a, b in zip(learner.actor.parameters(), actor0))
-    assert all(not torch.equal(a, b) for a, b in zip(learner.critic.parameters(), critic0))
+    assert all(not torch.equal(a, b) for a, b in zip(learner.actor.parameters(), actor0, strict=True))
+    assert all(not torch.equal(a, b) for a, b in zip(learner.critic.parameters(), critic0, strict=True))
     assert learner.alpha != alpha0
     # Adam's first step has size ~lr; entropy starts above the target, so log alpha goes down
     assert learner.alpha == pytest.approx(np.exp(-TINY.alpha_lr), rel=1e-3)
@@ -75,10 +76,12 @@ def test_actor_loss_does_not_leak_into_critic_or_alpha_updates(monkeypatch):
     monkeypatch.setattr(losses, "actor_loss", lambda *args: 1e3 * original(*args))
     scaled = SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=0)
     scaled.update(random_batch(64, OBS))
-    assert all(torch.equal(a, b) for a, b in zip(scaled.critic.parameters(), reference.critic.parameters()))
+    scaled_critic, reference_critic = scaled.critic.parameters(), reference.critic.parameters()
+    assert all(torch.equal(a, b) for a, b in zip(scaled_critic, reference_critic, strict=True))
     assert scaled.alpha == reference.alpha
     # the actor did see the scaled loss (Adam is scale-invariant only up to its epsilon)
-    assert any(not torch.equal(a, b) for a, b in zip(scaled.actor.parameters(), reference.actor.parameters()))
+    scaled_actor, reference_actor = scaled.actor.parameters(), reference.actor.parameters()
+    assert any(not torch.equal(a, b) for a, b in zip(scaled_actor, reference_actor, strict=True))
 
 
 def test_get_weights_is_numpy_and_loads_into_inference_policy():
@@ -123,7 +126,7 @@ def test_state_dict_round_trip_gives_identical_updates(tmp_path):
     assert restored.version == learner.version == 4
     for i in range(4, 8):
         assert restored.update(random_batch(64, OBS, seed=i)) == learner.update(random_batch(64, OBS, seed=i))
-    assert all(torch.equal(x, y) for x, y in zip(params(restored), params(learner)))
+    assert all(torch.equal(x, y) for x, y in zip(params(restored), params(learner), strict=True))
 
 
 def test_load_state_dict_rejects_other_network_sizes():
@@ -146,7 +149,7 @@ def test_nonfinite_loss_skips_update_counts_and_finally_raises():
         assert "losses/critic" not in metrics and all(np.isfinite(v) for v in metrics.values())
         assert learner.nonfinite_in_a_row == expected_in_a_row
     assert learner.version == 1
-    assert all(torch.equal(x, y) for x, y in zip(params(learner), before))  # no parameter change
+    assert all(torch.equal(x, y) for x, y in zip(params(learner), before, strict=True))  # no parameter change
     learner.update(random_batch(64, OBS, seed=9))  # a good update resets the streak, not the total
     assert learner.nonfinite_in_a_row == 0 and learner.nonfinite_skipped == 2
     inf_obs = random_batch(64, OBS)

@@ -66,7 +66,7 @@ def test_round_trip(tmp_path: Path, name: str) -> None:
     np.testing.assert_array_equal(loaded.obstacles.circles, original.obstacles.circles)
     np.testing.assert_array_equal(loaded.obstacles.walls, original.obstacles.walls)
     assert len(loaded.obstacles.polygons) == len(original.obstacles.polygons)
-    for p, q in zip(loaded.obstacles.polygons, original.obstacles.polygons):
+    for p, q in zip(loaded.obstacles.polygons, original.obstacles.polygons, strict=True):
         np.testing.assert_array_equal(p, q)
 
 

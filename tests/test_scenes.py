@@ -57,7 +57,7 @@ def layouts_equal(a: SceneLayout, b: SceneLayout) -> bool:
         np.array_equal(a.obstacles.circles, b.obstacles.circles),
         np.array_equal(a.obstacles.walls, b.obstacles.walls),
         len(a.obstacles.polygons) == len(b.obstacles.polygons),
-        all(np.array_equal(p, q) for p, q in zip(a.obstacles.polygons, b.obstacles.polygons)),
+        all(np.array_equal(p, q) for p, q in zip(a.obstacles.polygons, b.obstacles.polygons, strict=False)),
     ]
     return all(same) and a.view == b.view and a.name == b.name
 

@@ -218,14 +218,15 @@ def aggregate(
     n_succ = np.array([s.sum() for s in succ], dtype=float)
     for name, key in (("avg_speed", "average_speed"), ("extra_distance", "extra_distance"),
                       ("time_to_goal", "time_to_goal")):
-        pooled = np.concatenate([np.asarray(p[key])[s] for p, s in zip(per, succ)])
+        pooled = np.concatenate([np.asarray(p[key])[s] for p, s in zip(per, succ, strict=True)])
         out[name] = _mean(pooled)
         if name == "avg_speed":
-            means = np.array([_mean(np.asarray(p[key])[s]) for p, s in zip(per, succ)])
+            means = np.array([_mean(np.asarray(p[key])[s]) for p, s in zip(per, succ, strict=True)])
             out["avg_speed_lo"], out["avg_speed_hi"] = bootstrap_interval(
                 means, n_succ, n_boot=n_boot, seed=seed)
-    out["avg_speed_norm"] = _mean(np.concatenate(
-        [np.asarray(p["average_speed"])[s] / r.max_speed for p, s, r in zip(per, succ, records)]))
+    out["avg_speed_norm"] = _mean(np.concatenate([
+        np.asarray(p["average_speed"])[s] / r.max_speed for p, s, r in zip(per, succ, records, strict=True)
+    ]))
     out["episode_time"] = _mean(np.array([p["episode_time"] for p in per if p["episode_success"]]))
     minima = np.array([float(np.min(p["min_separation"])) for p in per])
     out["min_separation"] = float(minima.min())

@@ -51,7 +51,8 @@ class StraightTerms(NamedTuple):
     def take(self, rows: IntArray) -> StraightTerms:
         """Only the pieces ``rows``."""
         return StraightTerms(
-            self.normal[rows], self.p1[rows], self.p2[rows], self.edge[rows], self.edge_sq[rows], self.length[rows]
+            self.normal[rows], self.p1[rows], self.p2[rows],
+            self.edge[rows], self.edge_sq[rows], self.length[rows],
         )
 
 
@@ -68,7 +69,9 @@ class ArcTerms(NamedTuple):
 
     def take(self, rows: IntArray) -> ArcTerms:
         """Only the arcs ``rows``."""
-        return ArcTerms(self.centre[rows], self.rho[rows], self.a1[rows], self.a2[rows], self.w1[rows], self.w2[rows])
+        return ArcTerms(
+            self.centre[rows], self.rho[rows], self.a1[rows], self.a2[rows], self.w1[rows], self.w2[rows]
+        )
 
 
 def straight_terms(straight: FloatArray) -> StraightTerms:

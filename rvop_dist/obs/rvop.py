@@ -136,7 +136,7 @@ def compute_rvop(
     observed = np.zeros((n, n_entities), dtype=bool)
     distance = np.full((n, n_entities), np.inf)
     if found:
-        robot_idx, entity_idx, legs = (np.concatenate(part) for part in zip(*found))
+        robot_idx, entity_idx, legs = (np.concatenate(part) for part in zip(*found, strict=True))
         other_velocity = np.concatenate([np.zeros(n_static), vel[:, 0] + 1j * vel[:, 1]])[entity_idx]
         rows = np.empty((len(robot_idx), 4), dtype=np.complex128)  # v_p, v_1, v_2, v_n
         if apex == "rvo":  # apex in velocity space; static entities have v_B = 0
@@ -204,7 +204,7 @@ def _contour_legs(
     if entity_idx.max() >= n_static:  # robots inside one another: add their semicircles
         n = len(p)
         extra = arc_terms(robot_arcs(np.stack([p.real, p.imag], axis=1), robot_radius))
-        arcs = ArcTerms(*(np.concatenate([a, b]) for a, b in zip(arcs, extra)))
+        arcs = ArcTerms(*(np.concatenate([a, b]) for a, b in zip(arcs, extra, strict=True)))
         width = max(table.shape[1], 2)
         robot_rows = n_straight + len(static.arcs) + 2 * np.arange(n)[:, None] + np.arange(2)
         table = np.full((n_static + n, width), -1, dtype=np.int64)

@@ -201,7 +201,7 @@ def layout_to_dict(layout: SceneLayout) -> dict[str, Any]:
     ]
     robots = [
         {"start": [float(s[0]), float(s[1])], "heading": float(h), "goal": [float(g[0]), float(g[1])]}
-        for s, h, g in zip(layout.starts, layout.headings, layout.goals)
+        for s, h, g in zip(layout.starts, layout.headings, layout.goals, strict=True)
     ]
     return {
         "name": layout.name,

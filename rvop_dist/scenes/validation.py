@@ -67,7 +67,7 @@ def obstacle_clearances(points: FloatArray, obstacles: Obstacles) -> list[tuple[
 
 def _check_shape(what: str, arr: object, shape: tuple[int | None, ...]) -> FloatArray:
     a = np.asarray(arr, dtype=np.float64)
-    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
+    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape, strict=True)):
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
         raise SceneError(f"{what}: expected shape {want}, got {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -173,5 +173,6 @@ def draw_valid(draw: Callable[[], SceneLayout], robot_radius: float) -> SceneLay
             return layout
         except SceneError as err:
             if attempt == MAX_ATTEMPTS - 1:
-                raise SceneError(f"scene {layout.name!r}: no valid draw in {MAX_ATTEMPTS} tries: {err}") from err
+                message = f"scene {layout.name!r}: no valid draw in {MAX_ATTEMPTS} tries: {err}"
+                raise SceneError(message) from err
     raise AssertionError("unreachable")
