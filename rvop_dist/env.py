@@ -3,7 +3,7 @@
 Every robot is an "agent row": ``reset`` returns obs of shape (num_robots, obs_dim) and ``step``
 takes actions of shape (num_robots, 2). No torch, no Ray.
 
-Episode rules (spec §4.2): a robot is done on the step it comes within ``reward.reach_distance``
+Episode rules: a robot is done on the step it comes within ``reward.reach_distance``
 of its goal; it then gets zero commands and stays in the scene as an obstacle. The episode ends
 when every robot is done (``terminated``) or at the time limit (``truncated``). Collisions are
 physical contacts reported by MuJoCo (shell-shell, shell-obstacle), never a reward threshold.

@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
-OBSTACLE_HEIGHT = 0.5  # m, every static obstacle (spec §1.4)
+OBSTACLE_HEIGHT = 0.5  # m, every static obstacle (as in the original)
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,10 @@
-"""Dense, velocity-centric reward (spec §4), as named per-robot terms.
+"""Dense, velocity-centric reward (thesis eqs. 3-3…3-9; README "Reward"), as named per-robot terms.
 
 All vectors are world frame. ``v`` is the robot's *measured* velocity after the step. With one
 robot radius R everywhere, |v_n| is the physical clearance: the gap between the shell and an
 obstacle surface, or between two shells.
 
-Terms (spec symbols in brackets), summed over every observed entity, not only the O_max slots:
+Terms (thesis symbols in brackets), summed over every observed entity, not only the O_max slots:
 
     time                [t_b]            constant per step
     goal                [a]              a (v . g_hat) / v_max
@@ -122,7 +122,7 @@ def mix_rewards(
     robot_seen: np.ndarray,
     sensing_range: float,
 ) -> np.ndarray:
-    """Neighbour mixing in its fixed, normalised form (spec §4.3, commit 3ed2441).
+    """Neighbour mixing (the original's "remix") in its fixed, normalised form.
 
     r_mix = r_i s/(s+k') + (sum_j w_j r_j / sum_j w_j) k'/(s+k'),  w_j = w (d_max - |v_n|)/d_max + 1,
     k' = min(k, k_max), with k the number of observed, not-done neighbours. No mixing when k = 0.

@@ -1,4 +1,4 @@
-"""Inflated obstacle contours (spec §1.5): the boundary of each obstacle's Minkowski sum with a
+"""Inflated obstacle contours (thesis pp. 16-17): the boundary of each obstacle's Minkowski sum with a
 disc of radius ``inflate`` (the robot radius R), as flat arrays of pieces. World frame, metres.
 
 Two piece kinds, each row owned by one entity (``*_owner``, an entity index):
@@ -84,7 +84,7 @@ def straight_terms(straight: FloatArray) -> StraightTerms:
 
 
 def arc_terms(arcs: FloatArray) -> ArcTerms:
-    """Complex form of (A, 9) arcs, with the arc-membership lines of spec §1.5."""
+    """Complex form of (A, 9) arcs, with the arc-membership lines of ``ArcTerms``."""
     a = np.asarray(arcs, dtype=np.float64).reshape(-1, 9)
     centre, a1, a2 = a[:, 0] + 1j * a[:, 1], a[:, 3] + 1j * a[:, 4], a[:, 5] + 1j * a[:, 6]
     r1, r2, rm = a1 - centre, a2 - centre, a[:, 7] + 1j * a[:, 8] - centre
@@ -107,7 +107,7 @@ class Contours:
                    contour (used to skip far entities cheaply).
     piece_table:   (num_entities, max pieces per entity) piece ids, -1 padding: id < S is
                    ``straight[id]``, id >= S is ``arcs[id - S]``; per entity its straight pieces
-                   then its arcs, in contour order (the spec's processing order).
+                   then its arcs, in contour order (the original's processing order).
     """
 
     straight: FloatArray

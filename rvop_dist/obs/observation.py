@@ -1,4 +1,5 @@
-"""The policy's observation (spec §3.1-3.4): robot-frame self state + the nearest entities' RVOp.
+"""The policy's observation: robot-frame self state + the nearest entities' RVOp (README "Observation
+index map").
 
 Every vector is rotated into the observing robot's body frame L (x along its heading):
 q_L = Rot(-phi) q_world. Units: metres, m/s, rad/s; no normalisation.
@@ -8,7 +9,7 @@ default ``max_entities = 16``)::
 
     index            content
     0, 1             goal vector T - p, robot frame (m)
-    2                forward speed v . heading (m/s), SIGNED (spec §10.11 used |v|)
+    2                forward speed v . heading (m/s), SIGNED (the original used |v|)
     3                yaw rate (rad/s)
     4 + 11k + 0      slot k present flag: 1 present, 0 empty
     4 + 11k + 1, 2   v_p  RVO apex (velocity space, m/s)
@@ -19,7 +20,7 @@ default ``max_entities = 16``)::
 
 Slots k = 0..max_entities-1 hold the observed entities sorted by |v_n| ascending (ties by
 entity index). Empty slots are all zeros, flag included (the original filled them, flag too,
-with 6 or 60, values that real entries also take: spec §10.11).
+with 6 or 60, values that real entries also take).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
-"""Slow, loop-based transcription of the RVOp algorithm (spec §3.3) for ONE robot and ONE entity.
+"""Slow, loop-based transcription of the RVOp algorithm (thesis pp. 9-10) for ONE robot and ONE entity.
 
 Only the tests use it, as an independent reference for the vectorised ``rvop.compute_rvop``.
-It follows the spec's prose line by line with plain Python floats. World frame, metres.
+It follows the algorithm's description step by step with plain Python floats. World frame, metres.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def _rotate_about(centre, point, angle):
 
 
 def on_arc(x, centre, a1, a2, mid) -> bool:
-    """Spec §1.5 arc-membership: x on the same side as the midpoint of both lines (c, a1), (c, a2)."""
+    """Arc membership: x on the same side as the midpoint of both lines (c, a1), (c, a2)."""
     r1, r2, rm, rx = _sub(a1, centre), _sub(a2, centre), _sub(mid, centre), _sub(x, centre)
     return _cross(r1, rx) * _cross(r1, rm) >= 0.0 and _cross(r2, rx) * _cross(r2, rm) >= 0.0
 
@@ -116,7 +116,7 @@ def reference_rvop(
     """RVOp of one entity seen by one robot: (observed, [v_p, v_1, v_2, v_n] (8,), world frame).
 
     straight (s, 6) and arcs (a, 9) are the entity's pieces in contour order.
-    nearest="last": each piece's nearest candidate is the last point it added (the spec's words);
+    nearest="last": each piece's nearest candidate is the last point it added (the original rule);
     nearest="min": the nearest of all candidate points (what ``compute_rvop`` does). They agree
     whenever the robot is outside the inflated contour.
     """

@@ -1,4 +1,4 @@
-"""Vectorised RVOp (spec §3.3): the truncated reciprocal velocity obstacle of every entity as seen
+"""Vectorised RVOp (thesis pp. 9-10): the truncated reciprocal velocity obstacle of every entity as seen
 by every robot, in the WORLD frame. Pure numpy, no MuJoCo.
 
 Entities: 0..num_static-1 are the static obstacles (``Obstacles`` order: circles, polygons,
@@ -15,16 +15,16 @@ How it is vectorised (no Python loop over robots, entities or pieces):
 1. Far pairs are dropped with one bounding-disc test per (robot, entity).
 2. Circles (cylinders and other robots) seen from outside use a closed form: nearest point x0
    (radial projection), legs = the two tangent points if they are closer than d_max, else the
-   two intersections with the sensing circle. This is exactly what the spec's two-semicircle
+   two intersections with the sensing circle. This is exactly what the original two-semicircle
    procedure returns from outside (every other candidate it adds lies on the circle inside
    that cone), and the tests check it against ``reference.py``.
 3. All other pairs (polygons, walls, and circles the robot penetrates) take the general path:
    every piece of every pair gets fixed candidate slots (straight piece: p1, p2, two d_max
    intersections, foot; arc: two tangent points, two d_max intersections, a1, a2, x0) with a
-   validity mask that encodes the spec's "add if ..." rules. Valid points are packed per pair
-   in the spec's insertion order (straight pieces, then arcs, in contour order), and the
+   validity mask that encodes ``reference.py``'s "add if ..." rules. Valid points are packed per pair
+   in the reference insertion order (straight pieces, then arcs, in contour order), and the
    nearest point and the two angular extremes are segmented reductions (``ufunc.reduceat``),
-   ties going to the later point as in the spec.
+   ties going to the later point as in ``reference.py``.
 
 Angles are compared through the monotone pseudo-angle dot/(|dot| + |cross|) instead of atan2
 (same order; arctan2 was the costliest op). Points are complex numbers x + iy (rotation =
@@ -38,7 +38,7 @@ penetrates a polygon, where "last point" may pick a farther arc end point.
 
 Penetration (robot inside an inflated contour) gives finite output: v_n points from the robot to
 the nearest contour point (outward), |v_n| is the penetration depth; the legs are whatever the
-spec's candidate rules produce (for a penetrated circle they include the end points of the
+candidate rules of ``reference.py`` produce (for a penetrated circle they include the end points of the
 semicircles, so they depend on the world axes). A robot exactly at a circle's centre uses the
 direction (1, 0).
 """
@@ -99,7 +99,7 @@ def compute_rvop(
     """RVOp of all entities seen by all robots (world frame).
 
     positions, velocities: (N, 2) world frame (m, m/s). static: from ``static_contours`` with
-    inflate = robot_radius. sensing_range: d_max (m). apex: "rvo" or "vo" (spec §3.3).
+    inflate = robot_radius. sensing_range: d_max (m). apex: "rvo" or "vo".
     circle_closed_form: False routes circles through the general piece path too (same result,
     slower; the tests use it to check both paths).
     """
@@ -211,7 +211,7 @@ def _contour_legs(
         table[:n_static, : static.piece_table.shape[1]] = static.piece_table
         table[n_static:, :2] = robot_rows
 
-    # one row per (pair, piece), pair-major and in the spec's piece order, ARC_SLOTS slots each
+    # one row per (pair, piece), pair-major and in reference.py's piece order, ARC_SLOTS slots each
     pieces = table[entity_idx]
     pair, col = np.nonzero(pieces >= 0)
     ids = pieces[pair, col]
@@ -263,7 +263,7 @@ def _contour_legs(
 
 
 def _last_argmin(score: FloatArray, first: IntArray, segment: IntArray, index: IntArray) -> IntArray:
-    """Per segment, the index of the minimum of ``score``; ties go to the LAST (spec: "later")."""
+    """Per segment, the index of the minimum of ``score``; ties go to the LAST (as in ``reference.py``)."""
     lowest = np.minimum.reduceat(score, first)
     return np.maximum.reduceat(np.where(score == lowest[segment], index, -1), first)
 
@@ -273,7 +273,7 @@ def _straight_candidates(
 ) -> tuple[ComplexArray, BoolArray]:
     """Candidate slots of M straight pieces ``terms[rows]`` seen from p (M,).
 
-    Returns points (M, 5) and validity (M, 5), slots in the spec's insertion order: p1, p2,
+    Returns points (M, 5) and validity (M, 5), slots in reference.py's insertion order: p1, p2,
     intersection (+), intersection (-), foot of the perpendicular.
     """
     normal, p1, p2, edge, edge_sq, length = terms.take(rows)
@@ -300,7 +300,7 @@ def _straight_candidates(
 def _arc_candidates(p: ComplexArray, terms: ArcTerms, rows: IntArray, d_max: float) -> tuple[ComplexArray, BoolArray]:
     """Candidate slots of M arcs ``terms[rows]`` seen from p (M,).
 
-    Returns points (M, 7) and validity (M, 7), slots in the spec's insertion order: tangent (+),
+    Returns points (M, 7) and validity (M, 7), slots in reference.py's insertion order: tangent (+),
     tangent (-), intersection (+), intersection (-), a1, a2, x0. The tangent branch uses slots
     0, 1, 6; the other branch slots 2..6.
     """

@@ -4,7 +4,7 @@
   random rotation), each start jittered by U(±0.05 m) per axis; the goal is the antipode of the
   robot's *slot* (not of the jittered start), so the jitter breaks the perfect symmetry that
   deadlocks reciprocal planners such as ORCA. Random headings. View (2r + 4) square.
-* ``circle:N=20,r=4,obstacles=10``: plus that many small obstacles (spec §1.4 "t" draw:
+* ``circle:N=20,r=4,obstacles=10``: plus that many small obstacles (the original generator's "t" draw:
   cylinders, triangles, quads) evenly on a ring of radius r/2 with a random rotation.
 * ``random:N=10,size=8``: starts and goals uniform in the square [−size/2, size/2]², rejection
   sampled so that starts are ≥ 2R + 0.1 m apart and goals too (R = robot radius).

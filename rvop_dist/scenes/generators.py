@@ -3,8 +3,8 @@
 ``make_layout(name, seed)`` returns a :class:`SceneLayout` (world frame, metres, radians).
 Names:
 
-* ``"MODE-mode"``: training-curriculum scenes 0-0…0-4, 1-0…1-4, 2-0…2-4, 3-0…3-6 (spec §1.6)
-  and evaluation scenes 2-x (shared), 5-0…5-4 (control), 6-0…6-4 (difference) (spec §7.2);
+* ``"MODE-mode"``: training-curriculum scenes 0-0…0-4, 1-0…1-4, 2-0…2-4, 3-0…3-6 (``envCreator.py``)
+  and evaluation scenes 2-x (shared), 5-0…5-4 (control), 6-0…6-4 (difference) (thesis Tables 5-1…5-3);
 * parametric families ``"circle:N=20,r=4[,obstacles=10]"`` and ``"random:N=10,size=8"``
   (see :mod:`rvop_dist.scenes.families`);
 * a path ending in ``.yaml``/``.yml``: a user scene file (:mod:`rvop_dist.scenes.scene_file`).
@@ -34,8 +34,8 @@ from rvop_dist.suggest import did_you_mean
 Target = Literal["circle", "line", "spin"]
 Builder = Callable[[np.random.Generator, float], tuple[FloatArray, Target, P.ObstacleBuilder]]
 
-TRAIN_GATE_RATIO = 1.0 / 3.0  # spec §1.6, base_config.py
-EVAL_GATE_RATIO = 1.0 / 4.0  # spec §7.1, nornntest_statistic.py
+TRAIN_GATE_RATIO = 1.0 / 3.0  # the original's base_config.py
+EVAL_GATE_RATIO = 1.0 / 4.0  # the original's nornntest_statistic.py
 
 
 def goals_for(starts: FloatArray, target: Target) -> FloatArray:

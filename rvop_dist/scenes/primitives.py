@@ -1,4 +1,4 @@
-"""Placement primitives of the RL-RVOp scene generator (spec §1.4, §1.6).
+"""Placement primitives of the RL-RVOp scene generator (the original ``envCreator.py``).
 
 Each primitive draws from an explicit ``np.random.Generator`` (no global RNG) and returns
 world-frame positions in metres, or adds obstacles to an :class:`ObstacleBuilder`. "Sampling
@@ -57,7 +57,7 @@ def small_obstacles(obs: ObstacleBuilder, rng: np.random.Generator, centers: Flo
 
     50 % cylinder of radius 0.125; otherwise a polygon of circumradius 0.25 whose vertices are
     3 distinct angles (or, in "t" mode, 4 with probability 1/2) of 16 equally spaced ones, sorted
-    ascending so the polygon is CCW (spec §1.4).
+    ascending so the polygon is CCW (as in the original generator).
     """
     for c in np.asarray(centers, dtype=np.float64).reshape(-1, 2):
         if rng.random() < 0.5:
@@ -174,7 +174,7 @@ def gate_obstacle(obs: ObstacleBuilder, rng: np.random.Generator, gate_ratio: fl
 def big_obstacle(
     obs: ObstacleBuilder, rng: np.random.Generator, gate_ratio: float, *, t: bool, mode: int
 ) -> None:
-    """Corridor y = ±4 plus large obstacles of circumradius r_b = (2/3)·8·g (spec §1.6 ``bigObs``).
+    """Corridor y = ±4 plus large obstacles of circumradius r_b = (2/3)·8·g (the original's ``bigObs``).
 
     not t, mode 0: two wall-touching triangles, point-symmetric about the origin, at
     (±2.5, 4 − 8g/3) (random sign); not t, mode 1: a triangle at the origin from 3 of 5 equally

@@ -1,11 +1,11 @@
-"""Body-frame velocity command -> wheel servo targets (spec §2.2). Pure numpy, no MuJoCo.
+"""Body-frame velocity command -> wheel servo targets (README "Control"). Pure numpy, no MuJoCo.
 
 For each robot, with command a = (a_x, a_y) in its body frame (x forward), m/s:
 
 0. clip the norm of a to v_max;
 1.-2. linear part v_l = a_x (the projection of the world command on the heading) and heading
    error e = atan2(a_y, a_x) ∈ (−π, π]; commanded turn rate ω_c = e / τ.
-   (Rotating a into the world frame and projecting back on the heading, as the spec's steps 1-2
+   (Rotating a into the world frame and projecting back on the heading, as the original's steps 1-2
    do, gives exactly these body-frame quantities, so the heading is not needed.)
 3. wheel half-difference Ω = clip(f(ω_c), −W, W) with W = v_max / R_w, and the common part
    S = clip(v_l / R_w, −(W − |Ω|), W − |Ω|): turning has priority under the wheel limit;
@@ -16,7 +16,7 @@ Wheel formulas f (``ControlConfig.wheel_formula``):
 
 * ``"thesis"`` (default): Ω = ω_c · L / (2 R_w), the differential-drive inverse kinematics of
   the thesis (eqs. 4-4/4-5, w = (2v ± ωL)/(2R)): the body turns at ω_c if the wheels do not slip.
-* ``"original_code"``: Ω = ω_c / (2 L R_w), what ``ctrlConverter.cpp`` computed and the published
+* ``"original_code"``: Ω = ω_c / (2 L R_w), what the original ctrlConverter.cpp computed and the published
   policy was trained with. It is 1/L² ≈ 12.8 times larger than the thesis value, so any heading
   error above τ·W·2·L·R_w ≈ 0.28 rad saturates Ω at W and the robot spins in place (S = 0),
   while small errors already turn hard.

@@ -2,7 +2,7 @@
 
 World frame: metres, z up, floor at z = 0 (a 40 m × 40 m plane, contact bit 2).
 
-Obstacles (spec §1.4) are 0.5 m tall static geoms centred at z = 0.25, contact bit 1, each in its
+Obstacles are 0.5 m tall static geoms centred at z = 0.25, contact bit 1, each in its
 own jointless (static) body:
 
 * circle ``[cx, cy, r]`` -> cylinder radius r;

@@ -1,4 +1,4 @@
-"""One differential-drive robot in an ``mujoco.MjSpec`` and its integer indices (spec §1.1-1.2).
+"""One differential-drive robot in an ``mujoco.MjSpec`` and its integer indices (README "Physics settings").
 
 Robot frame: origin on the floor under the body centre, x forward, y left, z up.
 

@@ -24,7 +24,7 @@ CONTACT_CHECK_STEPS = 5  # physics steps between contact checks within a control
 
 
 class Simulator:
-    """N differential-drive robots among static obstacles (spec §1-2).
+    """N differential-drive robots among static obstacles.
 
     Usage: ``sim = Simulator(env_cfg); sim.reset(layout); sim.step(commands, active)``.
     ``model`` / ``data`` are the current MuJoCo objects (they change only when a layout with a
@@ -83,7 +83,7 @@ class Simulator:
         """Advance one control period with body-frame velocity commands (N, 2) in m/s.
 
         Wheel targets are computed once: re-applying the body-frame command with the current
-        heading yields the same targets throughout the period (spec §2.3). Robots with
+        heading yields the same targets throughout the period. Robots with
         ``active`` False get zero targets. With ``action_delay_steps = k`` the command applied
         is the one passed k calls earlier (zeros during the first k calls of an episode).
         """
