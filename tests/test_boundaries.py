@@ -63,8 +63,8 @@ def test_sac_and_replay_do_not_import_mujoco_or_ray():
 # --------------------------------------------------------------------------- import cycles
 
 
-def module_name(path: Path) -> str:
-    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+def module_name(path: Path, package: Path = PACKAGE) -> str:
+    parts = path.relative_to(package.parent).with_suffix("").parts
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
@@ -80,9 +80,9 @@ def _runtime_nodes(tree: ast.AST):
         stack.extend(ast.iter_child_nodes(node))
 
 
-def package_imports(path: Path, known: set[str]) -> set[str]:
+def package_imports(path: Path, known: set[str], package_dir: Path = PACKAGE) -> set[str]:
     """Modules of the package that ``path`` imports anywhere: top level, in functions, lazily."""
-    here = module_name(path)
+    here = module_name(path, package_dir)
     package = here if path.name == "__init__.py" else here.rpartition(".")[0]
     found: set[str] = set()
     for node in _runtime_nodes(ast.parse(path.read_text())):
@@ -168,13 +168,9 @@ def test_cycle_finder_sees_function_level_and_relative_imports(tmp_path: Path):
     (pkg / "one.py").write_text("def f():\n    from . import two\n")
     (pkg / "two.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import rvop_dist.x\n")
     known = {"rvop_dist.pkg.one", "rvop_dist.pkg.two", "rvop_dist.x"}
-    global PACKAGE
-    saved, PACKAGE = PACKAGE, tmp_path / "rvop_dist"
-    try:
-        assert package_imports(pkg / "one.py", known) == {"rvop_dist.pkg.two"}
-        assert package_imports(pkg / "two.py", known) == set()  # TYPE_CHECKING only
-    finally:
-        PACKAGE = saved
+    root = tmp_path / "rvop_dist"
+    assert package_imports(pkg / "one.py", known, root) == {"rvop_dist.pkg.two"}
+    assert package_imports(pkg / "two.py", known, root) == set()  # TYPE_CHECKING only
 
 
 def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
