@@ -4,6 +4,7 @@ and no import cycle between any two modules of the package."""
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -98,6 +99,7 @@ def package_imports(path: Path, known: set[str], package_dir: Path = PACKAGE) ->
     return {name for name in found if name in known and name != here}
 
 
+@functools.cache  # read the package once for the three cycle tests; callers never mutate it
 def import_graph() -> dict[str, set[str]]:
     paths = modules()
     known = {module_name(p) for p in paths}

@@ -104,6 +104,7 @@ def test_obstacle_contact_is_a_collision_but_passing_by_is_not():
         # original_code: Omega = pi / (2 L R_w) = pi / 0.0224 = 140.2 > W = 25 -> 25; targets 7 * 25.
         ("original_code", 175.0),
     ],
+    ids=["thesis", "original_code"],
 )
 def test_the_configured_wheel_formula_drives_the_servos(formula, turn_target):
     cfg = EnvConfig(control=dataclasses.replace(ControlConfig(), wheel_formula=formula))
