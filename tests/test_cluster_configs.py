@@ -166,7 +166,7 @@ def readme_cli_calls(text: str) -> list[list[str]]:
             if " " in tok and "rvop-dist " in tok:  # a quoted shell command
                 collect(shlex.split(tok))
         for i, tok in enumerate(tokens):
-            start = i + 1 if tok == "rvop-dist" else i + 2 if tok == "rvop_dist/cli.py" else None
+            start = i + 1 if tok in ("rvop-dist", "rvop_dist/cli.py") else None
             if start is not None:
                 args = list(itertools.takewhile(lambda t: t not in ("&&", ";", "|"), tokens[start:]))
                 calls.append(args[1:] if args[:1] == ["--"] else args)
