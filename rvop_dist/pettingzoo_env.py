@@ -7,8 +7,6 @@ every remaining agent is truncated.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -27,14 +25,19 @@ class RVOpParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(self.env.num_robots)]
         self.agents: list[str] = []
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
+        # One space object per agent, made once: PettingZoo wants the same object on every call
+        # (so that seeding a space sticks) and separate ones per agent (separate seeds).
+        obs_shape, act_shape = (self.env.obs_dim,), (self.env.act_dim,)
+        self.observation_spaces = {
+            a: spaces.Box(-np.inf, np.inf, shape=obs_shape, dtype=np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {a: spaces.Box(-1.0, 1.0, shape=act_shape, dtype=np.float32) for a in self.possible_agents}
 
-    @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
-        return spaces.Box(-np.inf, np.inf, shape=(self.env.obs_dim,), dtype=np.float32)
+        return self.observation_spaces[agent]
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, shape=(self.env.act_dim,), dtype=np.float32)
+        return self.action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs = self.env.reset(seed)

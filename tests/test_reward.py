@@ -12,9 +12,12 @@ from rvop_dist.config import RewardConfig
 from rvop_dist.reward import TERMS, compute_reward, mix_rewards
 
 R = 0.2
+DEFAULTS = RewardConfig()
 
 
-def reward(cfg=RewardConfig(), *, distance, nearest, is_robot, positions, velocities, goals, was_done=None, just_reached=None):
+def reward(
+    cfg=DEFAULTS, *, distance, nearest, is_robot, positions, velocities, goals, was_done=None, just_reached=None
+):
     n = len(positions)
     return compute_reward(
         cfg,

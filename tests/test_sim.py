@@ -90,7 +90,10 @@ def test_second_reset_with_same_structure_reuses_model_and_places_everything():
     assert sim.cache.compiles == 1 and sim.model is model
     np.testing.assert_allclose(sim.positions, starts)
     np.testing.assert_allclose(sim.headings, [0.5, -2.0])
-    geom_xy = lambda name: sim.data.geom_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name), :2]
+
+    def geom_xy(name):
+        return sim.data.geom_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name), :2]
+
     np.testing.assert_allclose(geom_xy("circle1"), [-1.5, -1.0])
     np.testing.assert_allclose(geom_xy("wall0"), [1.5, -6.0])
     poly = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "polygon0")
