@@ -31,7 +31,9 @@ class RVOpParallelEnv(ParallelEnv):
         self.observation_spaces = {
             a: spaces.Box(-np.inf, np.inf, shape=obs_shape, dtype=np.float32) for a in self.possible_agents
         }
-        self.action_spaces = {a: spaces.Box(-1.0, 1.0, shape=act_shape, dtype=np.float32) for a in self.possible_agents}
+        self.action_spaces = {
+            a: spaces.Box(-1.0, 1.0, shape=act_shape, dtype=np.float32) for a in self.possible_agents
+        }
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
