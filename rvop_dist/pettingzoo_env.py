@@ -41,7 +41,7 @@ class RVOpParallelEnv(ParallelEnv):
         # one space object per agent, so seeding ``action_space(a)`` sticks (PettingZoo's seed test)
         obs_box = (-np.inf, np.inf, (self.env.obs_dim,), np.float32)
         self._observation_spaces = {a: spaces.Box(*obs_box) for a in self.possible_agents}
-        self._action_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Box(-1.0, 1.0, (self.env.act_dim,), np.float32) for a in self.possible_agents}
         self._history: dict[str, list] = {}
 
     def observation_space(self, agent: str) -> spaces.Box:
@@ -61,7 +61,7 @@ class RVOpParallelEnv(ParallelEnv):
         return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
 
     def step(self, actions: dict):
-        full = np.zeros((self.env.num_robots, 2), dtype=np.float32)
+        full = np.zeros((self.env.num_robots, self.env.act_dim), dtype=np.float32)
         for agent, action in actions.items():
             full[self._index[agent]] = action
         result = self.env.step(full)

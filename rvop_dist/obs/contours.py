@@ -1,4 +1,4 @@
-"""Inflated obstacle contours (spec §1.5): the boundary of each obstacle's Minkowski sum with a
+"""Inflated obstacle contours (thesis pp. 16-17): the boundary of each obstacle's Minkowski sum with a
 disc of radius ``inflate`` (the robot radius R), as flat arrays of pieces. World frame, metres.
 
 Two piece kinds, each row owned by one entity (``*_owner``, an entity index):
@@ -48,6 +48,13 @@ class StraightTerms(NamedTuple):
     edge_sq: FloatArray  # |p2 - p1|^2
     length: FloatArray  # |p2 - p1|
 
+    def take(self, rows: IntArray) -> StraightTerms:
+        """Only the pieces ``rows``."""
+        return StraightTerms(
+            self.normal[rows], self.p1[rows], self.p2[rows],
+            self.edge[rows], self.edge_sq[rows], self.length[rows],
+        )
+
 
 class ArcTerms(NamedTuple):
     """Arcs as complex numbers, (A,) each. w1, w2: the lines (c, a1), (c, a2) as directions
@@ -60,6 +67,12 @@ class ArcTerms(NamedTuple):
     w1: ComplexArray
     w2: ComplexArray
 
+    def take(self, rows: IntArray) -> ArcTerms:
+        """Only the arcs ``rows``."""
+        return ArcTerms(
+            self.centre[rows], self.rho[rows], self.a1[rows], self.a2[rows], self.w1[rows], self.w2[rows]
+        )
+
 
 def straight_terms(straight: FloatArray) -> StraightTerms:
     """Complex form of (S, 6) straight pieces."""
@@ -71,7 +84,7 @@ def straight_terms(straight: FloatArray) -> StraightTerms:
 
 
 def arc_terms(arcs: FloatArray) -> ArcTerms:
-    """Complex form of (A, 9) arcs, with the arc-membership lines of spec §1.5."""
+    """Complex form of (A, 9) arcs, with the arc-membership lines of ``ArcTerms``."""
     a = np.asarray(arcs, dtype=np.float64).reshape(-1, 9)
     centre, a1, a2 = a[:, 0] + 1j * a[:, 1], a[:, 3] + 1j * a[:, 4], a[:, 5] + 1j * a[:, 6]
     r1, r2, rm = a1 - centre, a2 - centre, a[:, 7] + 1j * a[:, 8] - centre
@@ -94,7 +107,7 @@ class Contours:
                    contour (used to skip far entities cheaply).
     piece_table:   (num_entities, max pieces per entity) piece ids, -1 padding: id < S is
                    ``straight[id]``, id >= S is ``arcs[id - S]``; per entity its straight pieces
-                   then its arcs, in contour order (the spec's processing order).
+                   then its arcs, in contour order (the original's processing order).
     """
 
     straight: FloatArray

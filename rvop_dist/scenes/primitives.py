@@ -1,4 +1,4 @@
-"""Placement primitives of the RL-RVOp scene generator (spec §1.4, §1.6).
+"""Placement primitives of the RL-RVOp scene generator (the original ``envCreator.py``).
 
 Each primitive draws from an explicit ``np.random.Generator`` (no global RNG) and returns
 world-frame positions in metres, or adds obstacles to an :class:`ObstacleBuilder`. "Sampling
@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from rvop_dist.layout import FloatArray, Obstacles
 
@@ -31,7 +32,7 @@ class ObstacleBuilder:
     def cylinder(self, center: FloatArray, radius: float) -> None:
         self.circles.append((float(center[0]), float(center[1]), float(radius)))
 
-    def polygon(self, center: FloatArray, radius: float, angles: FloatArray) -> None:
+    def polygon(self, center: npt.ArrayLike, radius: float, angles: npt.ArrayLike) -> None:
         """Polygon with vertices ``center + radius·(cos a, sin a)``; ``angles`` ascending (→ CCW)."""
         angles = np.asarray(angles, dtype=np.float64)
         verts = np.asarray(center, dtype=np.float64) + radius * np.stack([np.cos(angles), np.sin(angles)], 1)
@@ -56,7 +57,7 @@ def small_obstacles(obs: ObstacleBuilder, rng: np.random.Generator, centers: Flo
 
     50 % cylinder of radius 0.125; otherwise a polygon of circumradius 0.25 whose vertices are
     3 distinct angles (or, in "t" mode, 4 with probability 1/2) of 16 equally spaced ones, sorted
-    ascending so the polygon is CCW (spec §1.4).
+    ascending so the polygon is CCW (as in the original generator).
     """
     for c in np.asarray(centers, dtype=np.float64).reshape(-1, 2):
         if rng.random() < 0.5:
@@ -70,7 +71,12 @@ def small_obstacles(obs: ObstacleBuilder, rng: np.random.Generator, centers: Flo
 # --------------------------------------------------------------------------- rings and columns
 
 
-def ring_points(radius: float, angles: FloatArray) -> FloatArray:
+def random_headings(rng: np.random.Generator, n: int) -> FloatArray:
+    """Uniform headings in [0, 2π), (n,)."""
+    return rng.random(n) * (2.0 * np.pi)
+
+
+def ring_points(radius: float, angles: npt.ArrayLike) -> FloatArray:
     """Points ``radius·(cos a, sin a)`` for ``angles`` (n,). Returns (n, 2)."""
     angles = np.asarray(angles, dtype=np.float64)
     return radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
@@ -168,7 +174,7 @@ def gate_obstacle(obs: ObstacleBuilder, rng: np.random.Generator, gate_ratio: fl
 def big_obstacle(
     obs: ObstacleBuilder, rng: np.random.Generator, gate_ratio: float, *, t: bool, mode: int
 ) -> None:
-    """Corridor y = ±4 plus large obstacles of circumradius r_b = (2/3)·8·g (spec §1.6 ``bigObs``).
+    """Corridor y = ±4 plus large obstacles of circumradius r_b = (2/3)·8·g (the original's ``bigObs``).
 
     not t, mode 0: two wall-touching triangles, point-symmetric about the origin, at
     (±2.5, 4 − 8g/3) (random sign); not t, mode 1: a triangle at the origin from 3 of 5 equally

@@ -1,18 +1,22 @@
 """Checks that a :class:`SceneLayout` is physically sensible before anyone simulates it.
 
-One function, :func:`validate_layout`, is used by the scene generators (which resample when a
-draw fails) and by the scene-file loader (which reports the first problem to the user). Every
+One function, :func:`validate_layout`, is used by the scene generators (which resample with
+:func:`draw_valid` when a draw fails) and by the scene-file loader (which reports the first
+problem to the user). Every
 message names the offending item, e.g. ``"robot 3: start overlaps robot 1 (distance 0.31 m <
 0.40 m)"``. Pure numpy geometry in the world frame, metres.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 
 _EPS = 1e-9  # m; below this a length counts as zero
+MAX_ATTEMPTS = 20  # draws of one generated scene before its last error is raised
 
 
 class SceneError(ValueError):
@@ -63,7 +67,7 @@ def obstacle_clearances(points: FloatArray, obstacles: Obstacles) -> list[tuple[
 
 def _check_shape(what: str, arr: object, shape: tuple[int | None, ...]) -> FloatArray:
     a = np.asarray(arr, dtype=np.float64)
-    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
+    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape, strict=True)):
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
         raise SceneError(f"{what}: expected shape {want}, got {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -100,8 +104,8 @@ def _check_obstacles(obstacles: Obstacles) -> None:
     circles = _check_shape("obstacle cylinders", obstacles.circles, (None, 3))
     for i in np.flatnonzero(circles[:, 2] <= 0.0):
         raise SceneError(f"obstacle cylinder {i}: radius must be positive, got {circles[i, 2]:g}")
-    for i, verts in enumerate(obstacles.polygons):
-        check_polygon(f"obstacle polygon {i}", verts)
+    for k, verts in enumerate(obstacles.polygons):
+        check_polygon(f"obstacle polygon {k}", verts)
     walls = _check_shape("obstacle walls", obstacles.walls, (None, 4))
     for i in np.flatnonzero(np.hypot(walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]) < _EPS):
         raise SceneError(f"obstacle wall {i}: has zero length")
@@ -158,3 +162,17 @@ def validate_layout(layout: SceneLayout, robot_radius: float) -> None:
     _check_pairwise(goals, 2.0 * robot_radius, "goal overlaps the goal of robot {i}")
     _check_points_vs_obstacles(starts, "start", layout.obstacles, robot_radius)
     _check_points_vs_obstacles(goals, "goal", layout.obstacles, robot_radius)
+
+
+def draw_valid(draw: Callable[[], SceneLayout], robot_radius: float) -> SceneLayout:
+    """Call ``draw()`` until the layout validates (at most ``MAX_ATTEMPTS``); re-raise the last error."""
+    for attempt in range(MAX_ATTEMPTS):
+        layout = draw()
+        try:
+            validate_layout(layout, robot_radius)
+            return layout
+        except SceneError as err:
+            if attempt == MAX_ATTEMPTS - 1:
+                message = f"scene {layout.name!r}: no valid draw in {MAX_ATTEMPTS} tries: {err}"
+                raise SceneError(message) from err
+    raise AssertionError("unreachable")

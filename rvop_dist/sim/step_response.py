@@ -1,4 +1,4 @@
-"""Wheel step test of spec §1.1 "Dynamics" (thesis Fig. 5-5).
+"""Wheel step test of the robot dynamics (thesis Fig. 5-5; README "Physics settings").
 
 One robot at rest; both wheel servos get a constant target from t = 0. ``wheel_step`` returns
 the body's linear speed (forward step) or yaw rate (spin step) at every physics step and the
@@ -68,7 +68,7 @@ def wheel_step(
     for k in range(steps):  # one robot, one value per step: a loop over time, not over robots
         mujoco.mj_step(model, data)
         values[k] = data.qvel[adr + 5] if spin else np.hypot(data.qvel[adr], data.qvel[adr + 1])
-    times = physics.timestep * np.arange(1, steps + 1)
+    times = physics.timestep * np.arange(1, steps + 1, dtype=np.float64)
     return summarize(times, values)
 
 
