@@ -1,9 +1,13 @@
 """One typed configuration tree.
 
-Defaults live only here, in frozen dataclasses. YAML files (``configs/*.yaml``) and
-``--set a.b=c`` overrides are merged on top and then loaded strictly: an unknown key raises
-``ConfigError`` naming the key and suggesting the closest valid one. Components receive their
-own section, never the root.
+Defaults live only here, in frozen dataclasses. Every field carries its help text and, where
+one applies, its valid range (``setting(default, help, ge=..., gt=...)``); ``rvop-dist config
+show`` prints the resolved tree with both. YAML files (``configs/*.yaml``) and ``--set a.b=c``
+overrides are merged on top and then loaded strictly: an unknown key raises ``ConfigError``
+naming the key and suggesting the closest valid one, a value out of range or not finite raises
+``ConfigError`` naming the dotted key (``sac.batch_size: must be >= 1, got 0``). Scene names and
+the learner device are checked at load time too, so a bad setting fails before a run folder,
+a checkpoint or a result is written. Components receive their own section, never the root.
 
 Spec references ("spec §N") point to ``shared/spec/rlrvop-spec.md``.
 """
@@ -12,6 +16,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
+import operator
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -21,24 +28,72 @@ from typing import Any, Literal, Mapping, Sequence
 import yaml
 
 
-class ConfigError(ValueError):
-    """A configuration file or override is invalid; the message names the key."""
+class UserError(ValueError):
+    """Bad input from the user (a setting, a file, a command-line argument, a run folder).
+
+    The command line prints the message as one line and exits with status 2; the message names
+    what was wrong and what was expected.
+    """
+
+
+class ConfigError(UserError):
+    """A configuration file, override or command-line setting is invalid; the message names the key."""
+
+
+class _FieldError(ConfigError):
+    """A field of one section is out of range; ``from_dict`` prefixes the dotted path of the section."""
+
+    def __init__(self, section: Any, key: str, problem: str) -> None:
+        self.key, self.problem = key, problem
+        super().__init__(f"{_section_path(type(section))}{key}: {problem}")
+
+
+def setting(
+    default: Any = dataclasses.MISSING,
+    help: str = "",
+    *,
+    factory: Any = None,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+) -> Any:
+    """A config field with its help text and valid range (bounds apply to each item of a tuple or
+    dict). Every float must be finite; ``None`` is allowed where the type says ``| None``."""
+    metadata = {"help": help, "ge": ge, "gt": gt, "le": le, "lt": lt}
+    if factory is not None:
+        return field(default_factory=factory, metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+class _Section:
+    """Base of every config section: checks each field's range at construction."""
+
+    __slots__ = ()
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            _check_field(self, f)
+        self._check()
+
+    def _check(self) -> None:
+        """Checks across fields of one section (override where needed)."""
 
 
 # --------------------------------------------------------------------------- sections
 
 
 @dataclass(frozen=True, slots=True)
-class RobotConfig:
+class RobotConfig(_Section):
     """The wheeled differential-drive robot (spec §1.1). One radius for everything."""
 
-    radius: float = 0.20  # shell radius: physics, observation, reward and evaluation
-    wheel_radius: float = 0.04
-    wheel_separation: float = 0.28  # track width L
-    max_speed: float = 1.0  # v_max, m/s (= max wheel speed 25 rad/s x 0.04 m)
-    servo_kv: float = 0.05  # MuJoCo velocity-servo gain
-    wheel_damping: float = 0.3  # hinge damping; steady wheel speed = ctrl * kv / (kv + damping)
-    added_mass: float = 0.0  # kg point mass 0.05 m above the origin (robustness sweep, spec §7.5)
+    radius: float = setting(0.20, "shell radius (m): physics, observation, reward and evaluation", gt=0)
+    wheel_radius: float = setting(0.04, "wheel radius (m)", gt=0)
+    wheel_separation: float = setting(0.28, "track width L (m)", gt=0)
+    max_speed: float = setting(1.0, "v_max (m/s), = max wheel speed 25 rad/s x 0.04 m", gt=0)
+    servo_kv: float = setting(0.05, "MuJoCo velocity-servo gain", gt=0)
+    wheel_damping: float = setting(0.3, "hinge damping; steady wheel speed = ctrl * kv / (kv + damping)", ge=0)
+    added_mass: float = setting(0.0, "kg point mass 0.05 m above the origin (robustness sweep, spec §7.5)", ge=0)
 
     @property
     def max_wheel_speed(self) -> float:
@@ -49,47 +104,34 @@ class RobotConfig:
         """Control gain G that cancels the damping loss of the servo (7 with the defaults)."""
         return (self.servo_kv + self.wheel_damping) / self.servo_kv
 
-    def __post_init__(self) -> None:
-        _check_positive(self, "radius", "wheel_radius", "wheel_separation", "max_speed", "servo_kv")
-        if self.added_mass < 0:
-            raise ConfigError(f"robot.added_mass must be >= 0, got {self.added_mass}")
-
 
 @dataclass(frozen=True, slots=True)
-class PhysicsConfig:
+class PhysicsConfig(_Section):
     """MuJoCo settings (spec §1.1: Euler at 2 ms is what the original ran)."""
 
-    timestep: float = 0.002
-    integrator: Literal["euler", "implicitfast", "implicit", "rk4"] = "euler"
-    caster: Literal["ball", "fixed"] = "ball"  # fixed: welded frictionless casters (cheaper)
-
-    def __post_init__(self) -> None:
-        _check_positive(self, "timestep")
+    timestep: float = setting(0.002, "physics step (s)", gt=0)
+    integrator: Literal["euler", "implicitfast", "implicit", "rk4"] = setting("euler", "MuJoCo integrator")
+    caster: Literal["ball", "fixed"] = setting("ball", "ball casters, or fixed: welded frictionless ones (cheaper)")
 
 
 @dataclass(frozen=True, slots=True)
-class ControlConfig:
+class ControlConfig(_Section):
     """Velocity command -> wheel servo targets (spec §2.2-2.3)."""
 
-    hz: float = 25.0
-    heading_tau: float = 0.5  # tau: commanded turn rate = heading error / tau
-    # thesis: Omega = omega*L/(2R) (default); original_code: omega/(2*L*R), the code that ran
-    wheel_formula: Literal["thesis", "original_code"] = "thesis"
-    action_delay_steps: int = 0  # commands take effect k control steps late
-
-    def __post_init__(self) -> None:
-        _check_positive(self, "hz", "heading_tau")
-        if self.action_delay_steps < 0:
-            raise ConfigError("control.action_delay_steps must be >= 0")
+    hz: float = setting(25.0, "control rate (Hz): one action per robot per control step", gt=0)
+    heading_tau: float = setting(0.5, "tau (s): commanded turn rate = heading error / tau", gt=0)
+    wheel_formula: Literal["thesis", "original_code"] = setting(
+        "thesis", "thesis: Omega = omega*L/(2R); original_code: omega/(2*L*R), the code that ran")
+    action_delay_steps: int = setting(0, "commands take effect this many control steps late", ge=0)
 
 
 @dataclass(frozen=True, slots=True)
-class ObsConfig:
-    """RVOp observation (spec §3)."""
+class ObsConfig(_Section):
+    """RVOp observation (spec §3): the robot's own state plus up to ``max_entities`` neighbours."""
 
-    max_entities: int = 16  # O_max
-    sensing_range: float = 3.0  # d_max
-    apex: Literal["rvo", "vo"] = "rvo"  # rvo: (v_A + v_B)/2 ; vo: v_B
+    max_entities: int = setting(16, "O_max: neighbours (robots and obstacles) in one observation", ge=1)
+    sensing_range: float = setting(3.0, "d_max (m): entities farther away are not observed", gt=0)
+    apex: Literal["rvo", "vo"] = setting("rvo", "cone apex: rvo = (v_A + v_B)/2, vo = v_B")
 
     @property
     def self_dim(self) -> int:
@@ -105,171 +147,317 @@ class ObsConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class RewardConfig:
+class RewardConfig(_Section):
     """Dense velocity-centric reward (spec §4). Letters are the spec's symbols."""
 
-    time: float = -1.0  # t_b
-    goal: float = 2.0  # a
-    obstacle_collision_velocity: float = 1.0  # b
-    obstacle_collision: float = 10.0  # c
-    robot_collision_velocity: float = 1.0  # d
-    robot_collision: float = 20.0  # f
-    obstacle_proximity: float = 1.0  # g
-    obstacle_proximity_decay: float = 0.5  # eta (length scale eta * R)
-    robot_proximity: float = 0.5  # h
-    robot_proximity_decay: float = 0.75  # mu (length scale mu * R)
-    reach_bonus: float = 30.0  # r_reach
-    reach_distance: float = 0.075  # d_reach
-    collision_tolerance: float = 0.04  # |v_n| below this counts for the collision terms
-    # neighbour mixing (spec §4.3), fixed and normalised form only
-    mixing: bool = False
-    mixing_self_weight: float = 15.0
-    mixing_max_neighbours: int = 5
-    mixing_distance_weight: float = 5.0
+    time: float = setting(-1.0, "t_b: reward per control step (a time penalty)")
+    goal: float = setting(2.0, "a: weight of the progress towards the goal")
+    obstacle_collision_velocity: float = setting(1.0, "b: weight of the speed into an obstacle on contact")
+    obstacle_collision: float = setting(10.0, "c: penalty for an obstacle collision")
+    robot_collision_velocity: float = setting(1.0, "d: weight of the speed into a robot on contact")
+    robot_collision: float = setting(20.0, "f: penalty for a robot collision")
+    obstacle_proximity: float = setting(1.0, "g: weight of the obstacle proximity penalty")
+    obstacle_proximity_decay: float = setting(0.5, "eta: obstacle proximity length scale, in robot radii", gt=0)
+    robot_proximity: float = setting(0.5, "h: weight of the robot proximity penalty")
+    robot_proximity_decay: float = setting(0.75, "mu: robot proximity length scale, in robot radii", gt=0)
+    reach_bonus: float = setting(30.0, "r_reach: bonus for reaching the goal")
+    reach_distance: float = setting(0.075, "d_reach (m): the goal counts as reached within this distance", gt=0)
+    collision_tolerance: float = setting(0.04, "|v_n| (m/s) below this counts for the collision terms", ge=0)
+    mixing: bool = setting(False, "mix neighbours' rewards in (spec §4.3, fixed and normalised form only)")
+    mixing_self_weight: float = setting(15.0, "weight of the robot's own reward in the mix", ge=0)
+    mixing_max_neighbours: int = setting(5, "neighbours mixed in at most", ge=1)
+    mixing_distance_weight: float = setting(5.0, "how fast a neighbour's weight falls with distance", ge=0)
 
 
 @dataclass(frozen=True, slots=True)
-class EnvConfig:
+class EnvConfig(_Section):
     """A multi-robot scene, its physics and the observation/reward built on it."""
 
-    scene: str = "2-2"  # a scene name (``rvop-dist scenes``) or a path to a scene YAML
-    episode_seconds: float = 30.0
-    gate_ratio: float | None = None  # None: the scene's own (1/3 train, 1/4 evaluation)
-    robot: RobotConfig = field(default_factory=RobotConfig)
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    control: ControlConfig = field(default_factory=ControlConfig)
-    obs: ObsConfig = field(default_factory=ObsConfig)
-    reward: RewardConfig = field(default_factory=RewardConfig)
+    scene: str = setting("2-2", "a scene name (`rvop-dist scenes`), a family `circle:N=8,r=3` or a scene YAML path")
+    episode_seconds: float = setting(30.0, "episode time limit (s)", gt=0)
+    gate_ratio: float | None = setting(None, "barrier length / corridor width; null: the scene's own", gt=0, lt=1)
+    robot: RobotConfig = setting(factory=RobotConfig)
+    physics: PhysicsConfig = setting(factory=PhysicsConfig)
+    control: ControlConfig = setting(factory=ControlConfig)
+    obs: ObsConfig = setting(factory=ObsConfig)
+    reward: RewardConfig = setting(factory=RewardConfig)
 
     @property
     def max_steps(self) -> int:
         return int(round(self.episode_seconds * self.control.hz))
 
+    def _check(self) -> None:
+        if not self.scene:
+            raise _FieldError(self, "scene", "must name a scene")
+        if self.max_steps < 1:
+            raise _FieldError(self, "episode_seconds", f"{self.episode_seconds} s is less than one control "
+                              f"step at {self.control.hz} Hz")
+        if self.physics.timestep > 1.0 / self.control.hz:
+            raise _FieldError(self, "physics.timestep", f"{self.physics.timestep} s is longer than one control "
+                              f"step (1/{self.control.hz} Hz)")
+
 
 @dataclass(frozen=True, slots=True)
-class SACConfig:
+class SACConfig(_Section):
     """Soft Actor-Critic (spec §5), standard temperature loss on log alpha."""
 
-    preset: Literal["cpu", "paper", "custom"] = "cpu"
-    hidden_sizes: tuple[int, ...] = ()  # only read for preset "custom"
-    gamma: float = 0.99
-    tau: float = 0.005  # Polyak step (spec's polyak 0.995 = 1 - tau)
-    lr: float = 5e-4
-    alpha_lr: float = 5e-4
-    initial_alpha: float = 1.0
-    target_entropy: float | None = None  # None: -|A|
-    batch_size: int = 256
-    grad_clip: float | None = None
-    lr_schedule: Literal["constant", "linear"] = "constant"
-    lr_final_fraction: float = 0.01  # linear schedule ends at lr * this at train.total_env_steps
-    max_nonfinite_in_a_row: int = 10
+    preset: Literal["cpu", "paper", "custom"] = setting(
+        "cpu", "network sizes: cpu = 2 x 128, paper = 4 x 1024, custom = sac.hidden_sizes")
+    hidden_sizes: tuple[int, ...] = setting((), "hidden layer widths, only read for preset custom", ge=1)
+    gamma: float = setting(0.99, "discount factor", ge=0, lt=1)
+    tau: float = setting(0.005, "Polyak step of the target critics (spec's polyak 0.995 = 1 - tau)", gt=0, le=1)
+    lr: float = setting(5e-4, "Adam learning rate of actor and critics", gt=0)
+    alpha_lr: float = setting(5e-4, "Adam learning rate of the temperature", gt=0)
+    initial_alpha: float = setting(1.0, "initial temperature alpha", gt=0)
+    target_entropy: float | None = setting(None, "entropy target; null: -|A| = -2")
+    batch_size: int = setting(256, "transitions per gradient step", ge=1)
+    grad_clip: float | None = setting(None, "clip actor and critic gradients to this global L2 norm; null: off", gt=0)
+    lr_schedule: Literal["constant", "linear"] = setting("constant", "learning-rate schedule")
+    lr_final_fraction: float = setting(0.01, "the linear schedule ends at lr x this at train.total_env_steps",
+                                       ge=0, le=1)
+    max_nonfinite_in_a_row: int = setting(10, "stop the run after this many non-finite updates in a row", ge=1)
 
     @property
     def network_sizes(self) -> tuple[int, ...]:
         return {"cpu": (128, 128), "paper": (1024,) * 4}.get(self.preset, self.hidden_sizes)
 
-    def __post_init__(self) -> None:
+    def _check(self) -> None:
         if self.preset == "custom" and not self.hidden_sizes:
-            raise ConfigError("sac.hidden_sizes must be set when sac.preset is 'custom'")
-        _check_positive(self, "lr", "alpha_lr", "initial_alpha", "batch_size", "tau")
+            raise _FieldError(self, "hidden_sizes", "must be set when sac.preset is 'custom'")
 
 
 @dataclass(frozen=True, slots=True)
-class ReplayConfig:
-    capacity: int = 1_000_000  # transitions, summed over shards
-    num_shards: int = 1
-    # samples-per-insert rate limiter (Reverb): sampled rows per inserted row, with slack.
-    # None: sac.batch_size x train.updates_per_transition, i.e. exactly the training schedule.
-    samples_per_insert: float | None = None
-    rate_tolerance: float = 0.5  # allowed relative deviation before blocking one side
-    snapshot: bool = True  # write an Arrow snapshot with every checkpoint
+class ReplayConfig(_Section):
+    """Replay buffer shards, their samples-per-insert rate limiter and their snapshots."""
 
-    def __post_init__(self) -> None:
-        _check_positive(self, "capacity", "num_shards")
-        if self.samples_per_insert is not None and self.samples_per_insert <= 0:
-            raise ConfigError("replay.samples_per_insert must be > 0 (or null to derive it)")
+    capacity: int = setting(1_000_000, "transitions, summed over shards", ge=1)
+    num_shards: int = setting(1, "replay shards (each one Ray actor in distributed mode)", ge=1)
+    samples_per_insert: float | None = setting(
+        None, "sampled rows per inserted row (Reverb's rate limiter); null: sac.batch_size x "
+              "train.updates_per_transition, i.e. exactly the training schedule", gt=0)
+    rate_tolerance: float = setting(0.5, "allowed relative deviation from samples_per_insert before one side waits",
+                                    ge=0)
+    snapshot: bool = setting(True, "write an Arrow snapshot of every shard with every checkpoint")
+
+    def _check(self) -> None:
+        if self.capacity < self.num_shards:
+            raise _FieldError(self, "capacity", f"{self.capacity} is fewer than one row per shard "
+                              f"(replay.num_shards = {self.num_shards})")
 
 
 @dataclass(frozen=True, slots=True)
-class CurriculumPhase:
+class CurriculumPhase(_Section):
     """Until ``until_env_steps`` (after warm-up), draw scenes with these probabilities."""
 
-    until_env_steps: int
-    scenes: dict[str, float]
+    until_env_steps: int = setting(help="this phase ends at this many env steps after warm-up", ge=0)
+    scenes: dict[str, float] = setting(help="scene name -> relative probability", ge=0)
+
+    def _check(self) -> None:
+        if not self.scenes or sum(self.scenes.values()) <= 0:
+            raise _FieldError(self, "scenes", "needs at least one scene with a probability > 0")
 
 
 @dataclass(frozen=True, slots=True)
-class TrainConfig:
-    total_env_steps: int = 200_000  # control steps of one scene, summed over workers
-    warmup_env_steps: int = 3_000  # uniform random actions before this
-    update_after_env_steps: int = 600
-    updates_per_transition: float = 0.25  # gradient steps per stored robot-transition (UTD)
-    curriculum: tuple[CurriculumPhase, ...] = ()  # empty: always env.scene
+class TrainConfig(_Section):
+    """The training budget and schedule: warm-up, update-to-data ratio, curriculum."""
+
+    total_env_steps: int = setting(200_000, "control steps of one scene, summed over workers", ge=1)
+    warmup_env_steps: int = setting(3_000, "uniform random actions before this many env steps", ge=0)
+    update_after_env_steps: int = setting(600, "no gradient steps before this many env steps", ge=0)
+    updates_per_transition: float = setting(0.25, "gradient steps per stored robot-transition (UTD)", ge=0)
+    curriculum: tuple[CurriculumPhase, ...] = setting((), "phases in order; empty: always env.scene")
+
+    def _check(self) -> None:
+        ends = [p.until_env_steps for p in self.curriculum]
+        if ends != sorted(ends):
+            raise _FieldError(self, "curriculum", f"phases must be in increasing until_env_steps, got {ends}")
 
 
 @dataclass(frozen=True, slots=True)
-class RolloutConfig:
-    num_workers: int = 0  # 0: local single-process mode
-    envs_per_worker: int = 1
-    steps_per_chunk: int = 50  # control steps per collect() call
-    max_chunks_in_flight: int = 2
-    weight_sync_every_chunks: int = 1
+class RolloutConfig(_Section):
+    """Rollout workers: how many, and how much each collects per call."""
+
+    num_workers: int = setting(0, "Ray rollout actors; 0: local single-process mode (launch --local)", ge=0)
+    envs_per_worker: int = setting(1, "environments stepped by one worker", ge=1)
+    steps_per_chunk: int = setting(50, "control steps per collect() call", ge=1)
+    max_chunks_in_flight: int = setting(2, "collect() calls queued per worker in distributed mode", ge=1)
+
+
+_DEVICE = re.compile(r"cpu|cuda(:\d+)?")
 
 
 @dataclass(frozen=True, slots=True)
-class ResourcesConfig:
-    learner_device: str = "cpu"  # "cuda" for a GPU learner
-    learner_resources: dict[str, float] = field(default_factory=dict)  # e.g. {"learner": 1}
-    torch_threads: int = 1
-    placement_timeout_s: float = 60.0
-    # too few CPUs/GPUs: False fails at once; True waits up to placement_timeout_s (logging a
-    # notice, asking the autoscaler for nodes) before failing
-    placement_wait: bool = False
-    rollout_cpus: float = 1.0  # CPUs reserved per rollout actor (placement and capacity checks)
-    replay_cpus: float = 0.0  # per replay shard; 0: shards share the learner bundle (mostly idle NumPy)
+class ResourcesConfig(_Section):
+    """Where the learner runs and what every actor reserves on the cluster."""
+
+    learner_device: str = setting("cpu", "cpu, cuda or cuda:N (a GPU learner)")
+    learner_resources: dict[str, float] = setting(
+        factory=dict, help="extra Ray resources of the learner, e.g. {learner: 1}", gt=0)
+    torch_threads: int = setting(1, "torch threads of the learner", ge=1)
+    placement_timeout_s: float = setting(60.0, "longest wait for cluster resources (s)", gt=0)
+    placement_wait: bool = setting(False, "too few CPUs/GPUs: false fails at once; true waits up to "
+                                          "placement_timeout_s (asking the autoscaler for nodes)")
+    rollout_cpus: float = setting(1.0, "CPUs reserved per rollout actor (placement and capacity checks)", gt=0)
+    replay_cpus: float = setting(0.0, "CPUs per replay shard; 0: shards share the learner bundle", ge=0)
+
+    def _check(self) -> None:
+        if not _DEVICE.fullmatch(self.learner_device):
+            raise _FieldError(self, "learner_device", f"{self.learner_device!r} is not cpu, cuda or cuda:N")
 
 
 @dataclass(frozen=True, slots=True)
-class RunConfig:
-    seed: int = 0
-    run_dir: str = "runs/default"
-    checkpoint_minutes: float = 10.0
-    log_every_seconds: float = 10.0
-    progress: bool = True
+class RunConfig(_Section):
+    """The run folder, seeding, checkpoints and logging."""
+
+    seed: int = setting(0, "seeds networks, replay sampling and every worker's scenes", ge=0)
+    run_dir: str = setting("runs/default", "run folder: config.yaml, metrics.csv, tb/, checkpoints/")
+    checkpoint_minutes: float = setting(10.0, "wall-clock minutes between checkpoints", gt=0)
+    log_every_seconds: float = setting(10.0, "seconds between metric rows; 0: after every chunk", ge=0)
+    progress: bool = setting(True, "show a progress bar")
+
+    def _check(self) -> None:
+        if not self.run_dir:
+            raise _FieldError(self, "run_dir", "must name a folder")
 
 
 @dataclass(frozen=True, slots=True)
-class Config:
-    env: EnvConfig = field(default_factory=EnvConfig)
-    sac: SACConfig = field(default_factory=SACConfig)
-    replay: ReplayConfig = field(default_factory=ReplayConfig)
-    train: TrainConfig = field(default_factory=TrainConfig)
-    rollout: RolloutConfig = field(default_factory=RolloutConfig)
-    resources: ResourcesConfig = field(default_factory=ResourcesConfig)
-    run: RunConfig = field(default_factory=RunConfig)
+class Config(_Section):
+    """The whole tree; ``rvop-dist config show`` prints it resolved, with this help."""
+
+    env: EnvConfig = setting(factory=EnvConfig)
+    sac: SACConfig = setting(factory=SACConfig)
+    replay: ReplayConfig = setting(factory=ReplayConfig)
+    train: TrainConfig = setting(factory=TrainConfig)
+    rollout: RolloutConfig = setting(factory=RolloutConfig)
+    resources: ResourcesConfig = setting(factory=ResourcesConfig)
+    run: RunConfig = setting(factory=RunConfig)
 
 
-def _check_positive(obj: Any, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not value > 0:
-            raise ConfigError(f"{type(obj).__name__}.{name} must be > 0, got {value!r}")
+# --------------------------------------------------------------------------- checks
+
+
+_BOUNDS = (("ge", ">=", operator.ge), ("gt", ">", operator.gt), ("le", "<=", operator.le), ("lt", "<", operator.lt))
+
+
+def _check_field(section: Any, f: dataclasses.Field) -> None:
+    """Finite, and within the field's bounds (each item of a tuple or dict value)."""
+    value = getattr(section, f.name)
+    several = isinstance(value, (tuple, dict))
+    items = list(value.values()) if isinstance(value, dict) else list(value) if several else [value]
+    for item in items:
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            continue
+        got = f"got {item!r} in {value!r}" if several else f"got {item!r}"
+        if not math.isfinite(item):
+            raise _FieldError(section, f.name, f"must be a finite number, {got}")
+        for key, word, holds in _BOUNDS:
+            limit = f.metadata.get(key)
+            if limit is not None and not holds(item, limit):
+                raise _FieldError(section, f.name, f"must{' each' if several else ''} be {word} {limit:g}, {got}")
+
+
+def _range_text(f: dataclasses.Field) -> str:
+    return ", ".join(f"{word} {f.metadata[key]:g}" for key, word, _ in _BOUNDS if f.metadata.get(key) is not None)
+
+
+_PATHS: dict[type, str] = {}
+
+
+def _section_path(cls: type) -> str:
+    """``"env.robot."`` for RobotConfig: the dotted prefix of a section's keys in the tree."""
+    if not _PATHS:
+        def walk(tp: type, prefix: str) -> None:
+            _PATHS.setdefault(tp, prefix)
+            for name, hint in typing.get_type_hints(tp).items():
+                args = typing.get_args(hint) if typing.get_origin(hint) is tuple else (hint,)
+                if args and dataclasses.is_dataclass(args[0]):
+                    walk(args[0], f"{prefix}{name}{'[]' if args[0] is not hint else ''}.")
+        walk(Config, "")
+    return _PATHS.get(cls, f"{cls.__name__}.")
+
+
+def _check_local_device(cfg: Config) -> None:
+    """A CUDA learner in local mode runs in this process: this machine needs CUDA. (On Ray the
+    placement check finds a GPU node instead.)"""
+    device = cfg.resources.learner_device
+    if device == "cpu" or cfg.rollout.num_workers > 0:
+        return
+    import torch
+
+    if not torch.cuda.is_available():
+        raise ConfigError(f"resources.learner_device: {device!r}, but torch finds no CUDA device on this "
+                          "machine (use cpu, or a Ray cluster with a GPU node)")
+    index = int(device.partition(":")[2] or 0)
+    if index >= torch.cuda.device_count():
+        raise ConfigError(f"resources.learner_device: {device!r}, but this machine has "
+                          f"{torch.cuda.device_count()} CUDA device(s)")
+
+
+def _check_scenes(cfg: Config) -> None:
+    """Every scene the run will draw exists and yields a valid layout (so a typo fails now)."""
+    from rvop_dist.scenes.generators import make_layout
+
+    named = [("env.scene", cfg.env.scene)]
+    named += [(f"train.curriculum[{i}].scenes", s) for i, p in enumerate(cfg.train.curriculum) for s in p.scenes]
+    for key, scene in named:
+        try:
+            make_layout(scene, 0, gate_ratio=cfg.env.gate_ratio, robot_radius=cfg.env.robot.radius)
+        except ValueError as err:  # SceneError is a ValueError too
+            raise ConfigError(f"{key}: {err}") from None
+
+
+# --------------------------------------------------------------------------- YAML
+
+
+class StrictLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that rejects a key given twice in one mapping and reads YAML 1.2
+    numbers such as ``3e-1`` and ``1e5`` as floats (YAML 1.1 wants ``3.0e-1``)."""
+
+
+def _construct_mapping(loader: StrictLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"key {key!r} given twice (first on line {seen[key] + 1})", key_node.start_mark)
+        seen[key] = key_node.start_mark.line
+    return loader.construct_mapping(node, deep=deep)
+
+
+StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+def load_yaml(text: str, source: str) -> Any:
+    """Parse YAML ``text`` strictly; errors raise ``ConfigError`` starting with ``source``."""
+    try:
+        return yaml.load(text, Loader=StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{source}: not valid YAML: {' '.join(str(err).split())}") from None
 
 
 # --------------------------------------------------------------------------- loading
 
 
 def load_config(paths: Sequence[str | Path] = (), overrides: Sequence[str] = ()) -> Config:
-    """Defaults, then each YAML file in order, then ``a.b=c`` overrides (values parsed as YAML)."""
+    """Defaults, then each YAML file in order, then ``a.b=c`` overrides (values parsed as YAML).
+
+    Everything is checked here: keys, types, ranges, the scenes named and (in local mode) the
+    learner device, so nothing is written for a config that cannot run.
+    """
     merged: dict[str, Any] = {}
     for path in paths:
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"config file not found: {path}")
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{path}: not valid YAML: {err}") from err
+        data = load_yaml(path.read_text(), str(path)) or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
         _deep_merge(merged, data)
@@ -283,8 +471,11 @@ def load_config(paths: Sequence[str | Path] = (), overrides: Sequence[str] = ())
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
                 raise ConfigError(f"override {item!r}: {part} is not a section")
-        node[parts[-1]] = yaml.safe_load(raw)
-    return from_dict(Config, merged)
+        node[parts[-1]] = load_yaml(raw, f"override {item!r}")
+    cfg = from_dict(Config, merged)
+    _check_scenes(cfg)
+    _check_local_device(cfg)
+    return cfg
 
 
 def _deep_merge(base: dict, update: Mapping) -> None:
@@ -296,7 +487,7 @@ def _deep_merge(base: dict, update: Mapping) -> None:
 
 
 def from_dict(cls: type, data: Any, where: str = "") -> Any:
-    """Build dataclass ``cls`` from plain data, rejecting unknown keys and wrong types."""
+    """Build dataclass ``cls`` from plain data, rejecting unknown keys, wrong types and bad ranges."""
     return _convert(cls, data, where)
 
 
@@ -318,6 +509,8 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         kwargs = {k: _convert(hints[k], v, _join(where, k)) for k, v in value.items()}
         try:
             return tp(**kwargs)
+        except _FieldError as err:  # name the key by its dotted path in this tree
+            raise ConfigError(f"{_join(where, err.key)}: {err.problem}") from None
         except TypeError as err:  # a required field is missing
             raise ConfigError(f"{label}: {err}") from err
     if origin in (typing.Union, types.UnionType):
@@ -351,7 +544,7 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         key_tp, val_tp = typing.get_args(tp)
         return {_convert(key_tp, k, label): _convert(val_tp, v, _join(where, str(k))) for k, v in value.items()}
     if tp is float:
-        if isinstance(value, str):  # YAML 1.1 reads "1e-4" as a string
+        if isinstance(value, str):  # e.g. "1e-4" written in quotes
             try:
                 return float(value)
             except ValueError:
@@ -396,3 +589,40 @@ def dump_config(cfg: Config, path: str | Path) -> None:
     from rvop_dist.io import atomic_write_text
 
     atomic_write_text(Path(path), yaml.safe_dump(to_dict(cfg), sort_keys=False))
+
+
+def describe(cfg: Any, indent: int = 0) -> str:
+    """The resolved tree as YAML, each key followed by a comment with its help and range.
+
+    The output loads back as a config file (``rvop-dist config show > my.yaml``).
+    """
+    lines = []
+    if indent == 0 and cfg.__doc__:
+        lines.append(f"# {_first_line(cfg.__doc__)}")
+    pad = "  " * indent
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            lines.append(f"{pad}{f.name}:  # {_first_line(type(value).__doc__ or '')}")
+            lines.append(describe(value, indent + 1))
+            continue
+        note = f.metadata.get("help", "")
+        bounds = _range_text(f)
+        if bounds:
+            note += f" [{bounds}{' each' if isinstance(value, (tuple, dict)) else ''}]"
+        choices = _choices(type(cfg), f.name)
+        if choices:
+            note += f" [one of: {', '.join(map(str, choices))}]"
+        text = yaml.safe_dump(to_dict(value), default_flow_style=True, width=10**9, sort_keys=False).strip()
+        text = text.removesuffix("...").strip()
+        lines.append(f"{pad}{f.name}: {text}" + (f"  # {note}" if note else ""))
+    return "\n".join(lines)
+
+
+def _first_line(doc: str) -> str:
+    return " ".join(doc.strip().split("\n\n")[0].split())
+
+
+def _choices(cls: type, name: str) -> tuple:
+    hint = typing.get_type_hints(cls)[name]
+    return typing.get_args(hint) if typing.get_origin(hint) is Literal else ()
