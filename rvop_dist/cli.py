@@ -1,4 +1,9 @@
-"""``rvop-dist`` command line. Thin: parse, load the config, hand over."""
+"""``rvop-dist`` command line. Thin: parse, load the config, hand over.
+
+A user error (a bad setting, file, argument or run folder: the project's error types below)
+prints one line ``rvop-dist: ...`` on stderr and exits with 2, before anything is written; add
+``--debug`` for its traceback. Anything else is a bug and keeps its traceback.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,8 @@ import logging
 import sys
 from pathlib import Path
 
-from rvop_dist.config import ConfigError, load_config
+from rvop_dist.config import ConfigError, UserError, describe, load_config
+from rvop_dist.io import OutputPathError, check_output_file
 
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
@@ -17,15 +23,22 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rvop-dist", description=__doc__)
+    parser = argparse.ArgumentParser(prog="rvop-dist", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--debug", action="store_true", help="show the traceback of a user error too")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    config = sub.add_parser("config", help="config tools")
+    config_sub = config.add_subparsers(dest="config_command", required=True)
+    config_show = config_sub.add_parser("show", help="print the resolved config tree with each setting's help")
+    _add_config_args(config_show)
 
     sub.add_parser("scenes", help="list the named scenes")
     scene = sub.add_parser("scene", help="scene tools")
     scene_sub = scene.add_subparsers(dest="scene_command", required=True)
     show = scene_sub.add_parser("show", help="draw a scene layout to a PNG")
     show.add_argument("name", help="scene name, parametric family or scene YAML")
-    show.add_argument("--seed", type=int, default=0)
+    show.add_argument("--seed", type=int, default=0, help="layout seed (>= 0)")
     show.add_argument("--out", type=Path, default=None, help="PNG path (default: scene-NAME-SEED.png)")
 
     launch = sub.add_parser("launch", help="train (local single process, or Ray with --workers N)")
@@ -49,12 +62,47 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return _dispatch(args)
-    except ConfigError as err:
-        print(f"rvop-dist: config error: {err}", file=sys.stderr)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("rvop-dist: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:
+        message = user_error_message(err)
+        if message is None or args.debug:
+            raise
+        print(f"rvop-dist: {message}", file=sys.stderr)
         return 2
-    except (ValueError, FileNotFoundError) as err:
-        print(f"rvop-dist: {err}", file=sys.stderr)
-        return 2
+
+
+def _user_error_types() -> tuple[type[BaseException], ...]:
+    """The project's error types for bad input. Modules that pull in torch or Ray are only
+    consulted when they are already imported (their errors cannot occur otherwise)."""
+    from rvop_dist.scenes.validation import SceneError
+    from rvop_dist.train.replay import SnapshotError
+
+    types: list[type[BaseException]] = [UserError, SceneError, SnapshotError, OutputPathError,
+                                        FileNotFoundError, NotADirectoryError, IsADirectoryError]
+    for module, name in (("rvop_dist.sac.learner", "NonFiniteLossError"),
+                         ("rvop_dist.distributed.placement", "PlacementError")):
+        if module in sys.modules:
+            types.append(getattr(sys.modules[module], name))
+    return tuple(types)
+
+
+def user_error_message(err: BaseException) -> str | None:
+    """One line for a user error (also one raised inside a Ray actor); None for anything else."""
+    cause = getattr(err, "cause", None)  # ray.exceptions.RayTaskError carries the actor's exception
+    if isinstance(cause, BaseException):
+        err = cause
+    if not isinstance(err, _user_error_types()):
+        return None
+    text = " ".join(str(err).split()) or type(err).__name__
+    if isinstance(err, ConfigError):
+        return f"config error: {text}"
+    if type(err).__name__ == "NonFiniteLossError":
+        return f"training stopped: {text}"
+    return text
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -64,12 +112,23 @@ def _dispatch(args: argparse.Namespace) -> int:
         for name, description in list_scenes():
             print(f"{name:12s} {description}")
         return 0
+    if args.command == "config":
+        print(describe(load_config(list(args.config), list(args.overrides))))
+        return 0
     if args.command == "scene":
         from rvop_dist.scenes.draw import draw_layout
         from rvop_dist.scenes.generators import make_layout
 
-        layout = make_layout(args.name, args.seed)
+        if args.seed < 0:
+            raise UserError(f"--seed {args.seed}: must be >= 0")
         out = args.out or Path(f"scene-{Path(args.name).stem.replace(':', '_')}-{args.seed}.png")
+        check_output_file(out, "--out")
+        try:
+            layout = make_layout(args.name, args.seed)
+        except ValueError as err:  # an unknown scene or family parameter; SceneError passes through
+            if isinstance(err, _user_error_types()):
+                raise
+            raise UserError(f"scene {args.name!r}: {err}") from None
         draw_layout(layout, out, title=f"{args.name} (seed {args.seed})")
         print(out)
         return 0
@@ -81,11 +140,17 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 
 def _launch(args: argparse.Namespace) -> int:
+    from rvop_dist.train.run_dir import RunDirError, check_run_dir
+
     paths, overrides = list(args.config), list(args.overrides)
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers {args.workers}: must be >= 1 (for one process without Ray use --local)")
+    if args.resume and args.run_dir:
+        raise UserError("--resume RUN_DIR names the run folder; drop --run-dir")
     if args.resume:
         saved = Path(args.resume) / "config.yaml"
         if not saved.is_file():
-            raise FileNotFoundError(f"--resume {args.resume}: no config.yaml in that run directory")
+            raise RunDirError(f"--resume {args.resume}: no run there (no config.yaml in that folder)")
         paths = [saved, *paths]
         overrides.append(f"run.run_dir={args.resume}")
     if args.run_dir:
@@ -97,6 +162,7 @@ def _launch(args: argparse.Namespace) -> int:
     if args.learner_device:
         overrides.append(f"resources.learner_device={args.learner_device}")
     cfg = load_config(paths, overrides)
+    check_run_dir(cfg, resume=bool(args.resume))  # before Ray starts; run() checks again, then writes
 
     from rvop_dist.train.driver import run
 

@@ -40,3 +40,37 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def check_output_folder(path: Path, what: str) -> None:
+    """Fail now, not after the work, if ``path`` cannot be a folder: it or a parent is a file.
+
+    ``what`` names the option in the message (e.g. ``"--out"``). Raises ``OutputPathError``.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputPathError(f"{what} {path}: is a file, not a folder")
+    _check_parents(path, what)
+
+
+def check_output_file(path: Path, what: str) -> None:
+    """Fail now if ``path`` cannot be written as a file: it is a folder, or a parent is a file."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputPathError(f"{what} {path}: is a folder, expected a file name")
+    _check_parents(path, what)
+
+
+def _check_parents(path: Path, what: str) -> None:
+    """The nearest existing folder on the way to ``path`` must be a writable folder."""
+    for existing in (Path(path).absolute(), *Path(path).absolute().parents):
+        if existing.exists():
+            if not existing.is_dir():
+                raise OutputPathError(f"{what} {path}: {existing} is a file, so nothing can be written below it")
+            if not os.access(existing, os.W_OK | os.X_OK):
+                raise OutputPathError(f"{what} {path}: {existing} is not writable")
+            return
+
+
+class OutputPathError(ValueError):
+    """An output path cannot be written (a file where a folder is needed, or the reverse)."""

@@ -66,7 +66,7 @@ def test_resume_recomputes_when_the_config_differs_and_fresh_runs_keep_the_old_f
     eval_json(capsys, tmp_path, A, "--resume", "--seed", "1")  # other seed: other label
     assert evaluated_scenes == [[A], [A], [A]]
     before = (tmp_path / "partial.jsonl").read_text()
-    eval_json(capsys, tmp_path, A)  # not resumed: starts afresh, the old file is set aside
+    eval_json(capsys, tmp_path, A, "--overwrite")  # not resumed: starts afresh, the old file is set aside
     assert (tmp_path / "partial.jsonl.prev").read_text() == before
     assert len((tmp_path / "partial.jsonl").read_text().splitlines()) == 1
 

@@ -1,6 +1,8 @@
 """``rvop-dist eval`` and ``rvop-dist render``: argument parsing and the result files.
 
-eval writes to ``--out``: ``results.parquet`` (one row per scene, every ``metrics.aggregate``
+eval writes to ``--out`` (default: a new ``eval_results/<time>-<policy>`` folder per run; an existing
+folder that holds results is refused unless ``--resume`` continues it or ``--overwrite`` replaces
+it): ``results.parquet`` (one row per scene, every ``metrics.aggregate``
 column), ``episodes.parquet`` (one row per episode), ``results.md`` and ``results.json``, and the
 resolved ``config.yaml``. It prints the Markdown table on stdout, or with ``--json`` only one JSON
 object ``{scene: {metric: value}}`` (NaN/inf as null); progress and the table go to stderr then.
@@ -22,7 +24,11 @@ from typing import Any, Callable, Sequence
 
 from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, matching_scenes, read_scenes, set_aside
 from rvop_dist.eval.policies import PolicySpec, eval_config
-from rvop_dist.io import atomic_write, atomic_write_text
+from rvop_dist.config import UserError
+from rvop_dist.io import atomic_write, atomic_write_text, check_output_file, check_output_folder
+
+RESULT_FILES = ("results.*", "episodes.parquet", "sweep-*", FILE_NAME)  # an --out holding any has results
+RENDER_SUFFIXES = (".gif", ".mp4", ".png")
 
 MARKDOWN_COLUMNS: tuple[tuple[str, str], ...] = (
     ("robot_success_rate", "robot success [95 %]"),
@@ -56,7 +62,8 @@ def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParse
                     help="all|training|control|difference|2-0,6-1|circle:N=20,r=4[,obstacles=10]"
                          "|random:N=10,size=8")
     ev.add_argument("--episodes", type=int, default=100, help="episodes per scene")
-    ev.add_argument("--out", type=Path, default=Path("eval_results"), help="output folder")
+    ev.add_argument("--out", type=Path, default=None,
+                    help="output folder (default: a new eval_results/<time>-<policy>)")
     ev.add_argument("--json", action="store_true", help="print only a JSON object on stdout")
     ev.add_argument("--workers", type=int, default=None,
                     help="parallel episode workers (default: 1 process locally, one per CPU on Ray)")
@@ -65,8 +72,11 @@ def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParse
                          "(this machine, spawn pool), auto (default): ray when --address or RAY_ADDRESS "
                          "names a cluster, else processes")
     ev.add_argument("--address", default=None, help="Ray cluster address (auto|HOST:PORT) for --backend ray")
-    ev.add_argument("--resume", action="store_true",
-                    help="keep the scenes already finished in OUT/partial.jsonl and run only the rest")
+    again = ev.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="keep the scenes already finished in OUT/partial.jsonl and run only the rest")
+    again.add_argument("--overwrite", action="store_true",
+                       help="replace the results already in --out (partial.jsonl is kept as partial.jsonl.prev)")
     ev.add_argument("--sweep", default=None, metavar="KEY=V1,V2",
                     help="control_hz=25,10 | added_mass=0,50,100,300 | robots=10,16,20 | obstacles=0,5,10")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -82,8 +92,7 @@ def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParse
 
 
 def run_eval_command(args: argparse.Namespace) -> int:
-    if args.orca_margin < 0:
-        raise ValueError("--orca-margin must be >= 0")
+    _check_arguments(args)
     if args.policy:
         spec = PolicySpec("orca", margin=args.orca_margin)
     else:
@@ -95,11 +104,20 @@ def run_eval_command(args: argparse.Namespace) -> int:
         overrides.append(f"env.control.hz={args.control_hz}")
     if args.command == "render":
         return _render(args, spec, overrides)
-    if args.episodes < 1 or (args.workers is not None and args.workers < 1):
-        raise ValueError("--episodes and --workers must be >= 1")
     from rvop_dist.scenes.registry import resolve_scenes
 
-    scenes = resolve_scenes(args.scenes)
+    try:
+        scenes = resolve_scenes(args.scenes)
+    except ValueError as err:  # an unknown scene or group name
+        raise UserError(f"--scenes {args.scenes}: {err}") from None
+    if args.sweep:  # check the sweep now: its errors must come before any file is moved or written
+        from rvop_dist.eval.sweep import parse_sweep, sweep_points
+
+        try:
+            sweep_points(*parse_sweep(args.sweep), scenes)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+    args.out = _output_folder(args, spec)
     partial = Path(args.out) / FILE_NAME
     if not args.resume and (previous := set_aside(partial)) is not None:
         print(f"previous partial results moved to {previous} (use --resume to continue them)", file=sys.stderr)
@@ -121,6 +139,48 @@ def run_eval_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_arguments(args: argparse.Namespace) -> None:
+    """Argument ranges and output paths, before any episode runs or any file is written."""
+    if not (math.isfinite(args.orca_margin) and args.orca_margin >= 0):
+        raise UserError(f"--orca-margin {args.orca_margin}: must be a finite number >= 0")
+    if args.seed < 0:
+        raise UserError(f"--seed {args.seed}: must be >= 0")
+    if args.control_hz is not None and not (math.isfinite(args.control_hz) and args.control_hz > 0):
+        raise UserError(f"--control-hz {args.control_hz}: must be a finite number > 0")
+    if args.command == "render":
+        if args.every < 1 or args.episode < 0:
+            raise UserError("--every must be >= 1 and --episode >= 0")
+        if Path(args.out).suffix.lower() not in RENDER_SUFFIXES:
+            raise UserError(f"--out {args.out}: use a .gif, .mp4 or .png file name")
+        check_output_file(args.out, "--out")
+        return
+    if args.episodes < 1 or (args.workers is not None and args.workers < 1):
+        raise UserError("--episodes and --workers must be >= 1")
+    if args.out is not None:
+        check_output_folder(args.out, "--out")
+    elif args.resume:
+        raise UserError("--resume needs --out FOLDER: the folder of the evaluation to continue")
+
+
+def _output_folder(args: argparse.Namespace, spec: PolicySpec) -> Path:
+    """``--out``, refused if it holds results and neither --resume nor --overwrite is given;
+    without ``--out`` a new folder named by the time and the policy."""
+    if args.out is None:
+        name = "orca" if spec.kind == "orca" else Path(str(spec.path)).resolve().name
+        base = Path("eval_results") / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}"
+        out, n = base, 1
+        while out.exists():
+            n += 1
+            out = base.with_name(f"{base.name}-{n}")
+        return out
+    out = Path(args.out)
+    found = sorted(p.name for pattern in RESULT_FILES for p in out.glob(pattern)) if out.is_dir() else []
+    if found and not (args.resume or args.overwrite):
+        raise UserError(f"--out {out} already holds results ({', '.join(found[:3])}): continue them with "
+                        "--resume, replace them with --overwrite, or choose another --out")
+    return out
+
+
 def _executor(args: argparse.Namespace) -> Any:
     """The ``EpisodeExecutor`` for ``--backend``, as a context manager (Ray is started once)."""
     backend = args.backend
@@ -128,7 +188,7 @@ def _executor(args: argparse.Namespace) -> Any:
         backend = "ray" if (args.address or os.environ.get("RAY_ADDRESS")) else "processes"
     if backend == "processes":
         if args.address:
-            raise ValueError("--address needs --backend ray (or auto)")
+            raise UserError("--address needs --backend ray (or auto)")
         from rvop_dist.eval.episodes import ProcessExecutor
 
         return contextlib.nullcontext(ProcessExecutor(args.workers or 1))
@@ -264,8 +324,6 @@ def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) ->
     from rvop_dist.eval.render import render_episode
     from rvop_dist.eval.episodes import episode_seed, run_episode
 
-    if args.every < 1:
-        raise ValueError("--every must be >= 1")
     cfg = eval_config(spec, list(args.config), overrides)
     env = MultiRobotEnv(cfg.env)
     seed = episode_seed(args.seed, args.scene, args.episode)

@@ -1,23 +1,44 @@
 """Checkpoints: learner state, counters, resolved config and replay snapshots.
 
-Layout: ``RUN_DIR/checkpoints/ckpt-<updates>/`` holding ``learner.pt`` (tensors and plain
-containers only, loaded with ``torch.load(weights_only=True)``), ``counters.json`` and
-``replay-<shard>.arrow``. A checkpoint is written into a temporary folder and renamed into place,
-then ``LATEST`` is rewritten atomically, so a crash mid-write leaves the previous one usable.
+Layout: ``RUN_DIR/checkpoints/ckpt-<updates>-<env_steps>/`` holding ``learner.pt`` (tensors and
+plain containers only, loaded with ``torch.load(weights_only=True)``), ``counters.json``,
+``replay-<shard>.arrow`` and ``manifest.json`` (the size of every file, the SHA-256 of
+``learner.pt`` and ``counters.json``). A checkpoint is written into a temporary folder and renamed
+into place, then ``LATEST`` is rewritten atomically, so a crash mid-write leaves the previous one
+usable. The manifest's ``sequence`` numbers checkpoints in write order (names sort by counters,
+which another run in the same folder would not continue; copies keep the number, unlike file
+times). Clean-up keeps the checkpoint just written and the newest intact one before it, so
+``LATEST`` always names a folder that exists.
+
+``latest_checkpoint`` returns the newest intact checkpoint (normally ``LATEST``'s); when the newest
+is missing or damaged it warns and returns the one written before it. A damaged file raises
+:class:`CheckpointError` naming it; torch's own message (which suggests unpickling) is never shown.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
+import pickle
 import shutil
 from pathlib import Path
 from typing import Any, Callable
 
 import torch
 
+from rvop_dist.config import UserError
 from rvop_dist.io import atomic_write, atomic_write_text
 
-KEEP = 2
+log = logging.getLogger(__name__)
+
+MANIFEST = "manifest.json"
+_HASHED = ("learner.pt", "counters.json")  # replay snapshots carry their own column checksums
+_warned: set[str] = set()
+
+
+class CheckpointError(UserError):
+    """A checkpoint is missing, damaged or does not fit the config; the message names the file."""
 
 
 def save_checkpoint(
@@ -38,36 +59,171 @@ def save_checkpoint(
     atomic_write_text(tmp / "counters.json", json.dumps(counters, indent=2))
     if write_replay is not None:
         write_replay(tmp)
+    sequence = max((_written(p)[0] for p in root.glob("ckpt-*") if p.is_dir()), default=0) + 1
+    atomic_write_text(tmp / MANIFEST, json.dumps({"sequence": sequence, **_manifest(tmp)}, indent=2))
     final = root / name
-    shutil.rmtree(final, ignore_errors=True)
+    aside = root / f".{name}.old"
+    if final.exists():  # same counters as an existing one (e.g. a resume stopped at once): replace it
+        shutil.rmtree(aside, ignore_errors=True)
+        final.rename(aside)
     tmp.rename(final)
     atomic_write_text(root / "LATEST", name)
-    for old in sorted(p for p in root.glob("ckpt-*") if p.is_dir())[:-KEEP]:
-        shutil.rmtree(old, ignore_errors=True)
+    shutil.rmtree(aside, ignore_errors=True)
+    _clean_up(root, final)
     return final
 
 
+def _manifest(folder: Path) -> dict[str, Any]:
+    files = {}
+    for path in sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")):
+        entry: dict[str, Any] = {"bytes": path.stat().st_size}
+        if path.name in _HASHED:
+            entry["sha256"] = _sha256(path)
+        files[path.name] = entry
+    return {"files": files}
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 20):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _written(folder: Path) -> tuple[int, str]:
+    """Write order: the manifest's sequence number (0 for checkpoints without one), then the name."""
+    try:
+        sequence = int(json.loads((folder / MANIFEST).read_text())["sequence"])
+    except (OSError, ValueError, KeyError, TypeError):
+        sequence = 0
+    return sequence, folder.name
+
+
+def _checkpoints(root: Path) -> list[Path]:
+    """Checkpoint folders, newest written first (hidden temporaries excluded)."""
+    return sorted((p for p in root.glob("ckpt-*") if p.is_dir()), key=_written, reverse=True)
+
+
+def _clean_up(root: Path, final: Path) -> None:
+    """Keep ``final`` and the newest intact checkpoint written before it; delete older ones."""
+    previous = [p for p in _checkpoints(root) if p != final]
+    intact = next((p for p in previous if checkpoint_problem(p) is None), None)
+    if intact is None:
+        return
+    for old in previous:
+        if _written(old) < _written(intact):
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def checkpoint_problem(folder: Path) -> str | None:
+    """Why ``folder`` is not a usable checkpoint (one line naming the file), or None if it is.
+
+    Checks presence, the manifest's sizes and hashes, and that counters.json is the JSON a
+    checkpoint writes; it does not unpickle anything.
+    """
+    folder = Path(folder)
+    if not (folder / "learner.pt").is_file():
+        return f"{folder / 'learner.pt'} is missing"
+    manifest_path = folder / MANIFEST
+    if manifest_path.is_file():  # checkpoints written before manifests existed are checked on load
+        try:
+            files = json.loads(manifest_path.read_text())["files"]
+        except (ValueError, KeyError, TypeError):
+            return f"{manifest_path} is damaged (not the JSON a checkpoint writes)"
+        for name, entry in files.items():
+            path = folder / name
+            if not path.is_file():
+                return f"{path} is missing"
+            size = path.stat().st_size
+            if size != entry.get("bytes"):
+                return f"{path} is damaged (truncated or grown: {size} bytes, written with {entry.get('bytes')})"
+            if "sha256" in entry and _sha256(path) != entry["sha256"]:
+                return f"{path} is damaged (its contents changed after it was written)"
+    try:
+        _read_counters(folder / "counters.json")
+    except CheckpointError as err:
+        return str(err)
+    return None
+
+
+def _warn_once(message: str) -> None:
+    if message not in _warned:
+        _warned.add(message)
+        log.warning("%s", message)
+
+
 def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The checkpoint to continue ``run_dir`` from; None if it has none.
+
+    ``LATEST``'s folder when intact; otherwise, with a warning, the newest intact checkpoint written
+    before it. Raises :class:`CheckpointError` if checkpoints exist but none is intact.
+    """
     root = Path(run_dir) / "checkpoints"
+    if not root.is_dir():
+        return None
     marker = root / "LATEST"
-    if marker.is_file():
-        path = root / marker.read_text().strip()
-        if (path / "learner.pt").is_file():
-            return path
-    candidates = sorted(p for p in root.glob("ckpt-*") if (p / "learner.pt").is_file()) if root.is_dir() else []
-    return candidates[-1] if candidates else None
+    marked = marker.read_text().strip() if marker.is_file() else None
+    problems = []
+    for folder in _checkpoints(root):
+        problem = checkpoint_problem(folder)
+        if problem is None:
+            if problems:
+                _warn_once(f"{problems[0]}; continuing from the previous checkpoint {folder} instead")
+            elif marked and not (root / marked).is_dir():
+                _warn_once(f"{marker} names {marked}, which does not exist; using {folder} instead")
+            return folder
+        problems.append(problem)
+    if problems:
+        raise CheckpointError(f"no intact checkpoint in {root}: {problems[0]}"
+                              + (f" (and {len(problems) - 1} older ones are damaged too)" if len(problems) > 1 else ""))
+    return None
 
 
 def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(learner_state, counters). Never unpickles: weights_only=True."""
+    """(learner_state, counters) of a checkpoint folder, or of a run directory's latest checkpoint.
+
+    Never unpickles: ``weights_only=True``. A damaged file raises :class:`CheckpointError` naming it.
+    """
     path = Path(path)
     if (path / "checkpoints").is_dir():  # a run directory was given
         found = latest_checkpoint(path)
         if found is None:
-            raise FileNotFoundError(f"{path}: no checkpoint found under {path / 'checkpoints'}")
+            raise CheckpointError(f"{path}: no checkpoint found under {path / 'checkpoints'}")
         path = found
-    if not (path / "learner.pt").is_file():
-        raise FileNotFoundError(f"{path}: not a checkpoint folder (expected learner.pt inside)")
-    state = torch.load(path / "learner.pt", map_location="cpu", weights_only=True)
-    counters = json.loads((path / "counters.json").read_text())
-    return state, counters
+    elif not (path / "learner.pt").is_file():
+        raise CheckpointError(f"{path}: not a checkpoint folder (expected learner.pt inside) "
+                              "nor a run directory (expected checkpoints/ inside)")
+    else:
+        problem = checkpoint_problem(path)
+        if problem is not None:
+            raise CheckpointError(problem)
+    return _load_learner(path / "learner.pt"), _read_counters(path / "counters.json")
+
+
+def _load_learner(file: Path) -> dict[str, Any]:
+    try:
+        state = torch.load(file, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:  # torch's message suggests weights_only=False: never do that
+        raise CheckpointError(f"{file} holds objects other than tensors and plain containers; it is not "
+                              "loaded, since unpickling it could run arbitrary code") from None
+    except Exception as err:  # truncated zip, random bytes, ...: torch's wording varies by version
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        if "weights_only" in reason or "pickle" in reason.lower():
+            reason = "not a torch tensor archive"
+        raise CheckpointError(f"{file} is damaged or not a checkpoint ({reason})") from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{file} is not a learner state (a {type(state).__name__}, not a dict)")
+    return state
+
+
+def _read_counters(file: Path) -> dict[str, Any]:
+    try:
+        counters = json.loads(file.read_text())
+    except OSError as err:
+        raise CheckpointError(f"{file}: cannot read ({err.strerror})") from None
+    except ValueError as err:
+        raise CheckpointError(f"{file} is damaged (not valid JSON: {err})") from None
+    if not isinstance(counters, dict):
+        raise CheckpointError(f"{file} is damaged (expected a JSON mapping of counters)")
+    return counters

@@ -20,11 +20,12 @@ import numpy as np
 
 from rvop_dist.train.backend import Backend
 from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
-from rvop_dist.config import Config, dump_config
+from rvop_dist.config import Config
 from rvop_dist.train.learner_loop import LearnerLoop
 from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter
 from rvop_dist.train.shard import RateLimiter, ReplayShard
 from rvop_dist.train.rollout import RolloutStats, RolloutWorker
+from rvop_dist.train.run_dir import start_run_dir
 from rvop_dist.train.schedule import updates_due
 
 log = logging.getLogger(__name__)
@@ -87,9 +88,7 @@ def run(cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.
 
     ``stop``: setting this event from another thread stops the run the same way as Ctrl-C.
     """
-    run_dir = Path(cfg.run.run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    dump_config(cfg, run_dir / "config.yaml")
+    run_dir = start_run_dir(cfg, resume=resume).run_dir  # refuses a used folder; checks a resume first
     trainer = _Trainer(cfg, backend, run_dir, stop=stop)
     if resume:
         trainer.restore()

@@ -223,11 +223,16 @@ class ReplayBuffer:
     @classmethod
     def from_snapshot(cls, path: str | Path, seed: int = 0) -> "ReplayBuffer":
         """A new buffer sized from the snapshot's metadata, with its contents and RNG state."""
-        try:
-            with pa.memory_map(str(path), "r") as source:
-                meta = json.loads(pa.ipc.open_file(source).schema.metadata[_META_KEY])
-        except (OSError, pa.ArrowException, KeyError, TypeError, ValueError) as err:
-            raise SnapshotError(f"replay snapshot {path} is missing, truncated or corrupt: {err}") from err
+        meta = read_snapshot_meta(path)
         buffer = cls(meta["capacity"], meta["obs_dim"], meta["act_dim"], seed=seed)
         buffer.load_snapshot(path)
         return buffer
+
+
+def read_snapshot_meta(path: str | Path) -> dict[str, Any]:
+    """A snapshot's metadata (capacity, obs_dim, act_dim, size, ...) without reading its rows."""
+    try:
+        with pa.memory_map(str(path), "r") as source:
+            return json.loads(pa.ipc.open_file(source).schema.metadata[_META_KEY])
+    except (OSError, pa.ArrowException, KeyError, TypeError, ValueError) as err:
+        raise SnapshotError(f"replay snapshot {path} is missing, truncated or corrupt: {err}") from err
