@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import typing
 from pathlib import Path
 
 import pytest
@@ -65,3 +67,98 @@ def test_yaml_round_trip(tmp_path):
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
 def test_every_shipped_config_loads(path):
     load_config([path])
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("sac.gamma=1.5", r"sac\.gamma: must be < 1, got 1\.5"),
+        ("sac.tau=0", r"sac\.tau: must be > 0"),
+        ("sac.batch_size=0", r"sac\.batch_size: must be >= 1, got 0"),
+        ("sac.hidden_sizes=[32, 0]", r"sac\.hidden_sizes: must each be >= 1"),
+        ("train.total_env_steps=-5", r"train\.total_env_steps: must be >= 1"),
+        ("env.reward.reach_distance=-0.1", r"env\.reward\.reach_distance: must be > 0"),
+        ("run.checkpoint_minutes=-1", r"run\.checkpoint_minutes: must be > 0"),
+        ("run.seed=-1", r"run\.seed: must be >= 0"),
+        ("env.episode_seconds=0", r"env\.episode_seconds: must be > 0"),
+        ("env.episode_seconds=.nan", r"env\.episode_seconds: must be a finite number"),
+        ("env.episode_seconds=0.01", r"env\.episode_seconds: 0\.01 s is less than one control step"),
+        ("rollout.steps_per_chunk=0", r"rollout\.steps_per_chunk: must be >= 1"),
+        ("rollout.num_workers=-1", r"rollout\.num_workers: must be >= 0"),
+        ("resources.torch_threads=0", r"resources\.torch_threads: must be >= 1"),
+        ("resources.learner_device=gpu", r"resources\.learner_device: 'gpu' is not cpu, cuda or cuda:N"),
+        ("replay.capacity=1", r"replay\.capacity: 1 is fewer than one row per shard"),
+        ("env.scene=2-22", r"env\.scene: unknown scene '2-22' \(did you mean '2-2'"),
+        ("train.curriculum=[{until_env_steps: 5, scenes: {0-9: 1}}]", r"train\.curriculum\[0\]\.scenes: unknown scene"),
+        ("train.curriculum=[{until_env_steps: 5, scenes: {}}]", r"train\.curriculum\[0\]\.scenes: needs at least one"),
+        ("env.gate_ratio=1.5", r"env\.gate_ratio: must be < 1"),
+    ],
+)
+def test_ranges_are_checked_at_load_with_the_dotted_key(override, message):
+    extra = ["replay.num_shards=2"] if override.startswith("replay.capacity") else []
+    with pytest.raises(ConfigError, match=message):
+        load_config(overrides=[override, *extra])
+
+
+def test_direct_construction_names_the_dotted_key_too():
+    from rvop_dist.config import RobotConfig, SACConfig
+
+    with pytest.raises(ConfigError, match=r"^sac\.batch_size: must be >= 1, got 0$"):
+        SACConfig(batch_size=0)
+    with pytest.raises(ConfigError, match=r"^env\.robot\.radius: must be > 0"):
+        RobotConfig(radius=-1.0)
+
+
+def test_cuda_learner_without_cuda_fails_in_local_mode_only(monkeypatch):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ConfigError, match=r"resources\.learner_device: 'cuda', but torch finds no CUDA device"):
+        load_config(overrides=["resources.learner_device=cuda"])
+    # On Ray the learner may sit on a GPU node; the placement check looks for it there.
+    assert load_config(overrides=["resources.learner_device=cuda", "rollout.num_workers=2"])
+
+
+def test_yaml_numbers_in_exponent_form_and_duplicate_keys(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("sac:\n  lr: 3e-4\n  alpha_lr: 1E-3\n")
+    cfg = load_config([path], ["sac.tau=1e-2"])
+    assert (cfg.sac.lr, cfg.sac.alpha_lr, cfg.sac.tau) == (3e-4, 1e-3, 1e-2)
+    path.write_text("sac:\n  lr: 0.1\n  batch_size: 64\n  lr: 0.2\n")
+    with pytest.raises(ConfigError, match=r"c\.yaml: not valid YAML: .*key 'lr' given twice \(first on line 2\)"):
+        load_config([path])
+
+
+def test_every_field_has_help_and_every_section_a_docstring():
+    from rvop_dist.config import _section_path
+
+    def walk(cls):
+        assert cls.__doc__ and not cls.__doc__.startswith(cls.__name__ + "("), cls  # not dataclass's default
+        for f in dataclasses.fields(cls):
+            hint = typing.get_type_hints(cls)[f.name]
+            inner = typing.get_args(hint)[0] if typing.get_origin(hint) is tuple else hint
+            if dataclasses.is_dataclass(inner):
+                walk(inner)
+            else:
+                assert f.metadata.get("help"), f"{_section_path(cls)}{f.name} has no help text"
+
+    walk(Config)
+
+
+def test_describe_prints_help_and_loads_back(tmp_path, capsys):
+    from rvop_dist import cli
+
+    assert cli.main(["config", "show", "--config", str(CONFIGS[0].parent / "curriculum.yaml"),
+                     "--set", "sac.lr=3e-4"]) == 0
+    text = capsys.readouterr().out
+    assert "  lr: 0.0003  # Adam learning rate of actor and critics [> 0]" in text
+    assert "gamma: 0.99  # discount factor [>= 0, < 1]" in text
+    assert "apex: rvo  # cone apex" in text and "[one of: rvo, vo]" in text
+    path = tmp_path / "shown.yaml"
+    path.write_text(text)
+    assert load_config([path]) == load_config([CONFIGS[0].parent / "curriculum.yaml"], ["sac.lr=3e-4"])
+
+
+def test_dead_field_is_gone():
+    with pytest.raises(ConfigError, match=r"unknown key 'rollout\.weight_sync_every_chunks'"):
+        load_config(overrides=["rollout.weight_sync_every_chunks=1"])

@@ -163,3 +163,29 @@ def test_unreadable_and_malformed_files(tmp_path: Path) -> None:
         load_scene_file(write(tmp_path, "- 1\n- 2\n", "list.yaml"))
     with pytest.raises(SceneError, match="overlaps"):  # robot radius is honoured
         load_scene_file(write(tmp_path, yaml.safe_dump(base())), robot_radius=4.5)
+
+
+def test_numbers_in_exponent_form_load(tmp_path: Path) -> None:
+    text = yaml.safe_dump(base()).replace("radius: 0.3", "radius: 3e-1")
+    assert "3e-1" in text
+    layout = load_scene_file(write(tmp_path, text))
+    assert layout.obstacles.circles[0, 2] == pytest.approx(0.3)
+
+
+def test_a_key_given_twice_is_an_error(tmp_path: Path) -> None:
+    text = "name: a\nname: b\nrobots:\n  - {start: [-4, 0], goal: [4, 0]}\n"
+    with pytest.raises(SceneError, match=r"scene\.yaml: not valid YAML: .*key 'name' given twice"):
+        load_scene_file(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d["robots"][0].update(goal=[-4, 0]), r"robots\[0\]: start and goal are the same point"),
+        (lambda d: d["robots"][0].update(goal=[1e6, 0]), r"robots\[0\]\.goal: .* outside the ±1000 m"),
+        (lambda d: d["obstacles"][0].update(center=[0, -1e6]), r"obstacles\[0\]\.center: .* outside the ±1000 m"),
+    ],
+)
+def test_start_on_goal_and_absurd_coordinates_are_rejected(tmp_path: Path, edit, message: str) -> None:
+    with pytest.raises(SceneError, match=message):
+        load_scene_file(write(tmp_path, yaml.safe_dump(mutate(edit))))

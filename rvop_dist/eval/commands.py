@@ -97,8 +97,12 @@ def run_eval_command(args: argparse.Namespace) -> int:
         spec = PolicySpec("orca", margin=args.orca_margin)
     else:
         spec = PolicySpec("checkpoint", str(args.checkpoint))
-    if spec.kind == "checkpoint" and not Path(spec.path).exists():
-        raise FileNotFoundError(f"--checkpoint {spec.path}: no such file or folder")
+    if spec.kind == "checkpoint":
+        if not Path(spec.path).exists():
+            raise FileNotFoundError(f"--checkpoint {spec.path}: no such file or folder")
+        from rvop_dist.train.checkpoint import load_checkpoint
+
+        load_checkpoint(Path(spec.path))  # a damaged checkpoint fails now, naming its file
     overrides = list(args.overrides)
     if args.control_hz is not None:
         overrides.append(f"env.control.hz={args.control_hz}")

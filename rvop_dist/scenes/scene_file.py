@@ -12,6 +12,8 @@ Format (world frame, metres, radians; the view is centred on the origin)::
       - {type: polygon, vertices: [[1, 1], [2, 1], [1.5, 2]]}   # convex, counter-clockwise
       - {type: wall, from: [-6, -3], to: [6, -3]}               # zero-thickness segment
 
+Numbers may be written ``0.3``, ``3e-1`` or ``3.0e-1``; a key given twice in one mapping is an
+error, and so is a coordinate beyond ±MAX_COORDINATE (1 km) or a robot whose start is its goal.
 Obstacles are 0.5 m tall and static. Polygons must be convex with vertices listed
 counter-clockwise; clockwise input is rejected (not silently reversed) so that what you wrote is
 what is simulated. The loader parses the whole file, builds the layout and validates it with
@@ -32,6 +34,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from rvop_dist.config import StrictLoader
 from rvop_dist.io import atomic_write_text
 from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 from rvop_dist.scenes.validation import SceneError, check_polygon, validate_layout
@@ -45,6 +48,7 @@ OBSTACLE_FIELDS: dict[str, dict[str, bool]] = {
 }
 _OBSTACLE_REF = re.compile(r"obstacle (cylinder|polygon|wall) (\d+)")
 VIEW_MARGIN = 1.0  # m, added on each side of the default view
+MAX_COORDINATE = 1000.0  # m; far beyond any scene, small enough for float32 observations and drawing
 
 
 def _suggest(word: str, options: list[str]) -> str:
@@ -80,7 +84,10 @@ def _array(item: str, value: object, shape: tuple[int | None, ...]) -> FloatArra
     if not isinstance(value, list) or (shape[0] is not None and len(value) != shape[0]) or not value:
         raise SceneError(f"{item}: expected {want}, got {value!r}")
     if len(shape) == 1:
-        return np.array([_number(item, v) for v in value])
+        point = np.array([_number(item, v) for v in value])
+        if np.any(np.abs(point) > MAX_COORDINATE):
+            raise SceneError(f"{item}: {value!r} lies outside the ±{MAX_COORDINATE:g} m a scene may span")
+        return point
     return np.stack([_array(f"{item}[{i}]", v, shape[1:]) for i, v in enumerate(value)])
 
 
@@ -93,6 +100,8 @@ def _parse_robots(prefix: str, robots: object) -> tuple[FloatArray, FloatArray, 
         r = _check_fields(item, data, ROBOT_FIELDS)
         start, goal = _array(f"{item}.start", r["start"], (2,)), _array(f"{item}.goal", r["goal"], (2,))
         d = goal - start
+        if np.allclose(d, 0.0, rtol=0.0, atol=1e-9):
+            raise SceneError(f"{item}: start and goal are the same point {start.tolist()}")
         default = float(np.arctan2(d[1], d[0])) if np.any(d != 0.0) else 0.0
         starts.append(start)
         goals.append(goal)
@@ -182,11 +191,11 @@ def load_scene_file(path: str | Path, *, robot_radius: float = 0.2) -> SceneLayo
     """Read, parse and validate a scene YAML file; raises :class:`SceneError` naming the file."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=StrictLoader)  # noqa: S506 - safe: a SafeLoader
     except OSError as err:
         raise SceneError(f"{path}: cannot read scene file ({err.strerror})") from None
     except yaml.YAMLError as err:
-        raise SceneError(f"{path}: not valid YAML: {err}") from None
+        raise SceneError(f"{path}: not valid YAML: {' '.join(str(err).split())}") from None
     return parse_scene(data, source=str(path), robot_radius=robot_radius)
 
 

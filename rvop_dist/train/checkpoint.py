@@ -204,9 +204,11 @@ def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 def _load_learner(file: Path) -> dict[str, Any]:
     try:
         state = torch.load(file, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:  # torch's message suggests weights_only=False: never do that
-        raise CheckpointError(f"{file} holds objects other than tensors and plain containers; it is not "
-                              "loaded, since unpickling it could run arbitrary code") from None
+    except pickle.UnpicklingError as err:  # torch's message suggests weights_only=False: never do that
+        if "Unsupported global" in str(err):
+            raise CheckpointError(f"{file} holds objects other than tensors and plain containers; it is not "
+                                  "loaded, since unpickling it could run arbitrary code") from None
+        raise CheckpointError(f"{file} is damaged or not a checkpoint (not a torch tensor archive)") from None
     except Exception as err:  # truncated zip, random bytes, ...: torch's wording varies by version
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
         if "weights_only" in reason or "pickle" in reason.lower():
