@@ -8,8 +8,8 @@ import logging
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import pytest
 import yaml
@@ -37,23 +37,35 @@ def make_run(run_dir: Path, *overrides: str, checkpoints: int = 1, snapshot: boo
     learner = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2, seed=0)
     folders = []
     for k in range(1, checkpoints + 1):
-        counters = {"env_steps": 20 * k, "robot_transitions": 40 * k, "updates": 10 * k, "episodes": k,
-                    "wall_seconds": 1.0}
+        counters = {
+            "env_steps": 20 * k,
+            "robot_transitions": 40 * k,
+            "updates": 10 * k,
+            "episodes": k,
+            "wall_seconds": 1.0,
+        }
 
         def write_replay(folder: Path) -> None:
             from rvop_dist.train.replay import ReplayBuffer
 
             ReplayBuffer(cfg.replay.capacity, cfg.env.obs.obs_dim, 2).save_snapshot(folder / "replay-0.arrow")
 
-        folders.append(save_checkpoint(run_dir, learner_state=learner.state_dict(),
-                                       counters={"counters": counters, **counters},
-                                       write_replay=write_replay if snapshot else None))
+        folders.append(
+            save_checkpoint(
+                run_dir,
+                learner_state=learner.state_dict(),
+                counters={"counters": counters, **counters},
+                write_replay=write_replay if snapshot else None,
+            )
+        )
     return folders
 
 
 def tree(root: Path) -> dict[str, tuple[int, int]]:
     """Every path under ``root`` with its size and modification time: a fingerprint of what is written."""
-    return {str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(root.rglob("*"))}
+    return {
+        str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(root.rglob("*"))
+    }
 
 
 def damage_truncate(folder: Path) -> None:
@@ -100,6 +112,7 @@ def _damaged_run(tmp: Path) -> None:
 def _eval_results(tmp: Path) -> None:
     (tmp / "out").mkdir()
     (tmp / "out" / "results.json").write_text("{}\n")
+    (tmp / "out" / "partial.jsonl").write_text("")
 
 
 def _duplicate_key_config(tmp: Path) -> None:
@@ -115,8 +128,18 @@ BAD_INPUTS: list[tuple[str, Setup, list[str], str]] = [
     ("gamma", _nothing, [*LAUNCH, "--set", "sac.gamma=1.5"], "sac.gamma: must be < 1"),
     ("negative budget", _nothing, [*LAUNCH, "--set", "train.total_env_steps=-1"], "train.total_env_steps"),
     ("zero-width net", _nothing, [*LAUNCH, "--set", "sac.hidden_sizes=[0]"], "sac.hidden_sizes"),
-    ("reach distance", _nothing, [*LAUNCH, "--set", "env.reward.reach_distance=-1"], "env.reward.reach_distance"),
-    ("checkpoint interval", _nothing, [*LAUNCH, "--set", "run.checkpoint_minutes=-1"], "run.checkpoint_minutes"),
+    (
+        "reach distance",
+        _nothing,
+        [*LAUNCH, "--set", "env.reward.reach_distance=-1"],
+        "env.reward.reach_distance",
+    ),
+    (
+        "checkpoint interval",
+        _nothing,
+        [*LAUNCH, "--set", "run.checkpoint_minutes=-1"],
+        "run.checkpoint_minutes",
+    ),
     ("episode length 0", _nothing, [*LAUNCH, "--set", "env.episode_seconds=0"], "env.episode_seconds"),
     ("episode length nan", _nothing, [*LAUNCH, "--set", "env.episode_seconds=.nan"], "finite"),
     ("steps per chunk", _nothing, [*LAUNCH, "--set", "rollout.steps_per_chunk=0"], "rollout.steps_per_chunk"),
@@ -125,41 +148,84 @@ BAD_INPUTS: list[tuple[str, Setup, list[str], str]] = [
     ("tau", _nothing, [*LAUNCH, "--set", "sac.tau=2"], "sac.tau: must be <= 1"),
     ("negative seed", _nothing, [*LAUNCH, "--set", "run.seed=-1"], "run.seed: must be >= 0"),
     ("bad scene", _nothing, [*LAUNCH, "--set", "env.scene=2-22"], "env.scene: unknown scene"),
-    ("workers 0", _nothing, ["launch", "--config", str(DEBUG), "--workers", "0"], "--workers 0: must be >= 1"),
+    (
+        "workers 0",
+        _nothing,
+        ["launch", "--config", str(DEBUG), "--workers", "0"],
+        "--workers 0: must be >= 1",
+    ),
     ("workers -1", _nothing, ["launch", "--config", str(DEBUG), "--workers", "-1"], "--local"),
     ("duplicate key", _duplicate_key_config, [*LAUNCH, "--config", "dup.yaml"], "key 'lr' given twice"),
     ("run dir is a file", _a_file, [*LAUNCH, "--set", "run.run_dir=a_file"], "a_file: is a file"),
     ("relaunch", _old_run, [*LAUNCH, "--set", "run.run_dir=run"], "--resume run"),
     ("resume nothing", _nothing, ["launch", "--local", "--resume", "nowhere"], "no run there"),
-    ("resume other nets", _old_run, ["launch", "--local", "--resume", "run", "--set", "sac.hidden_sizes=[64]"],
-     "learner.pt holds networks"),
-    ("resume scene typo", _old_run, ["launch", "--local", "--resume", "run", "--set", "env.scene=6-9"],
-     "env.scene: unknown scene"),
+    (
+        "resume other nets",
+        _old_run,
+        ["launch", "--local", "--resume", "run", "--set", "sac.hidden_sizes=[64]"],
+        "learner.pt holds networks",
+    ),
+    (
+        "resume scene typo",
+        _old_run,
+        ["launch", "--local", "--resume", "run", "--set", "env.scene=6-9"],
+        "env.scene: unknown scene",
+    ),
     ("resume damaged", _damaged_run, ["launch", "--local", "--resume", "run"], "learner.pt is damaged"),
-    ("resume and run-dir", _old_run, ["launch", "--local", "--resume", "run", "--run-dir", "x"], "drop --run-dir"),
-    ("eval damaged checkpoint", _damaged_run, ["eval", "--checkpoint", "run", "--episodes", "1", "--out", "o"],
-     "learner.pt is damaged"),
+    (
+        "resume and run-dir",
+        _old_run,
+        ["launch", "--local", "--resume", "run", "--run-dir", "x"],
+        "drop --run-dir",
+    ),
+    (
+        "eval damaged checkpoint",
+        _damaged_run,
+        ["eval", "--checkpoint", "run", "--episodes", "1", "--out", "o"],
+        "learner.pt is damaged",
+    ),
     ("orca margin nan", _nothing, [*ORCA, "--orca-margin", "nan", "--out", "o"], "--orca-margin nan"),
     ("eval seed", _nothing, [*ORCA, "--seed", "-3", "--out", "o"], "--seed -3: must be >= 0"),
     ("eval out is a file", _a_file, [*ORCA, "--out", "a_file"], "a_file: is a file"),
-    ("eval out below a file", _a_file, [*ORCA, "--out", "a_file/sub"], "is a file, so nothing can be written"),
+    (
+        "eval out below a file",
+        _a_file,
+        [*ORCA, "--out", "a_file/sub"],
+        "is a file, so nothing can be written",
+    ),
     ("eval rerun", _eval_results, [*ORCA, "--out", "out"], "--overwrite"),
     ("eval resume no out", _nothing, [*ORCA, "--resume"], "--resume needs --out"),
     ("eval scenes", _nothing, [*ORCA[:4], "nope", "--out", "o"], "--scenes nope"),
+    (
+        "eval overwrite bad set",
+        _eval_results,
+        [*ORCA, "--out", "out", "--overwrite", "--set", "env.control.hz=0"],
+        "env.control.hz: must be > 0",
+    ),
     ("eval sweep", _nothing, [*ORCA, "--sweep", "bogus=1", "--out", "o"], "--sweep key 'bogus'"),
     ("render suffix", _nothing, ["render", "--policy", "orca", "--out", "x.txt"], "use a .gif, .mp4 or .png"),
     ("scene show out", _a_file, ["scene", "show", "2-0", "--out", "a_file/x.png"], "is a file"),
     ("scene show name", _nothing, ["scene", "show", "2-22", "--out", "x.png"], "unknown scene"),
     ("scene show seed", _nothing, ["scene", "show", "2-0", "--seed", "-1"], "--seed -1"),
-    ("scene start on goal", _start_on_goal_scene, ["scene", "show", "s.yaml", "--out", "x.png"],
-     "start and goal are the same point"),
+    (
+        "scene start on goal",
+        _start_on_goal_scene,
+        ["scene", "show", "s.yaml", "--out", "x.png"],
+        "start and goal are the same point",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("case", "setup", "argv", "expected"), BAD_INPUTS, ids=[c[0] for c in BAD_INPUTS])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(
-        case: str, setup: Setup, argv: list[str], expected: str, tmp_path: Path,
-        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    case: str,
+    setup: Setup,
+    argv: list[str],
+    expected: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     monkeypatch.chdir(tmp_path)
     setup(tmp_path)
     capsys.readouterr()
@@ -182,7 +248,7 @@ def test_debug_shows_the_traceback_of_a_user_error(tmp_path: Path) -> None:
 
 
 def test_a_real_bug_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch) -> None:
-    import rvop_dist.scenes.registry as registry
+    from rvop_dist.scenes import registry
 
     def broken():
         raise ValueError("a bug, not bad input")
@@ -195,8 +261,15 @@ def test_a_real_bug_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch) -> None
 @pytest.mark.parametrize("argv", [["launch", "--workers", "0"], ["scene", "show", "2-22"]])
 def test_in_a_real_process_stderr_is_one_line(argv: list[str], tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    done = subprocess.run([sys.executable, "-m", "rvop_dist.cli", *argv], capture_output=True, text=True,
-                          cwd=tmp_path, env=env, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "rvop_dist.cli", *argv],
+        check=False,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+    )
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr, done.stderr
     assert list(tmp_path.iterdir()) == []
@@ -205,7 +278,9 @@ def test_in_a_real_process_stderr_is_one_line(argv: list[str], tmp_path: Path) -
 # --------------------------------------------------------------------------- run folders and checkpoints
 
 
-def test_relaunch_refuses_and_leaves_the_old_run_alone(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_relaunch_refuses_and_leaves_the_old_run_alone(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     make_run(tmp_path / "run")
     before = tree(tmp_path)
     assert cli.main([*LAUNCH, "--run-dir", str(tmp_path / "run")]) == 2
@@ -218,8 +293,18 @@ def test_failed_resume_keeps_config_yaml(tmp_path: Path) -> None:
     make_run(tmp_path / "run")
     saved = (tmp_path / "run" / "config.yaml").read_text()
     for bad in (["sac.hidden_sizes=[64]"], ["env.scene=6-9"], ["env.obs.max_entities=4"]):
-        assert cli.main(["launch", "--local", "--resume", str(tmp_path / "run"),
-                         *[a for b in bad for a in ("--set", b)]]) == 2
+        assert (
+            cli.main(
+                [
+                    "launch",
+                    "--local",
+                    "--resume",
+                    str(tmp_path / "run"),
+                    *[a for b in bad for a in ("--set", b)],
+                ]
+            )
+            == 2
+        )
         assert (tmp_path / "run" / "config.yaml").read_text() == saved
 
 
@@ -227,7 +312,9 @@ def test_clean_up_never_deletes_the_checkpoint_just_written(tmp_path: Path) -> N
     """An old run's higher-named checkpoints in the folder must not win over the new one."""
     run_dir = tmp_path / "run"
     for updates in (500, 600):  # another run's, with larger counters
-        save_checkpoint(run_dir, learner_state={"w": updates}, counters={"updates": updates, "env_steps": 10 * updates})
+        save_checkpoint(
+            run_dir, learner_state={"w": updates}, counters={"updates": updates, "env_steps": 10 * updates}
+        )
     new = save_checkpoint(run_dir, learner_state={"w": 1}, counters={"updates": 1, "env_steps": 10})
     root = run_dir / "checkpoints"
     assert new.is_dir() and (root / "LATEST").read_text() == new.name
@@ -249,7 +336,8 @@ def test_latest_never_points_at_a_missing_folder(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("damage", [damage_truncate, damage_random, damage_counters])
 def test_a_damaged_checkpoint_falls_back_to_the_previous_one_with_a_warning(
-        damage, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    damage, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     older, newer = make_run(tmp_path / "run", checkpoints=2)
     damage(newer)
     with caplog.at_level(logging.WARNING):
@@ -286,7 +374,8 @@ def test_a_pickled_object_is_refused_without_suggesting_unpickling(tmp_path: Pat
 
 
 def test_resume_without_a_replay_snapshot_warns_of_the_empty_buffer(
-        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     from rvop_dist.train.run_dir import check_run_dir
 
     make_run(tmp_path / "run", snapshot=False)  # replay.snapshot is true in the config
@@ -294,21 +383,36 @@ def test_resume_without_a_replay_snapshot_warns_of_the_empty_buffer(
     with caplog.at_level(logging.WARNING):
         plan = check_run_dir(cfg, resume=True)
     assert plan.checkpoint is not None
-    assert any("replay-0.arrow" in r.getMessage() and "EMPTY replay buffer" in r.getMessage()
-               for r in caplog.records)
+    assert any(
+        "replay-0.arrow" in r.getMessage() and "EMPTY replay buffer" in r.getMessage() for r in caplog.records
+    )
 
 
 def test_resume_with_another_replay_capacity_is_refused_before_writing(tmp_path: Path) -> None:
     make_run(tmp_path / "run", snapshot=True)
     before = tree(tmp_path)
-    assert cli.main(["launch", "--local", "--resume", str(tmp_path / "run"), "--set", "replay.capacity=5000"]) == 2
+    assert (
+        cli.main(["launch", "--local", "--resume", str(tmp_path / "run"), "--set", "replay.capacity=5000"])
+        == 2
+    )
     assert tree(tmp_path) == before
 
 
-def test_non_finite_losses_stop_with_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_non_finite_losses_stop_with_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     # A reward of -1e30 per step overflows the float32 critic loss at the first update.
-    rc = cli.main([*LAUNCH, "--run-dir", str(tmp_path / "r"), "--set", "env.reward.time=-1e30",
-                   "--set", "sac.max_nonfinite_in_a_row=2"])
+    rc = cli.main(
+        [
+            *LAUNCH,
+            "--run-dir",
+            str(tmp_path / "r"),
+            "--set",
+            "env.reward.time=-1e30",
+            "--set",
+            "sac.max_nonfinite_in_a_row=2",
+        ]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.startswith("rvop-dist:")]
@@ -318,7 +422,8 @@ def test_non_finite_losses_stop_with_one_clear_line(tmp_path: Path, capsys: pyte
 
 
 def test_eval_default_folders_are_unique_and_reruns_need_a_flag(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     monkeypatch.chdir(tmp_path)
     short = [*ORCA, "--set", "env.episode_seconds=1", "--json"]
     assert cli.main(short) == 0 and cli.main(short) == 0

@@ -121,6 +121,7 @@ def run_eval_command(args: argparse.Namespace) -> int:
             sweep_points(*parse_sweep(args.sweep), scenes)
         except ValueError as err:
             raise UserError(str(err)) from None
+    eval_config(spec, list(args.config), overrides)  # a bad --set fails before any file is moved
     args.out = _output_folder(args, spec)
     partial = Path(args.out) / FILE_NAME
     if not args.resume and (previous := set_aside(partial)) is not None:

@@ -52,8 +52,10 @@ def check_run_dir(cfg: Config, *, resume: bool) -> RunPlan:
             )
         return RunPlan(run_dir, False, None)
     if not (run_dir / "config.yaml").is_file():
-        raise RunDirError(f"--resume {run_dir}: no run there (no config.yaml); start one with "
-                          f"launch --set run.run_dir={run_dir}")
+        raise RunDirError(
+            f"--resume {run_dir}: no run there (no config.yaml); start one with "
+            f"launch --set run.run_dir={run_dir}"
+        )
     folder = latest_checkpoint(run_dir)  # warns when it falls back past a damaged one
     if folder is None:
         log.warning("--resume: %s has no checkpoint yet; the run starts again from step 0", run_dir)
@@ -107,5 +109,7 @@ def _check_snapshots(cfg: Config, folder: Path) -> None:
         log.warning(
             "--resume: %s has no replay snapshot %s although replay.snapshot is true: %s continue(s) with an "
             "EMPTY replay buffer (the learner keeps its weights, but trains on new transitions only)",
-            folder, ", ".join(missing), "those shards" if len(missing) > 1 else "that shard",
+            folder,
+            ", ".join(missing),
+            "those shards" if len(missing) > 1 else "that shard",
         )
