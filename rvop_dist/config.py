@@ -21,9 +21,10 @@ import operator
 import re
 import types
 import typing
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping, Sequence
+from typing import Any, Literal
 
 import yaml
 
@@ -438,7 +439,7 @@ StrictLoader.add_implicit_resolver(
 def load_yaml(text: str, source: str) -> Any:
     """Parse YAML ``text`` strictly; errors raise ``ConfigError`` starting with ``source``."""
     try:
-        return yaml.load(text, Loader=StrictLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=StrictLoader)  # a SafeLoader subclass: no arbitrary objects
     except yaml.YAMLError as err:
         raise ConfigError(f"{source}: not valid YAML: {' '.join(str(err).split())}") from None
 

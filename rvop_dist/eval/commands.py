@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from rvop_dist.config import UserError
 from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, matching_scenes, read_scenes, set_aside
 from rvop_dist.eval.policies import PolicySpec, eval_config
-from rvop_dist.config import UserError
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_file, check_output_folder
 
 RESULT_FILES = ("results.*", "episodes.parquet", "sweep-*", FILE_NAME)  # an --out holding any has results

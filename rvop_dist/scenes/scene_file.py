@@ -191,7 +191,7 @@ def load_scene_file(path: str | Path, *, robot_radius: float = 0.2) -> SceneLayo
     """Read, parse and validate a scene YAML file; raises :class:`SceneError` naming the file."""
     path = Path(path)
     try:
-        data = yaml.load(path.read_text(), Loader=StrictLoader)  # noqa: S506 - safe: a SafeLoader
+        data = yaml.load(path.read_text(), Loader=StrictLoader)  # a SafeLoader subclass
     except OSError as err:
         raise SceneError(f"{path}: cannot read scene file ({err.strerror})") from None
     except yaml.YAMLError as err:

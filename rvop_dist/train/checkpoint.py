@@ -22,8 +22,9 @@ import json
 import logging
 import pickle
 import shutil
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import torch
 
@@ -209,7 +210,7 @@ def _load_learner(file: Path) -> dict[str, Any]:
             raise CheckpointError(f"{file} holds objects other than tensors and plain containers; it is not "
                                   "loaded, since unpickling it could run arbitrary code") from None
         raise CheckpointError(f"{file} is damaged or not a checkpoint (not a torch tensor archive)") from None
-    except Exception as err:  # truncated zip, random bytes, ...: torch's wording varies by version
+    except Exception as err:  # noqa: BLE001 - truncated zip, random bytes, ...: torch's errors vary by version
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
         if "weights_only" in reason or "pickle" in reason.lower():
             reason = "not a torch tensor archive"
