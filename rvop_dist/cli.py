@@ -140,13 +140,13 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 
 def _launch(args: argparse.Namespace) -> int:
-    from rvop_dist.train.run_dir import RunDirError, check_run_dir
-
     paths, overrides = list(args.config), list(args.overrides)
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers {args.workers}: must be >= 1 (for one process without Ray use --local)")
     if args.resume and args.run_dir:
         raise UserError("--resume RUN_DIR names the run folder; drop --run-dir")
+    from rvop_dist.train.run_dir import RunDirError, check_run_dir  # imports torch: after the quick checks
+
     if args.resume:
         saved = Path(args.resume) / "config.yaml"
         if not saved.is_file():
