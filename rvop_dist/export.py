@@ -30,10 +30,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from rvop_dist.config import Config, load_config, to_dict
+from rvop_dist.config import Config, UserError, load_config, to_dict
 from rvop_dist.deploy.network import FORMAT, FORMAT_VERSION, exported_paths
 from rvop_dist.eval.policies import run_config_path
-from rvop_dist.io import atomic_write, atomic_write_text
+from rvop_dist.io import atomic_write, atomic_write_text, check_output_file
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, SELF_DIM, SLOT_DIM
 from rvop_dist.sac.networks import TanhGaussianActor
 from rvop_dist.train.checkpoint import load_checkpoint
@@ -166,10 +166,11 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
     """Write ``out`` (.onnx) and its .npz / .json siblings; every file is written atomically."""
     out = Path(out)
     if out.suffix.lower() != ".onnx":
-        raise ValueError(f"--out {out}: use a file name ending in .onnx (the .npz and .json go beside it)")
+        raise UserError(f"--out {out}: use a file name ending in .onnx (the .npz and .json go beside it)")
+    check_output_file(out, "--out")
     actor, state, counters = load_actor(checkpoint)
     if int(state["obs_dim"]) != cfg.env.obs.obs_dim:
-        raise ValueError(
+        raise UserError(
             f"{checkpoint}: actor takes obs_dim {state['obs_dim']}, the config's env.obs gives "
             f"{cfg.env.obs.obs_dim} (is --config the run's training config?)"
         )
