@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -77,7 +78,25 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _launch(args)
     from rvop_dist.eval.commands import run_eval_command
 
-    return run_eval_command(args)
+    return run_eval_command(args, lambda: _eval_backend(args))
+
+
+def _eval_backend(args: argparse.Namespace):
+    """Where eval episodes run (``--backend``): Ray actors, or processes on this machine."""
+    address = args.address or os.environ.get("RAY_ADDRESS")
+    backend = args.backend
+    if backend == "auto":
+        backend = "ray" if address else "processes"
+    if backend == "processes":
+        if args.address:
+            raise ValueError("--address needs --backend ray (or auto)")
+        from rvop_dist.train.backend import LocalBackend
+
+        return LocalBackend(processes=args.workers or 1)
+    from rvop_dist.config import ResourcesConfig
+    from rvop_dist.distributed.ray_backend import RayBackend
+
+    return RayBackend(ResourcesConfig(), address=address, num_cpus=args.workers or os.cpu_count() or 1)
 
 
 def _launch(args: argparse.Namespace) -> int:

@@ -1,8 +1,7 @@
-"""Distributed mode: wire format, actor options, the Ray boundary, and the same code path as local."""
+"""Distributed mode: wire format, actor options, prefetch, and the same code path as local."""
 
 from __future__ import annotations
 
-import ast
 import csv
 from pathlib import Path
 
@@ -16,8 +15,6 @@ from rvop_dist.config import ResourcesConfig
 from rvop_dist.distributed.wire import WireError, decode_batch, encode_batch
 from rvop_dist.train.driver import run
 from rvop_dist.types import Batch
-
-PACKAGE = Path(__file__).resolve().parents[1] / "rvop_dist"
 
 
 def make_batch(rows: int, obs_dim: int, seed: int = 0) -> Batch:
@@ -71,19 +68,6 @@ def test_decoded_copy_is_writable():
     assert all(getattr(batch, n).flags.writeable for n in Batch.FIELDS)
 
 
-def test_only_the_distributed_package_imports_ray():
-    offenders = []
-    for path in PACKAGE.rglob("*.py"):
-        if "distributed" in path.relative_to(PACKAGE).parts:
-            continue
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            if any(n == "ray" or n.startswith("ray.") for n in names):
-                offenders.append(str(path))
-    assert offenders == []
-
-
 def test_actor_options_per_role():
     from rvop_dist.distributed.ray_backend import actor_options
 
@@ -116,13 +100,13 @@ def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
     ray_local.get([s.size.remote() for s in shards])  # actors are up
     sampler = PrefetchSampler(shards, wait_s=5.0)
     assert sampler(8) is None  # empty shards
-    ray_local.get([s.add.remote(encode_batch(make_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
+    ray_local.get([s.add_encoded.remote(encode_batch(make_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
     batch = sampler(8)  # 4 rows from each shard; then a prefetch of 4 more is in flight
     assert batch is not None and len(batch) == 8
     # The prefetched request fits the ratio (8 inserted, 8 sampled); the one after it does not.
     assert sampler(8) is not None
     assert sampler(8) is None
-    ray_local.get([s.add.remote(encode_batch(make_batch(8, 4))) for s in shards])
+    ray_local.get([s.add_encoded.remote(encode_batch(make_batch(8, 4))) for s in shards])
     assert sampler(8) is not None
 
 

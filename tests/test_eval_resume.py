@@ -90,15 +90,20 @@ def test_env_digest_tracks_the_env_config() -> None:
     assert env_digest(load_config([], []).env) != env_digest(load_config([], ["env.robot.radius=0.18"]).env)
 
 
+@pytest.mark.ray
 def test_ray_actors_give_the_same_rows_as_in_process(ray_local, tmp_path: Path,
                                                      capsys: pytest.CaptureFixture[str]) -> None:
-    from rvop_dist.distributed.eval_pool import RayEpisodeExecutor
+    from rvop_dist.config import ResourcesConfig
+    from rvop_dist.distributed.ray_backend import RayBackend
 
     env = load_config([], ["env.episode_seconds=1.2"]).env
     kwargs = dict(episodes=3, seed=5, progress=False)
     local, local_eps = evaluate(env, PolicySpec("orca"), [A, B], workers=1, **kwargs)
-    with RayEpisodeExecutor(workers=2) as executor:
-        on_ray, ray_eps = evaluate(env, PolicySpec("orca"), [A, B], executor=executor, **kwargs)
+    backend = RayBackend(ResourcesConfig())
+    try:
+        on_ray, ray_eps = evaluate(env, PolicySpec("orca"), [A, B], workers=2, backend=backend, **kwargs)
+    finally:
+        backend.shutdown()
     assert ray_local.is_initialized()  # it joined the fixture's Ray and left it running
 
     def drop(rows):

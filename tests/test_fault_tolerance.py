@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 class RecordingBackend:
-    """A RayBackend that remembers the handles it spawned, so a test can kill them."""
+    """A RayBackend that remembers the rollout handles it started, so a test can kill them."""
 
     def __new__(cls, *args, **kwargs):
         from rvop_dist.distributed.ray_backend import RayBackend
@@ -28,11 +28,11 @@ class RecordingBackend:
         class _Recording(RayBackend):
             def __init__(self, *a, **kw):
                 super().__init__(*a, **kw)
-                self.handles: dict[str, list] = {}
+                self.rollouts: list = []
 
-            def spawn(self, *a, role, index=0, **kw):
-                handle = super().spawn(*a, role=role, index=index, **kw)
-                self.handles.setdefault(role, []).append(handle)
+            def rollout_worker(self, *a, **kw):
+                handle = super().rollout_worker(*a, **kw)
+                self.rollouts.append(handle)
                 return handle
 
         return _Recording(*args, **kwargs)
@@ -76,22 +76,24 @@ def env_steps_logged(run_dir: Path) -> int:
 
 
 def test_killed_rollout_actor_restarts_and_the_run_completes(tmp_path, ray_local, tiny_config):
-    cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=800")
+    # No training at all: the weights are published once, at the start. So the restarted actor can
+    # only have them through the driver's re-send after the lost chunk.
+    cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=800",
+                      "train.update_after_env_steps=1000000")
     backend = RecordingBackend(cfg.resources)
     thread, result = run_in_thread(cfg, backend)
     try:
         wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
-        victim = backend.handles["rollout"][0]
-        backend.kill(victim, restart=True)
+        victim = backend.rollouts[0]
+        backend.kill(victim.actor, restart=True)
         thread.join(180)
     finally:
         stop_thread(thread, result)
     assert "error" not in result, result.get("error")
     summary = result["summary"]
-    assert summary.counters.env_steps == 800
+    assert summary.counters.env_steps == 800 and summary.counters.updates == 0
     assert summary.worker_restarts >= 1
-    # The restarted actor got weights again (a fresh actor starts at version -1).
-    assert ray_local.get(victim.actor.version.remote()) >= 0
+    assert ray_local.get(victim.actor.version.remote()) == 0  # a fresh actor starts at -1
 
 
 def _make_batch(rows: int, obs_dim: int):
@@ -106,24 +108,24 @@ def _make_batch(rows: int, obs_dim: int):
 
 
 def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
-    from rvop_dist.train.checkpoint import save_checkpoint
-    from rvop_dist.distributed.ray_backend import RayBackend
-    from rvop_dist.distributed.wire import encode_batch
     from rvop_dist.config import ResourcesConfig
-    from rvop_dist.train.shard import ReplayShard
+    from rvop_dist.distributed.ray_backend import RayBackend
+    from rvop_dist.train.backend import Done
+    from rvop_dist.train.checkpoint import save_checkpoint
+    from rvop_dist.train.shard import RateLimiter
 
     backend = RayBackend(ResourcesConfig())
-    backend.bind_run_dir(tmp_path)
-    shard = backend.spawn(ReplayShard, 1000, 6, 2, seed=0, role="replay", index=1)
-    ray_local.get(shard.call("add", encode_batch(_make_batch(40, 6))))
+    limiter = RateLimiter(samples_per_insert=1.0, tolerance=0.5, min_size=1)
+    shard = backend.replay_shard(1000, 6, 2, seed=0, index=1, limiter=limiter, snapshot_dir=tmp_path)
+    shard.add(Done(_make_batch(40, 6))).result()
 
     def write_replay(folder: Path) -> None:
-        ray_local.get(shard.call("save_snapshot", str(folder / "replay-1.arrow")))
+        shard.save_snapshot(str(folder / "replay-1.arrow")).result()
 
     save_checkpoint(tmp_path, learner_state={}, counters={"updates": 1, "env_steps": 20}, write_replay=write_replay)
-    ray_local.get(shard.call("add", encode_batch(_make_batch(10, 6))))  # after the snapshot: lost
-    assert ray_local.get(shard.call("size")) == 50
-    backend.kill(shard, restart=True)
+    shard.add(Done(_make_batch(10, 6))).result()  # after the snapshot: lost
+    assert ray_local.get(shard.actor.size.remote()) == 50
+    backend.kill(shard.actor, restart=True)
     seen: list[dict] = []
     wait_for(lambda: _restored_stats(ray_local, shard, seen), 60, "the shard to restart")  # ray.kill is async
     assert seen[-1]["size"] == 40 and seen[-1]["restored_from"].endswith("replay-1.arrow")
@@ -131,7 +133,7 @@ def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
 
 def _restored_stats(ray, handle, seen: list) -> bool:
     try:
-        stats = ray.get(handle.call("stats"), timeout=5)
+        stats = ray.get(handle.actor.stats.remote(), timeout=5)
     except Exception:  # still restarting
         return False
     seen.append(stats)
@@ -221,7 +223,7 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
         backend = RecordingBackend(cfg.resources)
         thread, result = run_in_thread(cfg, backend)
         wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
-        workers = backend.handles["rollout"]
+        workers = backend.rollouts
         nodes = ray.get([w.actor.node_id.remote() for w in workers])
         remote = [w for w, n in zip(workers, nodes) if n == worker_node.node_id]
         assert remote, "SPREAD put no rollout actor on the second node"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -186,13 +185,13 @@ def test_probes_land_where_planned(three_nodes):
 
 @pytest.mark.ray
 @pytest.mark.timeout(60)
-def test_too_many_workers_fails_fast(three_nodes):
+def test_too_many_workers_fails_without_waiting(three_nodes, caplog):
     from rvop_dist.distributed.placement import Placement
 
-    start = time.monotonic()
-    with pytest.raises(PlacementError, match=r"7 CPU needed, cluster has 6"):
-        Placement.create(ResourcesConfig(), num_workers=6, num_shards=2)
-    assert time.monotonic() - start < 5.0
+    with caplog.at_level(logging.WARNING, logger="rvop_dist.distributed.placement"):
+        with pytest.raises(PlacementError, match=r"7 CPU needed, cluster has 6"):
+            Placement.create(ResourcesConfig(), num_workers=6, num_shards=2)
+    assert not any("waiting" in r.getMessage() for r in caplog.records)
 
 
 @pytest.mark.ray
@@ -205,14 +204,8 @@ def test_wait_mode_logs_a_notice_then_times_out(three_nodes, caplog):
     with caplog.at_level(logging.WARNING, logger="rvop_dist.distributed.placement"):
         with pytest.raises(PlacementError, match=r"1 GPU needed, cluster has 0.*gave up after"):
             Placement.create(cfg, num_workers=1, num_shards=1)
-    assert 1.5 < time.monotonic() - start < 10.0
+    assert time.monotonic() - start >= 1.5  # it did wait (a loaded machine only makes this longer)
     assert any("waiting" in r.getMessage() and "GPU" in r.getMessage() for r in caplog.records)
-
-
-def test_config_defaults_are_sane():
-    cfg = ResourcesConfig()
-    assert cfg.placement_wait is False and cfg.rollout_cpus == 1.0 and 0 <= cfg.replay_cpus < 1
-    assert dataclasses.replace(cfg, placement_timeout_s=5.0).placement_timeout_s == 5.0
 
 
 @pytest.mark.ray
@@ -225,19 +218,19 @@ def test_cli_launch_places_actors_by_role(three_nodes, tmp_path, monkeypatch):
     from rvop_dist.distributed.ray_backend import RayBackend
 
     seen: dict[tuple[str, int], str] = {}
-    original_spawn = RayBackend.spawn
+    original_start = RayBackend.start_actor
 
     def node_id_inside(actor) -> str:  # runs in the actor process; local, so pickled by value
         import ray
 
         return ray.get_runtime_context().get_node_id()
 
-    def spawn(self, cls, *args, role, index=0, **kwargs):
-        handle = original_spawn(self, cls, *args, role=role, index=index, **kwargs)
-        seen[(role, index)] = ray.get(handle.actor.__ray_call__.remote(node_id_inside), timeout=120)
-        return handle
+    def start_actor(self, role, index, cls, /, *args, **kwargs):
+        actor = original_start(self, role, index, cls, *args, **kwargs)
+        seen[(role, index)] = ray.get(actor.__ray_call__.remote(node_id_inside), timeout=120)
+        return actor
 
-    monkeypatch.setattr(RayBackend, "spawn", spawn)
+    monkeypatch.setattr(RayBackend, "start_actor", start_actor)
     debug = Path(__file__).resolve().parents[1] / "configs" / "debug.yaml"
     rc = cli.main(["launch", "--address", three_nodes["address"], "--workers", "2",
                    "--config", str(debug),

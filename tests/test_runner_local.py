@@ -6,11 +6,13 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from rvop_dist import cli
-from rvop_dist.train.backend import LocalBackend
+from rvop_dist.train.backend import Done, LocalBackend
+from rvop_dist.types import Batch
 from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint
 from rvop_dist.config import load_config
 from rvop_dist.train.sinks import read_metrics_csv
@@ -120,3 +122,96 @@ def test_resolved_config_is_saved_and_reloads(tmp_path):
     again = load_config([summary.run_dir / "config.yaml"])
     assert again.sac.lr == 3e-4 and again.env.scene == "circle:N=2,r=1.5"
     assert json.loads((latest_checkpoint(summary.run_dir) / "counters.json").read_text())["env_steps"] == 200
+
+
+def test_local_loop_caps_train_calls_and_keeps_the_exact_schedule(tmp_path, monkeypatch):
+    """4 updates per transition: 160 owed per chunk, more than one train call. The cap splits them,
+    and no chunk is collected while updates are owed (the learner is the brake)."""
+    from rvop_dist.train.backend import MAX_UPDATES_PER_TRAIN_CALL
+    from rvop_dist.train.learner_loop import LearnerLoop
+
+    events: list[tuple[str, int]] = []
+    train, collect = LearnerLoop.train, RolloutWorker.collect
+
+    def recording_train(self, num_updates, **kwargs):
+        events.append(("train", num_updates))
+        return train(self, num_updates, **kwargs)
+
+    def recording_collect(self, num_steps, **kwargs):
+        batch, stats = collect(self, num_steps, **kwargs)
+        events.append(("collect", len(batch)))
+        return batch, stats
+
+    monkeypatch.setattr(LearnerLoop, "train", recording_train)
+    monkeypatch.setattr(RolloutWorker, "collect", recording_collect)
+    cfg = debug_config(tmp_path / "r", "train.updates_per_transition=4")
+    summary = run(cfg, LocalBackend())
+    calls = [n for kind, n in events if kind == "train"]
+    assert max(calls) == MAX_UPDATES_PER_TRAIN_CALL and summary.counters.updates == sum(calls)
+    assert summary.counters.updates == summary.counters.robot_transitions * 4
+    transitions = updates = chunks = 0
+    for kind, n in events:
+        if kind == "collect":  # everything owed for the chunks before was trained first
+            env_steps = chunks * cfg.rollout.steps_per_chunk
+            owed = transitions * 4 if env_steps >= cfg.train.update_after_env_steps else 0
+            assert updates == owed, (chunks, updates, owed)
+            transitions, chunks = transitions + n, chunks + 1
+        else:
+            updates += n
+
+
+class _WorkerLost(Exception):
+    pass
+
+
+class _LostChunk:
+    def result(self):
+        raise _WorkerLost("the actor went away")
+
+
+def _no_rows(obs_dim: int) -> Batch:
+    empty = np.zeros((0, obs_dim), np.float32)
+    return Batch(empty, np.zeros((0, 2), np.float32), np.zeros(0, np.float32), empty, np.zeros(0, np.float32),
+                 np.zeros(0, np.int64))
+
+
+class _CrashingBackend(LocalBackend):
+    """Loses worker 0's third chunk, as a crashed actor would: the worker that comes back is a
+    fresh one without weights."""
+
+    failures = (_WorkerLost,)
+
+    def __init__(self):
+        super().__init__()
+        self.versions: list[int] = []  # policy version of every chunk that arrived
+
+    def rollout_worker(self, *args, **kwargs):
+        backend, start = self, super().rollout_worker
+
+        class Crashing:
+            def __init__(self):
+                self.inner, self.calls = start(*args, **kwargs), 0
+
+            def collect(self, num_steps, *, env_steps_so_far):
+                self.calls += 1
+                if self.calls == 3:
+                    self.inner = start(*args, **kwargs)
+                    return Done(_no_rows(args[0].obs.obs_dim)), _LostChunk()
+                batch, stats = self.inner.collect(num_steps, env_steps_so_far=env_steps_so_far)
+                backend.versions.append(stats.result().policy_version)
+                return batch, stats
+
+            def set_weights(self, weights):
+                return self.inner.set_weights(weights)
+
+        return Crashing()
+
+
+def test_a_restarted_worker_gets_the_weights_again_before_its_next_chunk(tmp_path):
+    # No training: the weights are published once, at the start; only the re-send reaches the new worker.
+    backend = _CrashingBackend()
+    cfg = debug_config(tmp_path / "r", "train.update_after_env_steps=1000000", "train.warmup_env_steps=0")
+    summary = run(cfg, backend)
+    assert summary.worker_restarts == 1 and summary.counters.env_steps == 200
+    assert len(backend.versions) == 200 // cfg.rollout.steps_per_chunk
+    assert backend.versions == [0] * len(backend.versions)  # -1 would be a chunk of random actions

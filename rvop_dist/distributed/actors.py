@@ -1,11 +1,15 @@
-"""Ray actor wrappers around the plain core classes. Thin: wire format, prefetch, restart hooks.
+"""Ray actors around the plain core objects. Thin: wire format, prefetch, restart hooks.
 
-* ``RolloutActor``: ``RolloutWorker`` with torch on 1 thread; ``collect`` returns the chunk as
-  wire bytes (``wire.py``) plus the small ``RolloutStats``.
-* ``ReplayShardActor``: ``ReplayShard`` that takes and returns wire bytes; after a restart by Ray
-  it reloads its last Arrow snapshot from the run's latest checkpoint.
-* ``LearnerActor``: ``LearnerLoop`` whose sampler draws ``batch / S`` rows from every shard
+Each actor holds its core object and keeps its types: chunks cross process boundaries only as
+wire bytes (``wire.py``), so the methods that send or take a chunk say so in their names
+(``collect_encoded``, ``add_encoded``, ``sample_encoded``); ``ray_backend.py`` decodes at the edge.
+
+* ``RolloutActor``: a ``RolloutWorker`` with torch on 1 thread.
+* ``ReplayShardActor``: a ``ReplayShard``; after a restart by Ray it reloads its last Arrow
+  snapshot from the run's latest checkpoint.
+* ``LearnerActor``: a ``LearnerLoop`` whose sampler draws ``batch / S`` rows from every shard
   actor, keeping one request in flight per shard so sampling overlaps the gradient step.
+* ``TaskActor``: any ``TaskRunner`` (evaluation episodes), built once in the actor.
 """
 
 from __future__ import annotations
@@ -13,17 +17,18 @@ from __future__ import annotations
 import logging
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import ray
 import torch
 
-from rvop_dist.train.checkpoint import latest_checkpoint
 from rvop_dist.distributed.wire import DEFAULT_FORMAT, decode_batch, encode_batch
+from rvop_dist.train.backend import TaskRunner
+from rvop_dist.train.checkpoint import latest_checkpoint
 from rvop_dist.train.learner_loop import LearnerLoop
-from rvop_dist.train.shard import ReplayShard
 from rvop_dist.train.rollout import RolloutStats, RolloutWorker
+from rvop_dist.train.shard import ReplayShard
 from rvop_dist.types import Batch, PolicyWeights
 
 log = logging.getLogger(__name__)
@@ -36,56 +41,62 @@ ACTOR_FAILURES: tuple[type[BaseException], ...] = (
 )
 
 
-class RolloutActor(RolloutWorker):
+class RolloutActor:
     def __init__(self, *args: Any, wire_format: str = DEFAULT_FORMAT, **kwargs: Any) -> None:
         torch.set_num_threads(1)  # many actors share the cores: never oversubscribe
-        super().__init__(*args, **kwargs)
+        self.worker = RolloutWorker(*args, **kwargs)
         self.wire_format = wire_format
 
-    def collect(self, num_steps: int, *, env_steps_so_far: int = 0) -> tuple[bytes, RolloutStats]:  # type: ignore[override]
-        batch, stats = super().collect(num_steps, env_steps_so_far=env_steps_so_far)
+    def collect_encoded(self, num_steps: int, *, env_steps_so_far: int) -> tuple[bytes, RolloutStats]:
+        batch, stats = self.worker.collect(num_steps, env_steps_so_far=env_steps_so_far)
         return encode_batch(batch, self.wire_format), stats
 
     def set_weights(self, weights: PolicyWeights) -> None:
         # Ray hands numpy arguments over as read-only views of the object store; torch wants
         # writable arrays, and the actor weights are small, so copy.
         arrays = {name: np.array(value) for name, value in weights.actor_state.items()}
-        super().set_weights(PolicyWeights(weights.version, arrays))
-
-    def ping(self) -> int:
-        return self.worker_id
+        self.worker.set_weights(PolicyWeights(weights.version, arrays))
 
     def version(self) -> int:
         """Version of the loaded weights (-1: none yet, e.g. right after a restart)."""
-        return self.policy.version
+        return self.worker.policy_version
 
     def node_id(self) -> str:
         return ray.get_runtime_context().get_node_id()
 
 
-class ReplayShardActor(ReplayShard):
+class ReplayShardActor:
     def __init__(self, *args: Any, restore_dir: str | None = None, index: int = 0,
                  wire_format: str = DEFAULT_FORMAT, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+        self.shard = ReplayShard(*args, **kwargs)
         self.index, self.wire_format = index, wire_format
         self.restored_from: str | None = None
         if restore_dir and _was_restarted():
             folder = latest_checkpoint(Path(restore_dir))
             snapshot = folder / f"replay-{index}.arrow" if folder else None
             if snapshot is not None and snapshot.is_file():
-                self.load_snapshot(str(snapshot))
+                self.shard.load_snapshot(str(snapshot))
                 self.restored_from = str(snapshot)
             log.warning("replay shard %d restarted; restored from %s", index, self.restored_from)
 
-    def add(self, chunk: bytes | Batch) -> bool:  # type: ignore[override]
-        return super().add(decode_batch(chunk) if isinstance(chunk, (bytes, bytearray, memoryview)) else chunk)
+    def add_encoded(self, chunk: bytes) -> None:
+        self.shard.add(decode_batch(chunk))
 
-    def sample(self, num_rows: int) -> bytes | None:  # type: ignore[override]
-        batch = super().sample(num_rows)
+    def sample_encoded(self, num_rows: int) -> bytes | None:
+        batch = self.shard.sample(num_rows)
         return None if batch is None else encode_batch(batch, self.wire_format)
 
+    def size(self) -> int:
+        return self.shard.size()
+
     def stats(self) -> dict[str, Any]:
-        return {**super().stats(), "restored_from": self.restored_from}
+        return {**self.shard.stats(), "restored_from": self.restored_from}
+
+    def save_snapshot(self, path: str) -> str:
+        return self.shard.save_snapshot(path)
+
+    def load_snapshot(self, path: str) -> None:
+        self.shard.load_snapshot(path)
 
 
 def _was_restarted() -> bool:
@@ -95,22 +106,21 @@ def _was_restarted() -> bool:
 
 
 class PrefetchSampler:
-    """Learner-side sampler over shard actor handles: one ``sample`` request in flight per shard.
+    """Learner-side sampler over shard actors: one ``sample_encoded`` request in flight per shard.
 
     ``__call__(rows)`` returns a Batch of ``S * (rows // S)`` rows once every shard has answered
     with data, then immediately asks every shard for the next one (so the shards draw while the
     learner runs its gradient step). Returns None while a shard is rate-limited, slow or restarting.
     """
 
-    def __init__(self, shards: list, *, wait_s: float = 0.05) -> None:
-        self.shards = shards
+    def __init__(self, shards: list[Any], *, wait_s: float = 0.05) -> None:
+        self.shards = shards  # Ray actor handles of ReplayShardActor
         self.wait_s = wait_s
         self.pending: list[Any] = [None] * len(shards)  # ObjectRef per shard
         self.held: list[Batch | None] = [None] * len(shards)  # answered, not yet consumed
-        self.failures = 0
 
     def _request(self, j: int, share: int) -> None:
-        self.pending[j] = self.shards[j].sample.remote(share)
+        self.pending[j] = self.shards[j].sample_encoded.remote(share)
 
     def __call__(self, rows: int) -> Batch | None:
         share = max(1, rows // len(self.shards))
@@ -128,34 +138,45 @@ class PrefetchSampler:
                 try:
                     answer = ray.get(ref)
                 except ACTOR_FAILURES:  # the shard died; Ray restarts it, ask again next time
-                    self.failures += 1
                     continue
                 if answer is None:  # rate-limited or empty
                     continue
                 self.held[j] = decode_batch(answer, copy=True)
-        if any(part is None for part in self.held):
+        parts = [part for part in self.held if part is not None]
+        if len(parts) < len(self.shards):
             return None
-        parts, self.held = self.held, [None] * len(self.shards)
+        self.held = [None] * len(self.shards)
         for j in range(len(self.shards)):  # prefetch the next batch while this one trains
             self._request(j, share)
-        return parts[0] if len(parts) == 1 else Batch.concat(parts)  # type: ignore[arg-type]
+        return parts[0] if len(parts) == 1 else Batch.concat(parts)
 
 
-class LearnerActor(LearnerLoop):
-    def connect_shards(self, handles: list) -> int:
-        """Sample from these shard actors (RayHandle or raw ActorHandle) with prefetch."""
-        actors = [getattr(h, "actor", h) for h in handles]
-        self.prefetch = PrefetchSampler(actors)
-        self.set_sampler(self.prefetch)
-        return len(actors)
+class LearnerActor:
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.loop = LearnerLoop(*args, **kwargs)
 
-    def get_weights(self):  # type: ignore[override]
-        # The return value is stored once in the object store; the driver hands that one
-        # reference to every worker (one put per version).
-        return super().get_weights()
+    def connect_shards(self, shards: list[Any]) -> int:
+        """Sample from these ReplayShardActor handles, with prefetch."""
+        self.loop.set_sampler(PrefetchSampler(shards))
+        return len(shards)
 
-    def sampler_failures(self) -> int:
-        return getattr(self, "prefetch", None).failures if hasattr(self, "prefetch") else 0
+    def train(self, num_updates: int) -> dict[str, float]:
+        return self.loop.train(num_updates)
+
+    def get_weights(self) -> PolicyWeights:
+        # Stored once in the object store; the driver hands that one reference to every worker.
+        return self.loop.get_weights()
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.loop.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.loop.load_state_dict(state)
 
 
-ACTOR_CLASSES = {"rollout": RolloutActor, "replay": ReplayShardActor, "learner": LearnerActor}
+class TaskActor:
+    def __init__(self, make: Callable[[], TaskRunner[Any, Any]]) -> None:
+        self.runner = make()
+
+    def run(self, task: Any) -> Any:
+        return self.runner.run(task)

@@ -1,9 +1,12 @@
-"""RayBackend: the ``Backend`` of ``runner.py`` with every component a Ray actor.
+"""RayBackend: the ``Backend`` of ``rvop_dist/train/backend.py`` with every component a Ray actor.
 
 Embedded mode (``address=None``) starts a private local Ray (dashboard off) and stops it in
 ``shutdown``; ``address="auto"`` or ``"HOST:PORT"`` joins a running cluster and only disconnects.
-Per-role actor options come from ``actor_options(role, index)`` so that placement groups
-(``placement.py``) can be plugged in there later.
+Where each actor goes: ``actor_options(role, index)`` (restart policy, CPUs) merged with the
+placement group of the run (``placement.py``) when the run's shape is known.
+
+The handles here are the wire layer: a chunk leaves a rollout actor as bytes, travels by
+reference to its shard, and is decoded only where a ``Batch`` is needed.
 """
 
 from __future__ import annotations
@@ -11,18 +14,26 @@ from __future__ import annotations
 import logging
 import os
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Generic, Sequence, TypeVar
 
 import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from rvop_dist.config import ResourcesConfig
+from rvop_dist.config import EnvConfig, ResourcesConfig, RolloutConfig, SACConfig, TrainConfig
+from rvop_dist.distributed.actors import ACTOR_FAILURES, LearnerActor, ReplayShardActor, RolloutActor, TaskActor
 from rvop_dist.distributed.placement import Placement
-from rvop_dist.distributed.actors import ACTOR_CLASSES, ACTOR_FAILURES
+from rvop_dist.distributed.wire import decode_batch, encode_batch
+from rvop_dist.train.backend import MAX_UPDATES_PER_TRAIN_CALL, Future, ShardHandle, TaskRunner
+from rvop_dist.train.rollout import RolloutStats
+from rvop_dist.train.shard import RateLimiter
+from rvop_dist.types import Batch, PolicyWeights
 
 log = logging.getLogger(__name__)
 
-REPLAY_SHARD_CPUS = 0  # shards mostly copy memory and wait (Ape-X: num_cpus=0); they never block a rollout
+T = TypeVar("T")
+TaskIn = TypeVar("TaskIn")
+TaskOut = TypeVar("TaskOut")
+
 REPLAY_SHARD_RESTARTS = 3
 
 
@@ -42,20 +53,83 @@ def connect_ray(address: str | None, *, num_cpus: int) -> bool:
     return True
 
 
-class RayHandle:
-    """``Handle`` over a Ray actor: ``call`` returns ObjectRef(s). Picklable (for connect_shards)."""
+class RayFuture(Future[T]):
+    """An ObjectRef and how to turn what it holds into ``T`` (wire bytes -> Batch)."""
 
-    def __init__(self, actor: Any, role: str, index: int) -> None:
-        self.actor, self.role, self.index = actor, role, index
+    def __init__(self, ref: Any, decode: Callable[[Any], T] | None = None) -> None:
+        self.ref, self.decode = ref, decode
 
-    def call(self, method: str, *args: Any, num_returns: int = 1, **kwargs: Any) -> Any:
-        fn = getattr(self.actor, method)
-        if num_returns != 1:
-            fn = fn.options(num_returns=num_returns)
-        return fn.remote(*args, **kwargs)
+    def result(self) -> T:
+        value = ray.get(self.ref)
+        return self.decode(value) if self.decode is not None else value
+
+
+def _argument(future: Future[Any]) -> Any:
+    """What to pass to an actor method: the raw reference (never fetched by the driver), or a value."""
+    return future.ref if isinstance(future, RayFuture) else future.result()
+
+
+class RayRollout:
+    def __init__(self, actor: Any, index: int) -> None:
+        self.actor, self.index = actor, index
+
+    def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]:
+        encoded, stats = self.actor.collect_encoded.options(num_returns=2).remote(
+            num_steps, env_steps_so_far=env_steps_so_far)
+        return RayFuture(encoded, decode_batch), RayFuture(stats)
+
+    def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
+        return RayFuture(self.actor.set_weights.remote(_argument(weights)))
 
     def __repr__(self) -> str:
-        return f"RayHandle({self.role}[{self.index}])"
+        return f"RayRollout({self.index})"
+
+
+class RayShard:
+    def __init__(self, actor: Any, index: int) -> None:
+        self.actor, self.index = actor, index
+
+    def add(self, batch: Future[Batch]) -> Future[None]:
+        # A chunk from a rollout actor is still the bytes it was sent as: pass the reference on.
+        chunk = batch.ref if isinstance(batch, RayFuture) else encode_batch(batch.result())
+        return RayFuture(self.actor.add_encoded.remote(chunk))
+
+    def save_snapshot(self, path: str) -> Future[str]:
+        return RayFuture(self.actor.save_snapshot.remote(path))
+
+    def load_snapshot(self, path: str) -> Future[None]:
+        return RayFuture(self.actor.load_snapshot.remote(path))
+
+    def __repr__(self) -> str:
+        return f"RayShard({self.index})"
+
+
+class RayLearner:
+    def __init__(self, actor: Any) -> None:
+        self.actor = actor
+
+    def train(self, num_updates: int) -> Future[dict[str, float]]:
+        return RayFuture(self.actor.train.remote(num_updates))
+
+    def get_weights(self) -> Future[PolicyWeights]:
+        return RayFuture(self.actor.get_weights.remote())
+
+    def state_dict(self) -> Future[dict[str, Any]]:
+        return RayFuture(self.actor.state_dict.remote())
+
+    def load_state_dict(self, state: dict[str, Any]) -> Future[None]:
+        return RayFuture(self.actor.load_state_dict.remote(state))
+
+
+class RayTask(Generic[TaskIn, TaskOut]):
+    def __init__(self, actor: Any) -> None:
+        self.actor = actor
+
+    def run(self, task: TaskIn) -> Future[TaskOut]:
+        return RayFuture(self.actor.run.remote(task))
+
+    def close(self) -> None:
+        ray.kill(self.actor, no_restart=True)
 
 
 def actor_options(role: str, index: int, resources: ResourcesConfig, *, home_node: str | None = None) -> dict[str, Any]:
@@ -73,7 +147,7 @@ def actor_options(role: str, index: int, resources: ResourcesConfig, *, home_nod
         # SPREAD: on a cluster, env stepping goes to different nodes (and a lost node takes fewer).
         return {"num_cpus": 1, "max_restarts": -1, "max_task_retries": 0, "scheduling_strategy": "SPREAD"}
     if role == "replay":
-        return {"num_cpus": REPLAY_SHARD_CPUS, "max_restarts": REPLAY_SHARD_RESTARTS, "max_task_retries": 0, **near_home}
+        return {"num_cpus": resources.replay_cpus, "max_restarts": REPLAY_SHARD_RESTARTS, "max_task_retries": 0, **near_home}
     if role == "learner":
         options: dict[str, Any] = {"num_cpus": 1, "max_restarts": 0, **near_home}
         if resources.learner_device.startswith("cuda"):
@@ -85,20 +159,19 @@ def actor_options(role: str, index: int, resources: ResourcesConfig, *, home_nod
 
 
 class RayBackend:
-    name = "ray"
-    failure_types = ACTOR_FAILURES  # the runner treats these as "actor lost, Ray restarts it"
+    failures = ACTOR_FAILURES
+    train_calls_in_flight = 2  # the next call waits on the actor, so the learner never waits on the driver
+    max_updates_per_train_call = MAX_UPDATES_PER_TRAIN_CALL
 
     def __init__(self, resources_cfg: ResourcesConfig, *, address: str | None = None,
                  num_cpus: int | None = None, num_workers: int = 0, num_shards: int = 1) -> None:
         self.resources = resources_cfg
-        self.run_dir: Path | None = None
-        self._started = False
+        self.placement: Placement | None = None
         # The driver mostly waits, so locally: the machine's cores plus one CPU for the learner.
         self._started = connect_ray(address, num_cpus=num_cpus or (os.cpu_count() or 1) + 1)
         self.home_node = ray.get_runtime_context().get_node_id()
         # With the run's shape known, reserve it up front: learner + shards packed on one node (the
         # `learner` node when there is one), rollouts spread; too little capacity fails fast.
-        self.placement: Placement | None = None
         if num_workers > 0:
             try:
                 self.placement = Placement.create(resources_cfg, num_workers=num_workers, num_shards=num_shards)
@@ -106,9 +179,8 @@ class RayBackend:
                 self.shutdown()
                 raise
 
-    def bind_run_dir(self, run_dir: Path) -> None:
-        """Where restarted replay shards look for their last snapshot (the run's checkpoints)."""
-        self.run_dir = Path(run_dir)
+    def chunks_in_flight(self, rollout: RolloutConfig) -> int:
+        return rollout.max_chunks_in_flight
 
     def actor_options(self, role: str, index: int) -> dict[str, Any]:
         options = actor_options(role, index, self.resources, home_node=self.home_node)
@@ -116,32 +188,64 @@ class RayBackend:
             options.update(self.placement.actor_options(role, index))
         return options
 
-    def spawn(self, cls: type, *args: Any, role: str, index: int = 0, **kwargs: Any) -> RayHandle:
-        actor_cls = ACTOR_CLASSES[role]
-        if not issubclass(actor_cls, cls):
-            raise TypeError(f"role {role!r} runs {actor_cls.__name__}, which does not extend {cls.__name__}")
-        if role == "replay":
-            kwargs = {**kwargs, "index": index, "restore_dir": str(self.run_dir) if self.run_dir else None}
-        remote_cls = ray.remote(actor_cls).options(**self.actor_options(role, index))
-        return RayHandle(remote_cls.remote(*args, **kwargs), role, index)
+    def start_actor(self, role: str, index: int, cls: type, /, *args: Any, **kwargs: Any) -> Any:
+        """Actor ``index`` of ``role``: ``cls(*args, **kwargs)`` with that role's options (ActorHandle)."""
+        return ray.remote(cls).options(**self.actor_options(role, index)).remote(*args, **kwargs)
 
-    def wait(self, futures: Sequence[Any], *, num_returns: int = 1, timeout: float | None = None) -> tuple[list, list]:
-        if not futures:
-            return [], []
-        return ray.wait(list(futures), num_returns=min(num_returns, len(futures)), timeout=timeout)
+    def rollout_worker(self, env_cfg: EnvConfig, train_cfg: TrainConfig, hidden_sizes: tuple[int, ...], *,
+                       seed: int, worker_id: int) -> RayRollout:
+        actor = self.start_actor("rollout", worker_id, RolloutActor, env_cfg, train_cfg, hidden_sizes,
+                                 seed=seed, worker_id=worker_id)
+        return RayRollout(actor, worker_id)
 
-    def get(self, future: Any) -> Any:
-        return ray.get(future)
+    def replay_shard(self, capacity: int, obs_dim: int, act_dim: int, *, seed: int, index: int,
+                     limiter: RateLimiter, snapshot_dir: Path) -> RayShard:
+        # A shard Ray restarts on its own finds its last snapshot in the run's checkpoints.
+        actor = self.start_actor("replay", index, ReplayShardActor, capacity, obs_dim, act_dim, seed=seed,
+                                 limiter=limiter, index=index, restore_dir=str(snapshot_dir))
+        return RayShard(actor, index)
 
-    def put(self, value: Any) -> Any:
-        return ray.put(value)
+    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int, total_updates: int,
+                torch_threads: int, shards: Sequence[ShardHandle]) -> RayLearner:
+        actors = []
+        for shard in shards:
+            if not isinstance(shard, RayShard):
+                raise TypeError(f"the Ray learner samples shard actors, got {type(shard).__name__}")
+            actors.append(shard.actor)
+        actor = self.start_actor("learner", 0, LearnerActor, cfg, obs_dim=obs_dim, act_dim=act_dim, device=device,
+                                 seed=seed, total_updates=total_updates, torch_threads=torch_threads)
+        ray.get(actor.connect_shards.remote(actors))  # it samples the shards itself, with prefetch
+        return RayLearner(actor)
 
-    def kill(self, handle: RayHandle, *, restart: bool = True) -> None:
-        """Kill an actor as a crash would (tests, tools): Ray restarts it if its options allow."""
-        ray.kill(handle.actor, no_restart=not restart)
+    def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> RayTask[TaskIn, TaskOut]:
+        # Tasks are deterministic functions of their input: one lost with its actor is retried.
+        options = {"num_cpus": 1, "max_restarts": -1, "max_task_retries": -1}
+        return RayTask(ray.remote(TaskActor).options(**options).remote(make))
+
+    def task_parallelism(self) -> int:
+        return max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def wait(self, futures: Sequence[Future[Any]], *, timeout: float | None) -> list[Future[Any]]:
+        by_ref = {}
+        for future in futures:
+            if not isinstance(future, RayFuture):
+                raise TypeError(f"RayBackend.wait got a {type(future).__name__}")
+            by_ref[future.ref] = future
+        if not by_ref:
+            return []
+        refs = list(by_ref)
+        ready, _ = ray.wait(refs, num_returns=1, timeout=timeout)
+        if ready:  # and whatever else has finished by now
+            ready, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
+        return [by_ref[ref] for ref in ready]
+
+    def kill(self, actor: Any, *, restart: bool = True) -> None:
+        """Kill an actor (a handle's ``.actor``) as a crash would (tests, tools): Ray restarts it
+        if its options allow."""
+        ray.kill(actor, no_restart=not restart)
 
     def shutdown(self) -> None:
-        if getattr(self, "placement", None) is not None and ray.is_initialized():
+        if self.placement is not None and ray.is_initialized():
             self.placement.remove()
             self.placement = None
         if self._started and ray.is_initialized():

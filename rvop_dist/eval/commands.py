@@ -11,10 +11,8 @@ With ``--sweep KEY=V1,V2`` the files are ``sweep-KEY.{parquet,md,png}`` and the 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -23,6 +21,7 @@ from typing import Any, Callable, Sequence
 from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, matching_scenes, read_scenes, set_aside
 from rvop_dist.eval.policies import PolicySpec, eval_config
 from rvop_dist.io import atomic_write, atomic_write_text
+from rvop_dist.train.backend import Backend, LocalBackend
 
 MARKDOWN_COLUMNS: tuple[tuple[str, str], ...] = (
     ("robot_success_rate", "robot success [95 %]"),
@@ -81,7 +80,9 @@ def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParse
     add_config_args(rd)
 
 
-def run_eval_command(args: argparse.Namespace) -> int:
+def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backend] | None = None) -> int:
+    """``make_backend()``: where eval episodes run (the CLI picks it from ``--backend``; default: this
+    machine, ``--workers`` processes). Called once the arguments are known to be good."""
     if args.orca_margin < 0:
         raise ValueError("--orca-margin must be >= 0")
     if args.policy:
@@ -103,12 +104,15 @@ def run_eval_command(args: argparse.Namespace) -> int:
     partial = Path(args.out) / FILE_NAME
     if not args.resume and (previous := set_aside(partial)) is not None:
         print(f"previous partial results moved to {previous} (use --resume to continue them)", file=sys.stderr)
-    with _executor(args) as executor:
+    backend = make_backend() if make_backend is not None else LocalBackend(processes=args.workers or 1)
+    try:
         if args.sweep:
-            return _sweep(args, spec, scenes, overrides, executor)
+            return _sweep(args, spec, scenes, overrides, backend)
         cfg = eval_config(spec, list(args.config), overrides)
         start = time.perf_counter()
-        rows, episodes, resumed = _evaluate(args, spec, cfg, scenes, executor)
+        rows, episodes, resumed = _evaluate(args, spec, cfg, scenes, backend)
+    finally:
+        backend.shutdown()
     wall = time.perf_counter() - start
     out = Path(args.out)
     _write_outputs(out, "results", rows, episodes, cfg)
@@ -121,23 +125,7 @@ def run_eval_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _executor(args: argparse.Namespace) -> Any:
-    """The ``EpisodeExecutor`` for ``--backend``, as a context manager (Ray is started once)."""
-    backend = args.backend
-    if backend == "auto":
-        backend = "ray" if (args.address or os.environ.get("RAY_ADDRESS")) else "processes"
-    if backend == "processes":
-        if args.address:
-            raise ValueError("--address needs --backend ray (or auto)")
-        from rvop_dist.eval.episodes import ProcessExecutor
-
-        return contextlib.nullcontext(ProcessExecutor(args.workers or 1))
-    from rvop_dist.distributed.eval_pool import RayEpisodeExecutor
-
-    return RayEpisodeExecutor(workers=args.workers, address=args.address or os.environ.get("RAY_ADDRESS"))
-
-
-def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequence[str], executor: Any,
+def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequence[str], backend: Backend,
               labels: dict[str, Any] | None = None) -> tuple[list[dict], list[dict], int]:
     """(scene rows, episode rows, how many scenes were resumed) for ``scenes``: those already in
     ``OUT/partial.jsonl`` when ``--resume``, the rest evaluated now (each appended to
@@ -162,7 +150,7 @@ def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequ
     if todo:
         new_rows, new_episodes = evaluate(cfg.env, spec, todo, episodes=args.episodes, seed=args.seed,
                                           progress=not args.no_progress, labels=labels, on_scene=on_scene,
-                                          executor=executor)
+                                          workers=args.workers, backend=backend)
     by_scene = {r["scene"]: (r, [e for e in new_episodes if e["scene"] == r["scene"]]) for r in new_rows}
     by_scene.update(done)
     rows = [by_scene[s][0] for s in scenes]
@@ -170,7 +158,7 @@ def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequ
 
 
 def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str],
-           executor: Any) -> int:
+           backend: Backend) -> int:
     from rvop_dist.eval.sweep import base_scene_label, parse_sweep, plot_sweep, sweep_points
 
     key, values = parse_sweep(args.sweep)
@@ -179,7 +167,7 @@ def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], ov
     for point in points:
         cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides])
         labels = {"sweep_key": key, "sweep_value": point.value}
-        new_rows, new_eps, _ = _evaluate(args, spec, cfg, point.scenes, executor, labels)
+        new_rows, new_eps, _ = _evaluate(args, spec, cfg, point.scenes, backend, labels)
         for r in new_rows:
             r["sweep_scene"] = base_scene_label(key, r["scene"])
         rows += new_rows

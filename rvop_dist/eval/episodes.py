@@ -4,21 +4,21 @@
   ``SeedSequence`` over (seed, crc32(scene), k), so results do not depend on which worker ran
   which episode, on the scene order, or on Python's salted ``hash``.
 * ``run_episode``: one episode until every robot has reached its goal or the time limit.
-* ``run_episodes``: many (scene, k) tasks on an ``EpisodeExecutor``: ``ProcessExecutor`` (in
-  this process or a ``multiprocessing`` spawn pool) or ``RayEpisodeExecutor`` (Ray actors, in
-  ``rvop_dist/distributed/eval_pool.py``: only that package imports Ray). Every worker builds its
-  env and policy once; results do not depend on the executor (seeds are per task).
+* ``run_episodes``: many (scene, k) tasks on the task workers of a ``Backend`` (the one training
+  uses): ``LocalBackend`` (in this process, or spawned processes) or ``RayBackend`` (actors; the
+  CLI chooses it). Every worker builds its env and policy once; results do not depend on the
+  backend (seeds are per task).
 * ``evaluate``: scenes x episodes -> one row per scene (``metrics.aggregate`` plus labels).
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import functools
 import sys
 import time
 import zlib
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator, Protocol, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -27,6 +27,7 @@ from rvop_dist.config import EnvConfig
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.metrics import EpisodeRecord, aggregate, episode_metrics
 from rvop_dist.eval.policies import Policy, PolicySpec
+from rvop_dist.train.backend import Backend, Future, LocalBackend, TaskHandle
 
 
 def episode_seed(seed: int, scene: str, k: int) -> int:
@@ -79,8 +80,8 @@ Result = tuple[str, int, EpisodeRecord, float]  # (scene, k, record, compute sec
 
 
 class EpisodeWorker:
-    """Builds its env and policy once, then runs tasks. The same class runs in-process, in a
-    spawn-pool process and as a Ray actor (``rvop_dist/distributed/eval_pool.py``)."""
+    """Builds its env and policy once, then runs tasks: in this process, in a spawned process or
+    as a Ray actor (a ``Backend`` task worker)."""
 
     def __init__(self, env_cfg: EnvConfig, spec: PolicySpec) -> None:
         self.env = MultiRobotEnv(env_cfg)
@@ -93,51 +94,35 @@ class EpisodeWorker:
         return scene, k, record, time.perf_counter() - start
 
 
-class EpisodeExecutor(Protocol):
-    """Runs tasks somewhere and yields their results in completion order."""
-
-    def map(self, env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task]) -> Iterator[Result]: ...
-
-
-_pool_worker: EpisodeWorker | None = None  # one per spawn-pool process
-
-
-def _init_pool_worker(env_cfg: EnvConfig, spec: PolicySpec) -> None:
-    global _pool_worker
-    _pool_worker = EpisodeWorker(env_cfg, spec)
-
-
-def _run_pool_task(task: Task) -> Result:
-    assert _pool_worker is not None
-    return _pool_worker.run(task)
-
-
-@dataclass(frozen=True)
-class ProcessExecutor:
-    """Local: in this process (``workers`` = 1) or a ``multiprocessing`` spawn pool (fork is unsafe
-    with MuJoCo/torch threads already started in the parent)."""
-
-    workers: int = 1
-
-    def map(self, env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task]) -> Iterator[Result]:
-        if self.workers <= 1 or len(tasks) <= 1:
-            worker = EpisodeWorker(env_cfg, spec)
-            for task in tasks:
-                yield worker.run(task)
-            return
-        ctx = mp.get_context("spawn")
-        n = min(self.workers, len(tasks))
-        with ctx.Pool(n, initializer=_init_pool_worker, initargs=(env_cfg, spec)) as pool:
-            yield from pool.imap_unordered(_run_pool_task, tasks, chunksize=1)
-
-
 def run_episodes(
-    env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task], *, workers: int = 1,
-    executor: EpisodeExecutor | None = None,
+    env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task], *, workers: int | None = None,
+    backend: Backend | None = None,
 ) -> Iterator[Result]:
-    """Yield (scene, k, record, compute seconds) for every task, in completion order, on
-    ``executor`` (default: ``ProcessExecutor(workers)``)."""
-    yield from (executor or ProcessExecutor(workers)).map(env_cfg, spec, tasks)
+    """Yield (scene, k, record, compute seconds) for every task, in completion order, on ``workers``
+    task workers of ``backend`` (default: ``LocalBackend``, in this process or ``workers`` spawned
+    processes; workers default: the backend's parallelism). One task in flight per worker."""
+    if not tasks:
+        return
+    backend = backend or LocalBackend(processes=workers or 1)
+    make = functools.partial(EpisodeWorker, env_cfg, spec)
+    handles = [backend.task_worker(make) for _ in range(min(workers or backend.task_parallelism(), len(tasks)))]
+    queue = list(reversed(tasks))  # pop() takes them in scene order
+    running: dict[Future[Result], TaskHandle[Task, Result]] = {}
+    try:
+        for handle in handles:
+            running[handle.run(queue.pop())] = handle
+            if not queue:
+                break
+        while running:
+            for future in backend.wait(list(running), timeout=None):
+                handle = running.pop(future)
+                result = future.result()
+                if queue:  # a free worker takes the next task
+                    running[handle.run(queue.pop())] = handle
+                yield result
+    finally:
+        for handle in handles:
+            handle.close()
 
 
 def _progress(items: Iterable, total: int, desc: str, enabled: bool) -> Iterable:
@@ -170,9 +155,9 @@ def _scene_rows(
 
 def evaluate(
     env_cfg: EnvConfig, spec: PolicySpec, scenes: Sequence[str], *, episodes: int, seed: int,
-    workers: int = 1, progress: bool = True, labels: dict[str, Any] | None = None,
+    workers: int | None = None, progress: bool = True, labels: dict[str, Any] | None = None,
     on_scene: Callable[[dict[str, Any], list[dict[str, Any]]], None] | None = None,
-    executor: EpisodeExecutor | None = None,
+    backend: Backend | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Evaluate ``episodes`` episodes of each scene.
 
@@ -187,7 +172,7 @@ def evaluate(
     pending: dict[str, dict[int, EpisodeRecord]] = {s: {} for s in scenes}
     compute = {s: 0.0 for s in scenes}
     done: dict[str, tuple[dict[str, Any], list[dict[str, Any]]]] = {}
-    stream = run_episodes(env_cfg, spec, tasks, workers=workers, executor=executor)
+    stream = run_episodes(env_cfg, spec, tasks, workers=workers, backend=backend)
     for scene, k, record, seconds in _progress(stream, len(tasks), "eval episodes", progress):
         pending[scene][k] = record
         compute[scene] += seconds

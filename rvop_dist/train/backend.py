@@ -1,69 +1,264 @@
-"""Where the components run. The driver loop in ``runner.py`` is written once against this.
+"""Where the components run. The driver loop (``driver.py``) and evaluation are written once against ``Backend``.
 
-``LocalBackend`` calls methods directly and returns already-resolved futures, so the local
-debug mode is the same loop in one process, with no Ray import, under pdb. ``RayBackend``
-(``rvop_dist/ray_backend.py``) runs each component as a Ray actor.
+A backend starts components and hands back typed handles whose calls return ``Future[T]``:
+``RolloutHandle.collect``, ``ShardHandle.add``, ``LearnerHandle.train`` and so on. What differs
+between backends is spelled out as members: how many chunks a worker may have in flight, how many
+train calls the learner may have queued, the largest train call, the errors that mean "a component
+was lost", and how the learner reaches the shards (``learner(..., shards=...)``).
+
+``LocalBackend`` runs every call at once in this process and returns a finished future, so local
+debug mode is the same loop under pdb, with no Ray import. Its task workers (evaluation) can also
+live in spawned processes. ``rvop_dist/distributed/ray_backend.py`` runs each component as a Ray actor.
 """
 
 from __future__ import annotations
 
-from typing import Any, Protocol, Sequence
+import concurrent.futures as cf
+import multiprocessing as mp
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Generic, Protocol, Sequence, TypeVar
+
+if TYPE_CHECKING:  # the components import torch and MuJoCo; evaluation with ORCA needs neither
+    from rvop_dist.config import EnvConfig, RolloutConfig, SACConfig, TrainConfig
+    from rvop_dist.train.learner_loop import LearnerLoop
+    from rvop_dist.train.rollout import RolloutStats, RolloutWorker
+    from rvop_dist.train.shard import RateLimiter, ReplayShard
+    from rvop_dist.types import Batch, PolicyWeights
+
+T = TypeVar("T")
+T_co = TypeVar("T_co", covariant=True)
+TaskIn = TypeVar("TaskIn")
+TaskOut = TypeVar("TaskOut")
+
+# The largest train call: weights are published (and Ctrl-C is answered) at least this often.
+MAX_UPDATES_PER_TRAIN_CALL = 64
 
 
-class Handle(Protocol):
-    def call(self, method: str, *args: Any, num_returns: int = 1, **kwargs: Any) -> Any: ...
+class Future(Generic[T_co]):
+    """The value a component call will produce. ``result()`` blocks until it is there and raises
+    what the call raised (one of ``Backend.failures`` when the component was lost)."""
+
+    def result(self) -> T_co:
+        raise NotImplementedError
 
 
-class Backend(Protocol):
-    name: str
-
-    def spawn(self, cls: type, *args: Any, role: str, index: int = 0, **kwargs: Any) -> Handle: ...
-    def wait(self, futures: Sequence[Any], *, num_returns: int = 1, timeout: float | None = None) -> tuple[list, list]: ...
-    def get(self, future: Any) -> Any: ...
-    def put(self, value: Any) -> Any: ...
-    def shutdown(self) -> None: ...
-
-
-class LocalFuture:
-    """A finished call: holds its value."""
+class Done(Future[T]):
+    """A call that already finished (local backend)."""
 
     __slots__ = ("value",)
 
-    def __init__(self, value: Any) -> None:
+    def __init__(self, value: T) -> None:
         self.value = value
 
-
-class LocalHandle:
-    def __init__(self, obj: Any) -> None:
-        self.obj = obj
-
-    def call(self, method: str, *args: Any, num_returns: int = 1, **kwargs: Any) -> Any:
-        args = tuple(_resolve(a) for a in args)
-        kwargs = {k: _resolve(v) for k, v in kwargs.items()}
-        value = getattr(self.obj, method)(*args, **kwargs)
-        if num_returns == 1:
-            return LocalFuture(value)
-        return tuple(LocalFuture(v) for v in value)
+    def result(self) -> T:
+        return self.value
 
 
-def _resolve(value: Any) -> Any:
-    return value.value if isinstance(value, LocalFuture) else value
+class RolloutHandle(Protocol):
+    def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]: ...
+    def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]: ...
+
+
+class ShardHandle(Protocol):
+    def add(self, batch: Future[Batch]) -> Future[None]: ...
+    def save_snapshot(self, path: str) -> Future[str]: ...
+    def load_snapshot(self, path: str) -> Future[None]: ...
+
+
+class LearnerHandle(Protocol):
+    def train(self, num_updates: int) -> Future[dict[str, float]]: ...
+    def get_weights(self) -> Future[PolicyWeights]: ...
+    def state_dict(self) -> Future[dict[str, Any]]: ...
+    def load_state_dict(self, state: dict[str, Any]) -> Future[None]: ...
+
+
+class TaskRunner(Protocol[TaskIn, TaskOut]):
+    """Anything with ``run(task) -> result`` (e.g. ``eval.episodes.EpisodeWorker``)."""
+
+    def run(self, task: TaskIn) -> TaskOut: ...
+
+
+class TaskHandle(Protocol[TaskIn, TaskOut]):
+    def run(self, task: TaskIn) -> Future[TaskOut]: ...
+    def close(self) -> None: ...
+
+
+class Backend(Protocol):
+    failures: tuple[type[BaseException], ...]  # "the component was lost": the driver resubmits
+    train_calls_in_flight: int  # train calls queued on the learner, so it never waits for the driver
+    max_updates_per_train_call: int
+
+    def chunks_in_flight(self, rollout: RolloutConfig) -> int: ...
+    def rollout_worker(self, env_cfg: EnvConfig, train_cfg: TrainConfig, hidden_sizes: tuple[int, ...], *,
+                       seed: int, worker_id: int) -> RolloutHandle: ...
+    def replay_shard(self, capacity: int, obs_dim: int, act_dim: int, *, seed: int, index: int,
+                     limiter: RateLimiter, snapshot_dir: Path) -> ShardHandle: ...
+    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int, total_updates: int,
+                torch_threads: int, shards: Sequence[ShardHandle]) -> LearnerHandle: ...
+    def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> TaskHandle[TaskIn, TaskOut]: ...
+    def task_parallelism(self) -> int: ...
+    def wait(self, futures: Sequence[Future[Any]], *, timeout: float | None) -> list[Future[Any]]: ...
+    def shutdown(self) -> None: ...
+
+
+# --------------------------------------------------------------------------- local backend
+
+
+class _LocalRollout:
+    def __init__(self, worker: RolloutWorker) -> None:
+        self.worker = worker
+
+    def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]:
+        batch, stats = self.worker.collect(num_steps, env_steps_so_far=env_steps_so_far)
+        return Done(batch), Done(stats)
+
+    def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
+        return Done(self.worker.set_weights(weights.result()))
+
+
+class _LocalShard:
+    def __init__(self, shard: ReplayShard) -> None:
+        self.shard = shard
+
+    def add(self, batch: Future[Batch]) -> Future[None]:
+        return Done(self.shard.add(batch.result()))
+
+    def save_snapshot(self, path: str) -> Future[str]:
+        return Done(self.shard.save_snapshot(path))
+
+    def load_snapshot(self, path: str) -> Future[None]:
+        return Done(self.shard.load_snapshot(path))
+
+
+class _LocalLearner:
+    def __init__(self, loop: LearnerLoop) -> None:
+        self.loop = loop
+
+    def train(self, num_updates: int) -> Future[dict[str, float]]:
+        # Nothing else runs while we wait here: a shard that refuses a sample now refuses it forever.
+        return Done(self.loop.train(num_updates, wait_s=0.0))
+
+    def get_weights(self) -> Future[PolicyWeights]:
+        return Done(self.loop.get_weights())
+
+    def state_dict(self) -> Future[dict[str, Any]]:
+        return Done(self.loop.state_dict())
+
+    def load_state_dict(self, state: dict[str, Any]) -> Future[None]:
+        return Done(self.loop.load_state_dict(state))
+
+
+class _PoolFuture(Future[T]):
+    def __init__(self, future: cf.Future) -> None:
+        self.future = future
+
+    def result(self) -> T:
+        return self.future.result()
+
+
+_process_runner: Any = None  # the task runner of one spawned process
+
+
+def _build_runner(make: Callable[[], Any]) -> None:
+    global _process_runner
+    _process_runner = make()
+
+
+def _run_in_process(task: Any) -> Any:
+    return _process_runner.run(task)
+
+
+class _Deferred(Future[T]):
+    """Runs on the first ``result()``, so a caller can take one result before the next task runs."""
+
+    def __init__(self, compute: Callable[[], T]) -> None:
+        self.compute: Callable[[], T] | None = compute
+        self.value: Any = None
+
+    def result(self) -> T:
+        if self.compute is not None:
+            self.value, self.compute = self.compute(), None
+        return self.value
+
+
+class _InProcessTask(Generic[TaskIn, TaskOut]):
+    def __init__(self, runner: TaskRunner[TaskIn, TaskOut]) -> None:
+        self.runner = runner
+
+    def run(self, task: TaskIn) -> Future[TaskOut]:
+        return _Deferred(lambda: self.runner.run(task))
+
+    def close(self) -> None:
+        pass
+
+
+class _SpawnedTask(Generic[TaskIn, TaskOut]):
+    """One spawned process that builds its runner once (fork is unsafe with MuJoCo/torch threads)."""
+
+    def __init__(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> None:
+        self.pool = cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_build_runner,
+                                           initargs=(make,))
+
+    def run(self, task: TaskIn) -> Future[TaskOut]:
+        return _PoolFuture(self.pool.submit(_run_in_process, task))
+
+    def close(self) -> None:
+        self.pool.shutdown(cancel_futures=True)
 
 
 class LocalBackend:
-    name = "local"
+    """Everything in this process, one call at a time. ``processes`` > 1: task workers
+    (evaluation episodes) run in that many spawned processes instead."""
 
-    def spawn(self, cls: type, *args: Any, role: str, index: int = 0, **kwargs: Any) -> LocalHandle:
-        return LocalHandle(cls(*args, **kwargs))
+    failures: tuple[type[BaseException], ...] = ()  # nothing here is restarted: errors propagate
+    train_calls_in_flight = 1  # a local call has finished before the next one is issued
+    max_updates_per_train_call = MAX_UPDATES_PER_TRAIN_CALL
 
-    def wait(self, futures: Sequence[Any], *, num_returns: int = 1, timeout: float | None = None) -> tuple[list, list]:
-        return list(futures), []
+    def __init__(self, *, processes: int = 1) -> None:
+        self.processes = processes
 
-    def get(self, future: Any) -> Any:
-        return _resolve(future)
+    def chunks_in_flight(self, rollout: RolloutConfig) -> int:
+        return 1  # a second chunk would only be collected earlier, with older weights
 
-    def put(self, value: Any) -> LocalFuture:
-        return LocalFuture(value)
+    def rollout_worker(self, env_cfg: EnvConfig, train_cfg: TrainConfig, hidden_sizes: tuple[int, ...], *,
+                       seed: int, worker_id: int) -> RolloutHandle:
+        from rvop_dist.train.rollout import RolloutWorker
+
+        return _LocalRollout(RolloutWorker(env_cfg, train_cfg, hidden_sizes, seed=seed, worker_id=worker_id))
+
+    def replay_shard(self, capacity: int, obs_dim: int, act_dim: int, *, seed: int, index: int,
+                     limiter: RateLimiter, snapshot_dir: Path) -> _LocalShard:
+        from rvop_dist.train.shard import ReplayShard
+
+        return _LocalShard(ReplayShard(capacity, obs_dim, act_dim, seed=seed, limiter=limiter))
+
+    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int, total_updates: int,
+                torch_threads: int, shards: Sequence[ShardHandle]) -> LearnerHandle:
+        from rvop_dist.train.learner_loop import LearnerLoop, shard_sampler
+
+        loop = LearnerLoop(cfg, obs_dim=obs_dim, act_dim=act_dim, device=device, seed=seed,
+                           total_updates=total_updates, torch_threads=torch_threads)
+        local_shards = []
+        for shard in shards:
+            if not isinstance(shard, _LocalShard):
+                raise TypeError(f"the local learner samples local shards, got {type(shard).__name__}")
+            local_shards.append(shard.shard)
+        loop.set_sampler(shard_sampler(local_shards))
+        return _LocalLearner(loop)
+
+    def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> TaskHandle[TaskIn, TaskOut]:
+        return _SpawnedTask(make) if self.processes > 1 else _InProcessTask(make())
+
+    def task_parallelism(self) -> int:
+        return max(1, self.processes)
+
+    def wait(self, futures: Sequence[Future[Any]], *, timeout: float | None) -> list[Future[Any]]:
+        ready = [f for f in futures if not isinstance(f, _PoolFuture) or f.future.done()]
+        pooled = [f for f in futures if isinstance(f, _PoolFuture)]
+        if ready or not pooled:
+            return ready
+        done, _ = cf.wait([f.future for f in pooled], timeout=timeout, return_when=cf.FIRST_COMPLETED)
+        return [f for f in pooled if f.future in done]
 
     def shutdown(self) -> None:
         pass

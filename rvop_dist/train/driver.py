@@ -1,8 +1,11 @@
-"""The single driver loop, written once against a Backend (local or Ray).
+"""The single driver loop, written once against a ``Backend`` (local or Ray).
 
-collect (rollout workers) -> add (replay shards, routed worker -> shard without passing through
-the driver in Ray mode) -> train (learner, samples the shards) -> publish weights (one put per
-version) -> workers pull. Counters, logging, checkpoints and the progress bar live here.
+collect (rollout workers) -> add (replay shards; on Ray the chunk goes worker -> shard without
+passing through the driver) -> train (learner, samples the shards) -> publish weights (one
+object per version) -> workers use them for their next chunk.
+
+Three parts: ``Components`` starts and wires them, ``TrainingLoop`` paces them, ``Bookkeeping``
+keeps the counters, metrics, progress bar and checkpoints (restore and save live only there).
 """
 
 from __future__ import annotations
@@ -18,21 +21,19 @@ from typing import Any
 
 import numpy as np
 
-from rvop_dist.train.backend import Backend
-from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from rvop_dist.config import Config, dump_config
-from rvop_dist.train.learner_loop import LearnerLoop
-from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter
-from rvop_dist.train.shard import RateLimiter, ReplayShard
-from rvop_dist.train.rollout import RolloutStats, RolloutWorker
+from rvop_dist.train.backend import Backend, Future, LearnerHandle, RolloutHandle, ShardHandle
+from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from rvop_dist.train.rollout import EpisodeStats, RolloutStats
 from rvop_dist.train.schedule import updates_due
+from rvop_dist.train.shard import RateLimiter
+from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter
+from rvop_dist.types import PolicyWeights
 
 log = logging.getLogger(__name__)
 
-# Distributed mode: at most this many updates per learner call, so weights are published (and
-# Ctrl-C is answered) at least this often. The local mode runs the exact schedule in one call.
-MAX_UPDATES_PER_TRAIN_CALL = 64
 ROBOTS_PER_STEP_ESTIMATE = 20  # curriculum scenes hold 4-30 robots
+ACT_DIM = 2  # (v, omega) per robot
 
 
 @dataclass
@@ -62,9 +63,9 @@ class _EpisodeWindow:
 
     def __init__(self, size: int = 20) -> None:
         self.size = size
-        self.items: list = []
+        self.items: list[EpisodeStats] = []
 
-    def add(self, episodes: list) -> None:
+    def add(self, episodes: list[EpisodeStats]) -> None:
         self.items = (self.items + episodes)[-self.size :]
 
     def metrics(self) -> dict[str, float]:
@@ -90,104 +91,248 @@ def run(cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.
     run_dir = Path(cfg.run.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, run_dir / "config.yaml")
-    trainer = _Trainer(cfg, backend, run_dir, stop=stop)
+    parts = Components.start(cfg, backend, run_dir)
+    book = Bookkeeping(cfg, run_dir, parts, failures=backend.failures)
     if resume:
-        trainer.restore()
+        book.restore()
     try:
-        trainer.loop()
+        TrainingLoop(cfg, backend, parts, book, stop=stop).run()
     except KeyboardInterrupt:
         log.warning("interrupted: writing a final checkpoint")
-        trainer.interrupted = True
+        book.interrupted = True
     finally:
-        trainer.close()
-    return RunSummary(run_dir, trainer.counters, trainer.interrupted, trainer.last_metrics,
-                      list(trainer.worker_chunks), trainer.worker_restarts)
+        book.close()
+    return book.summary()
 
 
-class _Trainer:
-    def __init__(self, cfg: Config, backend: Backend, run_dir: Path, *, stop: threading.Event | None = None) -> None:
-        self.cfg, self.backend, self.run_dir, self.stop = cfg, backend, run_dir, stop
-        self.counters = Counters()
-        self.interrupted = False
-        self.last_metrics: dict[str, float] = {}
-        self.window = _EpisodeWindow()
+# --------------------------------------------------------------------------- wiring
+
+
+@dataclass(frozen=True)
+class Components:
+    workers: list[RolloutHandle]
+    shards: list[ShardHandle]
+    learner: LearnerHandle
+
+    @classmethod
+    def start(cls, cfg: Config, backend: Backend, run_dir: Path) -> Components:
         seeds = np.random.SeedSequence(cfg.run.seed)
         learner_seed, shard_seeds = seeds.spawn(2)
-        obs_dim, act_dim = cfg.env.obs.obs_dim, 2
+        obs_dim = cfg.env.obs.obs_dim
         num_workers = max(1, cfg.rollout.num_workers)
         num_shards = cfg.replay.num_shards
-        # A backend whose shards can restart on their own learns where the snapshots are.
-        if hasattr(backend, "bind_run_dir"):
-            backend.bind_run_dir(run_dir)
-        self._failures: tuple[type[BaseException], ...] = tuple(getattr(backend, "failure_types", ()))
-        self.worker_chunks = [0] * num_workers
-        self.worker_restarts = 0
-        self.shard_failures = 0
-        self._weights_ref: Any = None
-        self.workers = [
-            backend.spawn(
-                RolloutWorker, cfg.env, cfg.train, cfg.sac.network_sizes,
-                seed=cfg.run.seed, worker_id=i, role="rollout", index=i,
-            )
+        workers = [
+            backend.rollout_worker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=cfg.run.seed, worker_id=i)
             for i in range(num_workers)
         ]
+        # Keeps the learner from sampling ahead of the data (the other direction is TrainingLoop's).
         limiter = RateLimiter(
             samples_per_insert=cfg.replay.samples_per_insert or cfg.sac.batch_size * cfg.train.updates_per_transition,
             tolerance=cfg.replay.rate_tolerance,
             min_size=max(cfg.sac.batch_size, 1),
-        ) if backend.name != "local" else None  # locally the schedule is exact; no limiter needed
-        self.shards = [
-            backend.spawn(
-                ReplayShard, cfg.replay.capacity // num_shards, obs_dim, act_dim,
-                seed=int(shard_seeds.generate_state(1)[0]) + j, limiter=limiter, role="replay", index=j,
-            )
+        )
+        shards = [
+            backend.replay_shard(cfg.replay.capacity // num_shards, obs_dim, ACT_DIM,
+                                 seed=int(shard_seeds.generate_state(1)[0]) + j, index=j, limiter=limiter,
+                                 snapshot_dir=run_dir)
             for j in range(num_shards)
         ]
         # The linear LR schedule needs a horizon in updates before robot counts are known.
         total_updates = int(cfg.train.total_env_steps * ROBOTS_PER_STEP_ESTIMATE * cfg.train.updates_per_transition)
-        self.learner = backend.spawn(
-            LearnerLoop, cfg.sac, obs_dim=obs_dim, act_dim=act_dim, device=cfg.resources.learner_device,
+        learner = backend.learner(
+            cfg.sac, obs_dim=obs_dim, act_dim=ACT_DIM, device=cfg.resources.learner_device,
             seed=int(learner_seed.generate_state(1)[0]), total_updates=total_updates,
-            torch_threads=cfg.resources.torch_threads, role="learner",
+            torch_threads=cfg.resources.torch_threads, shards=shards,
         )
-        if backend.name == "local":
-            self.learner.call("set_sampler", _local_sampler(self.shards))
-        else:  # the learner actor samples the shard actors itself, with prefetch (actors.py)
-            backend.get(self.learner.call("connect_shards", self.shards))
+        log.info("run %s: %d rollout worker(s), %d replay shard(s), backend %s, git %s",
+                 run_dir, num_workers, num_shards, type(backend).__name__, _git_sha())
+        return cls(workers, shards, learner)
+
+
+# --------------------------------------------------------------------------- the loop
+
+
+@dataclass
+class _TrainCall:
+    result: Future[dict[str, float]]
+    weights: Future[PolicyWeights]  # asked right after the call, so it holds that call's version
+    updates: int
+
+
+class TrainingLoop:
+    """Keeps every worker collecting and the learner training, at ``updates_per_transition``.
+
+    Pacing: up to ``backend.chunks_in_flight`` chunks per worker and
+    ``backend.train_calls_in_flight`` train calls of at most ``backend.max_updates_per_train_call``
+    updates are outstanding; the driver reacts to whichever finishes first. When more updates are
+    owed than the queued train calls cover, the learner is the brake: workers get no new chunk
+    until the queue covers the debt (unless the learner is starved by the shards' rate limiter).
+    """
+
+    def __init__(self, cfg: Config, backend: Backend, parts: Components, book: Bookkeeping, *,
+                 stop: threading.Event | None = None) -> None:
+        self.cfg, self.backend, self.parts, self.book, self.stop = cfg, backend, parts, book, stop
+        self.weights: Future[PolicyWeights] | None = None  # the latest published version
+        self.trains: list[_TrainCall] = []  # in the order the learner runs them
+        self.learner_starved = False  # the last train call did fewer updates than asked
+
+    def run(self) -> None:
+        cfg, backend, parts, counters = self.cfg, self.backend, self.parts, self.book.counters
+        total, steps = cfg.train.total_env_steps, cfg.rollout.steps_per_chunk
+        self._publish(parts.learner.get_weights())
+        chunks: dict[Future[RolloutStats], tuple[int, Future[None]]] = {}  # stats -> (worker, shard add)
+        submitted = counters.env_steps
+        depth = backend.chunks_in_flight(cfg.rollout)
+        ready = [i for i in range(len(parts.workers)) for _ in range(depth)]
+        while True:
+            if self.stop is not None and self.stop.is_set():
+                raise KeyboardInterrupt
+            learner_is_the_brake = self._owed() > 0 and not self.learner_starved
+            while ready and submitted < total and not learner_is_the_brake:
+                i = ready.pop(0)
+                batch, stats = parts.workers[i].collect(steps, env_steps_so_far=submitted)
+                submitted += steps
+                chunks[stats] = (i, parts.shards[i % len(parts.shards)].add(batch))
+            if not chunks and not self.trains:
+                break
+            done = set(backend.wait([*chunks, *(call.result for call in self.trains)], timeout=1.0))
+            for stats_future in [f for f in chunks if f in done]:
+                i, added = chunks.pop(stats_future)
+                try:
+                    stats = stats_future.result()
+                except backend.failures as err:  # worker lost: the backend restarts it, resubmit there
+                    submitted -= steps
+                    self._worker_lost(i, err)
+                    ready.append(i)
+                    continue
+                self.book.on_chunk(i, stats)
+                self._check_added(added)
+                ready.append(i)
+            while self.trains and self.trains[0].result in done:
+                call = self.trains.pop(0)
+                metrics = call.result.result()
+                self.learner_starved = metrics.get("updates", 0) < call.updates
+                self.book.on_train(metrics)
+                self._publish(call.weights)
+            self._queue_train_calls()
+            self.book.maybe_checkpoint()
+
+    def _owed(self) -> int:
+        """Updates due by the schedule and not yet asked of the learner."""
+        c = self.book.counters
+        due = updates_due(self.cfg.train, env_steps=c.env_steps, transitions=c.robot_transitions,
+                          updates_done=c.updates)
+        return due - sum(call.updates for call in self.trains)
+
+    def _queue_train_calls(self) -> None:
+        learner = self.parts.learner
+        while len(self.trains) < self.backend.train_calls_in_flight:
+            n = min(self._owed(), self.backend.max_updates_per_train_call)
+            if n <= 0:
+                return
+            result = learner.train(n)
+            self.trains.append(_TrainCall(result, learner.get_weights(), n))
+
+    def _publish(self, weights: Future[PolicyWeights]) -> None:
+        self.weights = weights  # kept to re-send to a restarted worker
+        for worker in self.parts.workers:  # the same object goes to every worker
+            worker.set_weights(weights)
+
+    def _worker_lost(self, i: int, err: BaseException) -> None:
+        self.book.worker_restarts += 1
+        log.warning("rollout worker %d lost its chunk (%s); resubmitting with the latest weights",
+                    i, type(err).__name__)
+        if self.weights is not None:  # queued before the next collect on the restarted worker
+            self.parts.workers[i].set_weights(self.weights)
+
+    def _check_added(self, added: Future[None]) -> None:
+        """A dead shard loses that chunk; the backend restarts it from its last snapshot."""
+        try:
+            added.result()
+        except self.backend.failures as err:
+            self.book.shard_failures += 1
+            log.warning("replay shard lost a chunk (%s); it restarts from its last snapshot", type(err).__name__)
+
+
+# --------------------------------------------------------------------------- bookkeeping
+
+
+class Bookkeeping:
+    """Counters, rolling episode metrics, the metric sinks, the progress bar and checkpoints."""
+
+    def __init__(self, cfg: Config, run_dir: Path, parts: Components, *,
+                 failures: tuple[type[BaseException], ...]) -> None:
+        self.cfg, self.run_dir, self.parts, self.failures = cfg, run_dir, parts, failures
+        self.counters = Counters()
+        self.interrupted = False
+        self.last_metrics: dict[str, float] = {}
+        self.train_metrics: dict[str, float] = {}
+        self.worker_robot_steps_per_s = 0.0  # of the last chunk
+        self.window = _EpisodeWindow()
+        self.worker_chunks = [0] * len(parts.workers)
+        self.worker_restarts = 0
+        self.shard_failures = 0
         self.writer = Fanout(CsvWriter(run_dir / "metrics.csv"), TensorBoardWriter(run_dir / "tb"))
-        self._bar = None
+        self.bar = self._open_bar() if cfg.run.progress else None
         self._segment_start = time.monotonic()
         self._last_checkpoint = time.monotonic()
         self._last_log = 0.0
-        log.info("run %s: %d rollout worker(s), %d replay shard(s), backend %s, git %s",
-                 run_dir, num_workers, num_shards, backend.name, _git_sha())
+
+    def summary(self) -> RunSummary:
+        return RunSummary(self.run_dir, self.counters, self.interrupted, self.last_metrics,
+                          list(self.worker_chunks), self.worker_restarts)
+
+    # ------------------------------------------------------------------ events from the loop
+
+    def on_chunk(self, worker: int, stats: RolloutStats) -> None:
+        c = self.counters
+        self.worker_chunks[worker] += 1
+        c.env_steps += stats.env_steps
+        c.robot_transitions += stats.robot_transitions
+        c.episodes += len(stats.episodes)
+        self.window.add(stats.episodes)
+        self.worker_robot_steps_per_s = stats.robot_transitions / max(stats.seconds, 1e-9)
+        if self.bar is not None:
+            self.bar.update(stats.env_steps)
+        self.maybe_log()
+
+    def on_train(self, metrics: dict[str, float]) -> None:
+        metrics = dict(metrics)
+        self.counters.updates += int(metrics.pop("updates", 0))
+        metrics.pop("version", None)
+        self.train_metrics = metrics
+        self.maybe_log()
 
     # ------------------------------------------------------------------ resume / checkpoint
 
     def restore(self) -> None:
-        if latest_checkpoint(self.run_dir) is None:
+        folder = latest_checkpoint(self.run_dir)
+        if folder is None:
             log.warning("--resume: no checkpoint in %s yet, starting fresh", self.run_dir)
             return
         state, counters = load_checkpoint(self.run_dir)
-        self.backend.get(self.learner.call("load_state_dict", state))
+        self.parts.learner.load_state_dict(state).result()
         self.counters = Counters(**counters["counters"])
-        folder = latest_checkpoint(self.run_dir)
-        for j, shard in enumerate(self.shards):
+        for j, shard in enumerate(self.parts.shards):
             snapshot = folder / f"replay-{j}.arrow"
             if snapshot.is_file():
-                self.backend.get(shard.call("load_snapshot", str(snapshot)))
+                shard.load_snapshot(str(snapshot)).result()
         log.info("resumed from %s at %s", folder, self.counters)
+
+    def maybe_checkpoint(self) -> None:
+        if time.monotonic() - self._last_checkpoint > self.cfg.run.checkpoint_minutes * 60:
+            self.checkpoint()
 
     def checkpoint(self) -> Path:
         self.counters.wall_seconds += time.monotonic() - self._segment_start
         self._segment_start = time.monotonic()
-        state = self.backend.get(self.learner.call("state_dict"))
+        state = self.parts.learner.state_dict().result()
 
         def write_replay(folder: Path) -> None:
             if self.cfg.replay.snapshot:
-                refs = [s.call("save_snapshot", str(folder / f"replay-{j}.arrow")) for j, s in enumerate(self.shards)]
-                for ref in refs:
-                    self.backend.get(ref)
+                saved = [s.save_snapshot(str(folder / f"replay-{j}.arrow")) for j, s in enumerate(self.parts.shards)]
+                for future in saved:
+                    future.result()
 
         path = save_checkpoint(self.run_dir, learner_state=state,
                                counters={"counters": self.counters.as_dict(), **self.counters.as_dict()},
@@ -196,127 +341,30 @@ class _Trainer:
         log.info("checkpoint %s", path)
         return path
 
-    # ------------------------------------------------------------------ main loop
+    # ------------------------------------------------------------------ metrics and progress
 
-    def loop(self) -> None:
-        cfg, backend = self.cfg, self.backend
-        total = cfg.train.total_env_steps
-        in_flight_per_worker = 1 if backend.name == "local" else cfg.rollout.max_chunks_in_flight
-        self._open_bar()
-        self._publish_weights()
-        inflight: dict[Any, tuple[int, Any]] = {}  # stats ref -> (worker, shard-add ref)
-        submitted = self.counters.env_steps
-        ready_workers = [i for i in range(len(self.workers)) for _ in range(in_flight_per_worker)]
-        throttled: list[int] = []
-        train_ref = None
-        while True:
-            if self.stop is not None and self.stop.is_set():
-                raise KeyboardInterrupt
-            while ready_workers and submitted < total:
-                i = ready_workers.pop(0)
-                batch_ref, stats_ref = self.workers[i].call(
-                    "collect", cfg.rollout.steps_per_chunk, env_steps_so_far=submitted, num_returns=2
-                )
-                submitted += cfg.rollout.steps_per_chunk
-                # The batch goes worker -> shard directly; the driver only sees the small stats.
-                inflight[stats_ref] = (i, self.shards[i % len(self.shards)].call("add", batch_ref))
-            if not inflight and train_ref is None:
-                break
-            if inflight:
-                done, _ = backend.wait(list(inflight), num_returns=1, timeout=1.0)
-                for ref in done:
-                    i, add_ref = inflight.pop(ref)
-                    try:
-                        stats = backend.get(ref)
-                    except self._failures as err:  # worker lost: Ray restarts it, resubmit there
-                        submitted -= cfg.rollout.steps_per_chunk
-                        self._on_worker_lost(i, err)
-                        ready_workers.append(i)
-                        continue
-                    self.worker_chunks[i] += 1
-                    self._on_chunk(stats)
-                    (throttled if self._add_result(add_ref) else ready_workers).append(i)
-            if train_ref is not None:
-                done, _ = backend.wait([train_ref], num_returns=1, timeout=0.0 if inflight else 5.0)
-                if done:
-                    self._on_train(backend.get(train_ref))
-                    train_ref = None
-            if train_ref is None:
-                due = updates_due(cfg.train, env_steps=self.counters.env_steps,
-                                  transitions=self.counters.robot_transitions, updates_done=self.counters.updates)
-                if backend.name != "local":
-                    due = min(due, MAX_UPDATES_PER_TRAIN_CALL)
-                if due > 0:
-                    train_ref = self.learner.call("train", due)
-                # Throttled workers wait only while the learner is catching up.
-                ready_workers += throttled if train_ref is None else []
-                throttled = throttled if train_ref is not None else []
-            if time.monotonic() - self._last_checkpoint > cfg.run.checkpoint_minutes * 60:
-                self.checkpoint()
-
-    def _on_worker_lost(self, i: int, err: BaseException) -> None:
-        self.worker_restarts += 1
-        log.warning("rollout worker %d lost its chunk (%s); resubmitting with the latest weights",
-                    i, type(err).__name__)
-        if self._weights_ref is not None:  # queued before the next collect on the restarted actor
-            self.workers[i].call("set_weights", self._weights_ref)
-
-    def _add_result(self, add_ref: Any) -> bool:
-        """The shard's throttle flag; a dead shard loses that chunk (it restarts from its snapshot)."""
-        try:
-            return bool(self.backend.get(add_ref))
-        except self._failures as err:
-            self.shard_failures += 1
-            log.warning("replay shard lost a chunk (%s); it restarts from its last snapshot", type(err).__name__)
-            return False
-
-    def _on_chunk(self, stats: RolloutStats) -> None:
-        c = self.counters
-        c.env_steps += stats.env_steps
-        c.robot_transitions += stats.robot_transitions
-        c.episodes += len(stats.episodes)
-        self.window.add(stats.episodes)
-        self._chunk_rate = stats.robot_transitions / max(stats.seconds, 1e-9)
-        if self._bar is not None:
-            self._bar.update(stats.env_steps)
-        self._maybe_log()
-
-    def _on_train(self, metrics: dict[str, float]) -> None:
-        self.counters.updates += int(metrics.pop("updates", 0))
-        metrics.pop("version", None)
-        self._train_metrics = metrics
-        self._publish_weights()
-        self._maybe_log()
-
-    def _publish_weights(self) -> None:
-        # One put per version: the same reference goes to every worker.
-        weights_ref = self.learner.call("get_weights")
-        self._weights_ref = weights_ref  # kept to re-send to a restarted worker
-        for worker in self.workers:
-            worker.call("set_weights", weights_ref)
-
-    def _maybe_log(self, force: bool = False) -> None:
+    def maybe_log(self, force: bool = False) -> None:
         now = time.monotonic()
         if not force and now - self._last_log < self.cfg.run.log_every_seconds:
             return
         self._last_log = now
         c = self.counters
         elapsed = c.wall_seconds + (now - self._segment_start)
-        metrics = {**self.window.metrics(), **getattr(self, "_train_metrics", {})}
+        metrics = {**self.window.metrics(), **self.train_metrics}
         metrics.update({
             "time/env_steps": c.env_steps,
             "time/robot_transitions": c.robot_transitions,
             "time/updates": c.updates,
             "time/episodes": c.episodes,
             "time/robot_steps_per_s": c.robot_transitions / max(elapsed, 1e-9),
-            "time/worker_robot_steps_per_s": getattr(self, "_chunk_rate", 0.0),
+            "time/worker_robot_steps_per_s": self.worker_robot_steps_per_s,
             "workers/restarts": self.worker_restarts,
             "workers/shard_failures": self.shard_failures,
         })
         self.writer.write(c.env_steps, metrics)
         self.last_metrics = metrics
-        if self._bar is not None:
-            self._bar.set_postfix(
+        if self.bar is not None:
+            self.bar.set_postfix(
                 success=f"{metrics.get('charts/success_rate', math.nan):.2f}",
                 ret=f"{metrics.get('charts/episode_return', math.nan):.1f}",
                 upd=c.updates,
@@ -324,31 +372,23 @@ class _Trainer:
                 refresh=False,
             )
 
-    def _open_bar(self) -> None:
-        if not self.cfg.run.progress:
-            return
+    def _open_bar(self) -> Any:
         from tqdm import tqdm
 
-        self._bar = tqdm(total=self.cfg.train.total_env_steps, initial=self.counters.env_steps,
-                         unit="step", dynamic_ncols=True, mininterval=1.0)
+        return tqdm(total=self.cfg.train.total_env_steps, initial=self.counters.env_steps,
+                    unit="step", dynamic_ncols=True, mininterval=1.0)
 
     def close(self) -> None:
         try:
-            self._maybe_log(force=True)
+            self.maybe_log(force=True)
             try:
                 self.checkpoint()
-            except self._failures as err:  # e.g. the learner died: keep the previous checkpoint
+            except self.failures as err:  # e.g. the learner died: keep the previous checkpoint
                 log.error("final checkpoint failed (%s); --resume continues from the previous one", err)
         finally:
-            if self._bar is not None:
-                self._bar.close()
+            if self.bar is not None:
+                self.bar.close()
             self.writer.close()
-
-
-def _local_sampler(shards: list):
-    from rvop_dist.train.learner_loop import shard_sampler
-
-    return shard_sampler([s.obj for s in shards])
 
 
 def _git_sha() -> str:

@@ -1,20 +1,21 @@
 """LearnerLoop: SACLearner plus the shards it samples from; ``train(n)`` runs n updates.
 
-The sampler is injected: locally it calls the shards directly, in Ray mode ``actors.py``
-passes one that keeps a sample request in flight per shard (prefetch), so sampling overlaps
-the gradient step.
+The sampler is injected by the backend (``Backend.learner``): locally ``shard_sampler`` calls the
+shards directly; on Ray ``distributed/actors.py`` passes one that keeps a sample request in flight
+per shard (prefetch), so sampling overlaps the gradient step.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac.learner import SACLearner
+from rvop_dist.train.shard import ReplayShard
 from rvop_dist.types import Batch, PolicyWeights
 
 Sampler = Callable[[int], "Batch | None"]  # rows -> batch (None: rate-limited, retry later)
@@ -82,12 +83,12 @@ class LearnerLoop:
         self.learner.load_state_dict(state)
 
 
-def shard_sampler(shards: list, *, call: Callable[[Any, int], "Batch | None"] | None = None) -> Sampler:
+def shard_sampler(shards: Sequence[ReplayShard]) -> Sampler:
     """Draw ``rows // len(shards)`` from every shard and concatenate (None if any is not ready)."""
 
     def sample(rows: int) -> Batch | None:
         share = max(1, rows // len(shards))
-        parts = [(call(s, share) if call else s.sample(share)) for s in shards]
+        parts = [s.sample(share) for s in shards]
         if any(p is None for p in parts):
             return None
         return parts[0] if len(parts) == 1 else Batch.concat(parts)

@@ -1,9 +1,10 @@
-"""ReplayShard: a ReplayBuffer with a samples-per-insert rate limiter (as in Reverb).
+"""ReplayShard: a ReplayBuffer with a samples-per-insert rate limiter on the sampling side (Reverb).
 
-Plain Python; in distributed mode ``actors.py`` makes it a Ray actor. The limiter keeps
-``sampled_rows / inserted_rows`` near ``samples_per_insert``: while the learner is too far ahead,
-``sample`` returns None (it waits for data); while the actors are too far ahead, ``add`` reports
-``throttle=True`` so the driver holds back that worker's next chunk.
+Plain Python; ``rvop_dist/distributed/actors.py`` wraps it as a Ray actor. The limiter keeps the
+learner from running ahead of the data: ``sample`` returns None (the learner waits) while
+``sampled_rows`` would exceed ``samples_per_insert * inserted_rows`` by more than the tolerance.
+The other direction, actors ahead of the learner, is the driver's to pace: it holds a worker's
+next chunk while train calls are owed (``driver.py``).
 """
 
 from __future__ import annotations
@@ -25,11 +26,6 @@ class RateLimiter:
             return False
         return sampled + num_rows <= self.samples_per_insert * inserted * (1.0 + self.tolerance)
 
-    def should_throttle_inserts(self, *, inserted: int, sampled: int) -> bool:
-        if inserted < self.min_size:
-            return False
-        return sampled < self.samples_per_insert * inserted * (1.0 - self.tolerance) - self.samples_per_insert * self.min_size
-
 
 class ReplayShard:
     def __init__(
@@ -45,12 +41,8 @@ class ReplayShard:
         self.limiter = limiter
         self.sampled_rows = 0
 
-    def add(self, batch: Batch) -> bool:
-        """Insert rows; return True when the producer should slow down."""
+    def add(self, batch: Batch) -> None:
         self.buffer.add(batch)
-        if self.limiter is None:
-            return False
-        return self.limiter.should_throttle_inserts(inserted=self.buffer.inserted_total, sampled=self.sampled_rows)
 
     def sample(self, num_rows: int) -> Batch | None:
         if len(self.buffer) == 0:
