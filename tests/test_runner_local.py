@@ -215,3 +215,18 @@ def test_a_restarted_worker_gets_the_weights_again_before_its_next_chunk(tmp_pat
     assert summary.worker_restarts == 1 and summary.counters.env_steps == 200
     assert len(backend.versions) == 200 // cfg.rollout.steps_per_chunk
     assert backend.versions == [0] * len(backend.versions)  # -1 would be a chunk of random actions
+
+
+def test_resume_trains_the_updates_a_killed_run_still_owed(tmp_path):
+    """A driver killed while train calls were in flight checkpointed fewer updates than its data
+    calls for: the resumed run trains them first, even with no env steps left to collect."""
+    run_dir = tmp_path / "r"
+    run(debug_config(run_dir), LocalBackend())
+    folder = latest_checkpoint(run_dir)
+    counters = json.loads((folder / "counters.json").read_text())
+    counters["updates"] -= 30
+    counters["counters"]["updates"] -= 30
+    (folder / "counters.json").write_text(json.dumps(counters))
+    resumed = run(debug_config(run_dir), LocalBackend(), resume=True)
+    assert resumed.counters.env_steps == 200
+    assert resumed.counters.updates == int(resumed.counters.robot_transitions * 0.25)

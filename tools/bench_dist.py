@@ -6,9 +6,15 @@ Measures, on this machine:
 * learner updates/s alone (in-process) vs the learner actor while 2 rollout actors run;
 * bytes per robot-transition on the wire (msgpack and Arrow), encode+decode time per chunk;
 * weight-broadcast latency (learner get_weights -> all workers have set_weights);
-* policy lag from a short full Ray training run.
+* policy lag from a short full Ray training run;
+* ``--loop``: the training loop with 1 rollout actor on 2 CPUs (curriculum phase 0, the CPU recipe):
+  learner updates/s alone (its actor, a filled shard, no rollouts) against the same learner inside
+  the real driver loop; CPU utilisation of the rollout, learner, shard and driver processes; and the
+  fraction of the time the learner had no train call queued, a worker was held back because the
+  learner was behind, and the learner waited for samples.
 
-Usage: ``.venv/bin/python tools/bench_dist.py [--seconds 8] [--scene 2-2] [--json]``.
+Usage: ``.venv/bin/python tools/bench_dist.py [--seconds 8] [--scene 2-2] [--json]``,
+``.venv/bin/python tools/bench_dist.py --loop [--loop-seconds 30]``.
 """
 
 from __future__ import annotations
@@ -17,14 +23,19 @@ import argparse
 import json
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 from rvop_dist.config import load_config
 from rvop_dist.distributed.wire import decode_batch, encode_batch
 from rvop_dist.train.learner_loop import LearnerLoop, shard_sampler
-from rvop_dist.train.shard import ReplayShard
 from rvop_dist.train.rollout import RolloutWorker
+from rvop_dist.train.shard import RateLimiter, ReplayShard
+
+REPO = Path(__file__).resolve().parents[1]
+LOOP_CONFIGS = [str(REPO / "configs" / "curriculum.yaml"), str(REPO / "configs" / "train_cpu.yaml")]
+UNLIMITED = RateLimiter(samples_per_insert=1e12, tolerance=0.0, min_size=1)  # benchmarks sample freely
 
 
 def config(scene: str, run_dir: str, *extra: str):
@@ -72,46 +83,47 @@ def wire_numbers(cfg) -> dict[str, float]:
 
 
 def ray_numbers(cfg, seconds: float) -> dict[str, float]:
-    import ray
-
     from rvop_dist.distributed.ray_backend import RayBackend
 
     backend = RayBackend(cfg.resources)
     out: dict[str, float] = {}
     try:
         obs_dim = cfg.env.obs.obs_dim
-        workers = [backend.spawn(RolloutWorker, cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, worker_id=i,
-                                 role="rollout", index=i) for i in range(2)]
-        shard = backend.spawn(ReplayShard, 200_000, obs_dim, 2, seed=0, role="replay", index=0)
-        learner = backend.spawn(LearnerLoop, cfg.sac, obs_dim=obs_dim, act_dim=2, role="learner")
-        ray.get(learner.call("connect_shards", [shard]))
-        weights = learner.call("get_weights")
-        ray.get([w.call("set_weights", weights) for w in workers])
-        ray.get([w.call("collect", 10, num_returns=2)[1] for w in workers])  # warm
+        workers = [backend.rollout_worker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, worker_id=i)
+                   for i in range(2)]
+        shard = backend.replay_shard(200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED,
+                                     snapshot_dir=Path(cfg.run.run_dir))
+        learner = backend.learner(cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=0, total_updates=10**6,
+                                  torch_threads=1, shards=[shard])
+        weights = learner.get_weights()
+        for w in workers:
+            w.set_weights(weights).result()
+        for w in workers:
+            w.collect(10, env_steps_so_far=0)[1].result()  # warm
 
         def env_rate(active: list, train: bool) -> tuple[float, float]:
             inflight, rows, updates = {}, 0, 0
-            train_ref = learner.call("train", 20) if train else None
+            train_call = learner.train(20) if train else None
             start = time.perf_counter()
             for w in active:
                 for _ in range(cfg.rollout.max_chunks_in_flight):
-                    b, s = w.call("collect", cfg.rollout.steps_per_chunk, env_steps_so_far=10**6, num_returns=2)
-                    inflight[s] = (w, shard.call("add", b))
+                    b, s = w.collect(cfg.rollout.steps_per_chunk, env_steps_so_far=10**6)
+                    inflight[s] = (w, shard.add(b))
             while time.perf_counter() - start < seconds:
-                done, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
-                for ref in done:
+                for ref in backend.wait(list(inflight), timeout=1.0):
                     w, add = inflight.pop(ref)
-                    rows += ray.get(ref).robot_transitions
-                    ray.get(add)
-                    b, s = w.call("collect", cfg.rollout.steps_per_chunk, env_steps_so_far=10**6, num_returns=2)
-                    inflight[s] = (w, shard.call("add", b))
-                if train_ref is not None and ray.wait([train_ref], timeout=0)[0]:
-                    updates += int(ray.get(train_ref)["updates"])
-                    train_ref = learner.call("train", 20)
+                    rows += ref.result().robot_transitions
+                    add.result()
+                    b, s = w.collect(cfg.rollout.steps_per_chunk, env_steps_so_far=10**6)
+                    inflight[s] = (w, shard.add(b))
+                if train_call is not None and backend.wait([train_call], timeout=0):
+                    updates += int(train_call.result()["updates"])
+                    train_call = learner.train(20)
             elapsed = time.perf_counter() - start
-            ray.get(list(inflight))
-            if train_ref is not None:
-                updates += int(ray.get(train_ref)["updates"])
+            for ref in inflight:
+                ref.result()
+            if train_call is not None:
+                updates += int(train_call.result()["updates"])
             return rows / elapsed, updates / elapsed
 
         out["ray_1_actor_robot_steps_per_s"] = env_rate(workers[:1], False)[0]
@@ -122,8 +134,9 @@ def ray_numbers(cfg, seconds: float) -> dict[str, float]:
         latencies = []
         for _ in range(10):
             start = time.perf_counter()
-            ref = learner.call("get_weights")
-            ray.get([w.call("set_weights", ref) for w in workers])
+            weights = learner.get_weights()
+            for f in [w.set_weights(weights) for w in workers]:
+                f.result()
             latencies.append(time.perf_counter() - start)
         out["weight_broadcast_ms_median"] = float(np.median(latencies) * 1e3)
     finally:
@@ -143,12 +156,161 @@ def lag_numbers(scene: str) -> dict[str, float]:
     return {k.replace("lag/", "lag_"): m[k] for k in ("lag/policy_min", "lag/policy_mean", "lag/policy_max") if k in m}
 
 
+# --------------------------------------------------------------------------- the loop under load
+
+
+class _PidRecordingBackend:
+    """A RayBackend that remembers each actor's process id by role (for CPU utilisation)."""
+
+    def __new__(cls, *args, **kwargs):
+        import os
+
+        import ray
+
+        from rvop_dist.distributed.ray_backend import RayBackend
+
+        class _Recording(RayBackend):
+            def __init__(self, *a, **kw):
+                super().__init__(*a, **kw)
+                self.pids: dict[str, list[int]] = {}
+
+            def start_actor(self, role, index, actor_cls, /, *a, **kw):
+                actor = super().start_actor(role, index, actor_cls, *a, **kw)
+                pid = ray.get(actor.__ray_call__.remote(lambda _self: os.getpid()))
+                self.pids.setdefault(role, []).append(pid)
+                return actor
+
+        return _Recording(*args, **kwargs)
+
+
+def _cpu_seconds(pids: list[int]) -> float:
+    import psutil
+
+    total = 0.0
+    for pid in pids:
+        times = psutil.Process(pid).cpu_times()
+        total += times.user + times.system
+    return total
+
+
+def loop_config(paths: list[str], run_dir: str, *extra: str):
+    return load_config(paths, ["rollout.num_workers=1", "train.warmup_env_steps=200",
+                               "train.update_after_env_steps=200", "run.progress=false",
+                               "run.log_every_seconds=5", "run.checkpoint_minutes=1000",
+                               f"run.run_dir={run_dir}", *extra])
+
+
+def solo_learner_numbers(cfg, seconds: float) -> dict[str, float]:
+    """The learner actor alone: a filled shard, no rollout actor, train calls queued 2 deep."""
+    from rvop_dist.distributed.ray_backend import RayBackend
+    from rvop_dist.train.backend import Done
+
+    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0)
+    data = worker.collect(400)[0]  # warm-up steps: random actions
+    backend = RayBackend(cfg.resources, num_cpus=2)
+    try:
+        obs_dim = cfg.env.obs.obs_dim
+        shard = backend.replay_shard(200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED,
+                                     snapshot_dir=Path(cfg.run.run_dir))
+        shard.add(Done(data)).result()
+        learner = backend.learner(cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=0, total_updates=10**6,
+                                  torch_threads=1, shards=[shard])
+        learner.train(20).result()
+        calls = [learner.train(64), learner.train(64)]
+        done, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            done += int(calls.pop(0).result()["updates"])
+            calls.append(learner.train(64))
+        elapsed = time.perf_counter() - start
+    finally:
+        backend.shutdown()
+    return {"loop_learner_solo_updates_per_s": done / elapsed, "loop_replay_rows": float(len(data))}
+
+
+def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
+    """The real driver loop (Components, TrainingLoop, Bookkeeping) with 1 rollout actor; counters and
+    process CPU times sampled over ``seconds`` once the learner has been training for ``settle`` s."""
+    import threading
+
+    from rvop_dist.train.driver import Bookkeeping, Components, TrainingLoop
+
+    backend = _PidRecordingBackend(cfg.resources, num_cpus=2, num_workers=1, num_shards=cfg.replay.num_shards)
+    stop = threading.Event()
+    try:
+        run_dir = Path(cfg.run.run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        parts = Components.start(cfg, backend, run_dir)
+        book = Bookkeeping(cfg, run_dir, parts, failures=backend.failures)
+        loop = TrainingLoop(cfg, backend, parts, book, stop=stop)
+
+        def target() -> None:
+            try:
+                loop.run()
+            except KeyboardInterrupt:
+                pass
+
+        thread = threading.Thread(target=target, daemon=True)
+        thread.start()
+        deadline = time.monotonic() + 120
+        while book.counters.updates == 0 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(settle)
+        import os
+
+        roles = {"rollout": backend.pids["rollout"], "learner": backend.pids["learner"],
+                 "replay": backend.pids["replay"], "driver": [os.getpid()]}
+
+        def snapshot() -> dict[str, float]:
+            c = book.counters
+            snap = {"t": time.monotonic(), "updates": c.updates, "rows": c.robot_transitions, **book.pace}
+            snap.update({f"cpu_{role}": _cpu_seconds(pids) for role, pids in roles.items()})
+            return snap
+
+        first = snapshot()
+        time.sleep(seconds)
+        last = snapshot()
+        stop.set()
+        thread.join(60)
+        book.close()
+    finally:
+        stop.set()
+        backend.shutdown()
+    wall = last["t"] - first["t"]
+    out = {
+        "loop_learner_loaded_updates_per_s": (last["updates"] - first["updates"]) / wall,
+        "loop_robot_steps_per_s": (last["rows"] - first["rows"]) / wall,
+        "loop_updates_per_transition": (last["updates"] - first["updates"]) / max(1, last["rows"] - first["rows"]),
+    }
+    for role in roles:
+        out[f"loop_cpu_{role}"] = (last[f"cpu_{role}"] - first[f"cpu_{role}"]) / wall
+    for key in ("time/learner_idle_s", "time/rollout_held_s", "time/learner_sample_wait_s"):
+        out["loop_" + key[len("time/"):-len("_s")] + "_fraction"] = (last[key] - first[key]) / wall
+    return out
+
+
+def loop_numbers(paths: list[str], seconds: float) -> dict[str, float]:
+    cfg = loop_config(paths, tempfile.mkdtemp())
+    out = solo_learner_numbers(cfg, min(seconds, 20.0))
+    out.update(loaded_loop_numbers(cfg, seconds, settle=5.0))
+    out["loop_learner_loaded_vs_solo"] = out["loop_learner_loaded_updates_per_s"] / out["loop_learner_solo_updates_per_s"]
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=8.0, help="per throughput measurement")
     parser.add_argument("--scene", default="2-2")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--loop", action="store_true",
+                        help="only the 1-worker training loop under load (solo vs loaded learner, CPU, waits)")
+    parser.add_argument("--loop-config", action="append", default=None,
+                        help="config files of the --loop run (default: curriculum.yaml + train_cpu.yaml)")
+    parser.add_argument("--loop-seconds", type=float, default=30.0, help="measured window of --loop")
     args = parser.parse_args()
+    if args.loop:
+        results = loop_numbers(args.loop_config or LOOP_CONFIGS, args.loop_seconds)
+        _print(results, args.json)
+        return
     cfg = config(args.scene, tempfile.mkdtemp())
     results: dict[str, float] = {"local_robot_steps_per_s": local_env_rate(cfg, args.seconds)}
     results["learner_updates_per_s_alone"] = local_learner_rate(cfg, args.seconds)
@@ -160,7 +322,11 @@ def main() -> None:
     if ray.is_initialized():
         ray.shutdown()
     results.update(lag_numbers(args.scene))
-    if args.json:
+    _print(results, args.json)
+
+
+def _print(results: dict[str, float], as_json: bool) -> None:
+    if as_json:
         print(json.dumps(results, indent=2))
         return
     print(f"{'measure':48s} value")

@@ -184,6 +184,7 @@ class TrainingLoop:
         submitted = counters.env_steps
         depth = backend.chunks_in_flight(cfg.rollout)
         ready = [i for i in range(len(parts.workers)) for _ in range(depth)]
+        self._queue_train_calls(data_coming=submitted < total)  # a resumed run may start owing updates
         while True:
             if self.stop is not None and self.stop.is_set():
                 raise KeyboardInterrupt
@@ -195,7 +196,10 @@ class TrainingLoop:
                 chunks[stats] = (i, parts.shards[i % len(parts.shards)].add(batch))
             if not chunks and not self.trains:
                 break
+            waiting_since = time.monotonic()
             done = set(backend.wait([*chunks, *(call.result for call in self.trains)], timeout=1.0))
+            self.book.on_wait(time.monotonic() - waiting_since, learner_idle=not self.trains,
+                              rollout_held=learner_is_the_brake and bool(ready) and submitted < total)
             for stats_future in [f for f in chunks if f in done]:
                 i, added = chunks.pop(stats_future)
                 try:
@@ -214,7 +218,7 @@ class TrainingLoop:
                 self.learner_starved = metrics.get("updates", 0) < call.updates
                 self.book.on_train(metrics)
                 self._publish(call.weights)
-            self._queue_train_calls()
+            self._queue_train_calls(data_coming=bool(chunks) or submitted < total)
             self.book.maybe_checkpoint()
 
     def _owed(self) -> int:
@@ -224,8 +228,12 @@ class TrainingLoop:
                           updates_done=c.updates)
         return due - sum(call.updates for call in self.trains)
 
-    def _queue_train_calls(self) -> None:
+    def _queue_train_calls(self, *, data_coming: bool) -> None:
         learner = self.parts.learner
+        if self.learner_starved and not data_coming:  # the shards will not give it more: stop asking
+            if self._owed() > 0:
+                log.warning("the learner got no samples; ending %d updates short of the schedule", self._owed())
+            return
         while len(self.trains) < self.backend.train_calls_in_flight:
             n = min(self._owed(), self.backend.max_updates_per_train_call)
             if n <= 0:
@@ -272,6 +280,8 @@ class Bookkeeping:
         self.worker_chunks = [0] * len(parts.workers)
         self.worker_restarts = 0
         self.shard_failures = 0
+        # Where the driver saw time go while it waited (cumulative seconds; tools/bench_dist.py).
+        self.pace = {"time/learner_idle_s": 0.0, "time/rollout_held_s": 0.0, "time/learner_sample_wait_s": 0.0}
         self.writer = Fanout(CsvWriter(run_dir / "metrics.csv"), TensorBoardWriter(run_dir / "tb"))
         self.bar = self._open_bar() if cfg.run.progress else None
         self._segment_start = time.monotonic()
@@ -296,9 +306,17 @@ class Bookkeeping:
             self.bar.update(stats.env_steps)
         self.maybe_log()
 
+    def on_wait(self, seconds: float, *, learner_idle: bool, rollout_held: bool) -> None:
+        """The driver waited ``seconds`` with no train call queued / with a worker held back."""
+        if learner_idle:
+            self.pace["time/learner_idle_s"] += seconds
+        if rollout_held:
+            self.pace["time/rollout_held_s"] += seconds
+
     def on_train(self, metrics: dict[str, float]) -> None:
         metrics = dict(metrics)
         self.counters.updates += int(metrics.pop("updates", 0))
+        self.pace["time/learner_sample_wait_s"] += metrics.pop("time/sample_wait_s", 0.0)
         metrics.pop("version", None)
         self.train_metrics = metrics
         self.maybe_log()
@@ -360,6 +378,7 @@ class Bookkeeping:
             "time/worker_robot_steps_per_s": self.worker_robot_steps_per_s,
             "workers/restarts": self.worker_restarts,
             "workers/shard_failures": self.shard_failures,
+            **self.pace,
         })
         self.writer.write(c.env_steps, metrics)
         self.last_metrics = metrics

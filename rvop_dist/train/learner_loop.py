@@ -48,13 +48,17 @@ class LearnerLoop:
         sums: dict[str, float] = {}
         lags: list[np.ndarray] = []
         done = 0
+        waited = 0.0  # in sampler calls that gave nothing, and the sleeps after them
         deadline = start + wait_s
         while done < num_updates:
+            asked = time.perf_counter()
             batch = self.sampler(self.batch_size)
             if batch is None:  # rate-limited or empty: give the actors time
                 if time.perf_counter() > deadline:
+                    waited += time.perf_counter() - asked
                     break
                 time.sleep(0.005)
+                waited += time.perf_counter() - asked
                 continue
             metrics = self.learner.update(batch)
             for key, value in metrics.items():
@@ -67,6 +71,7 @@ class LearnerLoop:
         out = {key: value / max(done, 1) for key, value in sums.items()}
         out["updates"] = float(done)
         out["time/updates_per_s"] = done / seconds if seconds > 0 else 0.0
+        out["time/sample_wait_s"] = waited
         out["version"] = float(self.learner.version)
         if lags:
             lag = np.concatenate(lags)
