@@ -93,8 +93,8 @@ def ray_numbers(cfg, seconds: float) -> dict[str, float]:
                    for i in range(2)]
         shard = backend.replay_shard(200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED,
                                      snapshot_dir=Path(cfg.run.run_dir))
-        learner = backend.learner(cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=0, total_updates=10**6,
-                                  torch_threads=1, shards=[shard])
+        learner = backend.learner(cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=0,
+                                  total_updates=10**6, torch_threads=1, shards=[shard])
         weights = learner.get_weights()
         for w in workers:
             w.set_weights(weights).result()
@@ -202,29 +202,33 @@ def loop_config(paths: list[str], run_dir: str, *extra: str):
 
 def solo_learner_numbers(cfg, seconds: float) -> dict[str, float]:
     """The learner actor alone: a filled shard, no rollout actor, train calls queued 2 deep."""
-    from rvop_dist.distributed.ray_backend import RayBackend
     from rvop_dist.train.backend import Done
 
     worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0)
     data = worker.collect(400)[0]  # warm-up steps: random actions
-    backend = RayBackend(cfg.resources, num_cpus=2)
+    backend = _PidRecordingBackend(cfg.resources, num_cpus=2)
     try:
         obs_dim = cfg.env.obs.obs_dim
         shard = backend.replay_shard(200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED,
                                      snapshot_dir=Path(cfg.run.run_dir))
         shard.add(Done(data)).result()
-        learner = backend.learner(cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=0, total_updates=10**6,
-                                  torch_threads=1, shards=[shard])
+        learner = backend.learner(cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=0,
+                                  total_updates=10**6, torch_threads=1, shards=[shard])
         learner.train(20).result()
         calls = [learner.train(64), learner.train(64)]
+        cpu_before = {role: _cpu_seconds(backend.pids[role]) for role in ("learner", "replay")}
         done, start = 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
             done += int(calls.pop(0).result()["updates"])
             calls.append(learner.train(64))
         elapsed = time.perf_counter() - start
+        cpu = {role: _cpu_seconds(backend.pids[role]) - cpu_before[role] for role in cpu_before}
     finally:
         backend.shutdown()
-    return {"loop_learner_solo_updates_per_s": done / elapsed, "loop_replay_rows": float(len(data))}
+    return {"loop_learner_solo_updates_per_s": done / elapsed,
+            "loop_cpu_learner_solo": cpu["learner"] / elapsed,
+            "loop_learner_cpu_ms_per_update_solo": cpu["learner"] / done * 1e3,
+            "loop_replay_cpu_ms_per_update_solo": cpu["replay"] / done * 1e3}
 
 
 def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
@@ -276,13 +280,17 @@ def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
         stop.set()
         backend.shutdown()
     wall = last["t"] - first["t"]
+    updates, rows = last["updates"] - first["updates"], last["rows"] - first["rows"]
     out = {
-        "loop_learner_loaded_updates_per_s": (last["updates"] - first["updates"]) / wall,
-        "loop_robot_steps_per_s": (last["rows"] - first["rows"]) / wall,
-        "loop_updates_per_transition": (last["updates"] - first["updates"]) / max(1, last["rows"] - first["rows"]),
+        "loop_learner_loaded_updates_per_s": updates / wall,
+        "loop_robot_steps_per_s": rows / wall,
+        "loop_updates_per_transition": updates / max(1, rows),
     }
     for role in roles:
         out[f"loop_cpu_{role}"] = (last[f"cpu_{role}"] - first[f"cpu_{role}"]) / wall
+    for role in ("learner", "replay"):
+        cpu = last[f"cpu_{role}"] - first[f"cpu_{role}"]
+        out[f"loop_{role}_cpu_ms_per_update_loaded"] = cpu / max(1, updates) * 1e3
     for key in ("time/learner_idle_s", "time/rollout_held_s", "time/learner_sample_wait_s"):
         out["loop_" + key[len("time/"):-len("_s")] + "_fraction"] = (last[key] - first[key]) / wall
     return out
@@ -292,7 +300,8 @@ def loop_numbers(paths: list[str], seconds: float) -> dict[str, float]:
     cfg = loop_config(paths, tempfile.mkdtemp())
     out = solo_learner_numbers(cfg, min(seconds, 20.0))
     out.update(loaded_loop_numbers(cfg, seconds, settle=5.0))
-    out["loop_learner_loaded_vs_solo"] = out["loop_learner_loaded_updates_per_s"] / out["loop_learner_solo_updates_per_s"]
+    out["loop_learner_loaded_vs_solo"] = (out["loop_learner_loaded_updates_per_s"]
+                                          / out["loop_learner_solo_updates_per_s"])
     return out
 
 
@@ -302,7 +311,7 @@ def main() -> None:
     parser.add_argument("--scene", default="2-2")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--loop", action="store_true",
-                        help="only the 1-worker training loop under load (solo vs loaded learner, CPU, waits)")
+                        help="only the 1-worker training loop (solo vs loaded learner, CPU, waits)")
     parser.add_argument("--loop-config", action="append", default=None,
                         help="config files of the --loop run (default: curriculum.yaml + train_cpu.yaml)")
     parser.add_argument("--loop-seconds", type=float, default=30.0, help="measured window of --loop")

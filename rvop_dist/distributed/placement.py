@@ -1,6 +1,6 @@
-"""Where each Ray actor runs (issue 6).
+"""Where each Ray actor runs.
 
-Layout (the Ape-X one, distributed-anchors §4.7):
+Layout (the one of Ape-X, Horgan et al. 2018: replay next to the learner, actors spread):
 
 * **Learner group**: one ``STRICT_PACK`` placement group holding the learner bundle and one
   bundle per replay shard, so sampling never crosses the network. The learner bundle asks for

@@ -20,7 +20,13 @@ import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from rvop_dist.config import EnvConfig, ResourcesConfig, RolloutConfig, SACConfig, TrainConfig
-from rvop_dist.distributed.actors import ACTOR_FAILURES, LearnerActor, ReplayShardActor, RolloutActor, TaskActor
+from rvop_dist.distributed.actors import (
+    ACTOR_FAILURES,
+    LearnerActor,
+    ReplayShardActor,
+    RolloutActor,
+    TaskActor,
+)
 from rvop_dist.distributed.placement import Placement
 from rvop_dist.distributed.wire import decode_batch, encode_batch
 from rvop_dist.train.backend import MAX_UPDATES_PER_TRAIN_CALL, Future, ShardHandle, TaskRunner
@@ -205,15 +211,16 @@ class RayBackend:
                                  limiter=limiter, index=index, restore_dir=str(snapshot_dir))
         return RayShard(actor, index)
 
-    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int, total_updates: int,
-                torch_threads: int, shards: Sequence[ShardHandle]) -> RayLearner:
+    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int,
+                total_updates: int, torch_threads: int, shards: Sequence[ShardHandle]) -> RayLearner:
         actors = []
         for shard in shards:
             if not isinstance(shard, RayShard):
                 raise TypeError(f"the Ray learner samples shard actors, got {type(shard).__name__}")
             actors.append(shard.actor)
-        actor = self.start_actor("learner", 0, LearnerActor, cfg, obs_dim=obs_dim, act_dim=act_dim, device=device,
-                                 seed=seed, total_updates=total_updates, torch_threads=torch_threads)
+        actor = self.start_actor("learner", 0, LearnerActor, cfg, obs_dim=obs_dim, act_dim=act_dim,
+                                 device=device, seed=seed, total_updates=total_updates,
+                                 torch_threads=torch_threads)
         ray.get(actor.connect_shards.remote(actors))  # it samples the shards itself, with prefetch
         return RayLearner(actor)
 

@@ -105,7 +105,8 @@ def run_episodes(
         return
     backend = backend or LocalBackend(processes=workers or 1)
     make = functools.partial(EpisodeWorker, env_cfg, spec)
-    handles = [backend.task_worker(make) for _ in range(min(workers or backend.task_parallelism(), len(tasks)))]
+    count = min(workers or backend.task_parallelism(), len(tasks))
+    handles = [backend.task_worker(make) for _ in range(count)]
     queue = list(reversed(tasks))  # pop() takes them in scene order
     running: dict[Future[Result], TaskHandle[Task, Result]] = {}
     try:

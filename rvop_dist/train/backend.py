@@ -1,4 +1,4 @@
-"""Where the components run. The driver loop (``driver.py``) and evaluation are written once against ``Backend``.
+"""Where the components run: the driver loop (``driver.py``) and evaluation are written once against this.
 
 A backend starts components and hands back typed handles whose calls return ``Future[T]``:
 ``RolloutHandle.collect``, ``ShardHandle.add``, ``LearnerHandle.train`` and so on. What differs
@@ -55,7 +55,8 @@ class Done(Future[T]):
 
 
 class RolloutHandle(Protocol):
-    def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]: ...
+    def collect(self, num_steps: int, *,
+                env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]: ...
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]: ...
 
 
@@ -93,8 +94,8 @@ class Backend(Protocol):
                        seed: int, worker_id: int) -> RolloutHandle: ...
     def replay_shard(self, capacity: int, obs_dim: int, act_dim: int, *, seed: int, index: int,
                      limiter: RateLimiter, snapshot_dir: Path) -> ShardHandle: ...
-    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int, total_updates: int,
-                torch_threads: int, shards: Sequence[ShardHandle]) -> LearnerHandle: ...
+    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int,
+                total_updates: int, torch_threads: int, shards: Sequence[ShardHandle]) -> LearnerHandle: ...
     def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> TaskHandle[TaskIn, TaskOut]: ...
     def task_parallelism(self) -> int: ...
     def wait(self, futures: Sequence[Future[Any]], *, timeout: float | None) -> list[Future[Any]]: ...
@@ -232,8 +233,8 @@ class LocalBackend:
 
         return _LocalShard(ReplayShard(capacity, obs_dim, act_dim, seed=seed, limiter=limiter))
 
-    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int, total_updates: int,
-                torch_threads: int, shards: Sequence[ShardHandle]) -> LearnerHandle:
+    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int,
+                total_updates: int, torch_threads: int, shards: Sequence[ShardHandle]) -> LearnerHandle:
         from rvop_dist.train.learner_loop import LearnerLoop, shard_sampler
 
         loop = LearnerLoop(cfg, obs_dim=obs_dim, act_dim=act_dim, device=device, seed=seed,

@@ -127,7 +127,8 @@ class Components:
         ]
         # Keeps the learner from sampling ahead of the data (the other direction is TrainingLoop's).
         limiter = RateLimiter(
-            samples_per_insert=cfg.replay.samples_per_insert or cfg.sac.batch_size * cfg.train.updates_per_transition,
+            samples_per_insert=(cfg.replay.samples_per_insert
+                                or cfg.sac.batch_size * cfg.train.updates_per_transition),
             tolerance=cfg.replay.rate_tolerance,
             min_size=max(cfg.sac.batch_size, 1),
         )
@@ -138,7 +139,8 @@ class Components:
             for j in range(num_shards)
         ]
         # The linear LR schedule needs a horizon in updates before robot counts are known.
-        total_updates = int(cfg.train.total_env_steps * ROBOTS_PER_STEP_ESTIMATE * cfg.train.updates_per_transition)
+        total_updates = int(cfg.train.total_env_steps * ROBOTS_PER_STEP_ESTIMATE
+                            * cfg.train.updates_per_transition)
         learner = backend.learner(
             cfg.sac, obs_dim=obs_dim, act_dim=ACT_DIM, device=cfg.resources.learner_device,
             seed=int(learner_seed.generate_state(1)[0]), total_updates=total_updates,
@@ -232,7 +234,8 @@ class TrainingLoop:
         learner = self.parts.learner
         if self.learner_starved and not data_coming:  # the shards will not give it more: stop asking
             if self._owed() > 0:
-                log.warning("the learner got no samples; ending %d updates short of the schedule", self._owed())
+                log.warning("the learner got no samples; ending %d updates short of the schedule",
+                            self._owed())
             return
         while len(self.trains) < self.backend.train_calls_in_flight:
             n = min(self._owed(), self.backend.max_updates_per_train_call)
@@ -259,7 +262,8 @@ class TrainingLoop:
             added.result()
         except self.backend.failures as err:
             self.book.shard_failures += 1
-            log.warning("replay shard lost a chunk (%s); it restarts from its last snapshot", type(err).__name__)
+            log.warning("replay shard lost a chunk (%s); it restarts from its last snapshot",
+                        type(err).__name__)
 
 
 # --------------------------------------------------------------------------- bookkeeping
@@ -281,7 +285,8 @@ class Bookkeeping:
         self.worker_restarts = 0
         self.shard_failures = 0
         # Where the driver saw time go while it waited (cumulative seconds; tools/bench_dist.py).
-        self.pace = {"time/learner_idle_s": 0.0, "time/rollout_held_s": 0.0, "time/learner_sample_wait_s": 0.0}
+        self.pace = {"time/learner_idle_s": 0.0, "time/rollout_held_s": 0.0,
+                     "time/learner_sample_wait_s": 0.0}
         self.writer = Fanout(CsvWriter(run_dir / "metrics.csv"), TensorBoardWriter(run_dir / "tb"))
         self.bar = self._open_bar() if cfg.run.progress else None
         self._segment_start = time.monotonic()
@@ -348,7 +353,8 @@ class Bookkeeping:
 
         def write_replay(folder: Path) -> None:
             if self.cfg.replay.snapshot:
-                saved = [s.save_snapshot(str(folder / f"replay-{j}.arrow")) for j, s in enumerate(self.parts.shards)]
+                shards = self.parts.shards
+                saved = [s.save_snapshot(str(folder / f"replay-{j}.arrow")) for j, s in enumerate(shards)]
                 for future in saved:
                     future.result()
 
