@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from rvop_dist.config import ConfigError, load_config
+from rvop_dist.train.backend import Backend, LocalBackend
 
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
@@ -81,7 +82,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     return run_eval_command(args, lambda: _eval_backend(args))
 
 
-def _eval_backend(args: argparse.Namespace):
+def _eval_backend(args: argparse.Namespace) -> Backend:
     """Where eval episodes run (``--backend``): Ray actors, or processes on this machine."""
     address = args.address or os.environ.get("RAY_ADDRESS")
     backend = args.backend
@@ -90,8 +91,6 @@ def _eval_backend(args: argparse.Namespace):
     if backend == "processes":
         if args.address:
             raise ValueError("--address needs --backend ray (or auto)")
-        from rvop_dist.train.backend import LocalBackend
-
         return LocalBackend(processes=args.workers or 1)
     from rvop_dist.config import ResourcesConfig
     from rvop_dist.distributed.ray_backend import RayBackend
@@ -119,9 +118,8 @@ def _launch(args: argparse.Namespace) -> int:
 
     from rvop_dist.train.driver import run
 
+    backend: Backend
     if cfg.rollout.num_workers == 0:
-        from rvop_dist.train.backend import LocalBackend
-
         backend = LocalBackend()
     else:
         from rvop_dist.distributed.ray_backend import RayBackend

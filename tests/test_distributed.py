@@ -98,7 +98,7 @@ def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
     limiter = RateLimiter(samples_per_insert=1.0, tolerance=0.0, min_size=8)
     shards = [ray_local.remote(ReplayShardActor).remote(100, 4, 2, seed=j, limiter=limiter) for j in range(2)]
     ray_local.get([s.size.remote() for s in shards])  # actors are up
-    sampler = PrefetchSampler(shards, wait_s=5.0, batches_per_request=1)
+    sampler = PrefetchSampler(shards, wait_s=5.0)
     assert sampler(8) is None  # empty shards
     ray_local.get([s.add_encoded.remote(encode_batch(make_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
     batch = sampler(8)  # 4 rows from each shard; then a prefetch of 4 more is in flight
@@ -108,23 +108,6 @@ def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
     assert sampler(8) is None
     ray_local.get([s.add_encoded.remote(encode_batch(make_batch(8, 4))) for s in shards])
     assert sampler(8) is not None
-
-
-@pytest.mark.ray
-def test_prefetch_sampler_serves_a_block_of_batches_per_request(ray_local):
-    from rvop_dist.distributed.actors import PrefetchSampler, ReplayShardActor
-    from rvop_dist.train.shard import RateLimiter
-
-    limiter = RateLimiter(samples_per_insert=1.0, tolerance=0.0, min_size=8)
-    shards = [ray_local.remote(ReplayShardActor).remote(100, 4, 2, seed=j, limiter=limiter) for j in range(2)]
-    ray_local.get([s.add_encoded.remote(encode_batch(make_batch(24, 4, seed=j))) for j, s in enumerate(shards)])
-    sampler = PrefetchSampler(shards, wait_s=5.0, batches_per_request=3)
-    batches = [sampler(8) for _ in range(3)]  # one request of 3 x 4 rows per shard
-    assert all(b is not None and len(b) == 8 for b in batches)
-    assert [ray_local.get(s.stats.remote())["sampled"] for s in shards] == [24, 24]  # 12 + the next block
-    assert sampler(8) is not None  # the prefetched block: 24 of 24 rows allowed, then nothing more
-    assert sampler(8) is not None and sampler(8) is not None
-    assert sampler(8) is None
 
 
 @pytest.mark.ray

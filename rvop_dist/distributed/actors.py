@@ -105,45 +105,25 @@ def _was_restarted() -> bool:
         return bool(ray.get_runtime_context().was_current_actor_reconstructed)
 
 
-# Batches drawn per shard request: one Ray round trip (task, encode, object store, decode) serves
-# this many updates. tools/bench_dist.py --loop measures the shard's and the learner's CPU per update.
-BATCHES_PER_REQUEST = 4
-
-
 class PrefetchSampler:
     """Learner-side sampler over shard actors: one ``sample_encoded`` request in flight per shard.
 
-    Each request draws ``batches_per_request`` batches' worth of rows (``rows // S`` per batch from
-    each of the ``S`` shards); ``__call__(rows)`` serves them one batch at a time and, when it hands
-    out the last one, asks every shard for the next block, so the shards draw while the learner runs
-    its gradient step. Returns None while a shard is rate-limited, slow or restarting.
+    ``__call__(rows)`` returns a Batch of ``S * (rows // S)`` rows once every shard has answered
+    with data, then immediately asks every shard for the next one (so the shards draw while the
+    learner runs its gradient step). Returns None while a shard is rate-limited, slow or restarting.
     """
 
-    def __init__(self, shards: list[Any], *, wait_s: float = 0.05,
-                 batches_per_request: int = BATCHES_PER_REQUEST) -> None:
+    def __init__(self, shards: list[Any], *, wait_s: float = 0.05) -> None:
         self.shards = shards  # Ray actor handles of ReplayShardActor
         self.wait_s = wait_s
-        self.batches_per_request = batches_per_request
         self.pending: list[Any] = [None] * len(shards)  # ObjectRef per shard
         self.held: list[Batch | None] = [None] * len(shards)  # answered, not yet consumed
-        self.ready: list[Batch] = []  # batches of the last complete block
 
     def _request(self, j: int, share: int) -> None:
-        self.pending[j] = self.shards[j].sample_encoded.remote(share * self.batches_per_request)
+        self.pending[j] = self.shards[j].sample_encoded.remote(share)
 
     def __call__(self, rows: int) -> Batch | None:
         share = max(1, rows // len(self.shards))
-        if not self.ready:
-            self._collect(share)
-        if not self.ready:
-            return None
-        batch = self.ready.pop(0)
-        if not self.ready:  # prefetch the next block while this batch trains
-            for j in range(len(self.shards)):
-                self._request(j, share)
-        return batch
-
-    def _collect(self, share: int) -> None:
         for j in range(len(self.shards)):
             if self.held[j] is None and self.pending[j] is None:
                 self._request(j, share)
@@ -162,18 +142,13 @@ class PrefetchSampler:
                 if answer is None:  # rate-limited or empty
                     continue
                 self.held[j] = decode_batch(answer, copy=True)
-        blocks = [block for block in self.held if block is not None]
-        if len(blocks) < len(self.shards):
-            return
+        parts = [part for part in self.held if part is not None]
+        if len(parts) < len(self.shards):
+            return None
         self.held = [None] * len(self.shards)
-        per_shard = min(len(block) for block in blocks) // self.batches_per_request
-        for k in range(self.batches_per_request):
-            parts = [_rows(block, k * per_shard, (k + 1) * per_shard) for block in blocks]
-            self.ready.append(parts[0] if len(parts) == 1 else Batch.concat(parts))
-
-
-def _rows(batch: Batch, start: int, stop: int) -> Batch:
-    return Batch(*(getattr(batch, name)[start:stop] for name in Batch.FIELDS))
+        for j in range(len(self.shards)):  # prefetch the next batch while this one trains
+            self._request(j, share)
+        return parts[0] if len(parts) == 1 else Batch.concat(parts)
 
 
 class LearnerActor:

@@ -29,6 +29,8 @@ T = TypeVar("T")
 T_co = TypeVar("T_co", covariant=True)
 TaskIn = TypeVar("TaskIn")
 TaskOut = TypeVar("TaskOut")
+In_contra = TypeVar("In_contra", contravariant=True)
+Out_co = TypeVar("Out_co", covariant=True)
 
 # The largest train call: weights are published (and Ctrl-C is answered) at least this often.
 MAX_UPDATES_PER_TRAIN_CALL = 64
@@ -73,14 +75,14 @@ class LearnerHandle(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> Future[None]: ...
 
 
-class TaskRunner(Protocol[TaskIn, TaskOut]):
+class TaskRunner(Protocol[In_contra, Out_co]):
     """Anything with ``run(task) -> result`` (e.g. ``eval.episodes.EpisodeWorker``)."""
 
-    def run(self, task: TaskIn) -> TaskOut: ...
+    def run(self, task: In_contra) -> Out_co: ...
 
 
-class TaskHandle(Protocol[TaskIn, TaskOut]):
-    def run(self, task: TaskIn) -> Future[TaskOut]: ...
+class TaskHandle(Protocol[In_contra, Out_co]):
+    def run(self, task: In_contra) -> Future[Out_co]: ...
     def close(self) -> None: ...
 
 
@@ -114,7 +116,8 @@ class _LocalRollout:
         return Done(batch), Done(stats)
 
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
-        return Done(self.worker.set_weights(weights.result()))
+        self.worker.set_weights(weights.result())
+        return Done(None)
 
 
 class _LocalShard:
@@ -122,13 +125,15 @@ class _LocalShard:
         self.shard = shard
 
     def add(self, batch: Future[Batch]) -> Future[None]:
-        return Done(self.shard.add(batch.result()))
+        self.shard.add(batch.result())
+        return Done(None)
 
     def save_snapshot(self, path: str) -> Future[str]:
         return Done(self.shard.save_snapshot(path))
 
     def load_snapshot(self, path: str) -> Future[None]:
-        return Done(self.shard.load_snapshot(path))
+        self.shard.load_snapshot(path)
+        return Done(None)
 
 
 class _LocalLearner:
@@ -146,7 +151,8 @@ class _LocalLearner:
         return Done(self.loop.state_dict())
 
     def load_state_dict(self, state: dict[str, Any]) -> Future[None]:
-        return Done(self.loop.load_state_dict(state))
+        self.loop.load_state_dict(state)
+        return Done(None)
 
 
 class _PoolFuture(Future[T]):

@@ -193,9 +193,9 @@ class TrainingLoop:
             learner_is_the_brake = self._owed() > 0 and not self.learner_starved
             while ready and submitted < total and not learner_is_the_brake:
                 i = ready.pop(0)
-                batch, stats = parts.workers[i].collect(steps, env_steps_so_far=submitted)
+                batch, chunk_stats = parts.workers[i].collect(steps, env_steps_so_far=submitted)
                 submitted += steps
-                chunks[stats] = (i, parts.shards[i % len(parts.shards)].add(batch))
+                chunks[chunk_stats] = (i, parts.shards[i % len(parts.shards)].add(batch))
             if not chunks and not self.trains:
                 break
             waiting_since = time.monotonic()
