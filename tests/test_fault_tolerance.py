@@ -75,25 +75,35 @@ def env_steps_logged(run_dir: Path) -> int:
     return max(steps, default=0)
 
 
-def test_killed_rollout_actor_restarts_and_the_run_completes(tmp_path, ray_local, tiny_config):
+def test_killed_rollout_actor_restarts_and_gets_the_weights_again(tmp_path, ray_local, tiny_config):
     # No training at all: the weights are published once, at the start. So the restarted actor can
-    # only have them through the driver's re-send after the lost chunk.
-    cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=800",
-                      "train.update_after_env_steps=1000000")
+    # only have them from the driver sending them again after the restart.
+    cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=1000000",
+                      "train.update_after_env_steps=100000000")
     backend = RecordingBackend(cfg.resources)
     thread, result = run_in_thread(cfg, backend)
     try:
         wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
         victim = backend.rollouts[0]
         backend.kill(victim.actor, restart=True)
-        thread.join(180)
+        versions: list[int] = []
+        wait_for(lambda: _version(ray_local, victim, versions) == 0, 180, "the restarted actor to get weights")
+        killed_at = env_steps_logged(tmp_path)
+        wait_for(lambda: env_steps_logged(tmp_path) >= killed_at + 200, 120, "more chunks")
+        assert thread.is_alive()
     finally:
         stop_thread(thread, result)
     assert "error" not in result, result.get("error")
     summary = result["summary"]
-    assert summary.counters.env_steps == 800 and summary.counters.updates == 0
-    assert summary.worker_restarts >= 1
-    assert ray_local.get(victim.actor.version.remote()) == 0  # a fresh actor starts at -1
+    assert summary.counters.updates == 0 and summary.worker_restarts >= 1  # a fresh actor starts at -1
+
+
+def _version(ray, rollout, seen: list) -> int | None:
+    try:
+        seen.append(ray.get(rollout.actor.version.remote(), timeout=5))
+    except Exception:  # still restarting
+        return None
+    return seen[-1]
 
 
 def _make_batch(rows: int, obs_dim: int):

@@ -213,6 +213,10 @@ class TrainingLoop:
                     continue
                 self.book.on_chunk(i, stats)
                 self._check_added(added)
+                if stats.policy_version < 0 and self.weights is not None:
+                    # Back from a restart, but the re-sent weights were lost with the restart
+                    # (Ray refuses tasks while an actor restarts): send them again.
+                    parts.workers[i].set_weights(self.weights)
                 ready.append(i)
             while self.trains and self.trains[0].result in done:
                 call = self.trains.pop(0)
