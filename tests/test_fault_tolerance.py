@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -214,8 +213,6 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
     """Two nodes; lose the one with a rollout actor: the other keeps going; add a node back."""
     import ray
     from ray.cluster_utils import Cluster
-
-    from rvop_dist.distributed.ray_backend import RayBackend
 
     if ray.is_initialized():
         ray.shutdown()
