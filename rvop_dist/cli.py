@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
 from rvop_dist.config import ConfigError, UserError, describe, load_config
 from rvop_dist.io import OutputPathError, check_output_file
+from rvop_dist.train.backend import Backend, LocalBackend
 
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
@@ -156,7 +158,23 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     from rvop_dist.eval.commands import run_eval_command
 
-    return run_eval_command(args)
+    return run_eval_command(args, lambda: _eval_backend(args))
+
+
+def _eval_backend(args: argparse.Namespace) -> Backend:
+    """Where eval episodes run (``--backend``): Ray actors, or processes on this machine."""
+    address = args.address or os.environ.get("RAY_ADDRESS")
+    backend = args.backend
+    if backend == "auto":
+        backend = "ray" if address else "processes"
+    if backend == "processes":
+        if args.address:
+            raise UserError("--address needs --backend ray (or auto)")
+        return LocalBackend(processes=args.workers or 1)
+    from rvop_dist.config import ResourcesConfig
+    from rvop_dist.distributed.ray_backend import RayBackend
+
+    return RayBackend(ResourcesConfig(), address=address, num_cpus=args.workers or os.cpu_count() or 1)
 
 
 def _launch(args: argparse.Namespace) -> int:
@@ -186,9 +204,8 @@ def _launch(args: argparse.Namespace) -> int:
 
     from rvop_dist.train.driver import run
 
+    backend: Backend
     if cfg.rollout.num_workers == 0:
-        from rvop_dist.train.backend import LocalBackend
-
         backend = LocalBackend()
     else:
         from rvop_dist.distributed.ray_backend import RayBackend

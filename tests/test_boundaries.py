@@ -14,9 +14,6 @@ PACKAGE = Path(__file__).resolve().parents[1] / "rvop_dist"
 # eval/commands.py imports distributed/eval_pool.py, which imports eval back: no module cycle,
 # but a package one. Removed on the "seam" branch (the top-level CLI chooses the Ray executor);
 # delete this edge and the xfail below at merge.
-KNOWN_PACKAGE_EDGE = ("rvop_dist.eval", "rvop_dist.distributed")
-
-
 def imported_modules(path: Path) -> set[str]:
     names: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text())):
@@ -216,10 +213,6 @@ def _cycle_through(graph: dict[str, set[str]], component: set[str]) -> list[str]
     raise AssertionError("a strongly connected component always has a cycle")
 
 
-def without(graph: dict[str, set[str]], edge: tuple[str, str]) -> dict[str, set[str]]:
-    return {v: targets - {edge[1]} if v == edge[0] else targets for v, targets in graph.items()}
-
-
 def test_cycle_finder_sees_function_level_and_relative_imports(tmp_path: Path):
     assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c", "a"]]
     assert find_cycles({"a": {"b"}, "b": set()}) == []
@@ -255,11 +248,5 @@ def test_no_import_cycles_between_modules():
 
 
 def test_no_import_cycles_between_packages():
-    cycles = find_cycles(without(package_graph(import_graph()), KNOWN_PACKAGE_EDGE))
-    assert cycles == [], describe(cycles)
-
-
-@pytest.mark.xfail(strict=True, reason="eval -> distributed goes away on the seam branch; then drop this marker")
-def test_known_eval_distributed_package_cycle_is_gone():
     cycles = find_cycles(package_graph(import_graph()))
     assert cycles == [], describe(cycles)

@@ -83,13 +83,13 @@ def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
     ray_local.get([s.size.remote() for s in shards])  # actors are up
     sampler = PrefetchSampler(shards, wait_s=5.0)
     assert sampler(8) is None  # empty shards
-    ray_local.get([s.add.remote(encode_batch(random_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
+    ray_local.get([s.add_encoded.remote(encode_batch(random_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
     batch = sampler(8)  # 4 rows from each shard; then a prefetch of 4 more is in flight
     assert batch is not None and len(batch) == 8
     # The prefetched request fits the ratio (8 inserted, 8 sampled); the one after it does not.
     assert sampler(8) is not None
     assert sampler(8) is None
-    ray_local.get([s.add.remote(encode_batch(random_batch(8, 4))) for s in shards])
+    ray_local.get([s.add_encoded.remote(encode_batch(random_batch(8, 4))) for s in shards])
     assert sampler(8) is not None
 
 

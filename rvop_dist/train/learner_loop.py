@@ -1,20 +1,21 @@
 """LearnerLoop: SACLearner plus the shards it samples from; ``train(n)`` runs n updates.
 
-The sampler is injected: locally it calls the shards directly, in Ray mode ``actors.py``
-passes one that keeps a sample request in flight per shard (prefetch), so sampling overlaps
-the gradient step.
+The sampler is injected by the backend (``Backend.learner``): locally ``shard_sampler`` calls the
+shards directly; on Ray ``distributed/actors.py`` passes one that keeps a sample request in flight
+per shard (prefetch), so sampling overlaps the gradient step.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac.learner import SACLearner
+from rvop_dist.train.shard import ReplayShard
 from rvop_dist.types import Batch, PolicyWeights
 
 Sampler = Callable[[int], "Batch | None"]  # rows -> batch (None: rate-limited, retry later)
@@ -47,13 +48,17 @@ class LearnerLoop:
         sums: dict[str, float] = {}
         lags: list[np.ndarray] = []
         done = 0
+        waited = 0.0  # in sampler calls that gave nothing, and the sleeps after them
         deadline = start + wait_s
         while done < num_updates:
+            asked = time.perf_counter()
             batch = self.sampler(self.batch_size)
             if batch is None:  # rate-limited or empty: give the actors time
                 if time.perf_counter() > deadline:
+                    waited += time.perf_counter() - asked
                     break
                 time.sleep(0.005)
+                waited += time.perf_counter() - asked
                 continue
             metrics = self.learner.update(batch)
             for key, value in metrics.items():
@@ -66,6 +71,7 @@ class LearnerLoop:
         out = {key: value / max(done, 1) for key, value in sums.items()}
         out["updates"] = float(done)
         out["time/updates_per_s"] = done / seconds if seconds > 0 else 0.0
+        out["time/sample_wait_s"] = waited
         out["version"] = float(self.learner.version)
         if lags:
             lag = np.concatenate(lags)
@@ -82,12 +88,12 @@ class LearnerLoop:
         self.learner.load_state_dict(state)
 
 
-def shard_sampler(shards: list, *, call: Callable[[Any, int], "Batch | None"] | None = None) -> Sampler:
+def shard_sampler(shards: Sequence[ReplayShard]) -> Sampler:
     """Draw ``rows // len(shards)`` from every shard and concatenate (None if any is not ready)."""
 
     def sample(rows: int) -> Batch | None:
         share = max(1, rows // len(shards))
-        parts = [(call(s, share) if call else s.sample(share)) for s in shards]
+        parts = [s.sample(share) for s in shards]
         if any(p is None for p in parts):
             return None
         return parts[0] if len(parts) == 1 else Batch.concat(parts)
