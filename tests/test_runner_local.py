@@ -226,6 +226,9 @@ def test_resume_trains_the_updates_a_killed_run_still_owed(tmp_path):
     counters["updates"] -= 30
     counters["counters"]["updates"] -= 30
     (folder / "counters.json").write_text(json.dumps(counters))
+    manifest = json.loads((folder / "manifest.json").read_text())  # a deliberate edit, not damage
+    manifest["files"]["counters.json"] = {"bytes": (folder / "counters.json").stat().st_size}
+    (folder / "manifest.json").write_text(json.dumps(manifest))
     resumed = run(debug_config(run_dir), LocalBackend(), resume=True)
     assert resumed.counters.env_steps == 200
     assert resumed.counters.updates == int(resumed.counters.robot_transitions * 0.25)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from rvop_dist.config import StrictLoader
+from rvop_dist.strict_yaml import StrictLoader
 from rvop_dist.io import atomic_write_text
 from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 from rvop_dist.scenes.validation import SceneError, check_polygon, validate_layout
