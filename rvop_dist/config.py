@@ -163,6 +163,14 @@ class SACConfig:
     lr_schedule: Literal["constant", "linear"] = "constant"
     lr_final_fraction: float = 0.01  # linear schedule ends at lr * this at train.total_env_steps
     max_nonfinite_in_a_row: int = 10
+    critic_layer_norm: bool = False  # LayerNorm between each Linear and ReLU of both critics (RLPD, DroQ)
+    obs_norm: Literal["none", "running"] = "none"  # running: per-dim mean/std of trained-on obs, in checkpoints
+    goal_features: bool = False  # append goal unit vector + tanh(distance) to the networks' input
+    reward_scale: float = 1.0  # rewards are multiplied by this in the critic target (Q scale vs entropy)
+    demo_path: str | None = None  # Arrow demo buffer (python -m rvop_dist.train.demos); None: no demos
+    demo_fraction: float = 0.5  # share of every batch drawn from the demos (RLPD's 50/50)
+    bc_weight: float = 0.0  # + this x NLL of the demo rows' actions in the actor loss (keeps RL near the teacher)
+    bc_pretrain_updates: int = 0  # behaviour-cloning steps of the actor (critics fitted alongside) before RL
 
     @property
     def network_sizes(self) -> tuple[int, ...]:

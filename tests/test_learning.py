@@ -1,8 +1,11 @@
 """SAC learns a trivial task in the real env: 2 robots, no obstacles, drive to the goal.
 
-Trained through the same local driver loop as any run (configs/reach.yaml, about 1-2
-CPU-minutes), then evaluated with the deterministic policy on held-out seeds. A random policy
-reaches almost never; the threshold is 50 % of robots reaching their goal.
+Trained through the same local driver loop as any run (configs/reach.yaml: 9,000 env steps,
+about 1.5 CPU-minutes on a quiet core), then evaluated with the deterministic policy on held-out
+seeds. A random policy reaches almost never. The threshold, 70 % of robots reaching their goal,
+sits well below what every measured seed reaches (README "Learning speed": seeds 0-4), so the
+test fails only when learning breaks, not on an unlucky seed or a slower machine (the budget is
+in env steps, not seconds).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from rvop_dist.sac.policy import InferencePolicy
 from rvop_dist.types import PolicyWeights
 
 REACH = Path(__file__).resolve().parents[1] / "configs" / "reach.yaml"
-THRESHOLD = 0.5
+THRESHOLD = 0.7
 
 
 def success_rate(env: MultiRobotEnv, act, episodes: int = 20) -> float:

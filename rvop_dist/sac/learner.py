@@ -11,17 +11,21 @@ import logging
 import math
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac import losses
-from rvop_dist.sac.networks import TanhGaussianActor, TwinQCritic
+from rvop_dist.sac.networks import TanhGaussianActor, TwinQCritic, squash_sample, with_identity_normalizer
 from rvop_dist.types import Batch, PolicyWeights
 
 log = logging.getLogger(__name__)
 
 STATE_FORMAT = "rvop-sac-learner-v1"
+DEMO_VERSION = -2  # policy_version of demonstration rows (train/demos.py)
+BC_ACTION_LIMIT = 0.995  # demonstrated actions at +-1 (ORCA at full speed) have no finite atanh
+OBS_MIN_STD = 0.1  # floor of the running standard deviation: at most 10x amplification of a feature
 
 
 class NonFiniteLossError(RuntimeError):
@@ -76,8 +80,10 @@ class SACLearner:
         hidden = tuple(cfg.network_sizes)
         with torch.random.fork_rng(devices=[]):  # deterministic init without touching the global RNG
             torch.manual_seed(seed)
-            self.actor = TanhGaussianActor(obs_dim, act_dim, hidden).to(self.device)
-            self.critic = TwinQCritic(obs_dim, act_dim, hidden).to(self.device)
+            self.actor = TanhGaussianActor(obs_dim, act_dim, hidden, goal_features=cfg.goal_features).to(self.device)
+            self.critic = TwinQCritic(
+                obs_dim, act_dim, hidden, layer_norm=cfg.critic_layer_norm, goal_features=cfg.goal_features
+            ).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), device=self.device, requires_grad=True)
         self.generator = torch.Generator(device=self.device)
@@ -87,6 +93,11 @@ class SACLearner:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
         self._base_lrs = [(self.actor_opt, cfg.lr), (self.critic_opt, cfg.lr), (self.alpha_opt, cfg.alpha_lr)]
+
+        # running observation statistics (cfg.obs_norm "running"): count, mean, sum of squared deviations
+        self.obs_count = torch.zeros((), dtype=torch.float64)
+        self.obs_mean = torch.zeros(obs_dim, dtype=torch.float64)
+        self.obs_m2 = torch.zeros(obs_dim, dtype=torch.float64)
 
         self.version = 0  # applied updates; stamps the weights handed to rollout workers
         self.nonfinite_skipped = 0
@@ -109,6 +120,53 @@ class SACLearner:
                 group["lr"] = base * factor
         return factor
 
+    def pretrain_step(self, batch: Batch) -> dict[str, float]:
+        """One behaviour-cloning step on demonstrations: the actor maximises the likelihood of the
+        demonstrated action, and the critics take their usual soft-Bellman step, so
+        RL starts from a critic that already rates the cloned policy rather than a random one.
+        The temperature and ``version`` are left alone."""
+        t = self._to_tensors(batch)
+        if self.cfg.obs_norm == "running":
+            self._update_obs_stats(t["obs"])
+        if self.cfg.reward_scale != 1.0:
+            t["reward"] = t["reward"] * self.cfg.reward_scale
+        critic_loss, _ = self._critic_loss(t, self.log_alpha.detach().exp())
+        bc_loss = self._bc_loss(t)
+        self.critic_opt.zero_grad(set_to_none=True)
+        self.actor_opt.zero_grad(set_to_none=True)
+        (critic_loss + bc_loss).backward()  # disjoint parameters: one backward for both
+        self.critic_opt.step()
+        self.actor_opt.step()
+        losses.polyak_update(self.critic_target, self.critic, self.cfg.tau)
+        return {"losses/bc": float(bc_loss.detach()), "losses/critic": float(critic_loss.detach())}
+
+    def _bc_loss(self, t: dict[str, torch.Tensor], rows: np.ndarray | None = None) -> torch.Tensor:
+        """Mean negative log-likelihood of the batch's actions (or of ``rows``, a bool mask) under
+        the tanh-Gaussian actor. It fits the spread as well as the mean: a mean-only fit leaves
+        sigma at its initial ~1, and the first stochastic rollouts are then far noisier than the
+        teacher. 0 when no row is selected."""
+        obs, action = t["obs"], t["action"]
+        if rows is not None:
+            if not rows.any():
+                return torch.zeros((), device=self.device)
+            index = torch.as_tensor(rows.nonzero()[0], device=self.device)
+            obs, action = obs[index], action[index]
+        mu, log_std = self.actor.distribution_params(obs)
+        u = torch.atanh(action.clamp(-BC_ACTION_LIMIT, BC_ACTION_LIMIT))
+        _, log_prob = squash_sample(mu, log_std, (u - mu) / log_std.exp())
+        return -log_prob.mean()
+
+    def _critic_loss(self, t: dict[str, torch.Tensor], alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Twin-critic loss against the soft Bellman target; returns (loss, q1)."""
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor(t["next_obs"], generator=self.generator)
+            next_q1, next_q2 = self.critic_target(t["next_obs"], next_action)
+            target = losses.critic_target(
+                t["reward"], t["done"], next_q1, next_q2, next_log_prob, alpha, self.cfg.gamma
+            )
+        q1, q2 = self.critic(t["obs"], t["action"])
+        return losses.critic_loss(q1, q2, target), q1
+
     def update(self, *batches: Batch) -> dict[str, float]:
         """One gradient step on the concatenation of ``batches`` (e.g. one per replay shard).
 
@@ -127,23 +185,22 @@ class SACLearner:
         batch = batches[0] if len(batches) == 1 else Batch.concat(list(batches))
         t = self._to_tensors(batch)
         cfg = self.cfg
+        if cfg.obs_norm == "running":
+            self._update_obs_stats(t["obs"])
+        if cfg.reward_scale != 1.0:
+            t["reward"] = t["reward"] * cfg.reward_scale
         factor = self._set_learning_rates()
         alpha = self.log_alpha.detach().exp()
 
-        with torch.no_grad():
-            next_action, next_log_prob = self.actor(t["next_obs"], generator=self.generator)
-            next_q1, next_q2 = self.critic_target(t["next_obs"], next_action)
-            target = losses.critic_target(
-                t["reward"], t["done"], next_q1, next_q2, next_log_prob, alpha, cfg.gamma
-            )
-        q1, q2 = self.critic(t["obs"], t["action"])
-        critic_loss = losses.critic_loss(q1, q2, target)
+        critic_loss, q1 = self._critic_loss(t, alpha)
 
         self.critic.requires_grad_(False)  # the actor's gradient must not reach the critics
         try:
             new_action, log_prob = self.actor(t["obs"], generator=self.generator)
             q1_pi, q2_pi = self.critic(t["obs"], new_action)
             actor_loss = losses.actor_loss(log_prob, q1_pi, q2_pi, alpha)
+            if cfg.bc_weight > 0:
+                actor_loss = actor_loss + cfg.bc_weight * self._bc_loss(t, batch.policy_version == DEMO_VERSION)
         finally:
             self.critic.requires_grad_(True)
         alpha_loss = losses.alpha_loss(self.log_alpha, log_prob, self.target_entropy)
@@ -169,6 +226,27 @@ class SACLearner:
         self.version += 1
         self.nonfinite_in_a_row = 0
         return self._metrics(stats, factor)
+
+    @torch.no_grad()
+    def _update_obs_stats(self, obs: torch.Tensor) -> None:
+        """Merge the batch into the running mean/variance (Chan et al.) and set every normaliser.
+
+        The statistics are over sampled rows, i.e. the replay distribution the networks train on.
+        A dimension that barely varies (empty entity slots) is scaled by at most 1 / OBS_MIN_STD.
+        """
+        x = obs.detach().to("cpu", torch.float64)
+        n = float(len(x))
+        batch_mean = x.mean(0)
+        batch_m2 = ((x - batch_mean) ** 2).sum(0)
+        total = self.obs_count + n
+        delta = batch_mean - self.obs_mean
+        self.obs_mean += delta * (n / total)
+        self.obs_m2 += batch_m2 + delta**2 * (self.obs_count * n / total)
+        self.obs_count = total
+        std = (self.obs_m2 / total).sqrt().clamp_min(OBS_MIN_STD)
+        shift, scale = self.obs_mean.float().to(self.device), (1.0 / std).float().to(self.device)
+        for module in (self.actor, self.critic, self.critic_target):
+            module.normalizer.set(shift, scale)
 
     def _clip_gradients(self) -> list[torch.Tensor]:
         """Clip actor and critic gradients to cfg.grad_clip (global L2 norm); return the norms."""
@@ -236,6 +314,7 @@ class SACLearner:
             "critic_opt": self.critic_opt.state_dict(),
             "alpha_opt": self.alpha_opt.state_dict(),
             "generator": self.generator.get_state(),
+            "obs_stats": {"count": self.obs_count.clone(), "mean": self.obs_mean.clone(), "m2": self.obs_m2.clone()},
             "version": self.version,
             "nonfinite_skipped": self.nonfinite_skipped,
             "nonfinite_in_a_row": self.nonfinite_in_a_row,
@@ -253,9 +332,14 @@ class SACLearner:
             raise ValueError(
                 f"learner state is for (obs_dim, act_dim, hidden) {theirs}, this learner is {mine}"
             )
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
-        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor.load_state_dict(with_identity_normalizer(self.actor, state["actor"]))
+        self.critic.load_state_dict(with_identity_normalizer(self.critic, state["critic"]))
+        self.critic_target.load_state_dict(with_identity_normalizer(self.critic_target, state["critic_target"]))
+        if "obs_stats" in state:
+            stats = state["obs_stats"]
+            self.obs_count = stats["count"].clone()
+            self.obs_mean.copy_(stats["mean"])
+            self.obs_m2.copy_(stats["m2"])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         self.actor_opt.load_state_dict(state["actor_opt"])

@@ -8,7 +8,7 @@ in the original.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Any, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -20,15 +20,52 @@ _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 _LOG_2 = math.log(2.0)
 
 
-def mlp_trunk(in_dim: int, hidden_sizes: Sequence[int]) -> nn.Sequential:
-    """Linear-ReLU layers, with a ReLU after the last hidden layer too (spec §5.1)."""
+OBS_CLIP = 10.0  # normalised inputs are clipped to +-this: a rarely seen feature cannot blow up
+
+
+def mlp_trunk(in_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False) -> nn.Sequential:
+    """Linear-ReLU layers, with a ReLU after the last hidden layer too (spec §5.1).
+
+    ``layer_norm`` puts a LayerNorm between each Linear and its ReLU (as RLPD and DroQ do in the
+    critics: it bounds the features, so Q cannot run away on rarely seen inputs).
+    """
     if not hidden_sizes:
         raise ValueError("hidden_sizes must name at least one hidden layer")
     layers: list[nn.Module] = []
     for width in hidden_sizes:
-        layers += [nn.Linear(in_dim, int(width)), nn.ReLU()]
+        layers.append(nn.Linear(in_dim, int(width)))
+        if layer_norm:
+            layers.append(nn.LayerNorm(int(width)))
+        layers.append(nn.ReLU())
         in_dim = int(width)
     return nn.Sequential(*layers)
+
+
+class ObsNormalizer(nn.Module):
+    """x -> clip((x - shift) * scale, +-OBS_CLIP), per observation dimension.
+
+    The shift and scale are buffers, not parameters: the learner sets them (fixed scales or
+    running statistics, ``SACConfig.obs_norm``) and they travel inside every state dict, so
+    rollout workers, checkpoints and evaluation apply exactly the learner's normalisation. The
+    defaults (0, 1) are the identity; without normalisation the input passes untouched.
+    """
+
+    def __init__(self, obs_dim: int) -> None:
+        super().__init__()
+        self.register_buffer("shift", torch.zeros(int(obs_dim)))
+        self.register_buffer("scale", torch.ones(int(obs_dim)))
+        self.register_buffer("active", torch.zeros((), dtype=torch.bool))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if not bool(self.active):
+            return obs
+        return ((obs - self.shift) * self.scale).clamp(-OBS_CLIP, OBS_CLIP)
+
+    @torch.no_grad()
+    def set(self, shift: torch.Tensor, scale: torch.Tensor) -> None:
+        self.shift.copy_(shift)
+        self.scale.copy_(scale)
+        self.active.fill_(True)
 
 
 def squash_sample(
@@ -53,22 +90,46 @@ def squash_sample(
     return torch.tanh(u), log_prob
 
 
+GOAL_FEATURES = 3  # appended by ``network_input`` when goal features are on
+
+
+def network_input(obs: torch.Tensor, normalizer: ObsNormalizer, goal_features: bool) -> torch.Tensor:
+    """The first layer's input: the normalised observation, plus with ``goal_features`` the goal
+    direction as a unit vector and tanh(goal distance), computed from the raw goal vector (obs
+    columns 0-1, robot frame).
+
+    Why: the direction to the goal is what a go-to-goal action needs, but in the raw goal vector
+    it is carried by two numbers that shrink to zero at the goal, so near the goal a small MLP
+    turns it into a direction poorly (measured: 55 deg median heading error within 0.3 m). The
+    unit vector keeps that direction at full scale at every distance.
+    """
+    x = normalizer(obs)
+    if not goal_features:
+        return x
+    goal = obs[:, :2]
+    distance = goal.norm(dim=1, keepdim=True)
+    unit = goal / distance.clamp_min(1e-6)
+    return torch.cat([x, unit, torch.tanh(distance)], dim=1)
+
+
 class TanhGaussianActor(nn.Module):
     """pi(a|s): ReLU MLP trunk, then mean and log-std heads (log-std clamped to [-20, 2]).
 
     With obs_dim 180, act_dim 2 and hidden (1024,) * 4 it has 3,338,244 parameters (spec §5.1).
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, goal_features: bool = False) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        self.trunk = mlp_trunk(self.obs_dim, hidden_sizes)
+        self.goal_features = bool(goal_features)
+        self.normalizer = ObsNormalizer(self.obs_dim)
+        self.trunk = mlp_trunk(self.obs_dim + GOAL_FEATURES * self.goal_features, hidden_sizes)
         self.mu_head = nn.Linear(int(hidden_sizes[-1]), self.act_dim)
         self.log_std_head = nn.Linear(int(hidden_sizes[-1]), self.act_dim)
 
     def distribution_params(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (B, obs_dim) -> mu (B, act_dim), log_std (B, act_dim) clamped to [-20, 2]."""
-        features = self.trunk(obs)
+        features = self.trunk(network_input(obs, self.normalizer, self.goal_features))
         log_std = self.log_std_head(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
         return self.mu_head(features), log_std
 
@@ -96,24 +157,44 @@ class QNetwork(nn.Module):
     3,337,217 parameters for the paper preset.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False) -> None:
         super().__init__()
-        self.trunk = mlp_trunk(int(obs_dim) + int(act_dim), hidden_sizes)
+        self.trunk = mlp_trunk(int(obs_dim) + int(act_dim), hidden_sizes, layer_norm=layer_norm)
         self.head = nn.Linear(int(hidden_sizes[-1]), 1)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """obs (B, obs_dim), action (B, act_dim) -> q (B,)."""
+        """obs (B, obs_dim) already normalised, action (B, act_dim) -> q (B,)."""
         return self.head(self.trunk(torch.cat([obs, action], dim=-1))).squeeze(-1)
 
 
 class TwinQCritic(nn.Module):
     """Two independent Q networks (clipped double-Q, Fujimoto et al. 2018; SAC 2019 §5)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False,
+        goal_features: bool = False,
+    ) -> None:
         super().__init__()
-        self.q1 = QNetwork(obs_dim, act_dim, hidden_sizes)
-        self.q2 = QNetwork(obs_dim, act_dim, hidden_sizes)
+        self.goal_features = bool(goal_features)
+        self.normalizer = ObsNormalizer(obs_dim)  # the same shift/scale as the actor's (learner sets both)
+        in_dim = int(obs_dim) + GOAL_FEATURES * self.goal_features
+        self.q1 = QNetwork(in_dim, act_dim, hidden_sizes, layer_norm=layer_norm)
+        self.q2 = QNetwork(in_dim, act_dim, hidden_sizes, layer_norm=layer_norm)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (B, obs_dim), action (B, act_dim) -> (q1 (B,), q2 (B,))."""
-        return self.q1(obs, action), self.q2(obs, action)
+        x = network_input(obs, self.normalizer, self.goal_features)
+        return self.q1(x, action), self.q2(x, action)
+
+
+def has_goal_features(actor_state: dict[str, Any], obs_dim: int) -> bool:
+    """Whether saved actor weights were built with goal features (read from the first layer's width)."""
+    return int(actor_state["trunk.0.weight"].shape[1]) == int(obs_dim) + GOAL_FEATURES
+
+
+def with_identity_normalizer(module: nn.Module, state: dict[str, Any]) -> dict[str, Any]:
+    """``state`` plus the module's own (identity) normaliser buffers where it has none: states
+    saved before observation normalisation existed still load strictly."""
+    own = module.state_dict()
+    missing = {k: v for k, v in own.items() if ".normalizer." in f".{k}" and k not in state}
+    return {**state, **missing} if missing else state

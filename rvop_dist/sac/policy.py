@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from rvop_dist.sac.networks import TanhGaussianActor, squash_sample
+from rvop_dist.sac.networks import TanhGaussianActor, has_goal_features, squash_sample, with_identity_normalizer
 from rvop_dist.types import PolicyWeights
 
 
@@ -30,6 +30,7 @@ class InferencePolicy:
 
     def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, seed: int = 0) -> None:
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.hidden_sizes = tuple(hidden_sizes)
         self.actor = TanhGaussianActor(obs_dim, act_dim, hidden_sizes).eval().requires_grad_(False)
         self.version = -1
         self._rng = np.random.default_rng(seed)
@@ -37,7 +38,12 @@ class InferencePolicy:
     def set_weights(self, weights: PolicyWeights) -> None:
         """Load actor weights from ``SACLearner.get_weights()``; names and shapes must match exactly."""
         state = {name: torch.from_numpy(np.asarray(value)) for name, value in weights.actor_state.items()}
-        self.actor.load_state_dict(state, strict=True)  # copies into our own parameters
+        goal_features = has_goal_features(state, self.obs_dim)
+        if goal_features != self.actor.goal_features:  # the input layer is read from the weights
+            self.actor = TanhGaussianActor(
+                self.obs_dim, self.act_dim, self.hidden_sizes, goal_features=goal_features
+            ).eval().requires_grad_(False)
+        self.actor.load_state_dict(with_identity_normalizer(self.actor, state), strict=True)  # copies into our own parameters
         self.version = int(weights.version)
 
     def act(

@@ -1,5 +1,9 @@
 """LearnerLoop: SACLearner plus the shards it samples from; ``train(n)`` runs n updates.
 
+With ``SACConfig.demo_path`` a demonstration buffer (``train/demos.py``) is loaded here: the actor
+is behaviour-cloned on it for ``bc_pretrain_updates`` steps before the first RL update, and every
+batch is ``demo_fraction`` demonstrations, the rest replay (RLPD's symmetric sampling).
+
 The sampler is injected: locally it calls the shards directly, in Ray mode ``actors.py``
 passes one that keeps a sample request in flight per shard (prefetch), so sampling overlaps
 the gradient step.
@@ -15,6 +19,7 @@ import torch
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac.learner import SACLearner
+from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.types import Batch, PolicyWeights
 
 Sampler = Callable[[int], "Batch | None"]  # rows -> batch (None: rate-limited, retry later)
@@ -36,6 +41,14 @@ class LearnerLoop:
         self.learner = SACLearner(cfg, obs_dim=obs_dim, act_dim=act_dim, device=device, seed=seed, total_updates=total_updates)
         self.batch_size = cfg.batch_size
         self.sampler: Sampler | None = None
+        self.demos: ReplayBuffer | None = None
+        self.demo_rows = 0  # rows of every batch drawn from the demonstrations
+        self.pretrain_metrics: dict[str, float] = {}
+        if cfg.demo_path:
+            self.demos = ReplayBuffer.from_snapshot(cfg.demo_path, seed=seed + 7)
+            self.demo_rows = round(cfg.batch_size * cfg.demo_fraction)
+            for _ in range(cfg.bc_pretrain_updates):
+                self.pretrain_metrics = self.learner.pretrain_step(self.demos.sample(cfg.batch_size))
 
     def set_sampler(self, sampler: Sampler) -> None:
         self.sampler = sampler
@@ -49,7 +62,9 @@ class LearnerLoop:
         done = 0
         deadline = start + wait_s
         while done < num_updates:
-            batch = self.sampler(self.batch_size)
+            batch = self.sampler(self.batch_size - self.demo_rows)
+            if batch is not None and self.demo_rows:
+                batch = Batch.concat([batch, self.demos.sample(self.demo_rows)])
             if batch is None:  # rate-limited or empty: give the actors time
                 if time.perf_counter() > deadline:
                     break
