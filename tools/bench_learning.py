@@ -1,0 +1,447 @@
+"""Time to target: train through ``rvop-dist launch`` (Ray, one rollout actor), then evaluate.
+
+    python tools/bench_learning.py --ladder L1                      # 5 seeds of reach, ~30 min
+    python tools/bench_learning.py --ladder L1 --train-only && python tools/bench_learning.py --ladder L1 --eval-only
+    python tools/bench_learning.py --ladder L1 --config configs/recipe_cpu.yaml --tag recipe
+    python tools/bench_learning.py --ladder L2 --seeds 1 --set sac.critic_layer_norm=true
+
+Protocol (issue 10), per seed:
+1. ``python -m rvop_dist.cli launch --workers 1`` with the ladder's configs, a wall-clock budget
+   (SIGINT when it is spent: the run writes its final checkpoint), a checkpoint every
+   ``checkpoint_s`` and no replay snapshots. Training owns both cores: one Ray rollout actor, the
+   learner actor and its replay shard (and the driver). While it runs, this process only copies
+   each new checkpoint aside (KEEP=2 deletes older ones) and samples every process of the run's
+   tree with psutil: its role (Ray actor class, driver, Ray services), CPU time and the core it
+   last ran on.
+2. After training, every copied checkpoint is evaluated like ``rvop-dist eval`` does: the
+   deterministic actor (``CheckpointPolicy``), ``eval.episodes.evaluate`` on the ladder's scenes,
+   episode seeds from ``EVAL_SEED`` (training draws its layouts from the run seed's own stream),
+   the run's config with the scene's evaluation gate ratio. Evaluating after training keeps the
+   training cores free of evaluation work, so wall times are training times.
+3. Time to target = the first checkpoint whose robot success (reached, never collided) reaches
+   0.5 / 0.8 / 0.9 / 0.95: its wall seconds (training loop time from the run's counters),
+   robot transitions and updates.
+
+Writes OUT/result.json (per seed and median/min/max over seeds) and OUT/curves.png, and prints
+the table. Wall times depend on the machine and on whatever else runs on it: the JSON records
+the machine-wide per-core load next to the run's own utilisation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import psutil
+
+TARGETS = (0.5, 0.8, 0.9, 0.95)
+EVAL_SEED = 1_000_003
+ROLES = {"RolloutActor": "rollout", "LearnerActor": "learner", "ReplayShardActor": "replay"}
+
+
+@dataclass(frozen=True)
+class Ladder:
+    configs: tuple[str, ...]
+    scenes: tuple[str, ...]
+    seeds: int
+    budget_s: float
+    checkpoint_s: float
+    episodes: int  # evaluation episodes per scene and checkpoint
+    overrides: tuple[str, ...] = ()
+
+
+LADDERS = {
+    "L1": Ladder(
+        ("configs/reach.yaml",),
+        ("random:N=2,size=3",),
+        seeds=5,
+        budget_s=180,
+        checkpoint_s=15,
+        episodes=20,
+        overrides=("train.total_env_steps=1000000",),
+    ),
+    "L2": Ladder(
+        ("configs/curriculum.yaml", "configs/train_cpu.yaml", "configs/ladder_L2.yaml"),
+        ("0-0", "0-1", "0-2", "0-3", "0-4"),
+        seeds=3,
+        budget_s=1800,
+        checkpoint_s=120,
+        episodes=10,
+    ),
+    "L3": Ladder(
+        ("configs/curriculum.yaml", "configs/train_cpu.yaml", "configs/ladder_L3.yaml"),
+        ("2-0", "2-1", "2-2", "2-3", "2-4"),
+        seeds=1,
+        budget_s=7200,
+        checkpoint_s=600,
+        episodes=20,
+    ),
+}
+
+
+@dataclass
+class ProcessUsage:
+    role: str
+    pid: int
+    cpu_s: float = 0.0
+    first_seen: float = 0.0
+    last_seen: float = 0.0
+    cores: dict[int, int] = field(default_factory=dict)  # core -> samples
+
+
+def role_of(proc: psutil.Process, root_pid: int) -> str:
+    if proc.pid == root_pid:
+        return "driver"
+    try:
+        cmd = " ".join(proc.cmdline())
+    except (psutil.Error, OSError):
+        return "ray-services"
+    for name, role in ROLES.items():
+        if f"ray::{name}" in cmd:
+            return role
+    return "ray-idle-worker" if "default_worker.py" in cmd else "ray-services"
+
+
+class Monitor(threading.Thread):
+    """Copies new checkpoints aside and samples the run's process tree once a second."""
+
+    def __init__(self, pid: int, run_dir: Path, keep_dir: Path) -> None:
+        super().__init__(daemon=True)
+        self.root, self.run_dir, self.keep_dir = psutil.Process(pid), run_dir, keep_dir
+        self.stop = threading.Event()
+        self.usage: dict[int, ProcessUsage] = {}
+        self.copied: list[str] = []
+        self.core_busy: list[list[float]] = []  # machine-wide per-core percent, per sample
+        psutil.cpu_percent(percpu=True)
+
+    def run(self) -> None:
+        while not self.stop.wait(1.0):
+            self.sample()
+        self.sample()
+
+    def sample(self) -> None:
+        self.copy_checkpoint()
+        now = time.monotonic()
+        try:
+            procs = [self.root, *self.root.children(recursive=True)]
+        except psutil.Error:
+            return
+        for proc in procs:
+            try:
+                with proc.oneshot():
+                    times, core = proc.cpu_times(), proc.cpu_num()
+                usage = self.usage.get(proc.pid)
+                if usage is None:
+                    usage = self.usage[proc.pid] = ProcessUsage(
+                        role_of(proc, self.root.pid), proc.pid, first_seen=now
+                    )
+                if usage.role in ("ray-idle-worker", "ray-services"):  # a worker becomes an actor
+                    usage.role = role_of(proc, self.root.pid)
+                usage.cpu_s, usage.last_seen = times.user + times.system, now
+                usage.cores[core] = usage.cores.get(core, 0) + 1
+            except psutil.Error:
+                continue
+        self.core_busy.append(psutil.cpu_percent(percpu=True))
+
+    def copy_checkpoint(self) -> None:
+        marker = self.run_dir / "checkpoints" / "LATEST"
+        try:
+            name = marker.read_text().strip()
+        except OSError:
+            return
+        if not name or name in self.copied:
+            return
+        source, target = self.run_dir / "checkpoints" / name, self.keep_dir / name
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+            for file in ("learner.pt", "counters.json"):
+                shutil.copy2(source / file, target / file)
+        except OSError:  # deleted under us (KEEP): the next one will do
+            shutil.rmtree(target, ignore_errors=True)
+            return
+        self.copied.append(name)
+
+    def summary(self) -> dict:
+        by_role: dict[str, dict] = {}
+        for u in self.usage.values():
+            alive = max(u.last_seen - u.first_seen, 1e-9)
+            entry = by_role.setdefault(u.role, {"processes": 0, "cpu_s": 0.0, "utilisation": [], "cores": {}})
+            entry["processes"] += 1
+            entry["cpu_s"] += u.cpu_s
+            entry["utilisation"].append(round(u.cpu_s / alive, 3) if u.role in ROLES.values() else None)
+            for core, n in u.cores.items():
+                entry["cores"][str(core)] = entry["cores"].get(str(core), 0) + n
+        for entry in by_role.values():
+            entry["utilisation"] = [x for x in entry["utilisation"] if x is not None]
+            entry["cpu_s"] = round(entry["cpu_s"], 1)
+        busy = [sum(c) / len(self.core_busy) for c in zip(*self.core_busy)] if self.core_busy else []
+        return {"roles": by_role, "machine_core_busy_percent": [round(b, 1) for b in busy]}
+
+
+def train_seed(
+    ladder: Ladder, seed: int, out: Path, extra_configs: list[str], extra_sets: list[str], budget_s: float
+) -> dict:
+    run_dir, keep = out / f"seed{seed}" / "run", out / f"seed{seed}" / "checkpoints"
+    shutil.rmtree(out / f"seed{seed}", ignore_errors=True)
+    keep.mkdir(parents=True)
+    cmd = [sys.executable, "-m", "rvop_dist.cli", "launch", "--workers", "1"]
+    for path in (*ladder.configs, *extra_configs):
+        cmd += ["--config", str(ROOT / path) if not Path(path).is_absolute() else path]
+    sets = [
+        *ladder.overrides,
+        f"run.seed={seed}",
+        f"run.run_dir={run_dir}",
+        "run.progress=false",
+        f"run.checkpoint_minutes={ladder.checkpoint_s / 60}",
+        "replay.snapshot=false",
+        *extra_sets,
+    ]
+    for item in sets:
+        cmd += ["--set", item]
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    start = time.monotonic()
+    with open(out / f"seed{seed}" / "launch.log", "w") as log:
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+        monitor = Monitor(proc.pid, run_dir, keep)
+        monitor.start()
+        try:
+            # metrics.csv opens once the actors are up, when the loop's clock (counters.wall_seconds)
+            # starts: the budget counts training time, not Ray's start-up
+            while not (run_dir / "metrics.csv").is_file() and proc.poll() is None:
+                time.sleep(0.2)
+            proc.wait(timeout=budget_s)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGINT)  # final checkpoint, then exit
+            try:
+                proc.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        finally:
+            monitor.stop.set()
+            monitor.join()
+    shutil.copy2(run_dir / "config.yaml", out / f"seed{seed}" / "config.yaml")
+    return {
+        "seed": seed,
+        "returncode": proc.returncode,
+        "process_wall_s": round(time.monotonic() - start, 1),
+        "command": cmd,
+        "cpu": monitor.summary(),
+    }
+
+
+def evaluate_seed(ladder: Ladder, seed_dir: Path, workers: int) -> list[dict]:
+    from rvop_dist.eval.episodes import evaluate
+    from rvop_dist.eval.policies import PolicySpec, eval_config
+
+    points = []
+    for ckpt in sorted((seed_dir / "checkpoints").glob("ckpt-*")):
+        spec = PolicySpec("checkpoint", path=str(ckpt))
+        cfg = eval_config(spec, [], [])
+        rows, _ = evaluate(
+            cfg.env,
+            spec,
+            list(ladder.scenes),
+            episodes=ladder.episodes,
+            seed=EVAL_SEED,
+            workers=workers,
+            progress=False,
+        )
+        robots = sum(r["num_robots"] for r in rows)
+        success = sum(r["robot_success_rate"] * r["num_robots"] for r in rows) / robots
+        counters = json.loads((ckpt / "counters.json").read_text())["counters"]
+        points.append(
+            {
+                "checkpoint": ckpt.name,
+                "wall_s": round(counters["wall_seconds"], 1),
+                "robot_transitions": counters["robot_transitions"],
+                "updates": counters["updates"],
+                "env_steps": counters["env_steps"],
+                "robot_success": round(success, 4),
+                "per_scene": {r["scene"]: round(r["robot_success_rate"], 4) for r in rows},
+            }
+        )
+    return points
+
+
+def time_to_targets(points: list[dict]) -> dict:
+    out = {}
+    for target in TARGETS:
+        hit = next((p for p in points if p["robot_success"] >= target), None)
+        out[str(target)] = (
+            None if hit is None else {k: hit[k] for k in ("wall_s", "robot_transitions", "updates")}
+        )
+    return out
+
+
+def spread(values: list) -> dict | None:
+    known = [v for v in values if v is not None]
+    if not known:
+        return None
+    return {
+        "median": statistics.median(known) if len(known) == len(values) else None,
+        "min": min(known),
+        "max": max(known),
+        "reached": f"{len(known)}/{len(values)}",
+    }
+
+
+def summarise(seeds: list[dict]) -> dict:
+    out = {
+        "final_robot_success": spread(
+            [s["points"][-1]["robot_success"] if s["points"] else None for s in seeds]
+        )
+    }
+    for target in map(str, TARGETS):
+        for key in ("wall_s", "robot_transitions", "updates"):
+            hits = [s["time_to_target"][target] for s in seeds]
+            out[f"{key}_to_{target}"] = spread([h[key] if h else None for h in hits])
+    for role in ("rollout", "learner", "replay"):
+        util = [u for s in seeds for u in s["cpu"]["roles"].get(role, {}).get("utilisation", [])]
+        out[f"cpu_utilisation_{role}"] = spread(util)
+    return out
+
+
+def print_table(name: str, seeds: list[dict], summary: dict) -> None:
+    print(f"\n{name}: robot success of the deterministic policy on held-out seeds")
+    head = (
+        "seed  final  "
+        + "  ".join(f"t>={t:<4}" for t in TARGETS)
+        + "   transitions>=0.9  updates>=0.9  rollout/learner CPU"
+    )
+    print(head)
+    for s in seeds:
+        ttt = s["time_to_target"]
+        cells = "  ".join(f"{ttt[str(t)]['wall_s']:7.0f}" if ttt[str(t)] else "      -" for t in TARGETS)
+        hit = ttt["0.9"]
+        roles = s["cpu"]["roles"]
+        util = "/".join(
+            f"{roles.get(r, {}).get('utilisation', [0])[0]:.2f}"
+            if roles.get(r, {}).get("utilisation")
+            else "-"
+            for r in ("rollout", "learner")
+        )
+        final = s["points"][-1]["robot_success"] if s["points"] else float("nan")
+        print(
+            f"{s['seed']:4d}  {final:5.2f}  {cells}   {hit['robot_transitions'] if hit else '-':>16}  "
+            f"{hit['updates'] if hit else '-':>12}  {util}"
+        )
+    f = summary["final_robot_success"]
+    if f:
+        print(f"final success median {f['median']}, range {f['min']}-{f['max']}")
+    for t in TARGETS:
+        w = summary[f"wall_s_to_{t}"]
+        print(
+            f"  to {t}: "
+            + (
+                "never"
+                if w is None
+                else f"wall s median {w['median']} range {w['min']}-{w['max']} (reached {w['reached']})"
+            )
+        )
+
+
+def plot(seeds: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for s in seeds:
+        xs = [p["wall_s"] for p in s["points"]]
+        ys = [p["robot_success"] for p in s["points"]]
+        axes[0].plot(xs, ys, marker=".", label=f"seed {s['seed']}")
+        axes[1].plot([p["robot_transitions"] for p in s["points"]], ys, marker=".")
+    for ax, label in zip(axes, ("training wall time (s)", "robot transitions")):
+        ax.set_xlabel(label)
+        ax.set_ylabel("robot success (held-out)")
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+        for t in TARGETS:
+            ax.axhline(t, color="grey", lw=0.5, ls=":")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--ladder", choices=sorted(LADDERS), required=True)
+    p.add_argument("--seeds", type=int, default=None, help="number of seeds (default: the ladder's)")
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--budget-s", type=float, default=None, help="training wall seconds per seed")
+    p.add_argument("--config", action="append", default=[], help="extra config on top of the ladder's")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--tag", default="default", help="names the output folder")
+    p.add_argument("--out", type=Path, default=None, help="default: runs/bench_learning/LADDER-TAG")
+    p.add_argument("--eval-workers", type=int, default=2)
+    p.add_argument("--train-only", action="store_true", help="train the seeds, evaluate later (--eval-only)")
+    p.add_argument("--eval-only", action="store_true", help="evaluate the checkpoints already in OUT")
+    args = p.parse_args(argv)
+
+    ladder = LADDERS[args.ladder]
+    out = args.out or ROOT / "runs" / "bench_learning" / f"{args.ladder}-{args.tag}"
+    out.mkdir(parents=True, exist_ok=True)
+    budget = args.budget_s or ladder.budget_s
+    seeds = range(args.first_seed, args.first_seed + (args.seeds or ladder.seeds))
+    results = []
+    for seed in seeds:
+        if args.eval_only:
+            trained = json.loads((out / f"seed{seed}" / "train.json").read_text())
+        else:
+            trained = train_seed(ladder, seed, out, args.config, args.sets, budget)
+            (out / f"seed{seed}" / "train.json").write_text(json.dumps(trained, indent=1))
+            print(
+                f"seed {seed}: trained ({trained['process_wall_s']} s, return code {trained['returncode']})",
+                flush=True,
+            )
+        if args.train_only:
+            continue
+        points = evaluate_seed(ladder, out / f"seed{seed}", args.eval_workers)
+        (out / f"seed{seed}" / "points.json").write_text(json.dumps(points, indent=1))
+        results.append({**trained, "points": points, "time_to_target": time_to_targets(points)})
+    if args.train_only:
+        print(f"trained; evaluate with --eval-only --out {out}")
+        return 0
+    summary = summarise(results)
+    record = {
+        "ladder": args.ladder,
+        "tag": args.tag,
+        "protocol": asdict(ladder) | {"budget_s": budget, "eval_seed": EVAL_SEED, "targets": TARGETS},
+        "extra_configs": args.config,
+        "extra_sets": args.sets,
+        "cpu_count": os.cpu_count(),
+        "summary": summary,
+        "seeds": results,
+    }
+    from rvop_dist.io import atomic_write_text
+
+    atomic_write_text(out / "result.json", json.dumps(record, indent=1))
+    plot(
+        results,
+        out / "curves.png",
+        f"{args.ladder} {args.tag}: {len(results)} seed(s), budget {budget:.0f} s",
+    )
+    print_table(f"{args.ladder} ({args.tag})", results, summary)
+    print(f"\nresults: {out / 'result.json'}  curves: {out / 'curves.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
