@@ -219,6 +219,21 @@ class SACConfig(_Section):
     lr_final_fraction: float = setting(0.01, "the linear schedule ends at lr x this at train.total_env_steps",
                                        ge=0, le=1)
     max_nonfinite_in_a_row: int = setting(10, "stop the run after this many non-finite updates in a row", ge=1)
+    critic_layer_norm: bool = setting(
+        False, "LayerNorm between each Linear and ReLU of both critics (as in RLPD, DroQ)")
+    obs_norm: Literal["none", "running"] = setting(
+        "none", "observation scaling: running = per-dimension mean/std of trained-on observations, "
+        "kept in checkpoints and in the actor weights")
+    goal_features: bool = setting(
+        False, "append the goal unit vector and tanh(goal distance) to the networks' input")
+    reward_scale: float = setting(1.0, "rewards are multiplied by this in the critic target", gt=0)
+    demo_path: str | None = setting(
+        None, "Arrow demonstration buffer (python -m rvop_dist.train.demos); null: no demonstrations")
+    demo_fraction: float = setting(0.5, "share of every batch drawn from the demonstrations", ge=0, lt=1)
+    bc_weight: float = setting(
+        0.0, "adds this x NLL of the demonstration actions to the actor loss", ge=0)
+    bc_pretrain_updates: int = setting(
+        0, "behaviour-cloning steps of the actor (critics fitted alongside) before the first RL update", ge=0)
 
     @property
     def network_sizes(self) -> tuple[int, ...]:
