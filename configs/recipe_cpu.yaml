@@ -8,12 +8,12 @@ sac:
   goal_features: true        # L1, 5 seeds: held-out success median 0.625 -> 0.95 (fixes orbiting the goal)
   critic_layer_norm: false   # L1 at UTD 0.5: worse (0.20 / 0.125 vs 0.625 / 0.70, seeds 0-1)
   obs_norm: none             # built, not measured (runs cut for CPU time)
-  # ORCA demonstrations (rvop_dist/train/demos.py, margin 0.1 m), BC-pretrained actor, 50/50 batches
+  # ORCA demonstrations (rvop_dist/demos.py, margin 0.1 m), BC-pretrained actor, 50/50 batches
   # and the BC term: on L1 0.85 / 0.90 (seeds 0-1) against 0.70 / 0.95 for goal features alone, i.e.
   # no measured gain on a task plain RL already solves; without bc_weight RL unlearns the clone
   # (0.53 / 0.58). Their case is L2/L3, where RL alone reaches goals slowly: measure there first
   # (tools/bench_learning.py --ladder L2 --config configs/recipe_cpu.yaml --set sac.demo_path=...).
-  #   python -m rvop_dist.train.demos --config configs/curriculum.yaml --config configs/train_cpu.yaml \
+  #   python -m rvop_dist.demos --config configs/curriculum.yaml --config configs/train_cpu.yaml \
   #       --scenes 2-0,2-1,2-2,2-3,2-4 --episodes 200 --margin 0.1 --out runs/demos/train.arrow
   # demo_path: runs/demos/train.arrow
   # demo_fraction: 0.5

@@ -228,7 +228,7 @@ class SACConfig(_Section):
         False, "append the goal unit vector and tanh(goal distance) to the networks' input")
     reward_scale: float = setting(1.0, "rewards are multiplied by this in the critic target", gt=0)
     demo_path: str | None = setting(
-        None, "Arrow demonstration buffer (python -m rvop_dist.train.demos); null: no demonstrations")
+        None, "Arrow demonstration buffer (python -m rvop_dist.demos); null: no demonstrations")
     demo_fraction: float = setting(0.5, "share of every batch drawn from the demonstrations", ge=0, lt=1)
     bc_weight: float = setting(
         0.0, "adds this x NLL of the demonstration actions to the actor loss", ge=0)

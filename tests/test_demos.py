@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from rvop_dist.config import load_config
-from rvop_dist.train.demos import DEMO_VERSION, _split_scenes, main, record_demos
+from rvop_dist.demos import DEMO_VERSION, _split_scenes, main, record_demos
 from rvop_dist.train.learner_loop import LearnerLoop
 from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.types import Batch

@@ -23,7 +23,7 @@ from rvop_dist.types import Batch, PolicyWeights
 log = logging.getLogger(__name__)
 
 STATE_FORMAT = "rvop-sac-learner-v1"
-DEMO_VERSION = -2  # policy_version of demonstration rows (train/demos.py)
+DEMO_VERSION = -2  # policy_version of demonstration rows (rvop_dist/demos.py)
 BC_ACTION_LIMIT = 0.995  # demonstrated actions at +-1 (ORCA at full speed) have no finite atanh
 OBS_MIN_STD = 0.1  # floor of the running standard deviation: at most 10x amplification of a feature
 

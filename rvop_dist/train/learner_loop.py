@@ -1,6 +1,6 @@
 """LearnerLoop: SACLearner plus the shards it samples from; ``train(n)`` runs n updates.
 
-With ``SACConfig.demo_path`` a demonstration buffer (``train/demos.py``) is loaded here: the actor
+With ``SACConfig.demo_path`` a demonstration buffer (``rvop_dist/demos.py``) is loaded here: the actor
 is behaviour-cloned on it for ``bc_pretrain_updates`` steps before the first RL update, and every
 batch is ``demo_fraction`` demonstrations, the rest replay (RLPD's symmetric sampling).
 

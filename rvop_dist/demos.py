@@ -1,6 +1,6 @@
 """ORCA demonstrations: recorded in the same MuJoCo scenes, stored as an Arrow replay snapshot.
 
-    python -m rvop_dist.train.demos --config configs/reach.yaml --scenes "random:N=2,size=3" \\
+    python -m rvop_dist.demos --config configs/reach.yaml --scenes "random:N=2,size=3" \\
         --episodes 100 --margin 0.1 --out runs/demos/reach.arrow
 
 The ORCA planner (``eval.policies.OrcaPolicy``) drives every robot through the same env, reward and
