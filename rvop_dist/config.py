@@ -388,7 +388,7 @@ def _section_path(cls: type) -> str:
             _PATHS.setdefault(tp, prefix)
             for name, hint in typing.get_type_hints(tp).items():
                 args = typing.get_args(hint) if typing.get_origin(hint) is tuple else (hint,)
-                if args and dataclasses.is_dataclass(args[0]):
+                if args and isinstance(args[0], type) and dataclasses.is_dataclass(args[0]):
                     walk(args[0], f"{prefix}{name}{'[]' if args[0] is not hint else ''}.")
         walk(Config, "")
     return _PATHS.get(cls, f"{cls.__name__}.")
@@ -486,7 +486,7 @@ def from_dict(cls: type, data: Any, where: str = "") -> Any:
 def _convert(tp: Any, value: Any, where: str) -> Any:
     origin = typing.get_origin(tp)
     label = where or "config"
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if value is None:
             value = {}
         if not isinstance(value, Mapping):

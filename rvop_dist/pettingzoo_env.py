@@ -12,6 +12,8 @@ construction). ``render_mode="rgb_array"`` makes ``render()`` return the current
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
@@ -23,7 +25,7 @@ from rvop_dist.env import MultiRobotEnv
 
 
 class RVOpParallelEnv(ParallelEnv):
-    metadata = {"name": "rvop_multi_robot_v0", "render_modes": ["rgb_array"], "is_parallelizable": True}
+    metadata: dict[str, Any] = {"name": "rvop_multi_robot_v0", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
     def __init__(self, cfg: EnvConfig | None = None, *, scene: str | None = None,
                  render_mode: str | None = None) -> None:
@@ -42,7 +44,7 @@ class RVOpParallelEnv(ParallelEnv):
         obs_box = (-np.inf, np.inf, (self.env.obs_dim,), np.float32)
         self._observation_spaces = {a: spaces.Box(*obs_box) for a in self.possible_agents}
         self._action_spaces = {a: spaces.Box(-1.0, 1.0, (self.env.act_dim,), np.float32) for a in self.possible_agents}
-        self._history: dict[str, list] = {}
+        self._history: dict[str, Any] = {}
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
@@ -89,6 +91,7 @@ class RVOpParallelEnv(ParallelEnv):
         from rvop_dist.eval.render import render_frames
 
         env, h = self.env, self._history
+        assert env.layout is not None, "render() before reset()"
         record = EpisodeRecord(
             positions=np.asarray(h["positions"]), velocities=np.asarray(h["velocities"]),
             collided=np.asarray(h["collided"], dtype=bool).reshape(-1, env.num_robots),

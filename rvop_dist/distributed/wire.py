@@ -24,7 +24,7 @@ ARROW_MAGIC = b"RVA1"
 DEFAULT_FORMAT = "msgpack"
 
 # Allowed dtypes per field: a chunk from the network can name nothing else.
-_DTYPES = {name: np.dtype(np.float32) for name in Batch.FIELDS}
+_DTYPES: dict[str, np.dtype] = {name: np.dtype(np.float32) for name in Batch.FIELDS}
 _DTYPES["policy_version"] = np.dtype(np.int64)
 _NDIM = {"obs": 2, "action": 2, "next_obs": 2, "reward": 1, "done": 1, "policy_version": 1}
 
@@ -84,7 +84,7 @@ def _encode_msgpack(batch: Batch) -> bytes:
     fields = {}
     for name in Batch.FIELDS:
         column = np.ascontiguousarray(getattr(batch, name), dtype=_DTYPES[name])
-        raw = memoryview(column.reshape(-1)).cast("B") if column.size else b""
+        raw = column.reshape(-1).view(np.uint8).data if column.size else b""  # zero-copy bytes view
         fields[name] = [column.dtype.str, list(column.shape), raw]
     return msgpack.packb({"format": "rvop-chunk-1", "rows": len(batch), "fields": fields}, use_bin_type=True)
 

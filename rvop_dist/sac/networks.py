@@ -55,6 +55,9 @@ class ObsNormalizer(nn.Module):
         self.register_buffer("shift", torch.zeros(int(obs_dim)))
         self.register_buffer("scale", torch.ones(int(obs_dim)))
         self.register_buffer("active", torch.zeros((), dtype=torch.bool))
+        self.shift: torch.Tensor
+        self.scale: torch.Tensor
+        self.active: torch.Tensor
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if not bool(self.active):

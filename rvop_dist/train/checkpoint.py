@@ -165,7 +165,7 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
         return None
     marker = root / "LATEST"
     marked = marker.read_text().strip() if marker.is_file() else None
-    problems = []
+    problems: list[str] = []
     for folder in _checkpoints(root):
         problem = checkpoint_problem(folder)
         if problem is None:

@@ -66,7 +66,7 @@ class LearnerLoop:
         while done < num_updates:
             asked = time.perf_counter()
             batch = self.sampler(self.batch_size - self.demo_rows)
-            if batch is not None and self.demo_rows:
+            if batch is not None and self.demos is not None and self.demo_rows:
                 batch = Batch.concat([batch, self.demos.sample(self.demo_rows)])
             if batch is None:  # rate-limited or empty: give the actors time
                 if time.perf_counter() > deadline:
@@ -109,8 +109,9 @@ def shard_sampler(shards: Sequence[ReplayShard]) -> Sampler:
     def sample(rows: int) -> Batch | None:
         share = max(1, rows // len(shards))
         parts = [s.sample(share) for s in shards]
-        if any(p is None for p in parts):
+        batches = [p for p in parts if p is not None]
+        if len(batches) < len(parts):
             return None
-        return parts[0] if len(parts) == 1 else Batch.concat(parts)
+        return batches[0] if len(batches) == 1 else Batch.concat(batches)
 
     return sample

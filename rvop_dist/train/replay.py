@@ -52,7 +52,7 @@ class ReplayBuffer:
             "done": (),
             "policy_version": (),
         }
-        self._dtypes = {name: np.float32 for name in Batch.FIELDS}
+        self._dtypes: dict[str, type[np.generic]] = {name: np.float32 for name in Batch.FIELDS}
         self._dtypes["policy_version"] = np.int64
         self._data = {
             name: np.zeros((self.capacity, *shape), dtype=self._dtypes[name])
@@ -102,7 +102,7 @@ class ReplayBuffer:
         if self._size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = self._rng.integers(0, self._size, size=int(n))
-        return Batch(*(self._data[name].take(idx, axis=0) for name in Batch.FIELDS))
+        return Batch(**{name: self._data[name].take(idx, axis=0) for name in Batch.FIELDS})
 
     # ------------------------------------------------------------------ state
 
@@ -129,7 +129,7 @@ class ReplayBuffer:
         size, pos = meta.get("size"), meta.get("pos")
         integers = isinstance(size, (int, np.integer)) and isinstance(pos, (int, np.integer))
         # a ring that is not yet full has been written from row 0 up to pos
-        in_range = integers and 0 <= size <= self.capacity and 0 <= pos < self.capacity
+        in_range = integers and 0 <= int(size) <= self.capacity and 0 <= int(pos) < self.capacity  # type: ignore[arg-type]
         if not (in_range and size in (pos, self.capacity)):
             raise error(f"inconsistent replay state: size {size}, pos {pos}, capacity {self.capacity}")
 

@@ -89,6 +89,7 @@ class RolloutWorker:
             if self._obs is None:
                 self._start_episode(global_step)
             obs = self._obs
+            assert obs is not None  # _start_episode sets it
             if use_random_actions(self.train_cfg, global_step) or self.policy.version < 0:
                 actions = self.rng.uniform(-1.0, 1.0, size=(len(obs), ACTION_DIM)).astype(np.float32)
                 version = -1
