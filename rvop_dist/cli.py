@@ -20,8 +20,14 @@ from rvop_dist.train.backend import Backend, LocalBackend
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", action="append", default=[], help="YAML override file (repeatable)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one config value, e.g. --set sac.lr=1e-4")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one config value, e.g. --set sac.lr=1e-4",
+    )
 
 
 DESCRIPTION = """\
@@ -32,14 +38,17 @@ command has its own --help."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rvop-dist", description=DESCRIPTION,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="rvop-dist", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--debug", action="store_true", help="show the traceback of a user error too")
     sub = parser.add_subparsers(dest="command", required=True)
 
     config = sub.add_parser("config", help="config tools")
     config_sub = config.add_subparsers(dest="config_command", required=True)
-    config_show = config_sub.add_parser("show", help="print the resolved config tree with each setting's help")
+    config_show = config_sub.add_parser(
+        "show", help="print the resolved config tree with each setting's help"
+    )
     _add_config_args(config_show)
 
     sub.add_parser("scenes", help="list the named scenes")
@@ -55,7 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     mode = launch.add_mutually_exclusive_group()
     mode.add_argument("--local", action="store_true", help="one process, no Ray (debug mode)")
     mode.add_argument("--workers", type=int, help="number of Ray rollout actors")
-    launch.add_argument("--address", default=None, help="Ray cluster address (auto|HOST:PORT); default: embedded local Ray")
+    launch.add_argument(
+        "--address", default=None, help="Ray cluster address (auto|HOST:PORT); default: embedded local Ray"
+    )
     launch.add_argument("--run-dir", default=None, help="run directory (default: run.run_dir)")
     launch.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR")
     launch.add_argument("--learner-device", default=None, help="cpu or cuda")
@@ -65,10 +76,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_eval_parsers(sub, _add_config_args)
 
     export = sub.add_parser("export", help="write a checkpoint's policy as ONNX + npz/JSON for robots")
-    export.add_argument("--checkpoint", metavar="PATH", required=True,
-                        help="checkpoint folder or run directory (latest)")
-    export.add_argument("--out", type=Path, default=Path("policy.onnx"),
-                        help="ONNX file; the .npz weights and .json sidecar go beside it")
+    export.add_argument(
+        "--checkpoint", metavar="PATH", required=True, help="checkpoint folder or run directory (latest)"
+    )
+    export.add_argument(
+        "--out",
+        type=Path,
+        default=Path("policy.onnx"),
+        help="ONNX file; the .npz weights and .json sidecar go beside it",
+    )
     _add_config_args(export)
     return parser
 
@@ -97,10 +113,19 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     from rvop_dist.scenes.validation import SceneError
     from rvop_dist.train.replay import SnapshotError
 
-    types: list[type[BaseException]] = [UserError, SceneError, SnapshotError, OutputPathError,
-                                        FileNotFoundError, NotADirectoryError, IsADirectoryError]
-    for module, name in (("rvop_dist.sac.learner", "NonFiniteLossError"),
-                         ("rvop_dist.distributed.placement", "PlacementError")):
+    types: list[type[BaseException]] = [
+        UserError,
+        SceneError,
+        SnapshotError,
+        OutputPathError,
+        FileNotFoundError,
+        NotADirectoryError,
+        IsADirectoryError,
+    ]
+    for module, name in (
+        ("rvop_dist.sac.learner", "NonFiniteLossError"),
+        ("rvop_dist.distributed.placement", "PlacementError"),
+    ):
         if module in sys.modules:
             types.append(getattr(sys.modules[module], name))
     return tuple(types)
@@ -153,7 +178,9 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "export":
         from rvop_dist.export import export_config, export_policy
 
-        files = export_policy(args.checkpoint, args.out, export_config(args.checkpoint, args.config, args.overrides))
+        files = export_policy(
+            args.checkpoint, args.out, export_config(args.checkpoint, args.config, args.overrides)
+        )
         print(f"{files.onnx}\n{files.npz}\n{files.json}")
         return 0
     from rvop_dist.eval.commands import run_eval_command
@@ -210,8 +237,12 @@ def _launch(args: argparse.Namespace) -> int:
     else:
         from rvop_dist.distributed.ray_backend import RayBackend
 
-        backend = RayBackend(cfg.resources, address=args.address, num_workers=cfg.rollout.num_workers,
-                             num_shards=cfg.replay.num_shards)
+        backend = RayBackend(
+            cfg.resources,
+            address=args.address,
+            num_workers=cfg.rollout.num_workers,
+            num_shards=cfg.replay.num_shards,
+        )
     try:
         summary = run(cfg, backend, resume=bool(args.resume))
     finally:
@@ -223,9 +254,19 @@ def _launch(args: argparse.Namespace) -> int:
 def _print_summary(summary) -> None:
     m, c = summary.last_metrics, summary.counters
     print(f"\nrun directory: {summary.run_dir.resolve()}")
-    print(f"env steps {c.env_steps}  robot transitions {c.robot_transitions}  updates {c.updates}  episodes {c.episodes}")
-    for key in ("charts/success_rate", "charts/arrival_rate", "charts/collision_rate", "charts/episode_return",
-                "time/robot_steps_per_s", "time/updates_per_s", "alpha"):
+    print(
+        f"env steps {c.env_steps}  robot transitions {c.robot_transitions}  updates {c.updates}  "
+        f"episodes {c.episodes}"
+    )
+    for key in (
+        "charts/success_rate",
+        "charts/arrival_rate",
+        "charts/collision_rate",
+        "charts/episode_return",
+        "time/robot_steps_per_s",
+        "time/updates_per_s",
+        "alpha",
+    ):
         if key in m:
             print(f"  {key:28s} {m[key]:.4g}")
     print(f"metrics: {summary.run_dir / 'metrics.csv'}   tensorboard --logdir {summary.run_dir / 'tb'}")

@@ -95,8 +95,12 @@ class RobotConfig(_Section):
     wheel_separation: float = setting(0.28, "track width L (m)", gt=0)
     max_speed: float = setting(1.0, "v_max (m/s), = max wheel speed 25 rad/s x 0.04 m", gt=0)
     servo_kv: float = setting(0.05, "MuJoCo velocity-servo gain", gt=0)
-    wheel_damping: float = setting(0.3, "hinge damping; steady wheel speed = ctrl * kv / (kv + damping)", ge=0)
-    added_mass: float = setting(0.0, "kg point mass 0.05 m above the origin (robustness sweep, spec §7.5)", ge=0)
+    wheel_damping: float = setting(
+        0.3, "hinge damping; steady wheel speed = ctrl * kv / (kv + damping)", ge=0
+    )
+    added_mass: float = setting(
+        0.0, "kg point mass 0.05 m above the origin (robustness sweep, spec §7.5)", ge=0
+    )
 
     @property
     def max_wheel_speed(self) -> float:
@@ -114,7 +118,9 @@ class PhysicsConfig(_Section):
 
     timestep: float = setting(0.002, "physics step (s)", gt=0)
     integrator: Literal["euler", "implicitfast", "implicit", "rk4"] = setting("euler", "MuJoCo integrator")
-    caster: Literal["ball", "fixed"] = setting("ball", "ball casters, or fixed: welded frictionless ones (cheaper)")
+    caster: Literal["ball", "fixed"] = setting(
+        "ball", "ball casters, or fixed: welded frictionless ones (cheaper)"
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,7 +130,8 @@ class ControlConfig(_Section):
     hz: float = setting(25.0, "control rate (Hz): one action per robot per control step", gt=0)
     heading_tau: float = setting(0.5, "tau (s): commanded turn rate = heading error / tau", gt=0)
     wheel_formula: Literal["thesis", "original_code"] = setting(
-        "thesis", "thesis: Omega = omega*L/(2R); original_code: omega/(2*L*R), the code that ran")
+        "thesis", "thesis: Omega = omega*L/(2R); original_code: omega/(2*L*R), the code that ran"
+    )
     action_delay_steps: int = setting(0, "commands take effect this many control steps late", ge=0)
 
 
@@ -160,11 +167,15 @@ class RewardConfig(_Section):
     robot_collision_velocity: float = setting(1.0, "d: weight of the speed into a robot on contact")
     robot_collision: float = setting(20.0, "f: penalty for a robot collision")
     obstacle_proximity: float = setting(1.0, "g: weight of the obstacle proximity penalty")
-    obstacle_proximity_decay: float = setting(0.5, "eta: obstacle proximity length scale, in robot radii", gt=0)
+    obstacle_proximity_decay: float = setting(
+        0.5, "eta: obstacle proximity length scale, in robot radii", gt=0
+    )
     robot_proximity: float = setting(0.5, "h: weight of the robot proximity penalty")
     robot_proximity_decay: float = setting(0.75, "mu: robot proximity length scale, in robot radii", gt=0)
     reach_bonus: float = setting(30.0, "r_reach: bonus for reaching the goal")
-    reach_distance: float = setting(0.075, "d_reach (m): the goal counts as reached within this distance", gt=0)
+    reach_distance: float = setting(
+        0.075, "d_reach (m): the goal counts as reached within this distance", gt=0
+    )
     collision_tolerance: float = setting(0.04, "|v_n| (m/s) below this counts for the collision terms", ge=0)
     mixing: bool = setting(False, "mix neighbours' rewards in (spec §4.3, fixed and normalised form only)")
     mixing_self_weight: float = setting(15.0, "weight of the robot's own reward in the mix", ge=0)
@@ -176,9 +187,13 @@ class RewardConfig(_Section):
 class EnvConfig(_Section):
     """A multi-robot scene, its physics and the observation/reward built on it."""
 
-    scene: str = setting("2-2", "a scene name (`rvop-dist scenes`), a family `circle:N=8,r=3` or a scene YAML path")
+    scene: str = setting(
+        "2-2", "a scene name (`rvop-dist scenes`), a family `circle:N=8,r=3` or a scene YAML path"
+    )
     episode_seconds: float = setting(30.0, "episode time limit (s)", gt=0)
-    gate_ratio: float | None = setting(None, "barrier length / corridor width; null: the scene's own", gt=0, lt=1)
+    gate_ratio: float | None = setting(
+        None, "barrier length / corridor width; null: the scene's own", gt=0, lt=1
+    )
     robot: RobotConfig = setting(factory=RobotConfig)
     physics: PhysicsConfig = setting(factory=PhysicsConfig)
     control: ControlConfig = setting(factory=ControlConfig)
@@ -193,11 +208,17 @@ class EnvConfig(_Section):
         if not self.scene:
             raise _FieldError(self, "scene", "must name a scene")
         if self.max_steps < 1:
-            raise _FieldError(self, "episode_seconds", f"{self.episode_seconds} s is less than one control "
-                              f"step at {self.control.hz} Hz")
+            raise _FieldError(
+                self,
+                "episode_seconds",
+                f"{self.episode_seconds} s is less than one control step at {self.control.hz} Hz",
+            )
         if self.physics.timestep > 1.0 / self.control.hz:
-            raise _FieldError(self, "physics.timestep", f"{self.physics.timestep} s is longer than one control "
-                              f"step (1/{self.control.hz} Hz)")
+            raise _FieldError(
+                self,
+                "physics.timestep",
+                f"{self.physics.timestep} s is longer than one control step (1/{self.control.hz} Hz)",
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,35 +226,48 @@ class SACConfig(_Section):
     """Soft Actor-Critic (spec §5), standard temperature loss on log alpha."""
 
     preset: Literal["cpu", "paper", "custom"] = setting(
-        "cpu", "network sizes: cpu = 2 x 128, paper = 4 x 1024, custom = sac.hidden_sizes")
+        "cpu", "network sizes: cpu = 2 x 128, paper = 4 x 1024, custom = sac.hidden_sizes"
+    )
     hidden_sizes: tuple[int, ...] = setting((), "hidden layer widths, only read for preset custom", ge=1)
     gamma: float = setting(0.99, "discount factor", ge=0, lt=1)
-    tau: float = setting(0.005, "Polyak step of the target critics (spec's polyak 0.995 = 1 - tau)", gt=0, le=1)
+    tau: float = setting(
+        0.005, "Polyak step of the target critics (spec's polyak 0.995 = 1 - tau)", gt=0, le=1
+    )
     lr: float = setting(5e-4, "Adam learning rate of actor and critics", gt=0)
     alpha_lr: float = setting(5e-4, "Adam learning rate of the temperature", gt=0)
     initial_alpha: float = setting(1.0, "initial temperature alpha", gt=0)
     target_entropy: float | None = setting(None, "entropy target; null: -|A| = -2")
     batch_size: int = setting(256, "transitions per gradient step", ge=1)
-    grad_clip: float | None = setting(None, "clip actor and critic gradients to this global L2 norm; null: off", gt=0)
+    grad_clip: float | None = setting(
+        None, "clip actor and critic gradients to this global L2 norm; null: off", gt=0
+    )
     lr_schedule: Literal["constant", "linear"] = setting("constant", "learning-rate schedule")
-    lr_final_fraction: float = setting(0.01, "the linear schedule ends at lr x this at train.total_env_steps",
-                                       ge=0, le=1)
-    max_nonfinite_in_a_row: int = setting(10, "stop the run after this many non-finite updates in a row", ge=1)
+    lr_final_fraction: float = setting(
+        0.01, "the linear schedule ends at lr x this at train.total_env_steps", ge=0, le=1
+    )
+    max_nonfinite_in_a_row: int = setting(
+        10, "stop the run after this many non-finite updates in a row", ge=1
+    )
     critic_layer_norm: bool = setting(
-        False, "LayerNorm between each Linear and ReLU of both critics (as in RLPD, DroQ)")
+        False, "LayerNorm between each Linear and ReLU of both critics (as in RLPD, DroQ)"
+    )
     obs_norm: Literal["none", "running"] = setting(
-        "none", "observation scaling: running = per-dimension mean/std of trained-on observations, "
-        "kept in checkpoints and in the actor weights")
+        "none",
+        "observation scaling: running = per-dimension mean/std of trained-on observations, "
+        "kept in checkpoints and in the actor weights",
+    )
     goal_features: bool = setting(
-        False, "append the goal unit vector and tanh(goal distance) to the networks' input")
+        False, "append the goal unit vector and tanh(goal distance) to the networks' input"
+    )
     reward_scale: float = setting(1.0, "rewards are multiplied by this in the critic target", gt=0)
     demo_path: str | None = setting(
-        None, "Arrow demonstration buffer (python -m rvop_dist.demos); null: no demonstrations")
+        None, "Arrow demonstration buffer (python -m rvop_dist.demos); null: no demonstrations"
+    )
     demo_fraction: float = setting(0.5, "share of every batch drawn from the demonstrations", ge=0, lt=1)
-    bc_weight: float = setting(
-        0.0, "adds this x NLL of the demonstration actions to the actor loss", ge=0)
+    bc_weight: float = setting(0.0, "adds this x NLL of the demonstration actions to the actor loss", ge=0)
     bc_pretrain_updates: int = setting(
-        0, "behaviour-cloning steps of the actor (critics fitted alongside) before the first RL update", ge=0)
+        0, "behaviour-cloning steps of the actor (critics fitted alongside) before the first RL update", ge=0
+    )
 
     @property
     def network_sizes(self) -> tuple[int, ...]:
@@ -251,16 +285,23 @@ class ReplayConfig(_Section):
     capacity: int = setting(1_000_000, "transitions, summed over shards", ge=1)
     num_shards: int = setting(1, "replay shards (each one Ray actor in distributed mode)", ge=1)
     samples_per_insert: float | None = setting(
-        None, "sampled rows per inserted row (Reverb's rate limiter); null: sac.batch_size x "
-              "train.updates_per_transition, i.e. exactly the training schedule", gt=0)
-    rate_tolerance: float = setting(0.5, "allowed relative deviation from samples_per_insert before one side waits",
-                                    ge=0)
+        None,
+        "sampled rows per inserted row (Reverb's rate limiter); null: sac.batch_size x "
+        "train.updates_per_transition, i.e. exactly the training schedule",
+        gt=0,
+    )
+    rate_tolerance: float = setting(
+        0.5, "allowed relative deviation from samples_per_insert before one side waits", ge=0
+    )
     snapshot: bool = setting(True, "write an Arrow snapshot of every shard with every checkpoint")
 
     def _check(self) -> None:
         if self.capacity < self.num_shards:
-            raise _FieldError(self, "capacity", f"{self.capacity} is fewer than one row per shard "
-                              f"(replay.num_shards = {self.num_shards})")
+            raise _FieldError(
+                self,
+                "capacity",
+                f"{self.capacity} is fewer than one row per shard (replay.num_shards = {self.num_shards})",
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -310,12 +351,18 @@ class ResourcesConfig(_Section):
 
     learner_device: str = setting("cpu", "cpu, cuda or cuda:N (a GPU learner)")
     learner_resources: dict[str, float] = setting(
-        factory=dict, help="extra Ray resources of the learner, e.g. {learner: 1}", gt=0)
+        factory=dict, help="extra Ray resources of the learner, e.g. {learner: 1}", gt=0
+    )
     torch_threads: int = setting(1, "torch threads of the learner", ge=1)
     placement_timeout_s: float = setting(60.0, "longest wait for cluster resources (s)", gt=0)
-    placement_wait: bool = setting(False, "too few CPUs/GPUs: false fails at once; true waits up to "
-                                          "placement_timeout_s (asking the autoscaler for nodes)")
-    rollout_cpus: float = setting(1.0, "CPUs reserved per rollout actor (placement and capacity checks)", gt=0)
+    placement_wait: bool = setting(
+        False,
+        "too few CPUs/GPUs: false fails at once; true waits up to "
+        "placement_timeout_s (asking the autoscaler for nodes)",
+    )
+    rollout_cpus: float = setting(
+        1.0, "CPUs reserved per rollout actor (placement and capacity checks)", gt=0
+    )
     replay_cpus: float = setting(0.0, "CPUs per replay shard; 0: shards share the learner bundle", ge=0)
 
     def _check(self) -> None:
@@ -354,7 +401,12 @@ class Config(_Section):
 # --------------------------------------------------------------------------- checks
 
 
-_BOUNDS = (("ge", ">=", operator.ge), ("gt", ">", operator.gt), ("le", "<=", operator.le), ("lt", "<", operator.lt))
+_BOUNDS = (
+    ("ge", ">=", operator.ge),
+    ("gt", ">", operator.gt),
+    ("le", "<=", operator.le),
+    ("lt", "<", operator.lt),
+)
 
 
 def _check_field(section: Any, f: dataclasses.Field) -> None:
@@ -371,11 +423,15 @@ def _check_field(section: Any, f: dataclasses.Field) -> None:
         for key, word, holds in _BOUNDS:
             limit = f.metadata.get(key)
             if limit is not None and not holds(item, limit):
-                raise _FieldError(section, f.name, f"must{' each' if several else ''} be {word} {limit:g}, {got}")
+                raise _FieldError(
+                    section, f.name, f"must{' each' if several else ''} be {word} {limit:g}, {got}"
+                )
 
 
 def _range_text(f: dataclasses.Field) -> str:
-    return ", ".join(f"{word} {f.metadata[key]:g}" for key, word, _ in _BOUNDS if f.metadata.get(key) is not None)
+    return ", ".join(
+        f"{word} {f.metadata[key]:g}" for key, word, _ in _BOUNDS if f.metadata.get(key) is not None
+    )
 
 
 _PATHS: dict[type, str] = {}
@@ -384,12 +440,14 @@ _PATHS: dict[type, str] = {}
 def _section_path(cls: type) -> str:
     """``"env.robot."`` for RobotConfig: the dotted prefix of a section's keys in the tree."""
     if not _PATHS:
+
         def walk(tp: type, prefix: str) -> None:
             _PATHS.setdefault(tp, prefix)
             for name, hint in typing.get_type_hints(tp).items():
                 args = typing.get_args(hint) if typing.get_origin(hint) is tuple else (hint,)
                 if args and isinstance(args[0], type) and dataclasses.is_dataclass(args[0]):
                     walk(args[0], f"{prefix}{name}{'[]' if args[0] is not hint else ''}.")
+
         walk(Config, "")
     return _PATHS.get(cls, f"{cls.__name__}.")
 
@@ -403,12 +461,16 @@ def _check_local_device(cfg: Config) -> None:
     import torch
 
     if not torch.cuda.is_available():
-        raise ConfigError(f"resources.learner_device: {device!r}, but torch finds no CUDA device on this "
-                          "machine (use cpu, or a Ray cluster with a GPU node)")
+        raise ConfigError(
+            f"resources.learner_device: {device!r}, but torch finds no CUDA device on this "
+            "machine (use cpu, or a Ray cluster with a GPU node)"
+        )
     index = int(device.partition(":")[2] or 0)
     if index >= torch.cuda.device_count():
-        raise ConfigError(f"resources.learner_device: {device!r}, but this machine has "
-                          f"{torch.cuda.device_count()} CUDA device(s)")
+        raise ConfigError(
+            f"resources.learner_device: {device!r}, but this machine has "
+            f"{torch.cuda.device_count()} CUDA device(s)"
+        )
 
 
 def _check_scenes(cfg: Config) -> None:
@@ -416,7 +478,9 @@ def _check_scenes(cfg: Config) -> None:
     from rvop_dist.scenes.generators import make_layout
 
     named = [("env.scene", cfg.env.scene)]
-    named += [(f"train.curriculum[{i}].scenes", s) for i, p in enumerate(cfg.train.curriculum) for s in p.scenes]
+    named += [
+        (f"train.curriculum[{i}].scenes", s) for i, p in enumerate(cfg.train.curriculum) for s in p.scenes
+    ]
     for key, scene in named:
         try:
             make_layout(scene, 0, gate_ratio=cfg.env.gate_ratio, robot_radius=cfg.env.robot.radius)
@@ -532,7 +596,9 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{label}: expected a mapping, got {value!r}")
         key_tp, val_tp = typing.get_args(tp)
-        return {_convert(key_tp, k, label): _convert(val_tp, v, _join(where, str(k))) for k, v in value.items()}
+        return {
+            _convert(key_tp, k, label): _convert(val_tp, v, _join(where, str(k))) for k, v in value.items()
+        }
     if tp is float:
         if isinstance(value, str):  # e.g. "1e-4" written in quotes
             try:

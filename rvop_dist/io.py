@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import os
 import tempfile
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 
 
 def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
@@ -66,7 +66,9 @@ def _check_parents(path: Path, what: str) -> None:
     for existing in (Path(path).absolute(), *Path(path).absolute().parents):
         if existing.exists():
             if not existing.is_dir():
-                raise OutputPathError(f"{what} {path}: {existing} is a file, so nothing can be written below it")
+                raise OutputPathError(
+                    f"{what} {path}: {existing} is a file, so nothing can be written below it"
+                )
             if not os.access(existing, os.W_OK | os.X_OK):
                 raise OutputPathError(f"{what} {path}: {existing} is not writable")
             return

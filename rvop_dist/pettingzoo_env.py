@@ -25,12 +25,19 @@ from rvop_dist.env import MultiRobotEnv
 
 
 class RVOpParallelEnv(ParallelEnv):
-    metadata: dict[str, Any] = {"name": "rvop_multi_robot_v0", "render_modes": ["rgb_array"], "is_parallelizable": True}
+    metadata: dict[str, Any] = {
+        "name": "rvop_multi_robot_v0",
+        "render_modes": ["rgb_array"],
+        "is_parallelizable": True,
+    }
 
-    def __init__(self, cfg: EnvConfig | None = None, *, scene: str | None = None,
-                 render_mode: str | None = None) -> None:
+    def __init__(
+        self, cfg: EnvConfig | None = None, *, scene: str | None = None, render_mode: str | None = None
+    ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}")
+            raise ValueError(
+                f"render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}"
+            )
         self.render_mode = render_mode
         self.env = MultiRobotEnv(cfg or EnvConfig(), scene=scene)
         # frames are one control period apart: video writers play them in real time
@@ -43,7 +50,9 @@ class RVOpParallelEnv(ParallelEnv):
         # one space object per agent, so seeding ``action_space(a)`` sticks (PettingZoo's seed test)
         obs_box = (-np.inf, np.inf, (self.env.obs_dim,), np.float32)
         self._observation_spaces = {a: spaces.Box(*obs_box) for a in self.possible_agents}
-        self._action_spaces = {a: spaces.Box(-1.0, 1.0, (self.env.act_dim,), np.float32) for a in self.possible_agents}
+        self._action_spaces = {
+            a: spaces.Box(-1.0, 1.0, (self.env.act_dim,), np.float32) for a in self.possible_agents
+        }
         self._history: dict[str, Any] = {}
 
     def observation_space(self, agent: str) -> spaces.Box:
@@ -57,8 +66,13 @@ class RVOpParallelEnv(ParallelEnv):
         if self.env.num_robots != len(self.possible_agents):
             raise ValueError(f"scene {self.env.scene!r} changed its robot count; use a fixed-size scene")
         self.agents = list(self.possible_agents)
-        self._history = {"positions": [], "velocities": [], "headings": [], "collided": [],
-                         "reached_step": np.full(self.env.num_robots, -1, dtype=np.int64)}
+        self._history = {
+            "positions": [],
+            "velocities": [],
+            "headings": [],
+            "collided": [],
+            "reached_step": np.full(self.env.num_robots, -1, dtype=np.int64),
+        }
         self._record_state()
         return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
 
@@ -80,7 +94,7 @@ class RVOpParallelEnv(ParallelEnv):
         return out_obs, rewards, terminations, truncations, infos
 
     def render(self) -> npt.NDArray[np.uint8] | None:
-        """The current state as an RGB frame (H, W, 3) uint8 with 3 s trails, or None without a render mode."""
+        """The current state as an RGB frame (H, W, 3) uint8 with 3 s trails; None without a render mode."""
         if self.render_mode is None:
             warn("RVOpParallelEnv.render() without a render_mode; pass render_mode='rgb_array'")
             return None
@@ -93,19 +107,27 @@ class RVOpParallelEnv(ParallelEnv):
         env, h = self.env, self._history
         assert env.layout is not None, "render() before reset()"
         record = EpisodeRecord(
-            positions=np.asarray(h["positions"]), velocities=np.asarray(h["velocities"]),
+            positions=np.asarray(h["positions"]),
+            velocities=np.asarray(h["velocities"]),
             collided=np.asarray(h["collided"], dtype=bool).reshape(-1, env.num_robots),
-            reached_step=h["reached_step"].copy(), goals=env.goals.copy(), dt=1.0 / env.cfg.control.hz,
-            max_speed=env.cfg.robot.max_speed, time_limit_steps=env.cfg.max_steps, obstacles=env.layout.obstacles,
+            reached_step=h["reached_step"].copy(),
+            goals=env.goals.copy(),
+            dt=1.0 / env.cfg.control.hz,
+            max_speed=env.cfg.robot.max_speed,
+            time_limit_steps=env.cfg.max_steps,
+            obstacles=env.layout.obstacles,
         )
         trajectory = Trajectory(record=record, headings=np.asarray(h["headings"]), layout=env.layout)
-        return render_frames(trajectory, robot_radius=env.cfg.robot.radius, steps=[record.num_steps],
-                             title=env.scene)[0]
+        return render_frames(
+            trajectory, robot_radius=env.cfg.robot.radius, steps=[record.num_steps], title=env.scene
+        )[0]
 
     def close(self) -> None:
         self._history = {}
 
-    def _record_state(self, collided: np.ndarray | None = None, just_reached: np.ndarray | None = None) -> None:
+    def _record_state(
+        self, collided: np.ndarray | None = None, just_reached: np.ndarray | None = None
+    ) -> None:
         """Keep the trajectory so far (a few floats per robot and step) for ``render``."""
         if self.render_mode is None:
             return

@@ -62,11 +62,15 @@ def compute_reward(
     dist = np.where(observed, distance, 0.0)
     # |v_n| is the distance, so v . n_hat = (v . v_n) / |v_n| without another norm.
     safe = np.where(dist > 0, dist, 1.0)
-    v_into = (velocities[:, None, 0] * nearest[..., 0] + velocities[:, None, 1] * nearest[..., 1]) / (safe * max_speed)
+    v_into = (velocities[:, None, 0] * nearest[..., 0] + velocities[:, None, 1] * nearest[..., 1]) / (
+        safe * max_speed
+    )
 
     to_goal = goals - positions
     goal_dist = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
-    v_goal = (velocities[:, 0] * to_goal[:, 0] + velocities[:, 1] * to_goal[:, 1]) / np.where(goal_dist > 0, goal_dist, np.inf)
+    v_goal = (velocities[:, 0] * to_goal[:, 0] + velocities[:, 1] * to_goal[:, 1]) / np.where(
+        goal_dist > 0, goal_dist, np.inf
+    )
 
     static = observed & ~is_robot[None, :]
     static_close = static & (dist < cfg.collision_tolerance)
@@ -78,7 +82,9 @@ def compute_reward(
         ).sum(1),
         "obstacle_proximity": np.where(
             static,
-            -cfg.obstacle_proximity * (v_into + 1.0) * np.exp(-dist / (cfg.obstacle_proximity_decay * robot_radius)),
+            -cfg.obstacle_proximity
+            * (v_into + 1.0)
+            * np.exp(-dist / (cfg.obstacle_proximity_decay * robot_radius)),
             0.0,
         ).sum(1),
     }
@@ -100,7 +106,9 @@ def compute_reward(
     ).sum(1)
     terms["robot_proximity"] = np.where(
         robot_seen,
-        -cfg.robot_proximity * (closing + 2.0) * np.exp(-robot_dist / (cfg.robot_proximity_decay * robot_radius)),
+        -cfg.robot_proximity
+        * (closing + 2.0)
+        * np.exp(-robot_dist / (cfg.robot_proximity_decay * robot_radius)),
         0.0,
     ).sum(1)
 
@@ -127,10 +135,14 @@ def mix_rewards(
     r_mix = r_i s/(s+k') + (sum_j w_j r_j / sum_j w_j) k'/(s+k'),  w_j = w (d_max - |v_n|)/d_max + 1,
     k' = min(k, k_max), with k the number of observed, not-done neighbours. No mixing when k = 0.
     """
-    weights = np.where(robot_seen, cfg.mixing_distance_weight * (sensing_range - robot_distance) / sensing_range + 1.0, 0.0)
+    weights = np.where(
+        robot_seen, cfg.mixing_distance_weight * (sensing_range - robot_distance) / sensing_range + 1.0, 0.0
+    )
     count = robot_seen.sum(1)
     k = np.minimum(count, cfg.mixing_max_neighbours).astype(float)
     total_weight = weights.sum(1)
-    neighbour_mean = np.divide(weights @ reward, total_weight, out=np.zeros_like(reward), where=total_weight > 0)
+    neighbour_mean = np.divide(
+        weights @ reward, total_weight, out=np.zeros_like(reward), where=total_weight > 0
+    )
     s = cfg.mixing_self_weight
     return np.where(count > 0, reward * s / (s + k) + neighbour_mean * k / (s + k), reward)

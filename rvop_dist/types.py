@@ -41,7 +41,7 @@ class Batch:
         return len(self.reward)
 
     @staticmethod
-    def concat(batches: list["Batch"]) -> "Batch":
+    def concat(batches: list[Batch]) -> Batch:
         return Batch(*(np.concatenate([getattr(b, f) for b in batches]) for f in Batch.FIELDS))
 
 

@@ -87,8 +87,13 @@ def logged_metrics(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
 def start_local_ray(num_cpus: int = 3) -> None:
     import ray
 
-    ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, configure_logging=False,
-             namespace="rvop-dist-tests")
+    ray.init(
+        address="local",
+        num_cpus=num_cpus,
+        include_dashboard=False,
+        configure_logging=False,
+        namespace="rvop-dist-tests",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +112,9 @@ def ray_local():
 
 def our_ray_processes() -> list[str]:
     """Processes of Ray sessions started by this pytest process (session names end in our pid)."""
-    out = subprocess.run(["pgrep", "-af", f"session_[0-9_-]*_{os.getpid()}"], capture_output=True, text=True).stdout
+    out = subprocess.run(
+        ["pgrep", "-af", f"session_[0-9_-]*_{os.getpid()}"], capture_output=True, text=True
+    ).stdout
     return [line[:160] for line in out.splitlines() if "pgrep" not in line]
 
 

@@ -7,9 +7,8 @@ import ast
 import functools
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parents[1] / "rvop_dist"
+
 
 # eval/commands.py imports distributed/eval_pool.py, which imports eval back: no module cycle,
 # but a package one. Removed on the "seam" branch (the top-level CLI chooses the Ray executor);
@@ -111,11 +110,16 @@ def test_importing_the_deploy_runtime_loads_no_heavy_package():
     import subprocess
     import sys
 
-    probe = ("import sys, rvop_dist.deploy; print(sorted({m.split('.')[0] for m in sys.modules} & "
-             "{'torch', 'mujoco', 'ray', 'yaml', 'matplotlib', 'gymnasium', 'pettingzoo'}))")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
-                         cwd=PACKAGE.parent).stdout
+    probe = (
+        "import sys, rvop_dist.deploy; print(sorted({m.split('.')[0] for m in sys.modules} & "
+        "{'torch', 'mujoco', 'ray', 'yaml', 'matplotlib', 'gymnasium', 'pettingzoo'}))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, cwd=PACKAGE.parent
+    ).stdout
     assert out.strip() == "[]"
+
+
 # --------------------------------------------------------------------------- import cycles
 
 
@@ -219,7 +223,9 @@ def test_cycle_finder_sees_function_level_and_relative_imports(tmp_path: Path):
     pkg = tmp_path / "rvop_dist" / "pkg"
     pkg.mkdir(parents=True)
     (pkg / "one.py").write_text("def f():\n    from . import two\n")
-    (pkg / "two.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import rvop_dist.x\n")
+    (pkg / "two.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import rvop_dist.x\n"
+    )
     known = {"rvop_dist.pkg.one", "rvop_dist.pkg.two", "rvop_dist.x"}
     root = tmp_path / "rvop_dist"
     assert package_imports(pkg / "one.py", known, root) == {"rvop_dist.pkg.two"}

@@ -88,8 +88,13 @@ def test_dashboard_stays_on_localhost(path):
 @pytest.mark.parametrize("path", [*YAMLS, CLUSTER / "README.md"], ids=lambda p: p.name)
 def test_no_credentials(path):
     text = path.read_text()
-    for pattern in (r"AKIA[0-9A-Z]{16}", r"aws_secret_access_key", r"aws_access_key_id\s*[:=]",
-                    r"PRIVATE KEY-----", r"(?i)password\s*:"):
+    for pattern in (
+        r"AKIA[0-9A-Z]{16}",
+        r"aws_secret_access_key",
+        r"aws_access_key_id\s*[:=]",
+        r"PRIVATE KEY-----",
+        r"(?i)password\s*:",
+    ):
         assert not re.search(pattern, text), pattern
     if path.suffix == ".yaml":
         assert "ssh_private_key" not in _load(path).get("auth", {})
@@ -195,5 +200,3 @@ def test_readme_commands_parse_and_their_configs_load():
             load_config(files, args.overrides)
     for ref in re.findall(r"cluster/[\w.-]+\.yaml", text):
         assert (ROOT / ref).is_file(), ref
-
-

@@ -21,7 +21,10 @@ def test_defaults_match_the_spec():
     assert cfg.env.robot.max_wheel_speed == pytest.approx(25.0)
     assert cfg.env.max_steps == 750  # 30 s at 25 Hz
     assert cfg.sac.gamma == 0.99 and cfg.sac.tau == 0.005
-    assert Config().sac.network_sizes != () and from_dict(Config, {"sac": {"preset": "paper"}}).sac.network_sizes == (1024,) * 4
+    assert (
+        Config().sac.network_sizes != ()
+        and from_dict(Config, {"sac": {"preset": "paper"}}).sac.network_sizes == (1024,) * 4
+    )
 
 
 def test_unknown_key_is_rejected_with_a_suggestion(tmp_path):
@@ -89,8 +92,14 @@ def test_every_shipped_config_loads(path):
         ("resources.learner_device=gpu", r"resources\.learner_device: 'gpu' is not cpu, cuda or cuda:N"),
         ("replay.capacity=1", r"replay\.capacity: 1 is fewer than one row per shard"),
         ("env.scene=2-22", r"env\.scene: unknown scene '2-22' \(did you mean '2-2'"),
-        ("train.curriculum=[{until_env_steps: 5, scenes: {0-9: 1}}]", r"train\.curriculum\[0\]\.scenes: unknown scene"),
-        ("train.curriculum=[{until_env_steps: 5, scenes: {}}]", r"train\.curriculum\[0\]\.scenes: needs at least one"),
+        (
+            "train.curriculum=[{until_env_steps: 5, scenes: {0-9: 1}}]",
+            r"train\.curriculum\[0\]\.scenes: unknown scene",
+        ),
+        (
+            "train.curriculum=[{until_env_steps: 5, scenes: {}}]",
+            r"train\.curriculum\[0\]\.scenes: needs at least one",
+        ),
         ("env.gate_ratio=1.5", r"env\.gate_ratio: must be < 1"),
     ],
 )
@@ -113,7 +122,9 @@ def test_cuda_learner_without_cuda_fails_in_local_mode_only(monkeypatch):
     import torch
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    with pytest.raises(ConfigError, match=r"resources\.learner_device: 'cuda', but torch finds no CUDA device"):
+    with pytest.raises(
+        ConfigError, match=r"resources\.learner_device: 'cuda', but torch finds no CUDA device"
+    ):
         load_config(overrides=["resources.learner_device=cuda"])
     # On Ray the learner may sit on a GPU node; the placement check looks for it there.
     assert load_config(overrides=["resources.learner_device=cuda", "rollout.num_workers=2"])
@@ -125,7 +136,9 @@ def test_yaml_numbers_in_exponent_form_and_duplicate_keys(tmp_path):
     cfg = load_config([path], ["sac.tau=1e-2"])
     assert (cfg.sac.lr, cfg.sac.alpha_lr, cfg.sac.tau) == (3e-4, 1e-3, 1e-2)
     path.write_text("sac:\n  lr: 0.1\n  batch_size: 64\n  lr: 0.2\n")
-    with pytest.raises(ConfigError, match=r"c\.yaml: not valid YAML: .*key 'lr' given twice \(first on line 2\)"):
+    with pytest.raises(
+        ConfigError, match=r"c\.yaml: not valid YAML: .*key 'lr' given twice \(first on line 2\)"
+    ):
         load_config([path])
 
 
@@ -148,8 +161,12 @@ def test_every_field_has_help_and_every_section_a_docstring():
 def test_describe_prints_help_and_loads_back(tmp_path, capsys):
     from rvop_dist import cli
 
-    assert cli.main(["config", "show", "--config", str(CONFIGS[0].parent / "curriculum.yaml"),
-                     "--set", "sac.lr=3e-4"]) == 0
+    assert (
+        cli.main(
+            ["config", "show", "--config", str(CONFIGS[0].parent / "curriculum.yaml"), "--set", "sac.lr=3e-4"]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "  lr: 0.0003  # Adam learning rate of actor and critics [> 0]" in text
     assert "gamma: 0.99  # discount factor [>= 0, < 1]" in text

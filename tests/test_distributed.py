@@ -4,16 +4,14 @@ The Ray import boundary is tested in test_boundaries.py."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rvop_dist.train.backend import LocalBackend
 from rvop_dist.config import ResourcesConfig
 from rvop_dist.distributed.wire import WireError, decode_batch, encode_batch
+from rvop_dist.train.backend import LocalBackend
 from rvop_dist.train.driver import run
 from rvop_dist.types import Batch
 
@@ -21,8 +19,12 @@ from conftest import logged_metrics, random_batch
 
 
 @settings(max_examples=50, deadline=None)
-@given(rows=st.integers(0, 300), obs_dim=st.integers(1, 200), fmt=st.sampled_from(["msgpack", "arrow"]),
-       seed=st.integers(0, 2**16))
+@given(
+    rows=st.integers(0, 300),
+    obs_dim=st.integers(1, 200),
+    fmt=st.sampled_from(["msgpack", "arrow"]),
+    seed=st.integers(0, 2**16),
+)
 def test_wire_round_trip_is_exact(rows, obs_dim, fmt, seed):
     batch = random_batch(rows, obs_dim, seed=seed)
     decoded = decode_batch(encode_batch(batch, fmt))
@@ -44,14 +46,22 @@ def test_wire_rejects_bad_chunks():
 
     from rvop_dist.distributed import wire
 
-    fields = {n: [np.asarray(getattr(bad, n)).dtype.str, list(np.shape(getattr(bad, n))),
-                  np.ascontiguousarray(getattr(bad, n)).tobytes()] for n in Batch.FIELDS}
+    fields = {
+        n: [
+            np.asarray(getattr(bad, n)).dtype.str,
+            list(np.shape(getattr(bad, n))),
+            np.ascontiguousarray(getattr(bad, n)).tobytes(),
+        ]
+        for n in Batch.FIELDS
+    }
     forged = wire.MSGPACK_MAGIC + msgpack.packb({"format": "rvop-chunk-1", "rows": 10, "fields": fields})
     with pytest.raises(WireError):
         decode_batch(forged)
     fields["policy_version"] = ["|O", [10], b"\x00" * 80]  # object dtype never gets through
     with pytest.raises(WireError):
-        decode_batch(wire.MSGPACK_MAGIC + msgpack.packb({"format": "rvop-chunk-1", "rows": 10, "fields": fields}))
+        decode_batch(
+            wire.MSGPACK_MAGIC + msgpack.packb({"format": "rvop-chunk-1", "rows": 10, "fields": fields})
+        )
 
 
 def test_decoded_copy_is_writable():
@@ -67,7 +77,9 @@ def test_actor_options_per_role():
     replay = actor_options("replay", 1, ResourcesConfig())
     assert replay["num_cpus"] <= 0.1 and replay["max_restarts"] > 0
     assert "num_gpus" not in actor_options("learner", 0, ResourcesConfig())
-    gpu = actor_options("learner", 0, ResourcesConfig(learner_device="cuda:0", learner_resources={"learner": 1}))
+    gpu = actor_options(
+        "learner", 0, ResourcesConfig(learner_device="cuda:0", learner_resources={"learner": 1})
+    )
     assert gpu["num_gpus"] == 1 and gpu["resources"] == {"learner": 1}
     with pytest.raises(ValueError):
         actor_options("critic", 0, ResourcesConfig())
@@ -83,7 +95,9 @@ def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
     ray_local.get([s.size.remote() for s in shards])  # actors are up
     sampler = PrefetchSampler(shards, wait_s=5.0)
     assert sampler(8) is None  # empty shards
-    ray_local.get([s.add_encoded.remote(encode_batch(random_batch(8, 4, seed=j))) for j, s in enumerate(shards)])
+    ray_local.get(
+        [s.add_encoded.remote(encode_batch(random_batch(8, 4, seed=j))) for j, s in enumerate(shards)]
+    )
     batch = sampler(8)  # 4 rows from each shard; then a prefetch of 4 more is in flight
     assert batch is not None and len(batch) == 8
     # The prefetched request fits the ratio (8 inserted, 8 sampled); the one after it does not.

@@ -9,8 +9,8 @@ import pytest
 
 from rvop_dist.config import ControlConfig, EnvConfig
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.reward import TERMS
 from rvop_dist.layout import Obstacles, SceneLayout
+from rvop_dist.reward import TERMS
 
 
 def two_robot_layout(starts, goals, headings=(0.0, np.pi), obstacles=None) -> SceneLayout:
@@ -87,7 +87,9 @@ def test_driving_into_each_other_is_a_geometric_collision():
 def test_obstacle_contact_is_a_collision_but_passing_by_is_not():
     env = MultiRobotEnv(EnvConfig())
     wall = Obstacles(circles=np.array([[1.0, 0.0, 0.3]]))
-    layout = two_robot_layout([[0.0, 0.0], [0.0, 3.0]], [[3.0, 0.0], [3.0, 3.0]], headings=(0.0, 0.0), obstacles=wall)
+    layout = two_robot_layout(
+        [[0.0, 0.0], [0.0, 3.0]], [[3.0, 0.0], [3.0, 3.0]], headings=(0.0, 0.0), obstacles=wall
+    )
     env.reset(layout=layout)
     hits = np.zeros(2, bool)
     for _ in range(30):
@@ -109,7 +111,9 @@ def test_obstacle_contact_is_a_collision_but_passing_by_is_not():
 def test_the_configured_wheel_formula_drives_the_servos(formula, turn_target):
     cfg = EnvConfig(control=dataclasses.replace(ControlConfig(), wheel_formula=formula))
     env = MultiRobotEnv(cfg)
-    env.reset(layout=two_robot_layout([[0.0, 0.0], [3.0, 3.0]], [[5.0, 0.0], [-3.0, 3.0]], headings=(0.0, 0.0)))
+    env.reset(
+        layout=two_robot_layout([[0.0, 0.0], [3.0, 3.0]], [[5.0, 0.0], [-3.0, 3.0]], headings=(0.0, 0.0))
+    )
     env.step(np.array([[0.0, 0.5], [1.0, 0.0]]))  # robot 1: full speed ahead, W = 25 -> 7 * 25 both
     targets = env.sim.data.ctrl[env.sim._ctrl]  # (N, 2): left, right
     np.testing.assert_allclose(targets, [[-turn_target, turn_target], [175.0, 175.0]])

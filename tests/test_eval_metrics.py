@@ -15,17 +15,25 @@ R = 0.2
 DT = 0.5
 
 
-def record(paths: list[list[tuple[float, float]]], *, goals, reached, collisions=(), limit=None,
-           obstacles=None) -> EpisodeRecord:
+def record(
+    paths: list[list[tuple[float, float]]], *, goals, reached, collisions=(), limit=None, obstacles=None
+) -> EpisodeRecord:
     """paths[i] = robot i's states 0..T; collisions = (state, robot) pairs (state >= 1)."""
     pos = np.transpose(np.array(paths, dtype=float), (1, 0, 2))  # (T+1, N, 2)
     collided = np.zeros((len(pos) - 1, pos.shape[1]), bool)
     for state, robot in collisions:
         collided[state - 1, robot] = True
     return EpisodeRecord(
-        positions=pos, velocities=np.gradient(pos, DT, axis=0), collided=collided,
-        reached_step=np.array(reached), goals=np.array(goals, float), dt=DT, max_speed=1.0,
-        time_limit_steps=limit or len(pos) - 1, obstacles=obstacles)
+        positions=pos,
+        velocities=np.gradient(pos, DT, axis=0),
+        collided=collided,
+        reached_step=np.array(reached),
+        goals=np.array(goals, float),
+        dt=DT,
+        max_speed=1.0,
+        time_limit_steps=limit or len(pos) - 1,
+        obstacles=obstacles,
+    )
 
 
 def clean_episode() -> EpisodeRecord:
@@ -82,9 +90,11 @@ def test_collision_after_arrival_does_not_count() -> None:
 
 
 def test_obstacle_clearance_and_signed_distance() -> None:
-    obstacles = Obstacles(circles=np.array([[1.0, 1.0, 0.3]]),
-                          polygons=(np.array([[5.0, 0.0], [6.0, 0.0], [6.0, 1.0], [5.0, 1.0]]),),
-                          walls=np.array([[0.0, -2.0, 4.0, -2.0]]))
+    obstacles = Obstacles(
+        circles=np.array([[1.0, 1.0, 0.3]]),
+        polygons=(np.array([[5.0, 0.0], [6.0, 0.0], [6.0, 1.0], [5.0, 1.0]]),),
+        walls=np.array([[0.0, -2.0, 4.0, -2.0]]),
+    )
     pts = np.array([[1.0, 0.0], [5.5, 0.25], [2.0, -1.5], [7.0, 0.5]])
     np.testing.assert_allclose(obstacle_distance(pts, obstacles), [0.7, -0.25, 0.5, 1.0])
     path = [(0, 0), (0.5, 0), (1, 0), (1.5, 0)]
@@ -119,18 +129,31 @@ def test_aggregate_over_two_episodes() -> None:
 
 def test_record_shapes_are_checked() -> None:
     with pytest.raises(ValueError, match="collided"):
-        EpisodeRecord(positions=np.zeros((3, 2, 2)), velocities=np.zeros((3, 2, 2)),
-                      collided=np.zeros((3, 2), bool), reached_step=np.array([-1, -1]),
-                      goals=np.zeros((2, 2)), dt=0.1, max_speed=1.0, time_limit_steps=2)
+        EpisodeRecord(
+            positions=np.zeros((3, 2, 2)),
+            velocities=np.zeros((3, 2, 2)),
+            collided=np.zeros((3, 2), bool),
+            reached_step=np.array([-1, -1]),
+            goals=np.zeros((2, 2)),
+            dt=0.1,
+            max_speed=1.0,
+            time_limit_steps=2,
+        )
 
 
 # --------------------------------------------------------------------------- intervals
 
 
-@pytest.mark.parametrize("k, n, lo, hi", [
-    (0, 10, 0.0, 0.27754), (10, 10, 0.72246, 1.0), (5, 10, 0.23659, 0.76341),
-    (99, 100, 0.94551, 0.99823), (90, 100, 0.82563, 0.94477),
-])
+@pytest.mark.parametrize(
+    "k, n, lo, hi",
+    [
+        (0, 10, 0.0, 0.27754),
+        (10, 10, 0.72246, 1.0),
+        (5, 10, 0.23659, 0.76341),
+        (99, 100, 0.94551, 0.99823),
+        (90, 100, 0.82563, 0.94477),
+    ],
+)
 def test_wilson_known_values(k: int, n: int, lo: float, hi: float) -> None:
     assert wilson_interval(k, n) == pytest.approx((lo, hi), abs=1e-5)
 

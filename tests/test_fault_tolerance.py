@@ -75,8 +75,12 @@ def env_steps_logged(run_dir: Path) -> int:
 def test_killed_rollout_actor_restarts_and_gets_the_weights_again(tmp_path, ray_local, tiny_config):
     # No training at all: the weights are published once, at the start. So the restarted actor can
     # only have them from the driver sending them again after the restart.
-    cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=1000000",
-                      "train.update_after_env_steps=100000000")
+    cfg = tiny_config(
+        tmp_path,
+        "rollout.num_workers=2",
+        "train.total_env_steps=1000000",
+        "train.update_after_env_steps=100000000",
+    )
     backend = RecordingBackend(cfg.resources)
     thread, result = run_in_thread(cfg, backend)
     try:
@@ -84,7 +88,9 @@ def test_killed_rollout_actor_restarts_and_gets_the_weights_again(tmp_path, ray_
         victim = backend.rollouts[0]
         backend.kill(victim.actor, restart=True)
         versions: list[int] = []
-        wait_for(lambda: _version(ray_local, victim, versions) == 0, 180, "the restarted actor to get weights")
+        wait_for(
+            lambda: _version(ray_local, victim, versions) == 0, 180, "the restarted actor to get weights"
+        )
         killed_at = env_steps_logged(tmp_path)
         wait_for(lambda: env_steps_logged(tmp_path) >= killed_at + 200, 120, "more chunks")
         assert thread.is_alive()
@@ -118,7 +124,9 @@ def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
     def write_replay(folder: Path) -> None:
         shard.save_snapshot(str(folder / "replay-1.arrow")).result()
 
-    save_checkpoint(tmp_path, learner_state={}, counters={"updates": 1, "env_steps": 20}, write_replay=write_replay)
+    save_checkpoint(
+        tmp_path, learner_state={}, counters={"updates": 1, "env_steps": 20}, write_replay=write_replay
+    )
     shard.add(Done(random_batch(10, 6))).result()  # after the snapshot: lost
     assert ray_local.get(shard.actor.size.remote()) == 50
     backend.kill(shard.actor, restart=True)
@@ -141,9 +149,23 @@ def test_driver_killed_then_resumed_continues_the_counters(tmp_path, ray_local, 
     address = ray_local.get_runtime_context().gcs_address
     run_dir = tmp_path / "run"
     sets = [a for o in tiny_overrides for a in ("--set", o)]
-    command = [sys.executable, "-m", "rvop_dist.cli", "launch", "--workers", "1", "--address", address, *sets,
-               "--set", "train.total_env_steps=100000", "--set", "run.checkpoint_minutes=0.005",
-               "--run-dir", str(run_dir)]
+    command = [
+        sys.executable,
+        "-m",
+        "rvop_dist.cli",
+        "launch",
+        "--workers",
+        "1",
+        "--address",
+        address,
+        *sets,
+        "--set",
+        "train.total_env_steps=100000",
+        "--set",
+        "run.checkpoint_minutes=0.005",
+        "--run-dir",
+        str(run_dir),
+    ]
     first = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         latest = run_dir / "checkpoints" / "LATEST"
@@ -152,10 +174,26 @@ def test_driver_killed_then_resumed_continues_the_counters(tmp_path, ray_local, 
         first.send_signal(signal.SIGKILL)
         first.wait(30)
     before = _checkpoint_steps(run_dir)
-    resumed = subprocess.run([sys.executable, "-m", "rvop_dist.cli", "launch", "--resume", str(run_dir),
-                              "--workers", "1", "--address", address,
-                              "--set", f"train.total_env_steps={before + 200}"],
-                             cwd=REPO, capture_output=True, text=True, timeout=150)
+    resumed = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rvop_dist.cli",
+            "launch",
+            "--resume",
+            str(run_dir),
+            "--workers",
+            "1",
+            "--address",
+            address,
+            "--set",
+            f"train.total_env_steps={before + 200}",
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=150,
+    )
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "resumed from" in resumed.stderr
     assert _checkpoint_steps(run_dir) == before + 200
@@ -174,10 +212,26 @@ def test_sigint_is_a_clean_shutdown_with_a_final_checkpoint(tmp_path, tiny_overr
     """Embedded Ray: Ctrl-C writes a final checkpoint, exits 130, leaves no Ray process."""
     run_dir = tmp_path / "run"
     sets = [a for o in tiny_overrides for a in ("--set", o)]
-    proc = subprocess.Popen([sys.executable, "-m", "rvop_dist.cli", "launch", "--workers", "1", *sets,
-                             "--set", "train.total_env_steps=100000", "--run-dir", str(run_dir)],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rvop_dist.cli",
+            "launch",
+            "--workers",
+            "1",
+            *sets,
+            "--set",
+            "train.total_env_steps=100000",
+            "--run-dir",
+            str(run_dir),
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         wait_for(lambda: env_steps_logged(run_dir) >= 100, 150, "training to start")
         proc.send_signal(signal.SIGINT)
@@ -211,15 +265,20 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
         cluster.wait_for_nodes()
         # A light update schedule: progress after the node loss should measure the actors, not a
         # learner backlog (a learner behind schedule holds the actors back by design).
-        cfg = tiny_config(tmp_path, "rollout.num_workers=2", "train.total_env_steps=1200",
-                          "resources.learner_resources={learner: 1}",
-                          "train.updates_per_transition=0.05", "replay.samples_per_insert=3.2")
+        cfg = tiny_config(
+            tmp_path,
+            "rollout.num_workers=2",
+            "train.total_env_steps=1200",
+            "resources.learner_resources={learner: 1}",
+            "train.updates_per_transition=0.05",
+            "replay.samples_per_insert=3.2",
+        )
         backend = RecordingBackend(cfg.resources)
         thread, result = run_in_thread(cfg, backend)
         wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
         workers = backend.rollouts
         nodes = ray.get([w.actor.node_id.remote() for w in workers])
-        remote = [w for w, n in zip(workers, nodes) if n == worker_node.node_id]
+        remote = [w for w, n in zip(workers, nodes, strict=True) if n == worker_node.node_id]
         assert remote, "SPREAD put no rollout actor on the second node"
         cluster.remove_node(worker_node)
         lost_at = env_steps_logged(tmp_path)

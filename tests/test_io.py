@@ -32,4 +32,8 @@ def test_written_files_get_the_mode_open_would_give(tmp_path: Path) -> None:
         (tmp_path / "b.txt").write_text("x")
     finally:
         os.umask(mask)
-    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == stat.S_IMODE((tmp_path / "b.txt").stat().st_mode) == 0o644
+    assert (
+        stat.S_IMODE((tmp_path / "a.txt").stat().st_mode)
+        == stat.S_IMODE((tmp_path / "b.txt").stat().st_mode)
+        == 0o644
+    )

@@ -10,10 +10,10 @@ import pytest
 import torch
 
 from rvop_dist.config import SACConfig
-from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.sac import losses
 from rvop_dist.sac.learner import NonFiniteLossError, SACLearner, lr_factor
 from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.types import ACTION_DIM, Batch
 
 from conftest import random_batch
@@ -109,9 +109,9 @@ def test_same_seed_same_updates_and_global_rng_untouched():
     for i in range(3):
         assert a.update(random_batch(64, OBS, seed=i)) == b.update(random_batch(64, OBS, seed=i))
     c = SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=4)
-    assert c.update(random_batch(64, OBS, seed=0)) != SACLearner(TINY, obs_dim=OBS, act_dim=ACT, seed=3).update(
-        random_batch(64, OBS, seed=0)
-    )
+    assert c.update(random_batch(64, OBS, seed=0)) != SACLearner(
+        TINY, obs_dim=OBS, act_dim=ACT, seed=3
+    ).update(random_batch(64, OBS, seed=0))
 
 
 def test_state_dict_round_trip_gives_identical_updates(tmp_path):
@@ -236,8 +236,15 @@ def test_learns_point_mass_reach():
 
 def _train_reach(updates: int, seed: int = 0) -> tuple[float, float, float, int]:
     """(success, mean return, oracle return, version of the evaluated policy)."""
-    cfg = SACConfig(preset="custom", hidden_sizes=(64, 64), lr=3e-3, alpha_lr=3e-3, gamma=0.9,
-                    batch_size=256, initial_alpha=0.1)
+    cfg = SACConfig(
+        preset="custom",
+        hidden_sizes=(64, 64),
+        lr=3e-3,
+        alpha_lr=3e-3,
+        gamma=0.9,
+        batch_size=256,
+        initial_alpha=0.1,
+    )
     learner = SACLearner(cfg, obs_dim=2, act_dim=2, seed=seed)
     policy = InferencePolicy(2, 2, cfg.network_sizes)
     policy.set_weights(learner.get_weights())

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rvop_dist.train.backend import LocalBackend
-from rvop_dist.train.checkpoint import load_checkpoint
 from rvop_dist.config import load_config
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.train.driver import run
 from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.train.backend import LocalBackend
+from rvop_dist.train.checkpoint import load_checkpoint
+from rvop_dist.train.driver import run
 from rvop_dist.types import PolicyWeights
 
 REACH = Path(__file__).resolve().parents[1] / "configs" / "reach.yaml"

@@ -72,7 +72,7 @@ def test_log_prob_matches_change_of_variables(mu, log_std, noise):
     action, log_prob = squash_sample(mu_t, ls_t, eps)
     u = mu_t + ls_t.exp() * eps
     normal = torch.distributions.Normal(mu_t, ls_t.exp())
-    naive = (normal.log_prob(u) - torch.log1p(-torch.tanh(u) ** 2)).sum(-1)
+    naive = (normal.log_prob(u) - torch.log1p(-(torch.tanh(u) ** 2))).sum(-1)
     torch.testing.assert_close(log_prob, naive, rtol=1e-6, atol=1e-6)
     torch.testing.assert_close(action, torch.tanh(u))
 

@@ -8,10 +8,10 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from rvop_dist.config import ObsConfig
+from rvop_dist.layout import Obstacles
 from rvop_dist.obs.contours import static_contours
 from rvop_dist.obs.observation import SELF_DIM, SLOT_DIM, build_observation, rotate_to_body
 from rvop_dist.obs.rvop import compute_rvop
-from rvop_dist.layout import Obstacles
 
 R = 0.2
 CFG = ObsConfig()
@@ -21,12 +21,21 @@ def observe(positions, headings, velocities, goals, obstacles, yaw_rates=None, c
     positions = np.asarray(positions, dtype=float)
     n = len(positions)
     result = compute_rvop(
-        positions, velocities, static_contours(obstacles, R), robot_radius=R, sensing_range=cfg.sensing_range,
+        positions,
+        velocities,
+        static_contours(obstacles, R),
+        robot_radius=R,
+        sensing_range=cfg.sensing_range,
         apex=cfg.apex,
     )
     obs = build_observation(
-        result, positions=positions, headings=headings, velocities=velocities,
-        yaw_rates=np.zeros(n) if yaw_rates is None else yaw_rates, goals=goals, cfg=cfg,
+        result,
+        positions=positions,
+        headings=headings,
+        velocities=velocities,
+        yaw_rates=np.zeros(n) if yaw_rates is None else yaw_rates,
+        goals=goals,
+        cfg=cfg,
     )
     return obs, result
 
@@ -39,13 +48,19 @@ def test_rotate_to_body():
     v = np.array([[[1.0, 0.0], [0.0, 2.0]], [[1.0, 1.0], [3.0, 0.0]]])
     out = rotate_to_body(v, np.array([np.pi / 2, np.pi]))
     np.testing.assert_allclose(out, [[[0.0, -1.0], [2.0, 0.0]], [[-1.0, -1.0], [-3.0, 0.0]]], atol=1e-12)
-    np.testing.assert_allclose(rotate_to_body(np.array([[1.0, 0.0]]), np.array([np.pi / 2])), [[0.0, -1.0]], atol=1e-12)
+    np.testing.assert_allclose(
+        rotate_to_body(np.array([[1.0, 0.0]]), np.array([np.pi / 2])), [[0.0, -1.0]], atol=1e-12
+    )
 
 
 def test_self_state_signed_speed_and_goal_in_body_frame():
     obs, _ = observe(
-        positions=[[1.0, 1.0]], headings=[np.pi / 2], velocities=[[0.0, -0.5]], goals=[[1.0, 3.0]],
-        obstacles=Obstacles(), yaw_rates=[0.7],
+        positions=[[1.0, 1.0]],
+        headings=[np.pi / 2],
+        velocities=[[0.0, -0.5]],
+        goals=[[1.0, 3.0]],
+        obstacles=Obstacles(),
+        yaw_rates=[0.7],
     )
     assert obs.shape == (1, 180) and obs.dtype == np.float32
     np.testing.assert_allclose(obs[0, :4], [2.0, 0.0, -0.5, 0.7], atol=1e-6)  # goal straight ahead, reversing
@@ -53,8 +68,11 @@ def test_self_state_signed_speed_and_goal_in_body_frame():
 
 def test_nothing_in_range_gives_all_empty_slots():
     obs, _ = observe(
-        positions=[[0.0, 0.0], [10.0, 0.0]], headings=[0.3, 1.0], velocities=[[1.0, 0.0], [0.0, 1.0]],
-        goals=[[5.0, 5.0], [0.0, 0.0]], obstacles=Obstacles(circles=np.array([[0.0, 6.0, 0.5]])),
+        positions=[[0.0, 0.0], [10.0, 0.0]],
+        headings=[0.3, 1.0],
+        velocities=[[1.0, 0.0], [0.0, 1.0]],
+        goals=[[5.0, 5.0], [0.0, 0.0]],
+        obstacles=Obstacles(circles=np.array([[0.0, 6.0, 0.5]])),
     )
     assert np.all(obs[:, SELF_DIM:] == 0.0)
 
@@ -62,8 +80,11 @@ def test_nothing_in_range_gives_all_empty_slots():
 def test_head_on_robot():
     """A at (0, 0) heading +x with (1, 0); B at (2, 0) heading -x with (-1, 0); hand-derived."""
     obs, _ = observe(
-        positions=[[0.0, 0.0], [2.0, 0.0]], headings=[0.0, np.pi], velocities=[[1.0, 0.0], [-1.0, 0.0]],
-        goals=[[4.0, 0.0], [-2.0, 1.0]], obstacles=Obstacles(),
+        positions=[[0.0, 0.0], [2.0, 0.0]],
+        headings=[0.0, np.pi],
+        velocities=[[1.0, 0.0], [-1.0, 0.0]],
+        goals=[[4.0, 0.0], [-2.0, 1.0]],
+        obstacles=Obstacles(),
     )
     # circle of radius 2R = 0.4 at distance 2: cos(beta) = 0.2, tangent points at c + 0.4 (-0.2, +-sqrt(0.96))
     side = 0.4 * np.sqrt(0.96)
@@ -81,7 +102,10 @@ def test_more_than_max_entities_keeps_the_nearest_sorted():
     dist = 0.6 + 0.1 * np.random.default_rng(3).permutation(20)  # 20 distinct centre distances in range
     circles = np.stack([dist * np.cos(angles), dist * np.sin(angles), np.full(20, 0.05)], axis=1)
     obs, result = observe(
-        positions=[[0.0, 0.0]], headings=[0.4], velocities=[[0.0, 0.0]], goals=[[1.0, 0.0]],
+        positions=[[0.0, 0.0]],
+        headings=[0.4],
+        velocities=[[0.0, 0.0]],
+        goals=[[1.0, 0.0]],
         obstacles=Obstacles(circles=circles),
     )
     s = slots(obs)[0]
@@ -95,7 +119,10 @@ def test_more_than_max_entities_keeps_the_nearest_sorted():
 
 def test_fewer_entities_than_slots_and_padding_are_zero():
     obs, _ = observe(
-        positions=[[0.0, 0.0]], headings=[0.0], velocities=[[0.0, 0.0]], goals=[[1.0, 0.0]],
+        positions=[[0.0, 0.0]],
+        headings=[0.0],
+        velocities=[[0.0, 0.0]],
+        goals=[[1.0, 0.0]],
         obstacles=Obstacles(circles=np.array([[1.0, 0.0, 0.1]])),
         cfg=ObsConfig(max_entities=4),
     )
@@ -109,6 +136,7 @@ def test_fewer_entities_than_slots_and_padding_are_zero():
 
 def separated_scene(rng: np.random.Generator, n_robots: int, n_circles: int, n_polygons: int, n_walls: int):
     """A scene without penetration: robots and obstacles kept apart (rejection sampling)."""
+
     def clear(p, placed, gap):
         return all(np.hypot(*(p - q)) > gap + r for q, r in placed)
 
@@ -131,7 +159,11 @@ def separated_scene(rng: np.random.Generator, n_robots: int, n_circles: int, n_p
             break
         p = rng.uniform(-5, 5, 2)
         far_from_walls = all(_segment_distance(p, np.array(w[:2]), np.array(w[2:])) > R + 0.05 for w in walls)
-        if far_from_walls and clear(p, placed, R + 0.05) and clear(p, [(q, 0.0) for q in positions], 2 * R + 0.05):
+        if (
+            far_from_walls
+            and clear(p, placed, R + 0.05)
+            and clear(p, [(q, 0.0) for q in positions], 2 * R + 0.05)
+        ):
             positions.append(p)
     assume(len(positions) == n_robots)
     n = n_robots
@@ -142,7 +174,9 @@ def separated_scene(rng: np.random.Generator, n_robots: int, n_circles: int, n_p
         goals=rng.uniform(-6, 6, (n, 2)),
         yaw_rates=rng.uniform(-2, 2, n),
         obstacles=Obstacles(
-            circles=np.array(circles).reshape(-1, 3), polygons=tuple(polygons), walls=np.array(walls).reshape(-1, 4)
+            circles=np.array(circles).reshape(-1, 3),
+            polygons=tuple(polygons),
+            walls=np.array(walls).reshape(-1, 4),
         ),
     )
 
@@ -161,11 +195,15 @@ def assume_no_boundary_cases(result, d_max=CFG.sensing_range):
         assume(np.all(np.diff(np.sort(row[np.isfinite(row)])) > 1e-6))
 
 
-scene_shape = st.tuples(st.integers(0, 2**32 - 1), st.integers(1, 6), st.integers(0, 6), st.integers(0, 4), st.integers(0, 2))
+scene_shape = st.tuples(
+    st.integers(0, 2**32 - 1), st.integers(1, 6), st.integers(0, 6), st.integers(0, 4), st.integers(0, 2)
+)
 
 
 @settings(max_examples=50, deadline=None)
-@given(shape=scene_shape, angle=st.floats(-np.pi, np.pi), shift=st.tuples(st.floats(-20, 20), st.floats(-20, 20)))
+@given(
+    shape=scene_shape, angle=st.floats(-np.pi, np.pi), shift=st.tuples(st.floats(-20, 20), st.floats(-20, 20))
+)
 def test_observation_invariant_under_rigid_motion(shape, angle, shift):
     seed, *counts = shape
     scene = separated_scene(np.random.default_rng(seed), *counts)
@@ -216,8 +254,11 @@ def test_observation_invariant_under_entity_and_robot_order(shape, perm_seed):
 
 def test_intent_rotated_into_observer_frame_and_flag_matches_observed():
     obs, result = observe(
-        positions=[[0.0, 0.0], [0.0, 1.0]], headings=[np.pi / 2, 0.0], velocities=[[0.0, 0.0], [0.0, 0.0]],
-        goals=[[0.0, 5.0], [2.0, 1.0]], obstacles=Obstacles(),
+        positions=[[0.0, 0.0], [0.0, 1.0]],
+        headings=[np.pi / 2, 0.0],
+        velocities=[[0.0, 0.0], [0.0, 0.0]],
+        goals=[[0.0, 5.0], [2.0, 1.0]],
+        obstacles=Obstacles(),
     )
     # robot 1's goal vector (2, 0) in robot 0's frame (heading +y) is (0, -2)
     np.testing.assert_allclose(slots(obs)[0, 0, 9:], [0.0, -2.0], atol=1e-6)
@@ -242,10 +283,16 @@ def test_matches_a_per_robot_loop(shape):
         expected[0:2] = rotate_to_body(to_goal[None], heading)[0]
         expected[2] = scene["velocities"][i] @ [np.cos(heading[0]), np.sin(heading[0])]
         expected[3] = scene["yaw_rates"][i]
-        seen = [e for e in np.argsort(result.distance[i], kind="stable") if result.observed[i, e]][: CFG.max_entities]
+        seen = [e for e in np.argsort(result.distance[i], kind="stable") if result.observed[i, e]][
+            : CFG.max_entities
+        ]
         for k, e in enumerate(seen):
             base = SELF_DIM + k * SLOT_DIM
-            intent = scene["goals"][e - n_static] - scene["positions"][e - n_static] if e >= n_static else np.zeros(2)
+            intent = (
+                scene["goals"][e - n_static] - scene["positions"][e - n_static]
+                if e >= n_static
+                else np.zeros(2)
+            )
             vectors = np.concatenate([result.rvop[i, e].reshape(4, 2), intent[None]])
             expected[base] = 1.0
             expected[base + 1 : base + 11] = rotate_to_body(vectors[None], heading)[0].reshape(-1)

@@ -10,8 +10,15 @@ from hypothesis import strategies as st
 from rvop_dist.eval.orca import ObstacleEdges, OrcaPlanner, obstacle_polygons
 from rvop_dist.layout import Obstacles
 
-PARAMS = dict(radius=0.23, max_speed=1.0, neighbor_dist=3.0, max_neighbors=16,
-              time_horizon=2.0, time_horizon_obst=2.0, time_step=0.04)
+PARAMS = dict(
+    radius=0.23,
+    max_speed=1.0,
+    neighbor_dist=3.0,
+    max_neighbors=16,
+    time_horizon=2.0,
+    time_horizon_obst=2.0,
+    time_step=0.04,
+)
 
 
 def planner(obstacles: Obstacles | None = None, **overrides: float) -> OrcaPlanner:
@@ -54,8 +61,9 @@ def test_robot_heading_at_wall_slows_so_it_cannot_reach_it_within_the_horizon() 
     wall = Obstacles(walls=np.array([[1.0, -5.0, 1.0, 5.0]]))
     p = planner(wall)
     for pref in ([1.0, 0.0], [1.0, 0.4]):
-        out = p.compute_velocities(np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.array([pref]),
-                                   np.array([True]))
+        out = p.compute_velocities(
+            np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.array([pref]), np.array([True])
+        )
         # Within tau_obst the shell must not reach the wall: v_x * tau_obst <= 1 - radius.
         assert out[0, 0] <= (1.0 - PARAMS["radius"]) / PARAMS["time_horizon_obst"] + 1e-9
         assert np.linalg.norm(out[0]) <= 1.0 + 1e-9
@@ -124,7 +132,8 @@ def test_speed_bounded_and_permutation_equivariant(seed: int, n: int) -> None:
 
 
 def _random_obstacles(
-    rng: np.random.Generator, count: int,
+    rng: np.random.Generator,
+    count: int,
 ) -> tuple[Obstacles, list[tuple[np.ndarray, float]]]:
     """Separated obstacles (bounding discs 0.1 m apart): circles, convex polygons, walls."""
     discs: list[tuple[np.ndarray, float]] = []
@@ -144,8 +153,11 @@ def _random_obstacles(
             a = rng.uniform(0, np.pi)
             d = r * np.array([np.cos(a), np.sin(a)])
             walls.append([*(c - d), *(c + d)])
-    obstacles = Obstacles(circles=np.array(circles).reshape(-1, 3), polygons=tuple(polygons),
-                          walls=np.array(walls).reshape(-1, 4))
+    obstacles = Obstacles(
+        circles=np.array(circles).reshape(-1, 3),
+        polygons=tuple(polygons),
+        walls=np.array(walls).reshape(-1, 4),
+    )
     return obstacles, discs
 
 
@@ -155,8 +167,10 @@ def _random_case(rng: np.random.Generator, clean: bool):
     pos: list[np.ndarray] = []
     while len(pos) < n:
         q = rng.uniform(-4.5, 4.5, 2)
-        if clean and (any(np.linalg.norm(q - c) < r + 0.24 for c, r in discs)
-                      or any(np.linalg.norm(q - o) < 0.47 for o in pos)):
+        if clean and (
+            any(np.linalg.norm(q - c) < r + 0.24 for c, r in discs)
+            or any(np.linalg.norm(q - o) < 0.47 for o in pos)
+        ):
             continue  # clean: nobody touches an obstacle or another robot
         pos.append(q)
     vel = rng.uniform(-1, 1, (n, 2))
@@ -167,8 +181,14 @@ def _random_case(rng: np.random.Generator, clean: bool):
 def _rvo2_step(pyrvo, pos, vel, pref, obstacles: Obstacles) -> np.ndarray:  # noqa: ANN001
     sim = pyrvo.RVOSimulator()
     sim.set_time_step(PARAMS["time_step"])
-    sim.set_agent_defaults(PARAMS["neighbor_dist"], PARAMS["max_neighbors"], PARAMS["time_horizon"],
-                           PARAMS["time_horizon_obst"], PARAMS["radius"], PARAMS["max_speed"])
+    sim.set_agent_defaults(
+        PARAMS["neighbor_dist"],
+        PARAMS["max_neighbors"],
+        PARAMS["time_horizon"],
+        PARAMS["time_horizon_obst"],
+        PARAMS["radius"],
+        PARAMS["max_speed"],
+    )
     for poly in obstacle_polygons(obstacles, circle_sides=16):
         sim.add_obstacle([tuple(map(float, v)) for v in poly])
     sim.process_obstacles()

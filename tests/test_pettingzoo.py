@@ -87,7 +87,7 @@ def test_supersuit_to_stable_baselines3_ppo_trains():
     before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(total_timesteps=256)
     assert model.num_timesteps >= 256
-    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
     obs, _ = env.reset(seed=3)
     action, _ = model.predict(obs["robot_0"], deterministic=True)
     assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)

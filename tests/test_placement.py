@@ -101,8 +101,12 @@ node_strategy = st.lists(st.integers(0, 8), min_size=1, max_size=6)
 
 
 @settings(max_examples=50, deadline=None)
-@given(worker_cpus=node_strategy, head_cpus=st.integers(0, 8), workers=st.integers(0, 40),
-       rollout_cpus=st.sampled_from([0.5, 1.0, 2.0]))
+@given(
+    worker_cpus=node_strategy,
+    head_cpus=st.integers(0, 8),
+    workers=st.integers(0, 40),
+    rollout_cpus=st.sampled_from([0.5, 1.0, 2.0]),
+)
 def test_assignment_never_oversubscribes_and_prefers_workers(worker_cpus, head_cpus, workers, rollout_cpus):
     head = NodeInfo("h" * 56, {"CPU": float(head_cpus), HEAD_MARKER: 1.0})
     nodes = [head] + [NodeInfo(f"{i:056x}", {"CPU": float(c)}) for i, c in enumerate(worker_cpus)]
@@ -139,8 +143,12 @@ def three_nodes():
         learner = cluster.add_node(num_cpus=3, resources={LEARNER_RESOURCE: 1})
         ray.init(address=cluster.address)
         cluster.wait_for_nodes()
-        yield {"address": cluster.address, "head": cluster.head_node.node_id,
-               "plain": plain.node_id, "learner": learner.node_id}
+        yield {
+            "address": cluster.address,
+            "head": cluster.head_node.node_id,
+            "plain": plain.node_id,
+            "learner": learner.node_id,
+        }
     finally:
         ray.shutdown()
         cluster.shutdown()
@@ -168,9 +176,14 @@ def test_probes_land_where_planned(three_nodes):
     placement = Placement.create(ResourcesConfig(replay_cpus=0.1), num_workers=2, num_shards=2)
     try:
         probe = _probe_class()
-        actors = {(role, i): probe.options(**placement.actor_options(role, i)).remote()
-                  for role, n in (("rollout", 2), ("replay", 2), ("learner", 1)) for i in range(n)}
-        where = dict(zip(actors, ray.get([a.node_id.remote() for a in actors.values()], timeout=60)))
+        actors = {
+            (role, i): probe.options(**placement.actor_options(role, i)).remote()
+            for role, n in (("rollout", 2), ("replay", 2), ("learner", 1))
+            for i in range(n)
+        }
+        where = dict(
+            zip(actors, ray.get([a.node_id.remote() for a in actors.values()], timeout=60), strict=True)
+        )
         assert where[("learner", 0)] == three_nodes["learner"] == placement.plan.learner_node
         assert where[("replay", 0)] == where[("replay", 1)] == three_nodes["learner"]
         # learner node: 3 - 1.2 free, plain node 2: one rollout on each worker node
@@ -232,10 +245,25 @@ def test_cli_launch_places_actors_by_role(three_nodes, tmp_path, monkeypatch):
 
     monkeypatch.setattr(RayBackend, "start_actor", start_actor)
     debug = Path(__file__).resolve().parents[1] / "configs" / "debug.yaml"
-    rc = cli.main(["launch", "--address", three_nodes["address"], "--workers", "2",
-                   "--config", str(debug),
-                   "--run-dir", str(tmp_path / "run"), "--set", "train.total_env_steps=60",
-                   "--set", "train.warmup_env_steps=20", "--set", "train.update_after_env_steps=20"])
+    rc = cli.main(
+        [
+            "launch",
+            "--address",
+            three_nodes["address"],
+            "--workers",
+            "2",
+            "--config",
+            str(debug),
+            "--run-dir",
+            str(tmp_path / "run"),
+            "--set",
+            "train.total_env_steps=60",
+            "--set",
+            "train.warmup_env_steps=20",
+            "--set",
+            "train.update_after_env_steps=20",
+        ]
+    )
     assert rc == 0
     assert seen[("learner", 0)] == seen[("replay", 0)] == three_nodes["learner"]
     assert {seen[("rollout", 0)], seen[("rollout", 1)]} == {three_nodes["plain"], three_nodes["learner"]}

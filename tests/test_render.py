@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from rvop_dist.cli import main
+from rvop_dist.eval.episodes import Trajectory
 from rvop_dist.eval.metrics import EpisodeRecord
 from rvop_dist.eval.render import frame_steps, render_episode, render_frames
-from rvop_dist.eval.episodes import Trajectory
-from rvop_dist.train.sinks import CsvWriter
 from rvop_dist.layout import Obstacles, SceneLayout
+from rvop_dist.train.sinks import CsvWriter
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 from plot_training import main as plot_main  # noqa: E402
@@ -23,15 +23,30 @@ from plot_training import main as plot_main  # noqa: E402
 def hand_trajectory(steps: int = 10, *, hit_at: int = 4) -> Trajectory:
     """Two robots driving right along y = +-1; robot 0 'collides' from state ``hit_at`` on."""
     t = np.arange(steps + 1)[:, None] * 0.1
-    positions = np.stack([np.concatenate([t - 2, np.full_like(t, 1.0)], 1),
-                          np.concatenate([t - 2, np.full_like(t, -1.0)], 1)], axis=1)
+    positions = np.stack(
+        [np.concatenate([t - 2, np.full_like(t, 1.0)], 1), np.concatenate([t - 2, np.full_like(t, -1.0)], 1)],
+        axis=1,
+    )
     collided = np.zeros((steps, 2), bool)
-    collided[hit_at - 1:, 0] = True
-    record = EpisodeRecord(positions=positions, velocities=np.zeros_like(positions), collided=collided,
-                           reached_step=np.array([-1, -1]), goals=np.array([[2.0, 1.0], [2.0, -1.0]]),
-                           dt=0.04, max_speed=1.0, time_limit_steps=steps)
-    layout = SceneLayout(name="hand", starts=positions[0], headings=np.zeros(2), goals=record.goals,
-                         obstacles=Obstacles(circles=np.array([[0.0, 0.0, 0.3]])), view=(6.0, 6.0))
+    collided[hit_at - 1 :, 0] = True
+    record = EpisodeRecord(
+        positions=positions,
+        velocities=np.zeros_like(positions),
+        collided=collided,
+        reached_step=np.array([-1, -1]),
+        goals=np.array([[2.0, 1.0], [2.0, -1.0]]),
+        dt=0.04,
+        max_speed=1.0,
+        time_limit_steps=steps,
+    )
+    layout = SceneLayout(
+        name="hand",
+        starts=positions[0],
+        headings=np.zeros(2),
+        goals=record.goals,
+        obstacles=Obstacles(circles=np.array([[0.0, 0.0, 0.3]])),
+        view=(6.0, 6.0),
+    )
     return Trajectory(record=record, headings=np.zeros((steps + 1, 2)), layout=layout)
 
 
@@ -76,22 +91,64 @@ def test_render_rejects_unknown_suffix(tmp_path: Path) -> None:
 
 def test_render_cli_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "orca.gif"
-    assert main(["render", "--policy", "orca", "--scene", "circle:N=4,r=2", "--seed", "1", "--every", "5",
-                 "--set", "env.episode_seconds=1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--policy",
+                "orca",
+                "--scene",
+                "circle:N=4,r=2",
+                "--seed",
+                "1",
+                "--every",
+                "5",
+                "--set",
+                "env.episode_seconds=1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert capsys.readouterr().out.strip() == str(out)
     frames = imageio.mimread(out)
     assert len(frames) == len(frame_steps(25, 5))  # 1 s at 25 Hz, nobody arrives that fast
     png = tmp_path / "orca.png"
-    assert main(["render", "--policy", "orca", "--scene", "circle:N=4,r=2", "--seed", "1",
-                 "--set", "env.episode_seconds=1", "--out", str(png)]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--policy",
+                "orca",
+                "--scene",
+                "circle:N=4,r=2",
+                "--seed",
+                "1",
+                "--set",
+                "env.episode_seconds=1",
+                "--out",
+                str(png),
+            ]
+        )
+        == 0
+    )
     assert imageio.imread(png).shape[2] in (3, 4)
 
 
 def test_plot_training_from_metrics_csv(tmp_path: Path) -> None:
     writer = CsvWriter(tmp_path / "metrics.csv")
     for step in range(0, 1000, 100):
-        writer.write(step, {"charts/episode_return": -50 + step / 20, "charts/success_rate": step / 1000,
-                            "losses/critic": 1.0 / (1 + step), "alpha": 0.5, "time/robot_steps_per_s": 900.0})
+        writer.write(
+            step,
+            {
+                "charts/episode_return": -50 + step / 20,
+                "charts/success_rate": step / 1000,
+                "losses/critic": 1.0 / (1 + step),
+                "alpha": 0.5,
+                "time/robot_steps_per_s": 900.0,
+            },
+        )
     writer.close()
     assert plot_main([str(tmp_path)]) == 0
     assert imageio.imread(tmp_path / "training.png").shape[0] > 200

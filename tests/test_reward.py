@@ -16,7 +16,16 @@ DEFAULTS = RewardConfig()
 
 
 def reward(
-    cfg=DEFAULTS, *, distance, nearest, is_robot, positions, velocities, goals, was_done=None, just_reached=None
+    cfg=DEFAULTS,
+    *,
+    distance,
+    nearest,
+    is_robot,
+    positions,
+    velocities,
+    goals,
+    was_done=None,
+    just_reached=None,
 ):
     n = len(positions)
     return compute_reward(
@@ -38,8 +47,12 @@ def reward(
 def lone_robot(velocity, goal=(5.0, 0.0)):
     # one robot, entity list = [itself] (unobserved)
     return reward(
-        distance=[[np.inf]], nearest=[[[0.0, 0.0]]], is_robot=[True],
-        positions=[[0.0, 0.0]], velocities=[velocity], goals=[goal],
+        distance=[[np.inf]],
+        nearest=[[[0.0, 0.0]]],
+        is_robot=[True],
+        positions=[[0.0, 0.0]],
+        velocities=[velocity],
+        goals=[goal],
     )
 
 
@@ -58,8 +71,12 @@ def test_standing_still_gives_minus_one_and_moving_away_minus_three():
 def test_static_obstacle_collision_and_proximity():
     # entity 0: obstacle 0.02 m ahead (inside the 0.04 tolerance); entity 1: the robot itself
     total, terms = reward(
-        distance=[[0.02, np.inf]], nearest=[[[0.02, 0.0], [0, 0]]], is_robot=[False, True],
-        positions=[[0.0, 0.0]], velocities=[[1.0, 0.0]], goals=[[0.0, 5.0]],
+        distance=[[0.02, np.inf]],
+        nearest=[[[0.02, 0.0], [0, 0]]],
+        is_robot=[False, True],
+        positions=[[0.0, 0.0]],
+        velocities=[[1.0, 0.0]],
+        goals=[[0.0, 5.0]],
     )
     assert terms["obstacle_collision"][0] == pytest.approx(-1.0 - 10.0)
     assert terms["obstacle_proximity"][0] == pytest.approx(-1.0 * 2.0 * math.exp(-0.02 / (0.5 * R)))
@@ -69,8 +86,12 @@ def test_static_obstacle_collision_and_proximity():
 
 def test_obstacle_outside_tolerance_has_only_proximity():
     _, terms = reward(
-        distance=[[0.5, np.inf]], nearest=[[[0.0, 0.5], [0, 0]]], is_robot=[False, True],
-        positions=[[0.0, 0.0]], velocities=[[1.0, 0.0]], goals=[[5.0, 0.0]],
+        distance=[[0.5, np.inf]],
+        nearest=[[[0.0, 0.5], [0, 0]]],
+        is_robot=[False, True],
+        positions=[[0.0, 0.0]],
+        velocities=[[1.0, 0.0]],
+        goals=[[5.0, 0.0]],
     )
     assert terms["obstacle_collision"][0] == 0.0
     # moving perpendicular to n_hat: (0 + 1) * exp(-0.5/0.1)
@@ -85,7 +106,9 @@ def test_head_on_robots_collision_term_uses_closing_speed():
         distance=[[inf, gap], [gap, inf]],
         nearest=[[[0, 0], [gap, 0]], [[-gap, 0], [0, 0]]],
         is_robot=[True, True],
-        positions=[[0, 0], [x1, 0]], velocities=[[0.5, 0], [-0.5, 0]], goals=[[5, 0], [-5, 0]],
+        positions=[[0, 0], [x1, 0]],
+        velocities=[[0.5, 0], [-0.5, 0]],
+        goals=[[5, 0], [-5, 0]],
     )
     expected_collision = -1.0 * 1.0 - 20.0  # closing speed 1 m/s
     expected_proximity = -0.5 * (1.0 + 2.0) * math.exp(-gap / (0.75 * R))
@@ -97,8 +120,12 @@ def test_head_on_robots_collision_term_uses_closing_speed():
 def test_reach_bonus_once_and_done_robots_get_zero():
     inf = np.inf
     common = dict(
-        distance=[[inf, inf], [inf, inf]], nearest=np.zeros((2, 2, 2)), is_robot=[True, True],
-        positions=[[0, 0], [3, 0]], velocities=[[1, 0], [1, 0]], goals=[[0.05, 0], [9, 0]],
+        distance=[[inf, inf], [inf, inf]],
+        nearest=np.zeros((2, 2, 2)),
+        is_robot=[True, True],
+        positions=[[0, 0], [3, 0]],
+        velocities=[[1, 0], [1, 0]],
+        goals=[[0.05, 0], [9, 0]],
     )
     total, terms = reward(**common, just_reached=[True, False])
     assert terms["reach"].tolist() == [30.0, 0.0]

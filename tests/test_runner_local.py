@@ -10,13 +10,13 @@ import numpy as np
 import torch
 
 from rvop_dist import cli
-from rvop_dist.train.backend import Done, LocalBackend
-from rvop_dist.types import Batch
-from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint
 from rvop_dist.config import load_config
-from rvop_dist.train.sinks import read_metrics_csv
-from rvop_dist.train.rollout import RolloutWorker
+from rvop_dist.train.backend import Done, LocalBackend
+from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint
 from rvop_dist.train.driver import run
+from rvop_dist.train.rollout import RolloutWorker
+from rvop_dist.train.sinks import read_metrics_csv
+from rvop_dist.types import Batch
 
 DEBUG = Path(__file__).resolve().parents[1] / "configs" / "debug.yaml"
 
@@ -31,9 +31,19 @@ def test_local_run_writes_everything(tmp_path):
     assert (run_dir / "config.yaml").is_file()
     assert list((run_dir / "tb").glob("events.*"))
     series = read_metrics_csv(run_dir / "metrics.csv")
-    for key in ("charts/episode_return", "charts/success_rate", "charts/collision_rate", "reward/goal",
-                "reward/robot_proximity", "losses/critic", "losses/actor", "alpha", "entropy",
-                "time/updates_per_s", "time/robot_steps_per_s"):
+    for key in (
+        "charts/episode_return",
+        "charts/success_rate",
+        "charts/collision_rate",
+        "reward/goal",
+        "reward/robot_proximity",
+        "losses/critic",
+        "losses/actor",
+        "alpha",
+        "entropy",
+        "time/updates_per_s",
+        "time/robot_steps_per_s",
+    ):
         assert key in series, key
     c = summary.counters
     assert c.env_steps == 200 and c.episodes >= 1
@@ -170,8 +180,14 @@ class _LostChunk:
 
 def _no_rows(obs_dim: int) -> Batch:
     empty = np.zeros((0, obs_dim), np.float32)
-    return Batch(empty, np.zeros((0, 2), np.float32), np.zeros(0, np.float32), empty, np.zeros(0, np.float32),
-                 np.zeros(0, np.int64))
+    return Batch(
+        empty,
+        np.zeros((0, 2), np.float32),
+        np.zeros(0, np.float32),
+        empty,
+        np.zeros(0, np.float32),
+        np.zeros(0, np.int64),
+    )
 
 
 class _CrashingBackend(LocalBackend):

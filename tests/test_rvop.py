@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rvop_dist.layout import Obstacles
 from rvop_dist.obs.contours import robot_arcs, static_contours
 from rvop_dist.obs.reference import reference_rvop
 from rvop_dist.obs.rvop import compute_rvop
-from rvop_dist.layout import Obstacles
 
 R_SPEC = 0.17  # robot radius of the spec's test vectors
 D_MAX = 3.0
@@ -59,7 +59,9 @@ def test_circle_and_wall_contours_and_entity_order():
     np.testing.assert_allclose(c.arcs[6], [4.0, 0.0, 0.2, 4.0, -0.2, 4.0, 0.2, 4.2, 0.0])  # cap at p2
     np.testing.assert_allclose(c.bounds[2], [2.0, 0.0, 2.2])
     # 5 straight pieces (ids 0-4), then arcs (ids 5-11); per entity straight first
-    np.testing.assert_array_equal(c.piece_table, [[5, 6, -1, -1, -1, -1], [0, 1, 2, 7, 8, 9], [3, 4, 10, 11, -1, -1]])
+    np.testing.assert_array_equal(
+        c.piece_table, [[5, 6, -1, -1, -1, -1], [0, 1, 2, 7, 8, 9], [3, 4, 10, 11, -1, -1]]
+    )
     arcs = robot_arcs(np.array([[1.0, 1.0]]), 0.2)
     np.testing.assert_allclose(arcs[:, 2], [0.4, 0.4])
 
@@ -77,7 +79,9 @@ def test_spec_test_vectors():
     contours = static_contours(obstacles, R_SPEC)
     positions = np.array([[0.0, 0.0], [1.0, 1.0]])
     velocities = np.array([[0.5, 0.0], [-0.5, 0.0]])
-    result = compute_rvop(positions, velocities, contours, robot_radius=R_SPEC, sensing_range=D_MAX, apex="rvo")
+    result = compute_rvop(
+        positions, velocities, contours, robot_radius=R_SPEC, sensing_range=D_MAX, apex="rvo"
+    )
     expected = {
         0: [0.25, 0, 1.9565, 0.2918, 1.9565, -0.2918, 1.705, 0],  # cylinder
         1: [0.25, 0, 1.2804, 0.8577, 1.3889, 0.1141, 1.2085, 0.2492],  # triangle
@@ -141,13 +145,22 @@ def reference_all(positions, velocities, contours, robot_radius, apex, nearest="
                 j = e - n_static
                 straight, arcs, v_b = np.zeros((0, 6)), others[2 * j : 2 * j + 2], velocities[j]
             observed[i, e], rvop[i, e] = reference_rvop(
-                positions[i], velocities[i], v_b, straight, arcs, sensing_range=D_MAX, apex=apex, nearest=nearest
+                positions[i],
+                velocities[i],
+                v_b,
+                straight,
+                arcs,
+                sensing_range=D_MAX,
+                apex=apex,
+                nearest=nearest,
             )
     return observed, rvop
 
 
 scene_shape = st.tuples(
-    st.integers(0, 2**32 - 1),  # coordinates come from numpy: hypothesis' "simple" floats would sit on boundaries
+    st.integers(
+        0, 2**32 - 1
+    ),  # coordinates come from numpy: hypothesis' "simple" floats would sit on boundaries
     st.integers(1, 6),
     st.integers(0, 3),
     st.integers(0, 3),
@@ -169,7 +182,12 @@ def test_vectorised_matches_reference(shape, apex, radius, closed_form, crowd):
     positions *= crowd
     contours = static_contours(obstacles, radius)
     result = compute_rvop(
-        positions, velocities, contours, robot_radius=radius, sensing_range=D_MAX, apex=apex,
+        positions,
+        velocities,
+        contours,
+        robot_radius=radius,
+        sensing_range=D_MAX,
+        apex=apex,
         circle_closed_form=closed_form,
     )
     observed, rvop = reference_all(positions, velocities, contours, radius, apex)
@@ -207,8 +225,12 @@ def test_nearest_of_all_points_equals_last_point_rule_from_outside(shape):
         straight, arcs = contours.pieces_of(e)
         if clearance(positions[0], obstacles, e, 0.2) <= 1e-9:
             continue
-        a = reference_rvop(positions[0], velocities[0], (0, 0), straight, arcs, sensing_range=D_MAX, nearest="min")
-        b = reference_rvop(positions[0], velocities[0], (0, 0), straight, arcs, sensing_range=D_MAX, nearest="last")
+        a = reference_rvop(
+            positions[0], velocities[0], (0, 0), straight, arcs, sensing_range=D_MAX, nearest="min"
+        )
+        b = reference_rvop(
+            positions[0], velocities[0], (0, 0), straight, arcs, sensing_range=D_MAX, nearest="last"
+        )
         assert a[0] == b[0]
         np.testing.assert_allclose(a[1], b[1], atol=1e-12)
 
@@ -232,7 +254,9 @@ def clearance(p, obstacles: Obstacles, entity: int, inflate: float) -> float:
         v = obstacles.polygons[entity - n_c]
         edges = [segment_distance(p, v[i - 1], v[i]) for i in range(len(v))]
         e = v - np.roll(v, 1, axis=0)
-        inside = np.all(e[:, 0] * (p[1] - np.roll(v, 1, 0)[:, 1]) - e[:, 1] * (p[0] - np.roll(v, 1, 0)[:, 0]) >= 0)
+        inside = np.all(
+            e[:, 0] * (p[1] - np.roll(v, 1, 0)[:, 1]) - e[:, 1] * (p[0] - np.roll(v, 1, 0)[:, 0]) >= 0
+        )
         return (-1.0 if inside else 1.0) * min(edges) - inflate
     w = obstacles.walls[entity - n_c - n_p]
     return segment_distance(p, w[:2], w[2:]) - inflate
@@ -289,5 +313,11 @@ def test_ties_go_to_the_later_point():
 
 def test_unknown_apex_rejected():
     with pytest.raises(ValueError, match="apex"):
-        compute_rvop(np.zeros((1, 2)), np.zeros((1, 2)), static_contours(Obstacles(), 0.2),
-                     robot_radius=0.2, sensing_range=3.0, apex="avevel")
+        compute_rvop(
+            np.zeros((1, 2)),
+            np.zeros((1, 2)),
+            static_contours(Obstacles(), 0.2),
+            robot_radius=0.2,
+            sensing_range=3.0,
+            apex="avevel",
+        )

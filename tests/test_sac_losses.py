@@ -105,12 +105,12 @@ def test_polyak_endpoints_and_midpoint():
     source, target = TwinQCritic(3, 2, (8,)), TwinQCritic(3, 2, (8,))
     before = [p.clone() for p in target.parameters()]
     losses.polyak_update(target, source, 0.0)
-    assert all(torch.equal(a, b) for a, b in zip(target.parameters(), before))
+    assert all(torch.equal(a, b) for a, b in zip(target.parameters(), before, strict=True))
     losses.polyak_update(target, source, 0.25)
-    for new, old, src in zip(target.parameters(), before, source.parameters()):
+    for new, old, src in zip(target.parameters(), before, source.parameters(), strict=True):
         torch.testing.assert_close(new, 0.75 * old + 0.25 * src)
     losses.polyak_update(target, source, 1.0)
-    assert all(torch.equal(a, b) for a, b in zip(target.parameters(), source.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(target.parameters(), source.parameters(), strict=True))
     assert not any(p.requires_grad and p.grad is not None for p in target.parameters())
 
 

@@ -183,7 +183,10 @@ def test_a_key_given_twice_is_an_error(tmp_path: Path) -> None:
     [
         (lambda d: d["robots"][0].update(goal=[-4, 0]), r"robots\[0\]: start and goal are the same point"),
         (lambda d: d["robots"][0].update(goal=[1e6, 0]), r"robots\[0\]\.goal: .* outside the ±1000 m"),
-        (lambda d: d["obstacles"][0].update(center=[0, -1e6]), r"obstacles\[0\]\.center: .* outside the ±1000 m"),
+        (
+            lambda d: d["obstacles"][0].update(center=[0, -1e6]),
+            r"obstacles\[0\]\.center: .* outside the ±1000 m",
+        ),
     ],
 )
 def test_start_on_goal_and_absurd_coordinates_are_rejected(tmp_path: Path, edit, message: str) -> None:

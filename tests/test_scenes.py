@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rvop_dist.layout import Obstacles, SceneLayout
 from rvop_dist.scenes.draw import draw_layout, draw_obstacles
 from rvop_dist.scenes.families import parse_family
 from rvop_dist.scenes.generators import SCENES, make_layout
-from rvop_dist.layout import Obstacles, SceneLayout
 from rvop_dist.scenes.registry import GROUPS, list_scenes, resolve_scenes
 from rvop_dist.scenes.validation import SceneError, check_polygon, polygon_signed_distance, validate_layout
 

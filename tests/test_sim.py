@@ -204,7 +204,8 @@ def test_contacts_report_robot_pairs_and_obstacles():
         walls=np.array([[-2.0, 5.0, 2.0, 5.0]]),
     )
     starts = [
-        [0.0, 0.0], [0.39, 0.0],  # shells overlap by 1 cm
+        [0.0, 0.0],
+        [0.39, 0.0],  # shells overlap by 1 cm
         [5.49, 0.0],  # overlaps the circle
         [-5.0, 0.0],  # centre inside the square prism: solid, not a ring
         [0.0, 4.85],  # overlaps the wall

@@ -39,9 +39,19 @@ UNLIMITED = RateLimiter(samples_per_insert=1e12, tolerance=0.0, min_size=1)  # b
 
 
 def config(scene: str, run_dir: str, *extra: str):
-    return load_config([], [f"env.scene={scene}", "sac.preset=custom", "sac.hidden_sizes=[64,64]",
-                            "sac.batch_size=128", "train.warmup_env_steps=0", "run.progress=false",
-                            f"run.run_dir={run_dir}", *extra])
+    return load_config(
+        [],
+        [
+            f"env.scene={scene}",
+            "sac.preset=custom",
+            "sac.hidden_sizes=[64,64]",
+            "sac.batch_size=128",
+            "train.warmup_env_steps=0",
+            "run.progress=false",
+            f"run.run_dir={run_dir}",
+            *extra,
+        ],
+    )
 
 
 def local_env_rate(cfg, seconds: float) -> float:
@@ -89,12 +99,23 @@ def ray_numbers(cfg, seconds: float) -> dict[str, float]:
     out: dict[str, float] = {}
     try:
         obs_dim = cfg.env.obs.obs_dim
-        workers = [backend.rollout_worker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, worker_id=i)
-                   for i in range(2)]
-        shard = backend.replay_shard(200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED,
-                                     snapshot_dir=Path(cfg.run.run_dir))
-        learner = backend.learner(cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=0,
-                                  total_updates=10**6, torch_threads=1, shards=[shard])
+        workers = [
+            backend.rollout_worker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, worker_id=i)
+            for i in range(2)
+        ]
+        shard = backend.replay_shard(
+            200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED, snapshot_dir=Path(cfg.run.run_dir)
+        )
+        learner = backend.learner(
+            cfg.sac,
+            obs_dim=obs_dim,
+            act_dim=2,
+            device="cpu",
+            seed=0,
+            total_updates=10**6,
+            torch_threads=1,
+            shards=[shard],
+        )
         weights = learner.get_weights()
         for w in workers:
             w.set_weights(weights).result()
@@ -149,11 +170,22 @@ def lag_numbers(scene: str) -> dict[str, float]:
     from rvop_dist.train.driver import run
 
     with tempfile.TemporaryDirectory() as run_dir:
-        cfg = config(scene, run_dir, "rollout.num_workers=2", "train.total_env_steps=1500",
-                     "train.warmup_env_steps=300", "train.update_after_env_steps=300", "replay.samples_per_insert=32")
+        cfg = config(
+            scene,
+            run_dir,
+            "rollout.num_workers=2",
+            "train.total_env_steps=1500",
+            "train.warmup_env_steps=300",
+            "train.update_after_env_steps=300",
+            "replay.samples_per_insert=32",
+        )
         summary = run(cfg, RayBackend(cfg.resources))
     m = summary.last_metrics
-    return {k.replace("lag/", "lag_"): m[k] for k in ("lag/policy_min", "lag/policy_mean", "lag/policy_max") if k in m}
+    return {
+        k.replace("lag/", "lag_"): m[k]
+        for k in ("lag/policy_min", "lag/policy_mean", "lag/policy_max")
+        if k in m
+    }
 
 
 # --------------------------------------------------------------------------- the loop under load
@@ -194,10 +226,19 @@ def _cpu_seconds(pids: list[int]) -> float:
 
 
 def loop_config(paths: list[str], run_dir: str, *extra: str):
-    return load_config(paths, ["rollout.num_workers=1", "train.warmup_env_steps=200",
-                               "train.update_after_env_steps=200", "run.progress=false",
-                               "run.log_every_seconds=5", "run.checkpoint_minutes=1000",
-                               f"run.run_dir={run_dir}", *extra])
+    return load_config(
+        paths,
+        [
+            "rollout.num_workers=1",
+            "train.warmup_env_steps=200",
+            "train.update_after_env_steps=200",
+            "run.progress=false",
+            "run.log_every_seconds=5",
+            "run.checkpoint_minutes=1000",
+            f"run.run_dir={run_dir}",
+            *extra,
+        ],
+    )
 
 
 def solo_learner_numbers(cfg, seconds: float) -> dict[str, float]:
@@ -209,11 +250,20 @@ def solo_learner_numbers(cfg, seconds: float) -> dict[str, float]:
     backend = _PidRecordingBackend(cfg.resources, num_cpus=2)
     try:
         obs_dim = cfg.env.obs.obs_dim
-        shard = backend.replay_shard(200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED,
-                                     snapshot_dir=Path(cfg.run.run_dir))
+        shard = backend.replay_shard(
+            200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED, snapshot_dir=Path(cfg.run.run_dir)
+        )
         shard.add(Done(data)).result()
-        learner = backend.learner(cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=0,
-                                  total_updates=10**6, torch_threads=1, shards=[shard])
+        learner = backend.learner(
+            cfg.sac,
+            obs_dim=obs_dim,
+            act_dim=2,
+            device="cpu",
+            seed=0,
+            total_updates=10**6,
+            torch_threads=1,
+            shards=[shard],
+        )
         learner.train(20).result()
         calls = [learner.train(64), learner.train(64)]
         cpu_before = {role: _cpu_seconds(backend.pids[role]) for role in ("learner", "replay")}
@@ -225,10 +275,12 @@ def solo_learner_numbers(cfg, seconds: float) -> dict[str, float]:
         cpu = {role: _cpu_seconds(backend.pids[role]) - cpu_before[role] for role in cpu_before}
     finally:
         backend.shutdown()
-    return {"loop_learner_solo_updates_per_s": done / elapsed,
-            "loop_cpu_learner_solo": cpu["learner"] / elapsed,
-            "loop_learner_cpu_ms_per_update_solo": cpu["learner"] / done * 1e3,
-            "loop_replay_cpu_ms_per_update_solo": cpu["replay"] / done * 1e3}
+    return {
+        "loop_learner_solo_updates_per_s": done / elapsed,
+        "loop_cpu_learner_solo": cpu["learner"] / elapsed,
+        "loop_learner_cpu_ms_per_update_solo": cpu["learner"] / done * 1e3,
+        "loop_replay_cpu_ms_per_update_solo": cpu["replay"] / done * 1e3,
+    }
 
 
 def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
@@ -261,8 +313,12 @@ def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
         time.sleep(settle)
         import os
 
-        roles = {"rollout": backend.pids["rollout"], "learner": backend.pids["learner"],
-                 "replay": backend.pids["replay"], "driver": [os.getpid()]}
+        roles = {
+            "rollout": backend.pids["rollout"],
+            "learner": backend.pids["learner"],
+            "replay": backend.pids["replay"],
+            "driver": [os.getpid()],
+        }
 
         def snapshot() -> dict[str, float]:
             c = book.counters
@@ -292,7 +348,7 @@ def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
         cpu = last[f"cpu_{role}"] - first[f"cpu_{role}"]
         out[f"loop_{role}_cpu_ms_per_update_loaded"] = cpu / max(1, updates) * 1e3
     for key in ("time/learner_idle_s", "time/rollout_held_s", "time/learner_sample_wait_s"):
-        out["loop_" + key[len("time/"):-len("_s")] + "_fraction"] = (last[key] - first[key]) / wall
+        out["loop_" + key[len("time/") : -len("_s")] + "_fraction"] = (last[key] - first[key]) / wall
     return out
 
 
@@ -300,8 +356,9 @@ def loop_numbers(paths: list[str], seconds: float) -> dict[str, float]:
     cfg = loop_config(paths, tempfile.mkdtemp())
     out = solo_learner_numbers(cfg, min(seconds, 20.0))
     out.update(loaded_loop_numbers(cfg, seconds, settle=5.0))
-    out["loop_learner_loaded_vs_solo"] = (out["loop_learner_loaded_updates_per_s"]
-                                          / out["loop_learner_solo_updates_per_s"])
+    out["loop_learner_loaded_vs_solo"] = (
+        out["loop_learner_loaded_updates_per_s"] / out["loop_learner_solo_updates_per_s"]
+    )
     return out
 
 
@@ -310,10 +367,17 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=8.0, help="per throughput measurement")
     parser.add_argument("--scene", default="2-2")
     parser.add_argument("--json", action="store_true")
-    parser.add_argument("--loop", action="store_true",
-                        help="only the 1-worker training loop (solo vs loaded learner, CPU, waits)")
-    parser.add_argument("--loop-config", action="append", default=None,
-                        help="config files of the --loop run (default: curriculum.yaml + train_cpu.yaml)")
+    parser.add_argument(
+        "--loop",
+        action="store_true",
+        help="only the 1-worker training loop (solo vs loaded learner, CPU, waits)",
+    )
+    parser.add_argument(
+        "--loop-config",
+        action="append",
+        default=None,
+        help="config files of the --loop run (default: curriculum.yaml + train_cpu.yaml)",
+    )
     parser.add_argument("--loop-seconds", type=float, default=30.0, help="measured window of --loop")
     args = parser.parse_args()
     if args.loop:
@@ -325,7 +389,9 @@ def main() -> None:
     results["learner_updates_per_s_alone"] = local_learner_rate(cfg, args.seconds)
     results.update(wire_numbers(cfg))
     results.update(ray_numbers(cfg, args.seconds))
-    results["ray_1_actor_vs_local"] = results["ray_1_actor_robot_steps_per_s"] / results["local_robot_steps_per_s"]
+    results["ray_1_actor_vs_local"] = (
+        results["ray_1_actor_robot_steps_per_s"] / results["local_robot_steps_per_s"]
+    )
     import ray
 
     if ray.is_initialized():

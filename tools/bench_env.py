@@ -76,10 +76,18 @@ def time_parts(env: MultiRobotEnv, steps: int) -> dict[str, float]:
         env._observation()
         t2 = time.perf_counter()
         compute_reward(
-            env.cfg.reward, distance=rvop.distance, nearest=rvop.rvop[..., 6:8], is_robot=rvop.is_robot,
-            positions=env.sim.positions, velocities=env.sim.velocities, goals=env.goals,
-            was_done=env.reached, just_reached=np.zeros_like(env.reached),
-            robot_radius=env.cfg.robot.radius, max_speed=1.0, sensing_range=env.cfg.obs.sensing_range,
+            env.cfg.reward,
+            distance=rvop.distance,
+            nearest=rvop.rvop[..., 6:8],
+            is_robot=rvop.is_robot,
+            positions=env.sim.positions,
+            velocities=env.sim.velocities,
+            goals=env.goals,
+            was_done=env.reached,
+            just_reached=np.zeros_like(env.reached),
+            robot_radius=env.cfg.robot.radius,
+            max_speed=1.0,
+            sensing_range=env.cfg.obs.sensing_range,
         )
         t3 = time.perf_counter()
         geo.append(t1 - t0)
@@ -119,7 +127,9 @@ def bench(steps: int, repeats: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--steps", type=int, default=60, help="control steps per timed window")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true")
@@ -130,12 +140,16 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps(report))
         return
     print(f"25 Hz control, median of {args.repeats} windows of {args.steps} control steps")
-    print("| scene | robots | physics robot-steps/s (a) | env robot-steps/s (b) | b/a | physics ms | env ms | rvop ms | obs ms | reward ms |")
+    print(
+        "| scene | robots | physics robot-steps/s (a) | env robot-steps/s (b) | b/a "
+        "| physics ms | env ms | rvop ms | obs ms | reward ms |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for scene, r in report.items():
         print(
-            f"| {scene} | {r['robots']} | {r['physics_robot_steps_per_s']:.0f} | {r['env_robot_steps_per_s']:.0f} "
-            f"| {r['ratio_env_over_physics']:.2f} | {r['physics_ms_per_step']:.2f} | {r['env_ms_per_step']:.2f} "
+            f"| {scene} | {r['robots']} | {r['physics_robot_steps_per_s']:.0f} "
+            f"| {r['env_robot_steps_per_s']:.0f} | {r['ratio_env_over_physics']:.2f} "
+            f"| {r['physics_ms_per_step']:.2f} | {r['env_ms_per_step']:.2f} "
             f"| {r['rvop_ms']:.2f} | {r['obs_ms']:.2f} | {r['reward_ms']:.2f} |"
         )
     if args.physics:

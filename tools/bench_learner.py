@@ -23,8 +23,8 @@ import numpy as np
 import torch
 
 from rvop_dist.config import SACConfig
-from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.sac.learner import SACLearner
+from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.types import Batch
 
 OBS_DIM, ACT_DIM = 180, 2
@@ -78,8 +78,18 @@ def time_sample(replay: ReplayBuffer, batch: int, n: int = 20) -> float:
     return (time.perf_counter() - start) / n
 
 
-def bench_one(name: str, hidden: tuple[int, ...], batch: int, threads: int, *, repeats: int, updates: int,
-              warmup: int, replay: ReplayBuffer, device: str) -> dict:
+def bench_one(
+    name: str,
+    hidden: tuple[int, ...],
+    batch: int,
+    threads: int,
+    *,
+    repeats: int,
+    updates: int,
+    warmup: int,
+    replay: ReplayBuffer,
+    device: str,
+) -> dict:
     """One table row: medians (and best, robust to a shared machine) over ``repeats``."""
     torch.set_num_threads(threads)
     cfg = SACConfig(preset="custom", hidden_sizes=hidden, batch_size=batch)
@@ -127,11 +137,15 @@ def main(argv: list[str] | None = None) -> int:
         for threads in args.threads:
             for batch in args.batches:
                 row = bench_one(
-                    name, PRESETS[name], batch, threads,
+                    name,
+                    PRESETS[name],
+                    batch,
+                    threads,
                     repeats=args.paper_repeats if paper else args.repeats,
                     updates=args.paper_updates if paper else args.updates,
                     warmup=1 if paper else 2,
-                    replay=replay, device=args.device,
+                    replay=replay,
+                    device=args.device,
                 )
                 rows.append(row)
                 print(

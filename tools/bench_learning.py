@@ -1,7 +1,8 @@
 """Time to target: train through ``rvop-dist launch`` (Ray, one rollout actor), then evaluate.
 
     python tools/bench_learning.py --ladder L1                      # 5 seeds of reach, ~30 min
-    python tools/bench_learning.py --ladder L1 --train-only && python tools/bench_learning.py --ladder L1 --eval-only
+    python tools/bench_learning.py --ladder L1 --train-only   # then, later:
+    python tools/bench_learning.py --ladder L1 --eval-only
     python tools/bench_learning.py --ladder L1 --config configs/recipe_cpu.yaml --tag recipe
     python tools/bench_learning.py --ladder L2 --seeds 1 --set sac.critic_layer_norm=true
 
@@ -42,10 +43,10 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import psutil
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-
-import psutil
 
 TARGETS = (0.5, 0.8, 0.9, 0.95)
 EVAL_SEED = 1_000_003
@@ -187,7 +188,11 @@ class Monitor(threading.Thread):
         for entry in by_role.values():
             entry["utilisation"] = [x for x in entry["utilisation"] if x is not None]
             entry["cpu_s"] = round(entry["cpu_s"], 1)
-        busy = [sum(c) / len(self.core_busy) for c in zip(*self.core_busy)] if self.core_busy else []
+        busy = (
+            [sum(c) / len(self.core_busy) for c in zip(*self.core_busy, strict=True)]
+            if self.core_busy
+            else []
+        )
         return {"roles": by_role, "machine_core_busy_percent": [round(b, 1) for b in busy]}
 
 
@@ -366,7 +371,7 @@ def plot(seeds: list[dict], path: Path, title: str) -> None:
         ys = [p["robot_success"] for p in s["points"]]
         axes[0].plot(xs, ys, marker=".", label=f"seed {s['seed']}")
         axes[1].plot([p["robot_transitions"] for p in s["points"]], ys, marker=".")
-    for ax, label in zip(axes, ("training wall time (s)", "robot transitions")):
+    for ax, label in zip(axes, ("training wall time (s)", "robot transitions"), strict=True):
         ax.set_xlabel(label)
         ax.set_ylabel("robot success (held-out)")
         ax.set_ylim(0, 1.02)

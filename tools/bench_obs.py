@@ -17,10 +17,10 @@ import time
 import numpy as np
 
 from rvop_dist.config import ObsConfig
+from rvop_dist.layout import Obstacles
 from rvop_dist.obs.contours import static_contours
 from rvop_dist.obs.observation import build_observation
 from rvop_dist.obs.rvop import compute_rvop
-from rvop_dist.layout import Obstacles
 
 ROBOT_RADIUS = 0.2
 
@@ -60,7 +60,10 @@ def robot_positions(n: int, crowded: bool, in_corridor: bool, obstacles: Obstacl
     if crowded:
         grid = 0.5 * np.stack(np.meshgrid(np.arange(-12, 13), np.arange(-12, 13)), axis=-1).reshape(-1, 2)
         bounds = static_contours(obstacles, ROBOT_RADIUS).bounds
-        gap = np.hypot(grid[:, None, 0] - bounds[None, :, 0], grid[:, None, 1] - bounds[None, :, 1]) - bounds[:, 2]
+        gap = (
+            np.hypot(grid[:, None, 0] - bounds[None, :, 0], grid[:, None, 1] - bounds[None, :, 1])
+            - bounds[:, 2]
+        )
         free = grid[np.all(gap > 0.05, axis=1)] if len(bounds) else grid
         if in_corridor:  # bounding discs of the walls cover everything: keep inside the corridor
             free = grid[(np.abs(grid[:, 1]) < 3.5) & np.all(gap[:, :2] > 0.05, axis=1)]
@@ -75,7 +78,9 @@ def robot_positions(n: int, crowded: bool, in_corridor: bool, obstacles: Obstacl
     return radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
 
-def time_case(n: int, obstacles: Obstacles, positions: np.ndarray, repeats: int) -> tuple[float, float, float]:
+def time_case(
+    n: int, obstacles: Obstacles, positions: np.ndarray, repeats: int
+) -> tuple[float, float, float]:
     """(median ms, min ms, mean number of observed entities per robot)."""
     rng = np.random.default_rng(0)
     cfg = ObsConfig()
@@ -91,8 +96,13 @@ def time_case(n: int, obstacles: Obstacles, positions: np.ndarray, repeats: int)
             positions, velocities, static, robot_radius=ROBOT_RADIUS, sensing_range=cfg.sensing_range
         )
         build_observation(
-            result, positions=positions, headings=headings, velocities=velocities, yaw_rates=yaw,
-            goals=goals, cfg=cfg,
+            result,
+            positions=positions,
+            headings=headings,
+            velocities=velocities,
+            yaw_rates=yaw,
+            goals=goals,
+            cfg=cfg,
         )
         times.append(time.perf_counter() - start)
         counts.append(result.observed.sum(1).mean())
@@ -104,9 +114,15 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=200)
     args = parser.parse_args()
     cases = [("0 obstacles", lambda: Obstacles(), False)]
-    cases += [("8 small", lambda: small_obstacles(8), False), ("35 small", lambda: small_obstacles(35), False)]
+    cases += [
+        ("8 small", lambda: small_obstacles(8), False),
+        ("35 small", lambda: small_obstacles(35), False),
+    ]
     cases += [("corridor", corridor, True)]
-    print(f"{'robots':>6} {'obstacles':>12} {'layout':>8} {'median ms':>10} {'min ms':>8} {'observed/robot':>15}")
+    print(
+        f"{'robots':>6} {'obstacles':>12} {'layout':>8} {'median ms':>10} {'min ms':>8} "
+        f"{'observed/robot':>15}"
+    )
     for n in (4, 14, 30):
         for name, make, in_corridor in cases:
             for crowded in (False, True):

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import matplotlib
 
@@ -55,7 +55,7 @@ def plot_training(run_dir: Path, out: Path | None = None, *, window: int = 5) ->
     cols = 4
     rows = -(-len(PANELS) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 3.0 * rows), constrained_layout=True)
-    for ax, (title, names, ylabel) in zip(axes.flat, PANELS):
+    for ax, (title, names, ylabel) in zip(axes.flat, PANELS, strict=True):
         drawn = False
         for name in names:
             points = series.get(name)
@@ -65,7 +65,7 @@ def plot_training(run_dir: Path, out: Path | None = None, *, window: int = 5) ->
             order = np.argsort(steps, kind="stable")
             steps, values = steps[order], values[order]
             finite = np.isfinite(values)
-            line, = ax.plot(steps[finite], smooth(values[finite], window), label=name)
+            (line,) = ax.plot(steps[finite], smooth(values[finite], window), label=name)
             ax.plot(steps[finite], values[finite], color=line.get_color(), alpha=0.25, linewidth=0.8)
             drawn = True
         if drawn:
@@ -77,7 +77,7 @@ def plot_training(run_dir: Path, out: Path | None = None, *, window: int = 5) ->
         ax.set_ylabel(ylabel, fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, linewidth=0.3, alpha=0.5)
-    for ax in list(axes.flat)[len(PANELS):]:
+    for ax in list(axes.flat)[len(PANELS) :]:
         ax.set_visible(False)
     fig.suptitle(str(run_dir), fontsize=9)
     out = Path(out) if out is not None else Path(run_dir) / "training.png"

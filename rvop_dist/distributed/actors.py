@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import logging
 import warnings
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import ray
@@ -66,8 +67,14 @@ class RolloutActor:
 
 
 class ReplayShardActor:
-    def __init__(self, *args: Any, restore_dir: str | None = None, index: int = 0,
-                 wire_format: str = DEFAULT_FORMAT, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        restore_dir: str | None = None,
+        index: int = 0,
+        wire_format: str = DEFAULT_FORMAT,
+        **kwargs: Any,
+    ) -> None:
         self.shard = ReplayShard(*args, **kwargs)
         self.index, self.wire_format = index, wire_format
         self.restored_from: str | None = None

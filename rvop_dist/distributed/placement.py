@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from rvop_dist.config import ResourcesConfig
 
@@ -106,8 +107,9 @@ class Plan:
     rollout_nodes: tuple[str, ...]  # node id per rollout index
 
 
-def make_demand(cfg: ResourcesConfig, *, num_workers: int, num_shards: int,
-                nodes: Sequence[NodeInfo]) -> Demand:
+def make_demand(
+    cfg: ResourcesConfig, *, num_workers: int, num_shards: int, nodes: Sequence[NodeInfo]
+) -> Demand:
     """Bundles for ``cfg`` on a cluster of ``nodes``.
 
     The learner reserves ``torch_threads`` CPUs, one GPU when ``learner_device`` is CUDA, plus
@@ -140,16 +142,24 @@ def plan_placement(nodes: Sequence[NodeInfo], demand: Demand) -> Plan:
     if not nodes:
         raise PlacementError("no alive Ray nodes")
     have = _sum_bundles([n.resources for n in nodes])
-    missing = [f"{_fmt(need)} {name} needed, cluster has {_fmt(have.get(name, 0.0))}"
-               for name, need in sorted(demand.total.items()) if need > have.get(name, 0.0) + _EPS]
+    missing = [
+        f"{_fmt(need)} {name} needed, cluster has {_fmt(have.get(name, 0.0))}"
+        for name, need in sorted(demand.total.items())
+        if need > have.get(name, 0.0) + _EPS
+    ]
     if missing:
-        raise PlacementError(f"cannot place {demand.describe()}: " + "; ".join(missing)
-                             + f". Nodes: {_nodes_text(nodes)}. Use fewer --workers or add nodes.")
+        raise PlacementError(
+            f"cannot place {demand.describe()}: "
+            + "; ".join(missing)
+            + f". Nodes: {_nodes_text(nodes)}. Use fewer --workers or add nodes."
+        )
     group = demand.group_total
     hosts = [n for n in nodes if _fits(group, n.resources)]
     if not hosts:
-        raise PlacementError(f"no single node can hold the learner group {_bundle_text(group)} "
-                             f"(learner and replay shards are packed together). Nodes: {_nodes_text(nodes)}")
+        raise PlacementError(
+            f"no single node can hold the learner group {_bundle_text(group)} "
+            f"(learner and replay shards are packed together). Nodes: {_nodes_text(nodes)}"
+        )
     # Ray picks the host itself; predict the one that leaves the most room for rollouts.
     host = max(hosts, key=lambda n: (n.has(LEARNER_RESOURCE), n.is_head, -n.cpus))
     rollouts = assign_rollouts(nodes, demand, learner_node=host.node_id)
@@ -180,7 +190,8 @@ def assign_rollouts(nodes: Sequence[NodeInfo], demand: Demand, *, learner_node: 
             raise PlacementError(
                 f"cannot place {demand.describe()}: {_fmt(demand.num_workers * need)} CPUs needed for "
                 f"rollouts ({_fmt(need)} each), room for {room + len(out)} after the learner group "
-                f"{_bundle_text(demand.group_total)} on {learner_node[:8]}. Nodes: {_nodes_text(nodes)}")
+                f"{_bundle_text(demand.group_total)} on {learner_node[:8]}. Nodes: {_nodes_text(nodes)}"
+            )
         free[chosen] -= need
         out.append(chosen)
     return tuple(out)
@@ -202,14 +213,18 @@ class Placement:
         demand, plan = _wait_for_capacity(cfg, num_workers, num_shards, deadline)
         group = placement_group(demand.group_bundles, strategy="STRICT_PACK", name="rvop-learner-group")
         if not group.wait(min(2.0, cfg.placement_timeout_s)):
-            log.warning("placement: waiting up to %.0f s for the learner group %s (busy with other work?)",
-                        max(0.0, deadline - time.monotonic()), _bundle_text(demand.group_total))
+            log.warning(
+                "placement: waiting up to %.0f s for the learner group %s (busy with other work?)",
+                max(0.0, deadline - time.monotonic()),
+                _bundle_text(demand.group_total),
+            )
             if not group.wait(max(0.0, deadline - time.monotonic())):
                 remove_placement_group(group)
                 raise PlacementError(
                     f"learner group {_bundle_text(demand.group_total)} not placed within "
                     f"{cfg.placement_timeout_s:.0f} s (resources.placement_timeout_s); available now: "
-                    f"{_bundle_text(ray.available_resources())}")
+                    f"{_bundle_text(ray.available_resources())}"
+                )
         learner_node = placement_group_table(group)["bundles_to_node_id"][0]
         try:
             rollouts = assign_rollouts(_alive_nodes(), demand, learner_node=learner_node)
@@ -252,7 +267,8 @@ class Placement:
             "num_gpus": bundle.get("GPU", 0.0),
             "resources": custom,
             "scheduling_strategy": PlacementGroupSchedulingStrategy(
-                self.group, placement_group_bundle_index=bundle_index),
+                self.group, placement_group_bundle_index=bundle_index
+            ),
         }
 
     def summary(self) -> str:
@@ -260,8 +276,10 @@ class Placement:
         for nid in self.plan.rollout_nodes:
             counts[nid[:8]] = counts.get(nid[:8], 0) + 1
         spread = ", ".join(f"{k} x{v}" for k, v in counts.items()) or "none"
-        return (f"learner + {self.demand.num_shards} replay shards on {self.plan.learner_node[:8]} "
-                f"{_bundle_text(self.demand.group_total)}; rollouts: {spread}")
+        return (
+            f"learner + {self.demand.num_shards} replay shards on {self.plan.learner_node[:8]} "
+            f"{_bundle_text(self.demand.group_total)}; rollouts: {spread}"
+        )
 
     def remove(self) -> None:
         """Release the learner group (its actors die with it) and any autoscaler request."""
@@ -278,8 +296,9 @@ class Placement:
 # --------------------------------------------------------------------------- helpers
 
 
-def _wait_for_capacity(cfg: ResourcesConfig, num_workers: int, num_shards: int,
-                       deadline: float) -> tuple[Demand, Plan]:
+def _wait_for_capacity(
+    cfg: ResourcesConfig, num_workers: int, num_shards: int, deadline: float
+) -> tuple[Demand, Plan]:
     """Plan against the alive nodes; with ``placement_wait`` retry until ``deadline`` with notices."""
     last_notice = None
     while True:
@@ -295,8 +314,9 @@ def _wait_for_capacity(cfg: ResourcesConfig, num_workers: int, num_shards: int,
             if now >= deadline:
                 if last_notice is not None:
                     _request_bundles([])  # withdraw the scale-up request of this failed launch
-                raise PlacementError(f"{err} (gave up after resources.placement_timeout_s="
-                                     f"{cfg.placement_timeout_s:.0f} s)") from None
+                raise PlacementError(
+                    f"{err} (gave up after resources.placement_timeout_s={cfg.placement_timeout_s:.0f} s)"
+                ) from None
             if last_notice is None:
                 _request_bundles([*demand.group_bundles, *[{"CPU": demand.rollout_cpus}] * num_workers])
             if last_notice is None or now - last_notice >= _NOTICE_EVERY_S:
@@ -335,8 +355,11 @@ def _fmt(x: float) -> str:
 
 
 def _bundle_text(bundle: Mapping[str, float]) -> str:
-    shown = {k: v for k, v in bundle.items()
-             if k in ("CPU", "GPU") or not (k.startswith("node:") or k.endswith("memory") or "_group_" in k)}
+    shown = {
+        k: v
+        for k, v in bundle.items()
+        if k in ("CPU", "GPU") or not (k.startswith("node:") or k.endswith("memory") or "_group_" in k)
+    }
     return "{" + ", ".join(f"{k}: {_fmt(v)}" for k, v in sorted(shown.items())) + "}"
 
 

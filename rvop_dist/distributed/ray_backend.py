@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Generic, Sequence, TypeVar
+from typing import Any, Generic, TypeVar
 
 import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
@@ -52,8 +53,14 @@ def connect_ray(address: str | None, *, num_cpus: int) -> bool:
         log.info("using the already initialised Ray")
         return False
     if address is None:
-        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True,
-                 configure_logging=False, namespace="rvop-dist")
+        ray.init(
+            address="local",
+            num_cpus=num_cpus,
+            include_dashboard=False,
+            log_to_driver=True,
+            configure_logging=False,
+            namespace="rvop-dist",
+        )
     else:
         ray.init(address=address, namespace="rvop-dist", configure_logging=False)
     return True
@@ -81,7 +88,8 @@ class RayRollout:
 
     def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]:
         encoded, stats = self.actor.collect_encoded.options(num_returns=2).remote(
-            num_steps, env_steps_so_far=env_steps_so_far)
+            num_steps, env_steps_so_far=env_steps_so_far
+        )
         return RayFuture(encoded, decode_batch), RayFuture(stats)
 
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
@@ -138,7 +146,9 @@ class RayTask(Generic[TaskIn, TaskOut]):
         ray.kill(self.actor, no_restart=True)
 
 
-def actor_options(role: str, index: int, resources: ResourcesConfig, *, home_node: str | None = None) -> dict[str, Any]:
+def actor_options(
+    role: str, index: int, resources: ResourcesConfig, *, home_node: str | None = None
+) -> dict[str, Any]:
     """Ray ``.options(...)`` for one actor of ``role`` ("rollout", "replay", "learner").
 
     Rollout actors restart forever and never retry a task (a lost chunk is resubmitted by the
@@ -147,13 +157,20 @@ def actor_options(role: str, index: int, resources: ResourcesConfig, *, home_nod
     prefer the driver's node (``home_node``; soft), as Ape-X co-locates replay with the learner.
     """
     near_home = (
-        {"scheduling_strategy": NodeAffinitySchedulingStrategy(node_id=home_node, soft=True)} if home_node else {}
+        {"scheduling_strategy": NodeAffinitySchedulingStrategy(node_id=home_node, soft=True)}
+        if home_node
+        else {}
     )
     if role == "rollout":
         # SPREAD: on a cluster, env stepping goes to different nodes (and a lost node takes fewer).
         return {"num_cpus": 1, "max_restarts": -1, "max_task_retries": 0, "scheduling_strategy": "SPREAD"}
     if role == "replay":
-        return {"num_cpus": resources.replay_cpus, "max_restarts": REPLAY_SHARD_RESTARTS, "max_task_retries": 0, **near_home}
+        return {
+            "num_cpus": resources.replay_cpus,
+            "max_restarts": REPLAY_SHARD_RESTARTS,
+            "max_task_retries": 0,
+            **near_home,
+        }
     if role == "learner":
         options: dict[str, Any] = {"num_cpus": 1, "max_restarts": 0, **near_home}
         if resources.learner_device.startswith("cuda"):
@@ -169,8 +186,15 @@ class RayBackend:
     train_calls_in_flight = 2  # the next call waits on the actor, so the learner never waits on the driver
     max_updates_per_train_call = MAX_UPDATES_PER_TRAIN_CALL
 
-    def __init__(self, resources_cfg: ResourcesConfig, *, address: str | None = None,
-                 num_cpus: int | None = None, num_workers: int = 0, num_shards: int = 1) -> None:
+    def __init__(
+        self,
+        resources_cfg: ResourcesConfig,
+        *,
+        address: str | None = None,
+        num_cpus: int | None = None,
+        num_workers: int = 0,
+        num_shards: int = 1,
+    ) -> None:
         self.resources = resources_cfg
         self.placement: Placement | None = None
         # The driver mostly waits, so locally: the machine's cores plus one CPU for the learner.
@@ -180,7 +204,9 @@ class RayBackend:
         # `learner` node when there is one), rollouts spread; too little capacity fails fast.
         if num_workers > 0:
             try:
-                self.placement = Placement.create(resources_cfg, num_workers=num_workers, num_shards=num_shards)
+                self.placement = Placement.create(
+                    resources_cfg, num_workers=num_workers, num_shards=num_shards
+                )
             except BaseException:
                 self.shutdown()
                 raise
@@ -198,29 +224,82 @@ class RayBackend:
         """Actor ``index`` of ``role``: ``cls(*args, **kwargs)`` with that role's options (ActorHandle)."""
         return ray.remote(cls).options(**self.actor_options(role, index)).remote(*args, **kwargs)
 
-    def rollout_worker(self, env_cfg: EnvConfig, train_cfg: TrainConfig, hidden_sizes: tuple[int, ...], *,
-                       seed: int, worker_id: int) -> RayRollout:
-        actor = self.start_actor("rollout", worker_id, RolloutActor, env_cfg, train_cfg, hidden_sizes,
-                                 seed=seed, worker_id=worker_id)
+    def rollout_worker(
+        self,
+        env_cfg: EnvConfig,
+        train_cfg: TrainConfig,
+        hidden_sizes: tuple[int, ...],
+        *,
+        seed: int,
+        worker_id: int,
+    ) -> RayRollout:
+        actor = self.start_actor(
+            "rollout",
+            worker_id,
+            RolloutActor,
+            env_cfg,
+            train_cfg,
+            hidden_sizes,
+            seed=seed,
+            worker_id=worker_id,
+        )
         return RayRollout(actor, worker_id)
 
-    def replay_shard(self, capacity: int, obs_dim: int, act_dim: int, *, seed: int, index: int,
-                     limiter: RateLimiter, snapshot_dir: Path) -> RayShard:
+    def replay_shard(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        *,
+        seed: int,
+        index: int,
+        limiter: RateLimiter,
+        snapshot_dir: Path,
+    ) -> RayShard:
         # A shard Ray restarts on its own finds its last snapshot in the run's checkpoints.
-        actor = self.start_actor("replay", index, ReplayShardActor, capacity, obs_dim, act_dim, seed=seed,
-                                 limiter=limiter, index=index, restore_dir=str(snapshot_dir))
+        actor = self.start_actor(
+            "replay",
+            index,
+            ReplayShardActor,
+            capacity,
+            obs_dim,
+            act_dim,
+            seed=seed,
+            limiter=limiter,
+            index=index,
+            restore_dir=str(snapshot_dir),
+        )
         return RayShard(actor, index)
 
-    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int,
-                total_updates: int, torch_threads: int, shards: Sequence[ShardHandle]) -> RayLearner:
+    def learner(
+        self,
+        cfg: SACConfig,
+        *,
+        obs_dim: int,
+        act_dim: int,
+        device: str,
+        seed: int,
+        total_updates: int,
+        torch_threads: int,
+        shards: Sequence[ShardHandle],
+    ) -> RayLearner:
         actors = []
         for shard in shards:
             if not isinstance(shard, RayShard):
                 raise TypeError(f"the Ray learner samples shard actors, got {type(shard).__name__}")
             actors.append(shard.actor)
-        actor = self.start_actor("learner", 0, LearnerActor, cfg, obs_dim=obs_dim, act_dim=act_dim,
-                                 device=device, seed=seed, total_updates=total_updates,
-                                 torch_threads=torch_threads)
+        actor = self.start_actor(
+            "learner",
+            0,
+            LearnerActor,
+            cfg,
+            obs_dim=obs_dim,
+            act_dim=act_dim,
+            device=device,
+            seed=seed,
+            total_updates=total_updates,
+            torch_threads=torch_threads,
+        )
         ray.get(actor.connect_shards.remote(actors))  # it samples the shards itself, with prefetch
         return RayLearner(actor)
 

@@ -71,7 +71,9 @@ def _checked_batch(columns: dict[str, np.ndarray]) -> Batch:
         raise WireError(f"chunk columns disagree on the row count: {sorted(rows)}")
     for name, column in columns.items():
         if column.dtype != _DTYPES[name] or column.ndim != _NDIM[name]:
-            raise WireError(f"chunk field {name}: {column.dtype}{column.shape}, expected {_DTYPES[name]} {_NDIM[name]}-D")
+            raise WireError(
+                f"chunk field {name}: {column.dtype}{column.shape}, expected {_DTYPES[name]} {_NDIM[name]}-D"
+            )
     if columns["obs"].shape != columns["next_obs"].shape:
         raise WireError("chunk obs and next_obs shapes differ")
     return Batch(*(columns[name] for name in Batch.FIELDS))
@@ -127,7 +129,7 @@ def _decode_arrow(view: memoryview) -> dict[str, np.ndarray]:
     reader = pa.ipc.open_stream(pa.py_buffer(view))
     record = reader.read_next_batch()
     columns = {}
-    for name, column in zip(record.schema.names, record.columns):
+    for name, column in zip(record.schema.names, record.columns, strict=True):
         if pa.types.is_fixed_size_list(column.type):
             width = column.type.list_size
             columns[name] = column.flatten().to_numpy(zero_copy_only=True).reshape(-1, width)

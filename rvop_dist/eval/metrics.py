@@ -43,8 +43,8 @@ the mean of average_speed / max_speed. ``min_separation`` is the worst case over
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -188,8 +188,12 @@ def _mean(values: FloatArray) -> float:
 
 
 def aggregate(
-    records: Sequence[EpisodeRecord], *, robot_radius: float, z: float = 1.96,
-    n_boot: int = 2000, seed: int = 0,
+    records: Sequence[EpisodeRecord],
+    *,
+    robot_radius: float,
+    z: float = 1.96,
+    n_boot: int = 2000,
+    seed: int = 0,
 ) -> dict[str, float]:
     """Scene-level metrics over episodes (definitions: module docstring).
 
@@ -208,25 +212,36 @@ def aggregate(
         out[name] = float((frac * robots).sum() / robots.sum())
         out[f"{name}_lo"], out[f"{name}_hi"] = bootstrap_interval(frac, robots, n_boot=n_boot, seed=seed)
 
-    for name, key in (("episode_success_rate", "episode_success"),
-                      ("episode_collision_rate", "episode_collision")):
+    for name, key in (
+        ("episode_success_rate", "episode_success"),
+        ("episode_collision_rate", "episode_collision"),
+    ):
         hits = int(sum(bool(p[key]) for p in per))
         out[name] = hits / len(per)
         out[f"{name}_lo"], out[f"{name}_hi"] = wilson_interval(hits, len(per), z)
 
     succ = [np.asarray(p["success"]) for p in per]
     n_succ = np.array([s.sum() for s in succ], dtype=float)
-    for name, key in (("avg_speed", "average_speed"), ("extra_distance", "extra_distance"),
-                      ("time_to_goal", "time_to_goal")):
+    for name, key in (
+        ("avg_speed", "average_speed"),
+        ("extra_distance", "extra_distance"),
+        ("time_to_goal", "time_to_goal"),
+    ):
         pooled = np.concatenate([np.asarray(p[key])[s] for p, s in zip(per, succ, strict=True)])
         out[name] = _mean(pooled)
         if name == "avg_speed":
             means = np.array([_mean(np.asarray(p[key])[s]) for p, s in zip(per, succ, strict=True)])
             out["avg_speed_lo"], out["avg_speed_hi"] = bootstrap_interval(
-                means, n_succ, n_boot=n_boot, seed=seed)
-    out["avg_speed_norm"] = _mean(np.concatenate([
-        np.asarray(p["average_speed"])[s] / r.max_speed for p, s, r in zip(per, succ, records, strict=True)
-    ]))
+                means, n_succ, n_boot=n_boot, seed=seed
+            )
+    out["avg_speed_norm"] = _mean(
+        np.concatenate(
+            [
+                np.asarray(p["average_speed"])[s] / r.max_speed
+                for p, s, r in zip(per, succ, records, strict=True)
+            ]
+        )
+    )
     out["episode_time"] = _mean(np.array([p["episode_time"] for p in per if p["episode_success"]]))
     minima = np.array([float(np.min(p["min_separation"])) for p in per])
     out["min_separation"] = float(minima.min())

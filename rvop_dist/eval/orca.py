@@ -115,6 +115,7 @@ class ObstacleEdges:
             for part, value in zip(
                 parts,
                 (verts, ends, direction, np.roll(direction, 1, axis=0), np.roll(direction, -1, axis=0)),
+                strict=False,
             ):
                 part.append(value)
         arrays = [np.concatenate(p) if p else np.zeros((0, 2)) for p in parts]
@@ -196,14 +197,27 @@ def _obstacle_lines(
     on_right_disc = ~on_left_disc & (t > 1.0) & (t_right < 0.0)
     disc = on_left_disc | on_right_disc
     inf = np.inf
-    d_cut = np.where((t < 0.0) | (t > 1.0) | single, inf,
-                     _dot(velocity - left_cut - t[..., None] * cut_vec,
-                          velocity - left_cut - t[..., None] * cut_vec))
-    d_left = np.where(t_left < 0.0, inf, _dot(velocity - left_cut - t_left[..., None] * left_leg,
-                                              velocity - left_cut - t_left[..., None] * left_leg))
-    d_right = np.where(t_right < 0.0, inf,
-                       _dot(velocity - right_cut - t_right[..., None] * right_leg,
-                            velocity - right_cut - t_right[..., None] * right_leg))
+    d_cut = np.where(
+        (t < 0.0) | (t > 1.0) | single,
+        inf,
+        _dot(velocity - left_cut - t[..., None] * cut_vec, velocity - left_cut - t[..., None] * cut_vec),
+    )
+    d_left = np.where(
+        t_left < 0.0,
+        inf,
+        _dot(
+            velocity - left_cut - t_left[..., None] * left_leg,
+            velocity - left_cut - t_left[..., None] * left_leg,
+        ),
+    )
+    d_right = np.where(
+        t_right < 0.0,
+        inf,
+        _dot(
+            velocity - right_cut - t_right[..., None] * right_leg,
+            velocity - right_cut - t_right[..., None] * right_leg,
+        ),
+    )
     on_cut = ~disc & (d_cut <= d_left) & (d_cut <= d_right)
     on_left_leg = ~disc & ~on_cut & (d_left <= d_right)
     on_right_leg = ~disc & ~on_cut & ~on_left_leg
@@ -218,8 +232,11 @@ def _obstacle_lines(
     leg_base = np.where(on_right_leg[..., None], right_cut, left_cut)
     leg_point = leg_base + radius * inv_tau * _perp(leg_dir)
 
-    touch_dir = np.where(hit_start[..., None], _normalize(_perp(rel1)),
-                         np.where(hit_end[..., None], _normalize(_perp(rel2)), -edge_dir))
+    touch_dir = np.where(
+        hit_start[..., None],
+        _normalize(_perp(rel1)),
+        np.where(hit_end[..., None], _normalize(_perp(rel2)), -edge_dir),
+    )
     direction = np.where(touching[..., None], touch_dir, np.where(disc[..., None], disc_dir, leg_dir))
     point = np.where(touching[..., None], 0.0, np.where(disc[..., None], disc_point, leg_point))
     valid = np.where(
@@ -268,8 +285,12 @@ def _agent_lines(
 
 
 def _linear_program1(
-    points: FloatArray, dirs: FloatArray, prior_valid: BoolArray, radius: float,
-    opt: FloatArray, direction_opt: bool,
+    points: FloatArray,
+    dirs: FloatArray,
+    prior_valid: BoolArray,
+    radius: float,
+    opt: FloatArray,
+    direction_opt: bool,
 ) -> tuple[BoolArray, FloatArray]:
     """Best point on the last line of ``points``/``dirs`` (R, i+1, 2) inside the earlier valid
     lines and the speed disc. Returns (feasible (R,), point (R, 2))."""
@@ -298,8 +319,12 @@ def _linear_program1(
 
 
 def _linear_program2(
-    points: FloatArray, dirs: FloatArray, valid: BoolArray, radius: float,
-    opt: FloatArray, direction_opt: bool,
+    points: FloatArray,
+    dirs: FloatArray,
+    valid: BoolArray,
+    radius: float,
+    opt: FloatArray,
+    direction_opt: bool,
 ) -> tuple[FloatArray, npt.NDArray[np.int64]]:
     """Incremental 2-D LP, batched over rows: the point of the disc |v| <= radius that is left of
     every valid line and closest to ``opt`` (or, with ``direction_opt``, furthest along the unit
@@ -320,16 +345,22 @@ def _linear_program2(
         rows = np.flatnonzero(violated)
         if rows.size == 0:
             continue
-        ok, new = _linear_program1(points[rows, : i + 1], dirs[rows, : i + 1], valid[rows, :i],
-                                   radius, opt[rows], direction_opt)
+        ok, new = _linear_program1(
+            points[rows, : i + 1], dirs[rows, : i + 1], valid[rows, :i], radius, opt[rows], direction_opt
+        )
         result[rows[ok]] = new[ok]
         fail[rows[~ok]] = i
     return result, fail
 
 
 def _linear_program3(
-    points: FloatArray, dirs: FloatArray, valid: BoolArray, n_obstacle_slots: int,
-    begin: npt.NDArray[np.int64], radius: float, result: FloatArray,
+    points: FloatArray,
+    dirs: FloatArray,
+    valid: BoolArray,
+    n_obstacle_slots: int,
+    begin: npt.NDArray[np.int64],
+    radius: float,
+    result: FloatArray,
 ) -> FloatArray:
     """Fallback when the LP is infeasible: keep obstacle lines hard and minimise the largest
     violation of the robot lines, by a 1-D sweep of LPs over each violated line's projection.
@@ -377,9 +408,16 @@ class OrcaPlanner:
     """
 
     def __init__(
-        self, *, radius: float, max_speed: float = 1.0, neighbor_dist: float = 3.0,
-        max_neighbors: int = 16, time_horizon: float = 2.0, time_horizon_obst: float = 2.0,
-        time_step: float, circle_sides: int = 16,
+        self,
+        *,
+        radius: float,
+        max_speed: float = 1.0,
+        neighbor_dist: float = 3.0,
+        max_neighbors: int = 16,
+        time_horizon: float = 2.0,
+        time_horizon_obst: float = 2.0,
+        time_step: float,
+        circle_sides: int = 16,
     ) -> None:
         if min(radius, max_speed, neighbor_dist, time_horizon, time_horizon_obst, time_step) <= 0:
             raise ValueError("ORCA parameters must be positive")
@@ -395,11 +433,14 @@ class OrcaPlanner:
 
     def set_obstacles(self, obstacles: Obstacles) -> None:
         """Replace the static obstacles (world frame; see ``obstacle_polygons``)."""
-        self.edges = ObstacleEdges.from_polygons(
-            obstacle_polygons(obstacles, circle_sides=self.circle_sides))
+        self.edges = ObstacleEdges.from_polygons(obstacle_polygons(obstacles, circle_sides=self.circle_sides))
 
     def compute_velocities(
-        self, positions: FloatArray, velocities: FloatArray, preferred: FloatArray, active: BoolArray,
+        self,
+        positions: FloatArray,
+        velocities: FloatArray,
+        preferred: FloatArray,
+        active: BoolArray,
     ) -> FloatArray:
         """New velocities (N, 2), m/s, world frame, |v| <= max_speed; zero for inactive robots.
 
@@ -416,19 +457,29 @@ class OrcaPlanner:
         with np.errstate(divide="ignore", invalid="ignore"):  # only in np.where branches not taken
             obst = self._obstacle_constraints(positions[rows], vel_all[rows])
             agent = self._agent_constraints(positions, vel_all, active, rows)
-            points, dirs, valid = (np.concatenate([o, a], axis=1) for o, a in zip(obst, agent))
+            points, dirs, valid = (np.concatenate([o, a], axis=1) for o, a in zip(obst, agent, strict=True))
             pref = np.asarray(preferred, dtype=float)[rows]
             result, fail = _linear_program2(points, dirs, valid, self.max_speed, pref, False)
             failed = np.flatnonzero(fail < valid.shape[1])
             if failed.size:
                 result[failed] = _linear_program3(
-                    points[failed], dirs[failed], valid[failed], obst[2].shape[1], fail[failed],
-                    self.max_speed, result[failed])
+                    points[failed],
+                    dirs[failed],
+                    valid[failed],
+                    obst[2].shape[1],
+                    fail[failed],
+                    self.max_speed,
+                    result[failed],
+                )
         out[rows] = result
         return out
 
     def _agent_constraints(
-        self, positions: FloatArray, vel_all: FloatArray, active: BoolArray, rows: npt.NDArray[np.int64],
+        self,
+        positions: FloatArray,
+        vel_all: FloatArray,
+        active: BoolArray,
+        rows: npt.NDArray[np.int64],
     ) -> tuple[FloatArray, FloatArray, BoolArray]:
         """Lines against the nearest robots, nearest first: (A, M, 2), (A, M, 2), (A, M)."""
         n = len(positions)
@@ -445,13 +496,20 @@ class OrcaPlanner:
         rel_vel = vel_all[rows, None, :] - vel_all[order]
         responsibility = np.where(active[order], 0.5, 1.0)
         point, direction = _agent_lines(
-            rel_pos, rel_vel, vel_all[rows, None, :], responsibility,
-            combined_radius=2.0 * self.radius, inv_tau=1.0 / self.time_horizon,
-            inv_dt=1.0 / self.time_step)
+            rel_pos,
+            rel_vel,
+            vel_all[rows, None, :],
+            responsibility,
+            combined_radius=2.0 * self.radius,
+            inv_tau=1.0 / self.time_horizon,
+            inv_dt=1.0 / self.time_step,
+        )
         return point, direction, valid
 
     def _obstacle_constraints(
-        self, pos: FloatArray, vel: FloatArray,
+        self,
+        pos: FloatArray,
+        vel: FloatArray,
     ) -> tuple[FloatArray, FloatArray, BoolArray]:
         """Obstacle lines, nearest edge first, after RVO2's "already covered" pruning."""
         e = self.edges
@@ -476,14 +534,20 @@ class OrcaPlanner:
         r2 = np.take_along_axis(rel2, order[..., None], axis=1)
         inv_tau = 1.0 / self.time_horizon_obst
         point, direction, valid = _obstacle_lines(
-            r1, r2, (e.direction[order], e.prev_direction[order], e.next_direction[order]),
-            vel[:, None, :], radius=self.radius, inv_tau=inv_tau)
+            r1,
+            r2,
+            (e.direction[order], e.prev_direction[order], e.next_direction[order]),
+            vel[:, None, :],
+            radius=self.radius,
+            inv_tau=inv_tau,
+        )
         valid &= present
         # Skip an edge whose cut-off segment already lies beyond an accepted line (sequential in k).
         # covers[a, j, i]: line i keeps both end points of edge j's cut-off (offset by the radius) out.
         slack = inv_tau * self.radius - RVO_EPSILON
-        covers = ((_det(inv_tau * r1[:, :, None] - point[:, None], direction[:, None]) >= slack)
-                  & (_det(inv_tau * r2[:, :, None] - point[:, None], direction[:, None]) >= slack))
+        covers = (_det(inv_tau * r1[:, :, None] - point[:, None], direction[:, None]) >= slack) & (
+            _det(inv_tau * r2[:, :, None] - point[:, None], direction[:, None]) >= slack
+        )
         accepted = valid.copy()
         for j in range(1, k):
             accepted[:, j] &= ~np.any(accepted[:, :j] & covers[:, j, :j], axis=1)

@@ -17,8 +17,9 @@ import json
 import math
 import os
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from rvop_dist.config import EnvConfig
 
@@ -76,7 +77,9 @@ def read_scenes(path: Path) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]
 
 
 def matching_scenes(
-    found: Iterable[tuple[dict[str, Any], list[dict[str, Any]]]], labels: dict[str, Any], digest: str,
+    found: Iterable[tuple[dict[str, Any], list[dict[str, Any]]]],
+    labels: dict[str, Any],
+    digest: str,
 ) -> dict[str, tuple[dict[str, Any], list[dict[str, Any]]]]:
     """The found scenes whose labels (``labels`` holds the expected value of every MATCH_KEYS entry
     but scene) and env digest match; the last line wins if a scene appears twice."""

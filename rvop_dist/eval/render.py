@@ -14,8 +14,8 @@ the robot artists, which keeps a 250-frame GIF of 30 robots to seconds of drawin
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import matplotlib
 
@@ -27,8 +27,8 @@ import numpy.typing as npt  # noqa: E402
 from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
-from rvop_dist.eval.metrics import episode_metrics  # noqa: E402
 from rvop_dist.eval.episodes import Trajectory  # noqa: E402
+from rvop_dist.eval.metrics import episode_metrics  # noqa: E402
 from rvop_dist.scenes.draw import GOAL_COLOR, draw_obstacles  # noqa: E402
 
 TRAIL_SECONDS = 3.0  # length of the trail behind each robot in the animation
@@ -72,8 +72,15 @@ def _first_collision(collided: npt.NDArray[np.bool_]) -> npt.NDArray[np.int64]:
     return np.where(hit, collided.argmax(axis=0) + 1, -1)
 
 
-def render_frames(trajectory: Trajectory, *, robot_radius: float, every: int = 3, title: str = "",
-                  width_px: int = 480, steps: Sequence[int] | None = None) -> list[npt.NDArray[np.uint8]]:
+def render_frames(
+    trajectory: Trajectory,
+    *,
+    robot_radius: float,
+    every: int = 3,
+    title: str = "",
+    width_px: int = 480,
+    steps: Sequence[int] | None = None,
+) -> list[npt.NDArray[np.uint8]]:
     """RGB frames (H, W, 3) uint8 of the episode, one per ``frame_steps`` (or per state index in
     ``steps``: the PettingZoo adapter draws only the latest state)."""
     rec = trajectory.record
@@ -100,7 +107,7 @@ def render_frames(trajectory: Trajectory, *, robot_radius: float, every: int = 3
         background = fig.canvas.copy_from_bbox(fig.bbox)
         for t in frame_steps(rec.num_steps, every) if steps is None else steps:
             p = pos[t]
-            trails.set_segments([pos[max(0, t - trail_len): t + 1, i] for i in range(n)])
+            trails.set_segments([pos[max(0, t - trail_len) : t + 1, i] for i in range(n)])
             discs.set_paths([Circle(tuple(c), robot_radius) for c in p])
             hit = (first_hit >= 0) & (first_hit <= t)
             done = (parked <= t)[:, None]
@@ -126,22 +133,50 @@ def render_summary(trajectory: Trajectory, path: str | Path, *, robot_radius: fl
     rec = trajectory.record
     m = episode_metrics(rec, robot_radius)
     colors = robot_colors(rec.num_robots)
-    summary = (f"success {np.mean(m['success']):.2f}  arrival {np.mean(m['arrived']):.2f}  "
-               f"collided {np.mean(m['collided']):.2f}  steps {rec.num_steps}")
+    summary = (
+        f"success {np.mean(m['success']):.2f}  arrival {np.mean(m['arrived']):.2f}  "
+        f"collided {np.mean(m['collided']):.2f}  steps {rec.num_steps}"
+    )
     fig, ax = _axes(trajectory, f"{title}\n{summary}" if title else summary, width_px=720)
     try:
-        ax.add_collection(LineCollection([rec.positions[:, i] for i in range(rec.num_robots)],
-                                         colors=colors, linewidths=1.0, zorder=3))
-        ax.add_collection(PatchCollection([Circle(tuple(c), robot_radius) for c in rec.positions[0]],
-                                          facecolor="none", edgecolor=colors, linestyle="--", zorder=4))
-        ax.add_collection(PatchCollection([Circle(tuple(c), robot_radius) for c in rec.positions[-1]],
-                                          facecolor=colors, edgecolor="black", linewidth=0.5, zorder=4))
+        ax.add_collection(
+            LineCollection(
+                [rec.positions[:, i] for i in range(rec.num_robots)], colors=colors, linewidths=1.0, zorder=3
+            )
+        )
+        ax.add_collection(
+            PatchCollection(
+                [Circle(tuple(c), robot_radius) for c in rec.positions[0]],
+                facecolor="none",
+                edgecolor=colors,
+                linestyle="--",
+                zorder=4,
+            )
+        )
+        ax.add_collection(
+            PatchCollection(
+                [Circle(tuple(c), robot_radius) for c in rec.positions[-1]],
+                facecolor=colors,
+                edgecolor="black",
+                linewidth=0.5,
+                zorder=4,
+            )
+        )
         first_hit = _first_collision(rec.collided)
         who = np.flatnonzero(first_hit >= 0)
         if who.size:
             where = rec.positions[first_hit[who], who]
-            ax.scatter(where[:, 0], where[:, 1], marker="X", s=60, color=COLLISION_COLOR,
-                       edgecolors="black", linewidths=0.5, zorder=6, label="first collision")
+            ax.scatter(
+                where[:, 0],
+                where[:, 1],
+                marker="X",
+                s=60,
+                color=COLLISION_COLOR,
+                edgecolors="black",
+                linewidths=0.5,
+                zorder=6,
+                label="first collision",
+            )
             ax.legend(loc="lower right", fontsize=7)
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -151,8 +186,9 @@ def render_summary(trajectory: Trajectory, path: str | Path, *, robot_radius: fl
     return path
 
 
-def render_episode(trajectory: Trajectory, path: str | Path, *, robot_radius: float, every: int = 3,
-                   title: str = "") -> Path:
+def render_episode(
+    trajectory: Trajectory, path: str | Path, *, robot_radius: float, every: int = 3, title: str = ""
+) -> Path:
     """Write ``path`` by its suffix: .png summary, .gif or .mp4 animation. Returns the path."""
     import imageio.v2 as imageio
 

@@ -51,8 +51,12 @@ class StraightTerms(NamedTuple):
     def take(self, rows: IntArray) -> StraightTerms:
         """Only the pieces ``rows``."""
         return StraightTerms(
-            self.normal[rows], self.p1[rows], self.p2[rows],
-            self.edge[rows], self.edge_sq[rows], self.length[rows],
+            self.normal[rows],
+            self.p1[rows],
+            self.p2[rows],
+            self.edge[rows],
+            self.edge_sq[rows],
+            self.length[rows],
         )
 
 
@@ -178,7 +182,13 @@ def polygon_pieces(vertices: FloatArray, inflate: float) -> tuple[FloatArray, Fl
     bisector = normal + next_normal
     bisector /= np.linalg.norm(bisector, axis=1, keepdims=True)
     arcs = np.concatenate(
-        [x, np.full((len(x), 1), inflate), x + inflate * normal, x + inflate * next_normal, x + inflate * bisector],
+        [
+            x,
+            np.full((len(x), 1), inflate),
+            x + inflate * normal,
+            x + inflate * next_normal,
+            x + inflate * bisector,
+        ],
         axis=1,
     )
     return straight, arcs

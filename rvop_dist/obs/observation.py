@@ -72,8 +72,15 @@ def build_observation(
     result: ``compute_rvop`` output for the same robots. positions, velocities, goals (N, 2)
     world frame; headings, yaw_rates (N,). Goals of other robots are their communicated intent.
     """
-    return assemble_observation(result, positions=positions, headings=headings, velocities=velocities,
-                                yaw_rates=yaw_rates, goals=goals, max_entities=cfg.max_entities)
+    return assemble_observation(
+        result,
+        positions=positions,
+        headings=headings,
+        velocities=velocities,
+        yaw_rates=yaw_rates,
+        goals=goals,
+        max_entities=cfg.max_entities,
+    )
 
 
 def assemble_observation(

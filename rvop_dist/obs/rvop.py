@@ -177,7 +177,9 @@ def _circle_legs(
     radial = rel * (rho / dist)
     tangent_sq = dist * dist - rho * rho
     # tangent points if they are inside the sensing disc, else where the circle leaves it
-    cos = np.where(tangent_sq < d_max**2, rho / dist, (tangent_sq + 2.0 * rho * rho - d_max**2) / (2.0 * dist * rho))
+    cos = np.where(
+        tangent_sq < d_max**2, rho / dist, (tangent_sq + 2.0 * rho * rho - d_max**2) / (2.0 * dist * rho)
+    )
     cos = np.minimum(np.maximum(cos, -1.0), 1.0)
     turn = cos + 1j * np.sqrt((1.0 - cos) * (1.0 + cos))
     legs = np.empty((len(p), 3), dtype=np.complex128)
@@ -225,7 +227,9 @@ def _contour_legs(
             robot_p[rows], static.straight_terms, ids[rows], d_max
         )
     if is_arc.any():
-        points[is_arc], valid[is_arc] = _arc_candidates(robot_p[is_arc], arcs, ids[is_arc] - n_straight, d_max)
+        points[is_arc], valid[is_arc] = _arc_candidates(
+            robot_p[is_arc], arcs, ids[is_arc] - n_straight, d_max
+        )
 
     # pack the valid points; they stay grouped by pair and in insertion order
     flat = np.flatnonzero(valid)
@@ -297,7 +301,9 @@ def _straight_candidates(
     return points, valid
 
 
-def _arc_candidates(p: ComplexArray, terms: ArcTerms, rows: IntArray, d_max: float) -> tuple[ComplexArray, BoolArray]:
+def _arc_candidates(
+    p: ComplexArray, terms: ArcTerms, rows: IntArray, d_max: float
+) -> tuple[ComplexArray, BoolArray]:
     """Candidate slots of M arcs ``terms[rows]`` seen from p (M,).
 
     Returns points (M, 7) and validity (M, 7), slots in reference.py's insertion order: tangent (+),

@@ -80,7 +80,9 @@ class SACLearner:
         hidden = tuple(cfg.network_sizes)
         with torch.random.fork_rng(devices=[]):  # deterministic init without touching the global RNG
             torch.manual_seed(seed)
-            self.actor = TanhGaussianActor(obs_dim, act_dim, hidden, goal_features=cfg.goal_features).to(self.device)
+            self.actor = TanhGaussianActor(obs_dim, act_dim, hidden, goal_features=cfg.goal_features).to(
+                self.device
+            )
             self.critic = TwinQCritic(
                 obs_dim, act_dim, hidden, layer_norm=cfg.critic_layer_norm, goal_features=cfg.goal_features
             ).to(self.device)
@@ -156,7 +158,9 @@ class SACLearner:
         _, log_prob = squash_sample(mu, log_std, (u - mu) / log_std.exp())
         return -log_prob.mean()
 
-    def _critic_loss(self, t: dict[str, torch.Tensor], alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _critic_loss(
+        self, t: dict[str, torch.Tensor], alpha: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Twin-critic loss against the soft Bellman target; returns (loss, q1)."""
         with torch.no_grad():
             next_action, next_log_prob = self.actor(t["next_obs"], generator=self.generator)
@@ -200,7 +204,9 @@ class SACLearner:
             q1_pi, q2_pi = self.critic(t["obs"], new_action)
             actor_loss = losses.actor_loss(log_prob, q1_pi, q2_pi, alpha)
             if cfg.bc_weight > 0:
-                actor_loss = actor_loss + cfg.bc_weight * self._bc_loss(t, batch.policy_version == DEMO_VERSION)
+                actor_loss = actor_loss + cfg.bc_weight * self._bc_loss(
+                    t, batch.policy_version == DEMO_VERSION
+                )
         finally:
             self.critic.requires_grad_(True)
         alpha_loss = losses.alpha_loss(self.log_alpha, log_prob, self.target_entropy)
@@ -213,8 +219,14 @@ class SACLearner:
         grad_norms = self._clip_gradients()
 
         stats = torch.stack(
-            [critic_loss.detach(), actor_loss.detach(), alpha_loss.detach(), -log_prob.detach().mean(),
-             q1.detach().mean(), *grad_norms]
+            [
+                critic_loss.detach(),
+                actor_loss.detach(),
+                alpha_loss.detach(),
+                -log_prob.detach().mean(),
+                q1.detach().mean(),
+                *grad_norms,
+            ]
         ).tolist()  # one device sync for every metric
         if not all(math.isfinite(v) for v in stats):
             return self._skip(stats, factor)
@@ -266,7 +278,9 @@ class SACLearner:
             "version": float(self.version),
         }
         if stats is not None:
-            metrics.update(zip(("losses/critic", "losses/actor", "losses/alpha", "entropy", "q/mean"), stats))
+            names = ("losses/critic", "losses/actor", "losses/alpha", "entropy", "q/mean")
+            # the grad norms after these are checked for finiteness, not logged
+            metrics.update(zip(names, stats[: len(names)], strict=True))
             if len(stats) > 5:
                 metrics["grad_norm/critic"], metrics["grad_norm/actor"] = stats[5], stats[6]
         return metrics
@@ -278,7 +292,10 @@ class SACLearner:
         self.nonfinite_in_a_row += 1
         log.warning(
             "skipped SAC update with a non-finite loss or gradient (%d in a row, %d total): critic %s, "
-            "actor %s, alpha %s", self.nonfinite_in_a_row, self.nonfinite_skipped, *stats[:3]
+            "actor %s, alpha %s",
+            self.nonfinite_in_a_row,
+            self.nonfinite_skipped,
+            *stats[:3],
         )
         if self.nonfinite_in_a_row >= self.cfg.max_nonfinite_in_a_row:
             raise NonFiniteLossError(
@@ -314,7 +331,11 @@ class SACLearner:
             "critic_opt": self.critic_opt.state_dict(),
             "alpha_opt": self.alpha_opt.state_dict(),
             "generator": self.generator.get_state(),
-            "obs_stats": {"count": self.obs_count.clone(), "mean": self.obs_mean.clone(), "m2": self.obs_m2.clone()},
+            "obs_stats": {
+                "count": self.obs_count.clone(),
+                "mean": self.obs_mean.clone(),
+                "m2": self.obs_m2.clone(),
+            },
             "version": self.version,
             "nonfinite_skipped": self.nonfinite_skipped,
             "nonfinite_in_a_row": self.nonfinite_in_a_row,
@@ -334,7 +355,9 @@ class SACLearner:
             )
         self.actor.load_state_dict(with_identity_normalizer(self.actor, state["actor"]))
         self.critic.load_state_dict(with_identity_normalizer(self.critic, state["critic"]))
-        self.critic_target.load_state_dict(with_identity_normalizer(self.critic_target, state["critic_target"]))
+        self.critic_target.load_state_dict(
+            with_identity_normalizer(self.critic_target, state["critic_target"])
+        )
         if "obs_stats" in state:
             stats = state["obs_stats"]
             self.obs_count = stats["count"].clone()
@@ -349,4 +372,3 @@ class SACLearner:
         self.version = int(state["version"])
         self.nonfinite_skipped = int(state["nonfinite_skipped"])
         self.nonfinite_in_a_row = int(state["nonfinite_in_a_row"])
-

@@ -7,7 +7,7 @@ Equation numbers refer to Haarnoja et al., "Soft Actor-Critic Algorithms and App
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 from torch import nn

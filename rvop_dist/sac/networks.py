@@ -8,7 +8,8 @@ in the original.
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -121,7 +122,9 @@ class TanhGaussianActor(nn.Module):
     With obs_dim 180, act_dim 2 and hidden (1024,) * 4 it has 3,338,244 parameters (spec §5.1).
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, goal_features: bool = False) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, goal_features: bool = False
+    ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.goal_features = bool(goal_features)
@@ -160,7 +163,9 @@ class QNetwork(nn.Module):
     3,337,217 parameters for the paper preset.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False
+    ) -> None:
         super().__init__()
         self.trunk = mlp_trunk(int(obs_dim) + int(act_dim), hidden_sizes, layer_norm=layer_norm)
         self.head = nn.Linear(int(hidden_sizes[-1]), 1)
@@ -174,7 +179,12 @@ class TwinQCritic(nn.Module):
     """Two independent Q networks (clipped double-Q, Fujimoto et al. 2018; SAC 2019 §5)."""
 
     def __init__(
-        self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False,
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden_sizes: Sequence[int],
+        *,
+        layer_norm: bool = False,
         goal_features: bool = False,
     ) -> None:
         super().__init__()

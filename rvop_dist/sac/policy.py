@@ -7,13 +7,18 @@ is reproducible from its seed regardless of torch's global RNG.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
 import torch
 
-from rvop_dist.sac.networks import TanhGaussianActor, has_goal_features, squash_sample, with_identity_normalizer
+from rvop_dist.sac.networks import (
+    TanhGaussianActor,
+    has_goal_features,
+    squash_sample,
+    with_identity_normalizer,
+)
 from rvop_dist.types import PolicyWeights
 
 
@@ -40,10 +45,14 @@ class InferencePolicy:
         state = {name: torch.from_numpy(np.asarray(value)) for name, value in weights.actor_state.items()}
         goal_features = has_goal_features(state, self.obs_dim)
         if goal_features != self.actor.goal_features:  # the input layer is read from the weights
-            self.actor = TanhGaussianActor(
-                self.obs_dim, self.act_dim, self.hidden_sizes, goal_features=goal_features
-            ).eval().requires_grad_(False)
-        self.actor.load_state_dict(with_identity_normalizer(self.actor, state), strict=True)  # copies into our own parameters
+            self.actor = (
+                TanhGaussianActor(self.obs_dim, self.act_dim, self.hidden_sizes, goal_features=goal_features)
+                .eval()
+                .requires_grad_(False)
+            )
+        self.actor.load_state_dict(
+            with_identity_normalizer(self.actor, state), strict=True
+        )  # copies into our own parameters
         self.version = int(weights.version)
 
     def act(

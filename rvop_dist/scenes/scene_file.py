@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from rvop_dist.strict_yaml import StrictLoader
 from rvop_dist.io import atomic_write_text
 from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 from rvop_dist.scenes.validation import SceneError, check_polygon, validate_layout
+from rvop_dist.strict_yaml import StrictLoader
 from rvop_dist.suggest import did_you_mean
 
 TOP_FIELDS = {"name": False, "view": False, "robots": True, "obstacles": False}  # field → required

@@ -52,8 +52,11 @@ def wheel_speeds(commands: FloatArray, *, robot: RobotConfig, control: ControlCo
     Steps 0-3 of the module docstring: left = S − Ω, right = S + Ω, each within ±W.
     """
     return differential_wheel_speeds(
-        commands, max_speed=robot.max_speed, wheel_radius=robot.wheel_radius,
-        wheel_separation=robot.wheel_separation, heading_tau=control.heading_tau,
+        commands,
+        max_speed=robot.max_speed,
+        wheel_radius=robot.wheel_radius,
+        wheel_separation=robot.wheel_separation,
+        heading_tau=control.heading_tau,
         wheel_formula=control.wheel_formula,
     )
 

@@ -156,7 +156,7 @@ class RobotIndex:
         return len(self.body)
 
     @staticmethod
-    def resolve(model: mujoco.MjModel, num_robots: int) -> "RobotIndex":
+    def resolve(model: mujoco.MjModel, num_robots: int) -> RobotIndex:
         """Look up names of robots ``0..num_robots-1``; a missing name raises ``KeyError``."""
 
         def ids(kind: mujoco.mjtObj, fmt: str) -> IntArray:

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Generic, Protocol, Sequence, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 if TYPE_CHECKING:  # the components import torch and MuJoCo; evaluation with ORCA needs neither
     from rvop_dist.config import EnvConfig, RolloutConfig, SACConfig, TrainConfig
@@ -57,8 +58,9 @@ class Done(Future[T]):
 
 
 class RolloutHandle(Protocol):
-    def collect(self, num_steps: int, *,
-                env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]: ...
+    def collect(
+        self, num_steps: int, *, env_steps_so_far: int
+    ) -> tuple[Future[Batch], Future[RolloutStats]]: ...
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]: ...
 
 
@@ -92,12 +94,38 @@ class Backend(Protocol):
     max_updates_per_train_call: int
 
     def chunks_in_flight(self, rollout: RolloutConfig) -> int: ...
-    def rollout_worker(self, env_cfg: EnvConfig, train_cfg: TrainConfig, hidden_sizes: tuple[int, ...], *,
-                       seed: int, worker_id: int) -> RolloutHandle: ...
-    def replay_shard(self, capacity: int, obs_dim: int, act_dim: int, *, seed: int, index: int,
-                     limiter: RateLimiter, snapshot_dir: Path) -> ShardHandle: ...
-    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int,
-                total_updates: int, torch_threads: int, shards: Sequence[ShardHandle]) -> LearnerHandle: ...
+    def rollout_worker(
+        self,
+        env_cfg: EnvConfig,
+        train_cfg: TrainConfig,
+        hidden_sizes: tuple[int, ...],
+        *,
+        seed: int,
+        worker_id: int,
+    ) -> RolloutHandle: ...
+    def replay_shard(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        *,
+        seed: int,
+        index: int,
+        limiter: RateLimiter,
+        snapshot_dir: Path,
+    ) -> ShardHandle: ...
+    def learner(
+        self,
+        cfg: SACConfig,
+        *,
+        obs_dim: int,
+        act_dim: int,
+        device: str,
+        seed: int,
+        total_updates: int,
+        torch_threads: int,
+        shards: Sequence[ShardHandle],
+    ) -> LearnerHandle: ...
     def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> TaskHandle[TaskIn, TaskOut]: ...
     def task_parallelism(self) -> int: ...
     def wait(self, futures: Sequence[Future[Any]], *, timeout: float | None) -> list[Future[Any]]: ...
@@ -203,8 +231,9 @@ class _SpawnedTask(Generic[TaskIn, TaskOut]):
     """One spawned process that builds its runner once (fork is unsafe with MuJoCo/torch threads)."""
 
     def __init__(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> None:
-        self.pool = cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_build_runner,
-                                           initargs=(make,))
+        self.pool = cf.ProcessPoolExecutor(
+            1, mp_context=mp.get_context("spawn"), initializer=_build_runner, initargs=(make,)
+        )
 
     def run(self, task: TaskIn) -> Future[TaskOut]:
         return _PoolFuture(self.pool.submit(_run_in_process, task))
@@ -227,24 +256,57 @@ class LocalBackend:
     def chunks_in_flight(self, rollout: RolloutConfig) -> int:
         return 1  # a second chunk would only be collected earlier, with older weights
 
-    def rollout_worker(self, env_cfg: EnvConfig, train_cfg: TrainConfig, hidden_sizes: tuple[int, ...], *,
-                       seed: int, worker_id: int) -> RolloutHandle:
+    def rollout_worker(
+        self,
+        env_cfg: EnvConfig,
+        train_cfg: TrainConfig,
+        hidden_sizes: tuple[int, ...],
+        *,
+        seed: int,
+        worker_id: int,
+    ) -> RolloutHandle:
         from rvop_dist.train.rollout import RolloutWorker
 
         return _LocalRollout(RolloutWorker(env_cfg, train_cfg, hidden_sizes, seed=seed, worker_id=worker_id))
 
-    def replay_shard(self, capacity: int, obs_dim: int, act_dim: int, *, seed: int, index: int,
-                     limiter: RateLimiter, snapshot_dir: Path) -> _LocalShard:
+    def replay_shard(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        *,
+        seed: int,
+        index: int,
+        limiter: RateLimiter,
+        snapshot_dir: Path,
+    ) -> _LocalShard:
         from rvop_dist.train.shard import ReplayShard
 
         return _LocalShard(ReplayShard(capacity, obs_dim, act_dim, seed=seed, limiter=limiter))
 
-    def learner(self, cfg: SACConfig, *, obs_dim: int, act_dim: int, device: str, seed: int,
-                total_updates: int, torch_threads: int, shards: Sequence[ShardHandle]) -> LearnerHandle:
+    def learner(
+        self,
+        cfg: SACConfig,
+        *,
+        obs_dim: int,
+        act_dim: int,
+        device: str,
+        seed: int,
+        total_updates: int,
+        torch_threads: int,
+        shards: Sequence[ShardHandle],
+    ) -> LearnerHandle:
         from rvop_dist.train.learner_loop import LearnerLoop, shard_sampler
 
-        loop = LearnerLoop(cfg, obs_dim=obs_dim, act_dim=act_dim, device=device, seed=seed,
-                           total_updates=total_updates, torch_threads=torch_threads)
+        loop = LearnerLoop(
+            cfg,
+            obs_dim=obs_dim,
+            act_dim=act_dim,
+            device=device,
+            seed=seed,
+            total_updates=total_updates,
+            torch_threads=torch_threads,
+        )
         local_shards = []
         for shard in shards:
             if not isinstance(shard, _LocalShard):

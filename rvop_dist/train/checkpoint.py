@@ -138,7 +138,9 @@ def checkpoint_problem(folder: Path) -> str | None:
                 return f"{path} is missing"
             size = path.stat().st_size
             if size != entry.get("bytes"):
-                return f"{path} is damaged (truncated or grown: {size} bytes, written with {entry.get('bytes')})"
+                return (
+                    f"{path} is damaged (truncated or grown: {size} bytes, written with {entry.get('bytes')})"
+                )
             if "sha256" in entry and _sha256(path) != entry["sha256"]:
                 return f"{path} is damaged (its contents changed after it was written)"
     try:
@@ -176,8 +178,10 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
             return folder
         problems.append(problem)
     if problems:
-        raise CheckpointError(f"no intact checkpoint in {root}: {problems[0]}"
-                              + (f" (and {len(problems) - 1} older ones are damaged too)" if len(problems) > 1 else ""))
+        raise CheckpointError(
+            f"no intact checkpoint in {root}: {problems[0]}"
+            + (f" (and {len(problems) - 1} older ones are damaged too)" if len(problems) > 1 else "")
+        )
     return None
 
 
@@ -193,8 +197,10 @@ def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
             raise CheckpointError(f"{path}: no checkpoint found under {path / 'checkpoints'}")
         path = found
     elif not (path / "learner.pt").is_file():
-        raise CheckpointError(f"{path}: not a checkpoint folder (expected learner.pt inside) "
-                              "nor a run directory (expected checkpoints/ inside)")
+        raise CheckpointError(
+            f"{path}: not a checkpoint folder (expected learner.pt inside) "
+            "nor a run directory (expected checkpoints/ inside)"
+        )
     else:
         problem = checkpoint_problem(path)
         if problem is not None:
@@ -207,8 +213,10 @@ def _load_learner(file: Path) -> dict[str, Any]:
         state = torch.load(file, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:  # torch's message suggests weights_only=False: never do that
         if "Unsupported global" in str(err):
-            raise CheckpointError(f"{file} holds objects other than tensors and plain containers; it is not "
-                                  "loaded, since unpickling it could run arbitrary code") from None
+            raise CheckpointError(
+                f"{file} holds objects other than tensors and plain containers; it is not "
+                "loaded, since unpickling it could run arbitrary code"
+            ) from None
         raise CheckpointError(f"{file} is damaged or not a checkpoint (not a torch tensor archive)") from None
     except Exception as err:  # noqa: BLE001 - truncated zip, random bytes, ...: torch's errors vary by version
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__

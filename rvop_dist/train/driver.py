@@ -36,7 +36,6 @@ log = logging.getLogger(__name__)
 ROBOTS_PER_STEP_ESTIMATE = 20  # curriculum scenes hold 4-30 robots
 
 
-
 @dataclass
 class Counters:
     env_steps: int = 0  # control steps, summed over workers
@@ -84,7 +83,9 @@ class _EpisodeWindow:
         return out
 
 
-def run(cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.Event | None = None) -> RunSummary:
+def run(
+    cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.Event | None = None
+) -> RunSummary:
     """Train until ``cfg.train.total_env_steps``; Ctrl-C stops cleanly with a final checkpoint.
 
     ``stop``: setting this event from another thread stops the run the same way as Ctrl-C.
@@ -126,27 +127,46 @@ class Components:
         ]
         # Keeps the learner from sampling ahead of the data (the other direction is TrainingLoop's).
         limiter = RateLimiter(
-            samples_per_insert=(cfg.replay.samples_per_insert
-                                or cfg.sac.batch_size * cfg.train.updates_per_transition),
+            samples_per_insert=(
+                cfg.replay.samples_per_insert or cfg.sac.batch_size * cfg.train.updates_per_transition
+            ),
             tolerance=cfg.replay.rate_tolerance,
             min_size=max(cfg.sac.batch_size, 1),
         )
         shards = [
-            backend.replay_shard(cfg.replay.capacity // num_shards, obs_dim, ACTION_DIM,
-                                 seed=int(shard_seeds.generate_state(1)[0]) + j, index=j, limiter=limiter,
-                                 snapshot_dir=run_dir)
+            backend.replay_shard(
+                cfg.replay.capacity // num_shards,
+                obs_dim,
+                ACTION_DIM,
+                seed=int(shard_seeds.generate_state(1)[0]) + j,
+                index=j,
+                limiter=limiter,
+                snapshot_dir=run_dir,
+            )
             for j in range(num_shards)
         ]
         # The linear LR schedule needs a horizon in updates before robot counts are known.
-        total_updates = int(cfg.train.total_env_steps * ROBOTS_PER_STEP_ESTIMATE
-                            * cfg.train.updates_per_transition)
-        learner = backend.learner(
-            cfg.sac, obs_dim=obs_dim, act_dim=ACTION_DIM, device=cfg.resources.learner_device,
-            seed=int(learner_seed.generate_state(1)[0]), total_updates=total_updates,
-            torch_threads=cfg.resources.torch_threads, shards=shards,
+        total_updates = int(
+            cfg.train.total_env_steps * ROBOTS_PER_STEP_ESTIMATE * cfg.train.updates_per_transition
         )
-        log.info("run %s: %d rollout worker(s), %d replay shard(s), backend %s, git %s",
-                 run_dir, num_workers, num_shards, type(backend).__name__, _git_sha())
+        learner = backend.learner(
+            cfg.sac,
+            obs_dim=obs_dim,
+            act_dim=ACTION_DIM,
+            device=cfg.resources.learner_device,
+            seed=int(learner_seed.generate_state(1)[0]),
+            total_updates=total_updates,
+            torch_threads=cfg.resources.torch_threads,
+            shards=shards,
+        )
+        log.info(
+            "run %s: %d rollout worker(s), %d replay shard(s), backend %s, git %s",
+            run_dir,
+            num_workers,
+            num_shards,
+            type(backend).__name__,
+            _git_sha(),
+        )
         return cls(workers, shards, learner)
 
 
@@ -170,8 +190,15 @@ class TrainingLoop:
     until the queue covers the debt (unless the learner is starved by the shards' rate limiter).
     """
 
-    def __init__(self, cfg: Config, backend: Backend, parts: Components, book: Bookkeeping, *,
-                 stop: threading.Event | None = None) -> None:
+    def __init__(
+        self,
+        cfg: Config,
+        backend: Backend,
+        parts: Components,
+        book: Bookkeeping,
+        *,
+        stop: threading.Event | None = None,
+    ) -> None:
         self.cfg, self.backend, self.parts, self.book, self.stop = cfg, backend, parts, book, stop
         self.weights: Future[PolicyWeights] | None = None  # the latest published version
         self.trains: list[_TrainCall] = []  # in the order the learner runs them
@@ -199,8 +226,11 @@ class TrainingLoop:
                 break
             waiting_since = time.monotonic()
             done = set(backend.wait([*chunks, *(call.result for call in self.trains)], timeout=1.0))
-            self.book.on_wait(time.monotonic() - waiting_since, learner_idle=not self.trains,
-                              rollout_held=learner_is_the_brake and bool(ready) and submitted < total)
+            self.book.on_wait(
+                time.monotonic() - waiting_since,
+                learner_idle=not self.trains,
+                rollout_held=learner_is_the_brake and bool(ready) and submitted < total,
+            )
             for stats_future in [f for f in chunks if f in done]:
                 i, added = chunks.pop(stats_future)
                 try:
@@ -229,16 +259,18 @@ class TrainingLoop:
     def _owed(self) -> int:
         """Updates due by the schedule and not yet asked of the learner."""
         c = self.book.counters
-        due = updates_due(self.cfg.train, env_steps=c.env_steps, transitions=c.robot_transitions,
-                          updates_done=c.updates)
+        due = updates_due(
+            self.cfg.train, env_steps=c.env_steps, transitions=c.robot_transitions, updates_done=c.updates
+        )
         return due - sum(call.updates for call in self.trains)
 
     def _queue_train_calls(self, *, data_coming: bool) -> None:
         learner = self.parts.learner
         if self.learner_starved and not data_coming:  # the shards will not give it more: stop asking
             if self._owed() > 0:
-                log.warning("the learner got no samples; ending %d updates short of the schedule",
-                            self._owed())
+                log.warning(
+                    "the learner got no samples; ending %d updates short of the schedule", self._owed()
+                )
             return
         while len(self.trains) < self.backend.train_calls_in_flight:
             n = min(self._owed(), self.backend.max_updates_per_train_call)
@@ -254,8 +286,11 @@ class TrainingLoop:
 
     def _worker_lost(self, i: int, err: BaseException) -> None:
         self.book.worker_restarts += 1
-        log.warning("rollout worker %d lost its chunk (%s); resubmitting with the latest weights",
-                    i, type(err).__name__)
+        log.warning(
+            "rollout worker %d lost its chunk (%s); resubmitting with the latest weights",
+            i,
+            type(err).__name__,
+        )
         if self.weights is not None:  # queued before the next collect on the restarted worker
             self.parts.workers[i].set_weights(self.weights)
 
@@ -265,8 +300,9 @@ class TrainingLoop:
             added.result()
         except self.backend.failures as err:
             self.book.shard_failures += 1
-            log.warning("replay shard lost a chunk (%s); it restarts from its last snapshot",
-                        type(err).__name__)
+            log.warning(
+                "replay shard lost a chunk (%s); it restarts from its last snapshot", type(err).__name__
+            )
 
 
 # --------------------------------------------------------------------------- bookkeeping
@@ -275,8 +311,9 @@ class TrainingLoop:
 class Bookkeeping:
     """Counters, rolling episode metrics, the metric sinks, the progress bar and checkpoints."""
 
-    def __init__(self, cfg: Config, run_dir: Path, parts: Components, *,
-                 failures: tuple[type[BaseException], ...]) -> None:
+    def __init__(
+        self, cfg: Config, run_dir: Path, parts: Components, *, failures: tuple[type[BaseException], ...]
+    ) -> None:
         self.cfg, self.run_dir, self.parts, self.failures = cfg, run_dir, parts, failures
         self.counters = Counters()
         self.interrupted = False
@@ -288,8 +325,11 @@ class Bookkeeping:
         self.worker_restarts = 0
         self.shard_failures = 0
         # Where the driver saw time go while it waited (cumulative seconds; tools/bench_dist.py).
-        self.pace = {"time/learner_idle_s": 0.0, "time/rollout_held_s": 0.0,
-                     "time/learner_sample_wait_s": 0.0}
+        self.pace = {
+            "time/learner_idle_s": 0.0,
+            "time/rollout_held_s": 0.0,
+            "time/learner_sample_wait_s": 0.0,
+        }
         self.writer = Fanout(CsvWriter(run_dir / "metrics.csv"), TensorBoardWriter(run_dir / "tb"))
         self.bar = self._open_bar() if cfg.run.progress else None
         self._segment_start = time.monotonic()
@@ -297,8 +337,14 @@ class Bookkeeping:
         self._last_log = 0.0
 
     def summary(self) -> RunSummary:
-        return RunSummary(self.run_dir, self.counters, self.interrupted, self.last_metrics,
-                          list(self.worker_chunks), self.worker_restarts)
+        return RunSummary(
+            self.run_dir,
+            self.counters,
+            self.interrupted,
+            self.last_metrics,
+            list(self.worker_chunks),
+            self.worker_restarts,
+        )
 
     # ------------------------------------------------------------------ events from the loop
 
@@ -361,9 +407,12 @@ class Bookkeeping:
                 for future in saved:
                     future.result()
 
-        path = save_checkpoint(self.run_dir, learner_state=state,
-                               counters={"counters": self.counters.as_dict(), **self.counters.as_dict()},
-                               write_replay=write_replay)
+        path = save_checkpoint(
+            self.run_dir,
+            learner_state=state,
+            counters={"counters": self.counters.as_dict(), **self.counters.as_dict()},
+            write_replay=write_replay,
+        )
         self._last_checkpoint = time.monotonic()
         log.info("checkpoint %s", path)
         return path
@@ -378,17 +427,19 @@ class Bookkeeping:
         c = self.counters
         elapsed = c.wall_seconds + (now - self._segment_start)
         metrics = {**self.window.metrics(), **self.train_metrics}
-        metrics.update({
-            "time/env_steps": c.env_steps,
-            "time/robot_transitions": c.robot_transitions,
-            "time/updates": c.updates,
-            "time/episodes": c.episodes,
-            "time/robot_steps_per_s": c.robot_transitions / max(elapsed, 1e-9),
-            "time/worker_robot_steps_per_s": self.worker_robot_steps_per_s,
-            "workers/restarts": self.worker_restarts,
-            "workers/shard_failures": self.shard_failures,
-            **self.pace,
-        })
+        metrics.update(
+            {
+                "time/env_steps": c.env_steps,
+                "time/robot_transitions": c.robot_transitions,
+                "time/updates": c.updates,
+                "time/episodes": c.episodes,
+                "time/robot_steps_per_s": c.robot_transitions / max(elapsed, 1e-9),
+                "time/worker_robot_steps_per_s": self.worker_robot_steps_per_s,
+                "workers/restarts": self.worker_restarts,
+                "workers/shard_failures": self.shard_failures,
+                **self.pace,
+            }
+        )
         self.writer.write(c.env_steps, metrics)
         self.last_metrics = metrics
         if self.bar is not None:
@@ -403,8 +454,13 @@ class Bookkeeping:
     def _open_bar(self) -> Any:
         from tqdm import tqdm
 
-        return tqdm(total=self.cfg.train.total_env_steps, initial=self.counters.env_steps,
-                    unit="step", dynamic_ncols=True, mininterval=1.0)
+        return tqdm(
+            total=self.cfg.train.total_env_steps,
+            initial=self.counters.env_steps,
+            unit="step",
+            dynamic_ncols=True,
+            mininterval=1.0,
+        )
 
     def close(self) -> None:
         try:
@@ -421,7 +477,15 @@ class Bookkeeping:
 
 def _git_sha() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              timeout=5, cwd=Path(__file__).parent).stdout.strip() or "unknown"
+        return (
+            subprocess.run(
+                ["git", "rev-parse", "--short", "HEAD"],
+                capture_output=True,
+                text=True,
+                timeout=5,
+                cwd=Path(__file__).parent,
+            ).stdout.strip()
+            or "unknown"
+        )
     except (OSError, subprocess.SubprocessError):
         return "unknown"

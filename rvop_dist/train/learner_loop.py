@@ -12,7 +12,8 @@ per shard (prefetch), so sampling overlaps the gradient step.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -39,7 +40,9 @@ class LearnerLoop:
         torch_threads: int = 1,
     ) -> None:
         torch.set_num_threads(torch_threads)
-        self.learner = SACLearner(cfg, obs_dim=obs_dim, act_dim=act_dim, device=device, seed=seed, total_updates=total_updates)
+        self.learner = SACLearner(
+            cfg, obs_dim=obs_dim, act_dim=act_dim, device=device, seed=seed, total_updates=total_updates
+        )
         self.batch_size = cfg.batch_size
         self.sampler: Sampler | None = None
         self.demos: ReplayBuffer | None = None
@@ -90,7 +93,13 @@ class LearnerLoop:
         out["version"] = float(self.learner.version)
         if lags:
             lag = np.concatenate(lags)
-            out.update({"lag/policy_min": float(lag.min()), "lag/policy_mean": float(lag.mean()), "lag/policy_max": float(lag.max())})
+            out.update(
+                {
+                    "lag/policy_min": float(lag.min()),
+                    "lag/policy_mean": float(lag.mean()),
+                    "lag/policy_max": float(lag.max()),
+                }
+            )
         return out
 
     def get_weights(self) -> PolicyWeights:

@@ -221,7 +221,7 @@ class ReplayBuffer:
         return np.ascontiguousarray(values.reshape(len(column), *self._shapes[name]))
 
     @classmethod
-    def from_snapshot(cls, path: str | Path, seed: int = 0) -> "ReplayBuffer":
+    def from_snapshot(cls, path: str | Path, seed: int = 0) -> ReplayBuffer:
         """A new buffer sized from the snapshot's metadata, with its contents and RNG state."""
         meta = read_snapshot_meta(path)
         buffer = cls(meta["capacity"], meta["obs_dim"], meta["act_dim"], seed=seed)

@@ -113,7 +113,7 @@ class RolloutWorker:
             if result.episode_over:
                 finished.append(self._finish_episode())
                 self._obs = None
-        batch = Batch(*(np.concatenate(parts) for parts in zip(*rows)))
+        batch = Batch(*(np.concatenate(parts) for parts in zip(*rows, strict=True)))
         stats = RolloutStats(
             env_steps=num_steps,
             robot_transitions=len(batch),

@@ -58,7 +58,11 @@ class ReplayShard:
         return len(self.buffer)
 
     def stats(self) -> dict[str, float]:
-        return {"size": len(self.buffer), "inserted": self.buffer.inserted_total, "sampled": self.sampled_rows}
+        return {
+            "size": len(self.buffer),
+            "inserted": self.buffer.inserted_total,
+            "sampled": self.sampled_rows,
+        }
 
     def save_snapshot(self, path: str) -> str:
         self.buffer.save_snapshot(path)
