@@ -337,7 +337,6 @@ class RolloutConfig(_Section):
     """Rollout workers: how many, and how much each collects per call."""
 
     num_workers: int = setting(0, "Ray rollout actors; 0: local single-process mode (launch --local)", ge=0)
-    envs_per_worker: int = setting(1, "environments stepped by one worker", ge=1)
     steps_per_chunk: int = setting(50, "control steps per collect() call", ge=1)
     max_chunks_in_flight: int = setting(2, "collect() calls queued per worker in distributed mode", ge=1)
 
