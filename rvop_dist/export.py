@@ -2,12 +2,14 @@
 
 Writes three files next to each other (``--out policy.onnx``):
 
-* ``policy.onnx``: input ``obs`` float32 [N, obs_dim], output ``action`` float32 [N, 2], N dynamic;
-  ONNX opset ``ONNX_OPSET``, made by torch's torch.export-based exporter.
-* ``policy.npz``: the same weights as plain float32 arrays (``rvop_dist/deploy/network.py``).
-* ``policy.json``: what the numbers mean: layer sizes and order, observation index map version
-  and settings, robot and controller settings and the control rate the policy was trained at,
-  and where it came from.
+* ``policy.onnx``: input ``obs`` float32 [N, obs_dim] (the raw observation: the actor's input
+  transform is inside the graph), output ``action`` float32 [N, 2], N dynamic; ONNX opset
+  ``ONNX_OPSET``, made by torch's torch.export-based exporter.
+* ``policy.npz``: the same weights as plain float32 arrays, and the observation normaliser's
+  shift and scale when it is active (``rvop_dist/deploy/network.py``).
+* ``policy.json``: what the numbers mean: the input transform (normaliser, goal features), layer
+  sizes and order, observation index map version and settings, robot and controller settings
+  and the control rate the policy was trained at, and where it came from.
 
 The checkpoint is read with the project's loader (``torch.load(weights_only=True)``); the robot
 and observation settings come from the run's ``config.yaml`` next to the checkpoint, or from
@@ -24,7 +26,7 @@ import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -35,29 +37,63 @@ from rvop_dist.deploy.network import FORMAT, FORMAT_VERSION, exported_paths
 from rvop_dist.eval.policies import run_config_path
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_file
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, SELF_DIM, SLOT_DIM
-from rvop_dist.sac.networks import TanhGaussianActor
+from rvop_dist.sac.networks import (
+    GOAL_FEATURES,
+    OBS_CLIP,
+    ObsNormalizer,
+    TanhGaussianActor,
+    has_goal_features,
+    network_input,
+    with_identity_normalizer,
+)
 from rvop_dist.train.checkpoint import load_checkpoint
 
 ONNX_OPSET = 18  # the lowest the torch.export-based exporter writes; onnxruntime >= 1.14 runs it
 INPUT_NAME, OUTPUT_NAME = "obs", "action"
+SHIFT_ARRAY, SCALE_ARRAY = "input_shift", "input_scale"
+
+
+class FixedNormalizer(ObsNormalizer):
+    """The actor's normaliser with its on/off switch read once, as a Python bool: torch.export
+    cannot branch on the ``active`` buffer (a data-dependent guard), and an export is a snapshot."""
+
+    shift: torch.Tensor
+    scale: torch.Tensor
+
+    def __init__(self, normalizer: ObsNormalizer) -> None:
+        state = normalizer.state_dict()
+        super().__init__(state["shift"].numel())
+        self.load_state_dict(state)
+        self.on = bool(state["active"])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return ((obs - self.shift) * self.scale).clamp(-OBS_CLIP, OBS_CLIP) if self.on else obs
 
 
 class DeterministicActor(nn.Module):
-    """obs (N, obs_dim) -> tanh(mu) (N, act_dim): the actor without its log-std head."""
+    """obs (N, obs_dim) -> tanh(mu) (N, act_dim): the actor, input transform included, without its
+    log-std head."""
 
     def __init__(self, actor: TanhGaussianActor) -> None:
         super().__init__()
+        self.normalizer, self.goal_features = FixedNormalizer(actor.normalizer), actor.goal_features
         self.trunk, self.mu_head = actor.trunk, actor.mu_head
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.mu_head(self.trunk(obs)))
+        return torch.tanh(self.mu_head(self.trunk(network_input(obs, self.normalizer, self.goal_features))))
 
 
 def load_actor(checkpoint: str | Path) -> tuple[TanhGaussianActor, dict[str, Any], dict[str, Any]]:
     """(actor in eval mode, learner_state, counters) of a checkpoint folder or run directory (latest)."""
     state, counters = load_checkpoint(Path(checkpoint))
-    actor = TanhGaussianActor(int(state["obs_dim"]), int(state["act_dim"]), list(state["hidden_sizes"]))
-    actor.load_state_dict(state["actor"], strict=True)
+    obs_dim, weights = int(state["obs_dim"]), state["actor"]
+    actor = TanhGaussianActor(
+        obs_dim,
+        int(state["act_dim"]),
+        list(state["hidden_sizes"]),
+        goal_features=has_goal_features(weights, obs_dim),  # the input layer is read from the weights
+    )
+    actor.load_state_dict(with_identity_normalizer(actor, weights), strict=True)
     return actor.eval().requires_grad_(False), state, counters
 
 
@@ -99,11 +135,43 @@ def layer_arrays(actor: TanhGaussianActor) -> tuple[dict[str, np.ndarray], list[
     return arrays, layers
 
 
+def input_arrays(actor: TanhGaussianActor) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The input transform (``network_input``): the normaliser's float32 arrays when it is active,
+    and the JSON ``network.input`` entry that says exactly what a runtime must compute."""
+    buffers = actor.normalizer.state_dict()
+    normalize = bool(buffers["active"])
+    arrays: dict[str, np.ndarray] = {}
+    steps = []
+    if normalize:
+        arrays[SHIFT_ARRAY] = buffers["shift"].detach().cpu().numpy().astype(np.float32)
+        arrays[SCALE_ARRAY] = buffers["scale"].detach().cpu().numpy().astype(np.float32)
+        steps.append("x = clip((obs - shift) * scale, -clip, clip), per column (shift, scale: npz arrays)")
+    else:
+        steps.append("x = obs")
+    if actor.goal_features:
+        steps.append(
+            "g = obs[:, 0:2] (the raw goal vector, not normalised), d = sqrt(g0^2 + g1^2); "
+            f"x = concat(x, g / max(d, 1e-6), tanh(d)): obs_dim + {GOAL_FEATURES} columns"
+        )
+    spec = {
+        "normalize": normalize,
+        "shift": SHIFT_ARRAY if normalize else None,
+        "scale": SCALE_ARRAY if normalize else None,
+        "clip": OBS_CLIP if normalize else None,
+        "goal_features": actor.goal_features,
+        "formula": steps,
+        "trunk_in": actor.obs_dim + GOAL_FEATURES * actor.goal_features,
+        "torch": "rvop_dist.sac.networks.network_input",
+    }
+    return arrays, spec
+
+
 def export_metadata(
     cfg: Config,
     state: dict[str, Any],
     counters: dict[str, Any],
     layers: list[dict[str, Any]],
+    network_input_spec: dict[str, Any],
     *,
     checkpoint: str | Path,
     onnx_name: str,
@@ -117,6 +185,7 @@ def export_metadata(
             "obs_dim": int(state["obs_dim"]),
             "act_dim": int(state["act_dim"]),
             "hidden_sizes": [int(h) for h in state["hidden_sizes"]],
+            "input": network_input_spec,
             "layers": layers,
             "output": "tanh(mu): the SAC actor's deterministic action",
         },
@@ -141,7 +210,7 @@ def export_metadata(
         "onnx": {
             "file": onnx_name,
             "opset": ONNX_OPSET,
-            "input": f"{INPUT_NAME} float32 [N, {state['obs_dim']}]",
+            "input": f"{INPUT_NAME} float32 [N, {state['obs_dim']}], the raw observation (transform inside)",
             "output": f"{OUTPUT_NAME} float32 [N, {state['act_dim']}]",
         },
         "weights_sha256": npz_sha256,
@@ -176,16 +245,18 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
         )
     npz_path, json_path = exported_paths(out)
     arrays, layers = layer_arrays(actor)
+    transform_arrays, input_spec = input_arrays(actor)
+    arrays.update(transform_arrays)
 
     def write_npz(tmp: Path) -> None:
         with open(tmp, "wb") as fh:  # np.savez would append ".npz" to a path
-            np.savez(fh, **arrays)
+            np.savez(fh, **cast(dict[str, Any], arrays))  # numpy's stub matches **ndarray to allow_pickle
 
     atomic_write(npz_path, write_npz)
     digest = hashlib.sha256(npz_path.read_bytes()).hexdigest()
     atomic_write(out, lambda tmp: _write_onnx(DeterministicActor(actor), int(state["obs_dim"]), tmp))
     meta = export_metadata(
-        cfg, state, counters, layers, checkpoint=checkpoint, onnx_name=out.name, npz_sha256=digest
+        cfg, state, counters, layers, input_spec, checkpoint=checkpoint, onnx_name=out.name, npz_sha256=digest
     )
     atomic_write_text(json_path, json.dumps(meta, indent=2) + "\n")
     return ExportedFiles(out, npz_path, json_path)
@@ -212,6 +283,8 @@ def _write_onnx(model: DeterministicActor, obs_dim: int, path: Path) -> None:
             dynamo=True,
             verbose=False,
         )
+    if program is None:  # only without dynamo=True
+        raise RuntimeError("torch.onnx.export returned no ONNX program")
     program.save(str(path))
 
 
@@ -229,5 +302,5 @@ def _quiet_exporter() -> Iterator[None]:
             warnings.simplefilter("ignore", DeprecationWarning)
             yield
     finally:
-        for logger, level in zip(loggers, levels):
+        for logger, level in zip(loggers, levels, strict=True):
             logger.setLevel(level)

@@ -1,8 +1,10 @@
 """``rvop-dist export`` and the on-robot runtime (``rvop_dist/deploy``).
 
-One tiny checkpoint (a freshly initialised 64x64 learner, saved with the project's checkpoint
-writer next to its run's config.yaml) is exported once through the CLI; the ONNX graph, the
-numpy runner and the deploy runtime are then checked against the torch actor and the env.
+Two tiny checkpoints (freshly initialised 64x64 learners, saved with the project's checkpoint
+writer next to their run's config.yaml) are exported once each through the CLI: a plain actor,
+and one with the recipe's input transform (goal features and an active observation normaliser
+with a non-trivial shift and scale). The ONNX graph, the numpy runner and the deploy runtime
+are then checked against the torch actor and the env.
 """
 
 from __future__ import annotations
@@ -32,20 +34,43 @@ OVERRIDES = [
     "env.episode_seconds=4",
     f"env.scene={SCENE}",
 ]
+VARIANTS = {"plain": [], "goal_norm": ["sac.goal_features=true", "sac.obs_norm=running"]}
+
+
+def normalizer_values(obs_dim: int = 180) -> tuple[np.ndarray, np.ndarray]:
+    """A shift and scale far from the identity, so that skipping or misapplying them shows."""
+    rng = np.random.default_rng(7)
+    return rng.normal(0.0, 0.5, obs_dim).astype(np.float32), rng.uniform(0.5, 3.0, obs_dim).astype(np.float32)
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory):
+def exports(tmp_path_factory):
+    """variant -> (cfg, run_dir, policy.onnx), each exported once, on first use."""
     torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("export")
-    cfg = load_config([], OVERRIDES)
-    learner = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2, seed=3)
-    run_dir = root / "run"
-    save_checkpoint(run_dir, learner_state=learner.state_dict(), counters={"updates": 7, "env_steps": 70})
-    dump_config(cfg, run_dir / "config.yaml")
-    out = root / "policy.onnx"
-    assert main(["export", "--checkpoint", str(run_dir), "--out", str(out)]) == 0
-    return cfg, run_dir, out
+    built = {}
+
+    def export(variant: str):
+        if variant not in built:
+            root = tmp_path_factory.mktemp(f"export-{variant}")
+            cfg = load_config([], OVERRIDES + VARIANTS[variant])
+            learner = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2, seed=3)
+            if cfg.sac.obs_norm == "running":
+                learner.actor.normalizer.set(*map(torch.from_numpy, normalizer_values()))
+            run_dir = root / "run"
+            counters = {"updates": 7, "env_steps": 70}
+            save_checkpoint(run_dir, learner_state=learner.state_dict(), counters=counters)
+            dump_config(cfg, run_dir / "config.yaml")
+            out = root / "policy.onnx"
+            assert main(["export", "--checkpoint", str(run_dir), "--out", str(out)]) == 0
+            built[variant] = cfg, run_dir, out
+        return built[variant]
+
+    return export
+
+
+@pytest.fixture(params=list(VARIANTS))
+def exported(request, exports):
+    return exports(request.param)
 
 
 def real_observations(cfg, steps: int = 25) -> np.ndarray:
@@ -67,7 +92,8 @@ def torch_actions(run_dir, obs: np.ndarray) -> np.ndarray:
 def test_export_writes_onnx_npz_and_a_sidecar_that_describes_them(exported):
     import onnx
 
-    cfg, _, out = exported
+    cfg, run_dir, out = exported
+    goal_norm = cfg.sac.goal_features
     model = onnx.load(str(out))
     onnx.checker.check_model(model)
     assert [op.version for op in model.opset_import if op.domain in ("", "ai.onnx")] == [ONNX_OPSET]
@@ -76,7 +102,21 @@ def test_export_writes_onnx_npz_and_a_sidecar_that_describes_them(exported):
     assert [d.dim_param or d.dim_value for d in inp.type.tensor_type.shape.dim] == ["N", 180]
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["network"]["hidden_sizes"] == [64, 64]
-    assert [(la["in"], la["out"]) for la in meta["network"]["layers"]] == [(180, 64), (64, 64), (64, 2)]
+    assert meta["network"]["obs_dim"] == 180 and meta["format_version"] == 2
+    trunk_in = 183 if goal_norm else 180
+    assert [(la["in"], la["out"]) for la in meta["network"]["layers"]] == [(trunk_in, 64), (64, 64), (64, 2)]
+    spec = meta["network"]["input"]
+    assert spec["normalize"] is goal_norm and spec["goal_features"] is goal_norm
+    assert spec["trunk_in"] == trunk_in and len(spec["formula"]) == (2 if goal_norm else 1)
+    with np.load(out.with_suffix(".npz"), allow_pickle=False) as arrays:
+        assert ("input_shift" in arrays) is goal_norm
+        if goal_norm:
+            assert spec["clip"] == 10.0 and (spec["shift"], spec["scale"]) == ("input_shift", "input_scale")
+            shift, scale = normalizer_values()
+            np.testing.assert_array_equal(arrays["input_shift"], shift)
+            np.testing.assert_array_equal(arrays["input_scale"], scale)
+            assert arrays["input_shift"].dtype == np.float32
+    assert load_exported(out)[0].obs_dim == 180
     assert meta["observation"]["index_map_version"] == 1 and meta["observation"]["sensing_range"] == 3.0
     assert meta["control"]["hz"] == 10.0 and meta["robot"]["radius"] == cfg.env.robot.radius
     assert meta["source"]["updates"] == 7 and meta["onnx"]["opset"] == ONNX_OPSET
@@ -87,8 +127,9 @@ def test_onnxruntime_and_numpy_runner_equal_the_torch_actor(exported, kind):
     import onnxruntime as ort
 
     cfg, run_dir, out = exported
-    if kind == "random":
+    if kind == "random":  # wide enough that the normaliser's clip is hit
         obs = (np.random.default_rng(1).normal(size=(64, 180)) * 3).astype(np.float32)
+        obs[0, :2], obs[1, :2] = 0.0, (1e-7, -1e-7)  # at the goal: the unit vector's 1e-6 floor
     else:
         obs = real_observations(cfg)
     expected = torch_actions(run_dir, obs)
@@ -101,16 +142,17 @@ def test_onnxruntime_and_numpy_runner_equal_the_torch_actor(exported, kind):
     np.testing.assert_allclose(network(obs[3]), expected[3], atol=1e-5, rtol=0)
 
 
-def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exported):
+def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exports):
     """A MuJoCo episode driven by the training stack (env obs -> InferencePolicy, as evaluation
     does); at every step each robot's RobotPolicy, fed only what that robot knows, must give the
-    same observation, action and wheel speeds."""
-    cfg, run_dir, out = exported
+    same observation, action and wheel speeds. The actor has the recipe's input transform (goal
+    features, active normaliser): the one a shipped model has."""
+    cfg, run_dir, out = exports("goal_norm")
     state, _ = load_checkpoint(run_dir)
     stack = InferencePolicy(180, 2, [64, 64])
     stack.set_weights(PolicyWeights(0, {k: v.numpy() for k, v in state["actor"].items()}))
     robot = RobotPolicy.load(out.with_suffix(".npz"))
-    assert robot.control_hz == 10.0
+    assert robot.control_hz == 10.0 and stack.actor.goal_features and bool(stack.actor.normalizer.active)
 
     env = MultiRobotEnv(cfg.env)
     obs = env.reset(seed=11)
@@ -156,8 +198,8 @@ def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exp
     assert checked >= 6 * 20
 
 
-def test_export_refuses_a_bare_checkpoint_without_a_config_and_a_wrong_suffix(exported, tmp_path, capsys):
-    _, run_dir, _ = exported
+def test_export_refuses_a_bare_checkpoint_without_a_config_and_a_wrong_suffix(exports, tmp_path, capsys):
+    _, run_dir, _ = exports("plain")
     bare = tmp_path / "ckpt"
     bare.mkdir()
     ckpt = next((run_dir / "checkpoints").glob("ckpt-*"))
@@ -170,14 +212,36 @@ def test_export_refuses_a_bare_checkpoint_without_a_config_and_a_wrong_suffix(ex
     assert not list(tmp_path.glob("p.*"))
 
 
-def test_robot_policy_refuses_weights_for_another_index_map(exported, tmp_path):
-    _, _, out = exported
+def edited_copy(out, tmp_path, edit) -> None:
+    """The export's npz and JSON in tmp_path, the JSON changed by ``edit(meta)``."""
     meta = json.loads(out.with_suffix(".json").read_text())
-    meta["observation"]["index_map_version"] = 99
+    edit(meta)
     (tmp_path / "policy.json").write_text(json.dumps(meta))
     (tmp_path / "policy.npz").write_bytes(out.with_suffix(".npz").read_bytes())
+
+
+def test_robot_policy_refuses_weights_for_another_index_map(exports, tmp_path):
+    _, _, out = exports("plain")
+    edited_copy(out, tmp_path, lambda meta: meta["observation"].update(index_map_version=99))
     with pytest.raises(ValueError, match="index map version 99"):
         RobotPolicy.load(tmp_path / "policy.npz")
+
+
+@pytest.mark.parametrize("version", [1, 99])
+def test_loader_refuses_a_format_version_it_does_not_read(exports, tmp_path, version):
+    _, _, out = exports("plain")
+    edited_copy(out, tmp_path, lambda meta: meta.update(format_version=version))
+    with pytest.raises(
+        ValueError, match=f"format_version {version}, this runtime reads version 2 only.*re-export"
+    ):
+        load_exported(tmp_path / "policy.npz")
+
+
+def test_loader_refuses_a_normaliser_the_npz_lacks(exports, tmp_path):
+    _, _, out = exports("goal_norm")
+    edited_copy(out, tmp_path, lambda meta: meta["network"]["input"].update(shift="missing"))
+    with pytest.raises(ValueError, match="no array 'missing'"):
+        load_exported(tmp_path / "policy.npz")
 
 
 def test_cli_help_is_written_for_users_and_lists_export(capsys):

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -90,7 +90,10 @@ class RobotPolicy:
         self.robot = RobotModel.from_metadata(meta)
         self.max_entities = int(obs["max_entities"])
         self.sensing_range = float(obs["sensing_range"])
-        self.apex = str(obs["apex"])
+        apex = obs["apex"]
+        if apex not in ("rvo", "vo"):
+            raise ValueError(f"policy observation.apex {apex!r}, expected 'rvo' or 'vo'")
+        self.apex: Literal["rvo", "vo"] = apex
         self.control_hz = float(meta["control"]["hz"])
         if network.obs_dim != 4 + 11 * self.max_entities:
             raise ValueError(
