@@ -55,11 +55,16 @@ class MultiRobotEnv:
 
     ``scene`` is a scene name (``rvop-dist scenes``), a parametric family such as
     ``circle:N=20,r=4``, or a path to a scene YAML. ``reset`` may switch scenes (curriculum).
+
+    ``observe=False`` skips the RVOp observation and the reward, for policies that read the physical
+    state from ``sim`` (ORCA): obs are then (N, 0), rewards 0, ``reward_terms`` empty and
+    ``min_clearance`` NaN; physics, contacts, goals and the time limit are unchanged.
     """
 
-    def __init__(self, cfg: EnvConfig, *, scene: str | None = None) -> None:
+    def __init__(self, cfg: EnvConfig, *, scene: str | None = None, observe: bool = True) -> None:
         self.cfg = cfg
         self.scene = scene or cfg.scene
+        self.observe = observe
         self.sim = Simulator(cfg)
         self.layout: SceneLayout | None = None
         self._rng = np.random.default_rng()
@@ -94,6 +99,8 @@ class MultiRobotEnv:
         n = layout.num_robots
         self.reached = np.zeros(n, dtype=bool)
         self.steps = 0
+        if not self.observe:
+            return np.zeros((n, 0), dtype=np.float32)
         self._rvop = self._observe_geometry()
         return self._observation()
 
@@ -113,8 +120,9 @@ class MultiRobotEnv:
         just_reached = ~was_done & (distance_to_goal < self.cfg.reward.reach_distance)
         self.reached |= just_reached
 
-        self._rvop = self._observe_geometry()
-        reward, terms = compute_reward(
+        if self.observe:
+            self._rvop = self._observe_geometry()
+        reward, terms = (np.zeros(n), {}) if not self.observe else compute_reward(
             self.cfg.reward,
             distance=self._rvop.distance,
             nearest=self._rvop.rvop[..., 6:8],
@@ -137,10 +145,11 @@ class MultiRobotEnv:
             reached=self.reached.copy(),
             just_reached=just_reached,
             was_done=was_done,
-            min_clearance=self._rvop.distance.min(axis=1),  # every robot sees the others' columns
+            # every robot sees the others' columns
+            min_clearance=self._rvop.distance.min(axis=1) if self.observe else np.full(n, np.nan),
         )
         return StepResult(
-            obs=self._observation(),
+            obs=self._observation() if self.observe else np.zeros((n, 0), dtype=np.float32),
             reward=reward.astype(np.float32),
             terminated=just_reached,
             truncated=np.full(n, time_up) & ~self.reached,

@@ -14,8 +14,10 @@ import torch
 from rvop_dist.cli import main
 from rvop_dist.config import dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.eval.policies import CheckpointPolicy, OrcaPolicy, PolicySpec, run_config_path, world_to_body
-from rvop_dist.eval.episodes import episode_seed, evaluate
+from rvop_dist.obs.observation import rotate_to_body
+from rvop_dist.eval.policies import CheckpointPolicy, OrcaPolicy, PolicySpec, run_config_path
+from rvop_dist.eval.episodes import episode_seed, evaluate, run_episode
+from rvop_dist.eval.metrics import episode_metrics
 from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points
 
 SMALL = "circle:N=4,r=2"
@@ -79,8 +81,8 @@ def test_parallel_workers_give_the_same_rows_as_in_process() -> None:
     assert local_eps == pooled_eps
 
 
-def test_world_to_body_and_orca_heads_for_the_goal() -> None:
-    np.testing.assert_allclose(world_to_body(np.array([[1.0, 0.0]]), np.array([np.pi / 2])), [[0.0, -1.0]],
+def test_rotate_to_body_and_orca_heads_for_the_goal() -> None:
+    np.testing.assert_allclose(rotate_to_body(np.array([[1.0, 0.0]]), np.array([np.pi / 2])), [[0.0, -1.0]],
                                atol=1e-12)
     cfg = load_config([], []).env
     env = MultiRobotEnv(cfg)
@@ -88,11 +90,34 @@ def test_world_to_body_and_orca_heads_for_the_goal() -> None:
     policy = OrcaPolicy(cfg)
     policy.reset(env)
     action = policy.act(env, None)
-    goal_body = world_to_body(env.goals - env.sim.positions, env.sim.headings)
+    goal_body = rotate_to_body(env.goals - env.sim.positions, env.sim.headings)
     assert action.shape == (1, 2) and np.all(np.abs(action) <= 1.0)
     unit = goal_body / np.linalg.norm(goal_body)
     np.testing.assert_allclose(action / np.linalg.norm(action), unit, atol=1e-5)
     assert np.linalg.norm(action) == pytest.approx(1.0, abs=1e-5)  # 2 m away: full speed
+
+
+@pytest.mark.parametrize("scene", [SMALL, "circle:N=6,r=2,obstacles=3"])
+def test_orca_episodes_are_identical_without_observation_and_reward(scene: str) -> None:
+    """ORCA declares it needs no observation; its env skips RVOp and reward, nothing else changes."""
+    cfg = dataclasses.replace(load_config([], []).env, episode_seconds=3.0)
+    policy = OrcaPolicy(cfg)
+    assert not policy.needs_observation and CheckpointPolicy.needs_observation
+    seed = episode_seed(4, scene, 0)
+    full = run_episode(MultiRobotEnv(cfg), policy, scene=scene, seed=seed)
+    fast_env = MultiRobotEnv(cfg, observe=False)
+    fast = run_episode(fast_env, policy, scene=scene, seed=seed)
+    for name in ("positions", "velocities", "collided", "reached_step"):
+        np.testing.assert_array_equal(getattr(full.record, name), getattr(fast.record, name))
+    np.testing.assert_array_equal(full.headings, fast.headings)
+    assert full.record.num_steps > 10
+    full_m, fast_m = episode_metrics(full.record, 0.2), episode_metrics(fast.record, 0.2)
+    assert full_m.keys() == fast_m.keys()
+    for key in full_m:
+        np.testing.assert_array_equal(full_m[key], fast_m[key])
+    step = fast_env.step(np.zeros((fast_env.num_robots, 2)))
+    assert step.obs.shape == (fast_env.num_robots, 0) and not step.reward.any()
+    assert step.info.reward_terms == {}
 
 
 def _tiny_run(run_dir: Path, *, episode_seconds: float) -> "SACLearner":  # noqa: F821

@@ -267,9 +267,10 @@ def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) ->
     if args.every < 1:
         raise ValueError("--every must be >= 1")
     cfg = eval_config(spec, list(args.config), overrides)
-    env = MultiRobotEnv(cfg.env)
+    policy = spec.build(cfg.env)
+    env = MultiRobotEnv(cfg.env, observe=policy.needs_observation)
     seed = episode_seed(args.seed, args.scene, args.episode)
-    trajectory = run_episode(env, spec.build(cfg.env), scene=args.scene, seed=seed)
+    trajectory = run_episode(env, policy, scene=args.scene, seed=seed)
     title = f"{spec.label} on {args.scene} (seed {args.seed}, episode {args.episode})"
     path = render_episode(trajectory, args.out, robot_radius=cfg.env.robot.radius, every=args.every,
                           title=title)

@@ -83,8 +83,8 @@ class EpisodeWorker:
     spawn-pool process and as a Ray actor (``rvop_dist/distributed/eval_pool.py``)."""
 
     def __init__(self, env_cfg: EnvConfig, spec: PolicySpec) -> None:
-        self.env = MultiRobotEnv(env_cfg)
         self.policy = spec.build(env_cfg)
+        self.env = MultiRobotEnv(env_cfg, observe=self.policy.needs_observation)
 
     def run(self, task: Task) -> Result:
         scene, k, seed = task

@@ -3,7 +3,9 @@
 Both implement ``Policy``: ``act(env, obs) -> (N, 2)`` body-frame velocity commands in [-1, 1]
 (the env scales them by v_max). ``obs`` is the latest observation returned by ``env.reset`` /
 ``env.step`` (the env does not keep it, and recomputing it would cost a second RVOp pass); the
-ORCA policy ignores it and reads the physical state from ``env.sim`` instead.
+ORCA policy ignores it and reads the physical state from ``env.sim`` instead; it declares so with
+``needs_observation = False``, and the evaluation builds its env with ``observe=False`` (no RVOp
+observation, no reward: same episodes, less work per control step).
 
 ``PolicySpec`` is the picklable recipe that evaluation worker processes turn into a policy, so
 no torch module or MuJoCo object ever crosses a process boundary.
@@ -21,25 +23,21 @@ import numpy.typing as npt
 from rvop_dist.config import Config, EnvConfig, load_config
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.orca import OrcaPlanner
+from rvop_dist.obs.observation import rotate_to_body
 
-FloatArray = npt.NDArray[np.float64]
 
-ORCA_MARGIN = 0.03  # m added to the robot radius (spec §8: 0.20 + 0.03 = 0.23)
+ORIGINAL_ORCA_MARGIN = 0.03  # m added to the robot radius: the original's setting (spec §8: 0.20 + 0.03)
+ORCA_MARGIN = ORIGINAL_ORCA_MARGIN  # the default of ``--policy orca``: the one line to change after a sweep
 
 
 class Policy(Protocol):
+    needs_observation: bool  # False: ``act`` ignores ``obs`` (the env may skip observation and reward)
+
     def reset(self, env: MultiRobotEnv) -> None:
         """Called after ``env.reset`` (new layout, new obstacles)."""
 
     def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         """(N, 2) body-frame commands in [-1, 1] for the env's current state."""
-
-
-def world_to_body(vectors: FloatArray, headings: FloatArray) -> FloatArray:
-    """Rotate world-frame vectors (N, 2) into each robot's body frame (x forward, y left)."""
-    c, s = np.cos(headings), np.sin(headings)
-    x, y = vectors[:, 0], vectors[:, 1]
-    return np.stack([c * x + s * y, -s * x + c * y], axis=1)
 
 
 class OrcaPolicy:
@@ -48,6 +46,8 @@ class OrcaPolicy:
     speed cap decides); the ORCA velocity is rotated into the body frame and sent through the same
     velocity -> wheel controller as the learned policy. Robots that reached their goal are parked
     obstacles (inactive in ORCA)."""
+
+    needs_observation = False
 
     def __init__(self, env_cfg: EnvConfig, *, margin: float = ORCA_MARGIN) -> None:
         self.max_speed = env_cfg.robot.max_speed
@@ -65,12 +65,14 @@ class OrcaPolicy:
         positions = sim.positions
         preferred = env.goals - positions
         world = self.planner.compute_velocities(positions, sim.velocities, preferred, ~env.reached)
-        body = world_to_body(world, sim.headings) / self.max_speed
+        body = rotate_to_body(world, sim.headings) / self.max_speed
         return np.clip(body, -1.0, 1.0).astype(np.float32)
 
 
 class CheckpointPolicy:
     """The deterministic actor, tanh(mu), of a saved ``SACLearner`` state."""
+
+    needs_observation = True
 
     def __init__(self, learner_state: dict) -> None:
         import torch  # lazy: the ORCA path and its worker processes never load torch
@@ -106,7 +108,7 @@ class PolicySpec:
     @property
     def label(self) -> str:
         if self.kind == "orca":
-            return "orca" if self.margin == ORCA_MARGIN else f"orca(margin={self.margin:g})"
+            return f"orca(margin={self.margin:g})"  # explicit: the default margin may change
         return f"checkpoint:{self.path}"
 
     def build(self, env_cfg: EnvConfig) -> Policy:
