@@ -18,7 +18,7 @@ from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.eval.policies import CheckpointPolicy, OrcaPolicy, PolicySpec, run_config_path
 from rvop_dist.eval.episodes import episode_seed, evaluate, run_episode
 from rvop_dist.eval.metrics import episode_metrics
-from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points
+from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points, sweep_summary
 
 SMALL = "circle:N=4,r=2"
 SHORT = ["--set", "env.episode_seconds=2", "--no-progress"]
@@ -173,6 +173,30 @@ def test_sweep_control_hz_table_and_plot(tmp_path: Path, capsys: pytest.CaptureF
     assert "| swept control_hz |" in (tmp_path / "sweep-control_hz.md").read_text()
 
 
+def test_sweep_orca_margin_runs_orca_at_each_margin(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    scene = "circle:N=6,r=1.5"
+    result = run_json(capsys, ["eval", "--policy", "orca", "--scenes", scene, "--episodes", "2",
+                               "--sweep", "orca_margin=0.03,0.3", "--out", str(tmp_path), "--json",
+                               "--set", "env.episode_seconds=5", "--no-progress"])
+    assert list(result) == ["orca_margin=0.03", "orca_margin=0.3"]
+    assert [result[k][scene]["policy"] for k in result] == ["orca(margin=0.03)", "orca(margin=0.3)"]
+    env = dataclasses.replace(load_config([], []).env, episode_seconds=5.0)
+    direct, _ = evaluate(env, PolicySpec("orca", margin=0.3), [scene], episodes=2, seed=0, progress=False)
+    for metric in ("robot_success_rate", "robot_collision_rate", "min_separation", "avg_speed"):
+        assert result["orca_margin=0.3"][scene][metric] == pytest.approx(direct[0][metric])
+    # the margin changes the robots' paths (a wider berth), so the two points differ
+    separation = [result[k][scene]["min_separation"] for k in result]
+    assert separation[0] != separation[1]
+    rows = pq.read_table(tmp_path / "sweep-orca_margin.parquet").to_pylist()
+    by_margin = {r["sweep_value"]: r["robot_success_rate"] for r in rows}
+    best = max(by_margin, key=lambda m: (by_margin[m], -m))
+    assert sweep_summary(rows, "orca_margin").endswith(f"best orca_margin={best:g}")
+    assert main(["eval", "--checkpoint", str(tmp_path), "--scenes", scene, "--episodes", "1",
+                 "--sweep", "orca_margin=0.1", "--out", str(tmp_path / "ck"), *SHORT]) == 2
+    assert "needs --policy orca" in capsys.readouterr().err
+
+
 def test_sweep_points() -> None:
     assert parse_sweep("added_mass=0,50,300") == ("added_mass", [0.0, 50.0, 300.0])
     mass = sweep_points("added_mass", [0.0, 50.0], ["6-3"])
@@ -182,6 +206,11 @@ def test_sweep_points() -> None:
     assert sweep_points("obstacles", [3], ["6-0"])[0].scenes == ("circle:N=20,r=4,obstacles=3",)
     assert base_scene_label("robots", "circle:N=10,r=4,obstacles=5") == "circle:r=4,obstacles=5"
     assert sweep_points("env.robot.radius", [0.18], ["2-2"])[0].overrides == ("env.robot.radius=0.18",)
+    margins = sweep_points("orca_margin", [0.03, 0.1], ["2-2"])
+    assert [(p.policy, p.overrides, p.scenes) for p in margins] == [
+        ((("margin", 0.03),), (), ("2-2",)), ((("margin", 0.1),), (), ("2-2",))]
+    with pytest.raises(ValueError):
+        sweep_points("orca_margin", [-0.1], ["2-2"])
     for bad in ("mass=1", "control_hz", "control_hz=fast"):
         with pytest.raises(ValueError):
             parse_sweep(bad)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -21,7 +22,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, matching_scenes, read_scenes, set_aside
-from rvop_dist.eval.policies import PolicySpec, eval_config
+from rvop_dist.eval.policies import ORCA_MARGIN, ORIGINAL_ORCA_MARGIN, PolicySpec, eval_config
 from rvop_dist.io import atomic_write, atomic_write_text
 
 MARKDOWN_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -42,8 +43,9 @@ def _add_policy_args(p: argparse.ArgumentParser) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--checkpoint", metavar="PATH", help="checkpoint folder or run directory (latest)")
     which.add_argument("--policy", choices=["orca"], help="a non-learning baseline")
-    p.add_argument("--orca-margin", type=float, default=0.03,
-                   help="ORCA safety margin added to the robot radius, m (spec §8: 0.03)")
+    p.add_argument("--orca-margin", type=float, default=ORCA_MARGIN,
+                   help=f"ORCA safety margin added to the robot radius, m (default {ORCA_MARGIN:g}; "
+                        f"{ORIGINAL_ORCA_MARGIN:g} is the original's setting, spec §8)")
     p.add_argument("--seed", type=int, default=0, help="base seed; episode k of a scene gets its own seed")
     p.add_argument("--control-hz", type=float, default=None, help="control rate (default: the config's, 25)")
 
@@ -68,7 +70,8 @@ def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParse
     ev.add_argument("--resume", action="store_true",
                     help="keep the scenes already finished in OUT/partial.jsonl and run only the rest")
     ev.add_argument("--sweep", default=None, metavar="KEY=V1,V2",
-                    help="control_hz=25,10 | added_mass=0,50,100,300 | robots=10,16,20 | obstacles=0,5,10")
+                    help="control_hz=25,10 | added_mass=0,50,100,300 | robots=10,16,20 | obstacles=0,5,10 "
+                         "| orca_margin=0.03,0.05,0.1,0.15,0.2 (--policy orca)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     add_config_args(ev)
 
@@ -171,15 +174,18 @@ def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequ
 
 def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str],
            executor: Any) -> int:
-    from rvop_dist.eval.sweep import base_scene_label, parse_sweep, plot_sweep, sweep_points
+    from rvop_dist.eval.sweep import base_scene_label, parse_sweep, plot_sweep, sweep_points, sweep_summary
 
     key, values = parse_sweep(args.sweep)
     points = sweep_points(key, values, scenes)
+    if any(p.policy for p in points) and spec.kind != "orca":
+        raise ValueError(f"--sweep {key} needs --policy orca")
     rows, episodes, by_value = [], [], {}
     for point in points:
         cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides])
         labels = {"sweep_key": key, "sweep_value": point.value}
-        new_rows, new_eps, _ = _evaluate(args, spec, cfg, point.scenes, executor, labels)
+        point_spec = dataclasses.replace(spec, **dict(point.policy))
+        new_rows, new_eps, _ = _evaluate(args, point_spec, cfg, point.scenes, executor, labels)
         for r in new_rows:
             r["sweep_scene"] = base_scene_label(key, r["scene"])
         rows += new_rows
@@ -188,7 +194,7 @@ def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], ov
     out = Path(args.out)
     _write_outputs(out, f"sweep-{key}", rows, episodes, cfg)
     plot_sweep(rows, key, out / f"sweep-{key}.png")
-    table = markdown_table(rows, first=("sweep_value", f"swept {key}"))
+    table = markdown_table(rows, first=("sweep_value", f"swept {key}")) + "\n\n" + sweep_summary(rows, key)
     _emit(args, table, by_value, out / f"sweep-{key}.json")
     return 0
 

@@ -6,6 +6,8 @@ Keys (spec §7.5, research/baselines.md §6):
 * ``added_mass``  -> ``env.robot.added_mass`` in kg (e.g. 0,50,100,300);
 * ``robots``      -> the robot count N of a parametric family scene (default ``circle:N=20,r=4``);
 * ``obstacles``   -> the obstacle count of a circle family scene (default ``circle:N=20,r=4``);
+* ``orca_margin`` -> the ORCA safety margin in m added to the robot radius (``--policy orca`` only;
+  e.g. 0.03,0.05,0.1,0.15,0.2: the margin trades collisions for dead-locks);
 * any dotted config key (``env.robot.radius=0.18,0.2``) -> that ``--set`` override.
 
 For ``robots`` / ``obstacles`` the family scenes of ``--scenes`` get the parameter replaced; when
@@ -27,15 +29,18 @@ from rvop_dist.scenes.families import parse_family
 DEFAULT_FAMILY = "circle:N=20,r=4"
 CONFIG_KEYS = {"control_hz": "env.control.hz", "added_mass": "env.robot.added_mass"}
 SCENE_KEYS = {"robots": "N", "obstacles": "obstacles"}
+POLICY_KEYS = {"orca_margin": "margin"}  # sweep key -> ``PolicySpec`` field
 
 
 @dataclass(frozen=True)
 class SweepPoint:
-    """One sweep value: its label, the extra ``--set`` overrides and the scenes to evaluate."""
+    """One sweep value: its label, the extra ``--set`` overrides, the scenes to evaluate and the
+    ``PolicySpec`` fields it sets (``dataclasses.replace(spec, **dict(point.policy))``)."""
 
     value: float
     overrides: tuple[str, ...]
     scenes: tuple[str, ...]
+    policy: tuple[tuple[str, float], ...] = ()
 
 
 def parse_sweep(text: str) -> tuple[str, list[float]]:
@@ -44,8 +49,8 @@ def parse_sweep(text: str) -> tuple[str, list[float]]:
     key = key.strip()
     if not sep or not key or not raw.strip():
         raise ValueError(f"--sweep {text!r}: expected KEY=V1,V2,... e.g. control_hz=25,10")
-    if key not in CONFIG_KEYS and key not in SCENE_KEYS and "." not in key:
-        known = ", ".join([*CONFIG_KEYS, *SCENE_KEYS])
+    if key not in CONFIG_KEYS and key not in SCENE_KEYS and key not in POLICY_KEYS and "." not in key:
+        known = ", ".join([*CONFIG_KEYS, *SCENE_KEYS, *POLICY_KEYS])
         raise ValueError(f"--sweep key {key!r} unknown: use one of {known} or a dotted config key")
     try:
         values = [float(v) for v in raw.split(",")]
@@ -77,6 +82,10 @@ def sweep_points(key: str, values: Sequence[float], scenes: Sequence[str]) -> li
                 raise ValueError(f"--sweep {key}: {v} is not a valid count")
         param = SCENE_KEYS[key]
         return [SweepPoint(v, (), tuple(_with_param(s, param, v) for s in families)) for v in values]
+    if key in POLICY_KEYS:
+        if any(v < 0 for v in values):
+            raise ValueError(f"--sweep {key}: values must be >= 0")
+        return [SweepPoint(v, (), tuple(scenes), ((POLICY_KEYS[key], float(v)),)) for v in values]
     target = CONFIG_KEYS.get(key, key)
     return [SweepPoint(v, (f"{target}={_format(v)}",), tuple(scenes)) for v in values]
 
@@ -114,6 +123,17 @@ def plot_sweep(rows: Sequence[dict[str, Any]], key: str, path: str | Path) -> No
     axes[0].legend(fontsize=7)
     atomic_write(Path(path), lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
+
+
+def sweep_summary(rows: Sequence[dict[str, Any]], key: str, metric: str = "robot_success_rate") -> str:
+    """One line: the mean of ``metric`` over the scenes of each swept value, and the best value
+    (how ``orca_margin`` picks the default margin: best mean robot success over the scenes)."""
+    values = sorted({r["sweep_value"] for r in rows})
+    means = {v: float(np.mean([_num(r.get(metric)) for r in rows if r["sweep_value"] == v])) for v in values}
+    scenes = {r["sweep_scene"] for r in rows}
+    best = max(means, key=lambda v: (means[v], -v))  # ties: the smaller value
+    cells = ", ".join(f"{_format(v)}: {m:.3f}" for v, m in means.items())
+    return f"mean {metric} over {len(scenes)} scenes by {key}: {cells}; best {key}={_format(best)}"
 
 
 def _num(value: Any) -> float:
