@@ -50,7 +50,8 @@ def test_eval_orca_json_parquet_and_markdown(tmp_path: Path, capsys: pytest.Capt
     assert all(e["steps"] <= 50 for e in episodes)  # 2 s at 25 Hz: the --set reached the env
     assert len((tmp_path / "partial.jsonl").read_text().splitlines()) == 2
     md = (tmp_path / "results.md").read_text().splitlines()
-    assert md[0].startswith("| scene |") and len(md) == 4
+    assert md[0].startswith("Protocol: evaluation: 25 Hz control, 2 s episodes") and md[1] == ""
+    assert md[2].startswith("| scene |") and len(md) == 6
     assert load_config([tmp_path / "config.yaml"]).env.episode_seconds == 2.0
 
 
@@ -58,7 +59,8 @@ def test_eval_prints_markdown_without_json(tmp_path: Path, capsys: pytest.Captur
     assert main(["eval", "--policy", "orca", "--scenes", SMALL, "--episodes", "1", "--out", str(tmp_path),
                  "--control-hz", "10", "--orca-margin", "0.1", *SHORT]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("| scene |") and f"| {SMALL} | 4 | 1 |" in out
+    assert out.startswith("Protocol: evaluation: 10 Hz control") and "\n\n| scene |" in out
+    assert f"| {SMALL} | 4 | 1 |" in out
     row = pq.read_table(tmp_path / "results.parquet").to_pylist()[0]
     assert row["control_hz"] == 10.0 and row["policy"] == "orca(margin=0.1)"
 
@@ -124,8 +126,10 @@ def _tiny_run(run_dir: Path, *, episode_seconds: float) -> "SACLearner":  # noqa
     from rvop_dist.train.checkpoint import save_checkpoint
     from rvop_dist.sac.learner import SACLearner
 
-    cfg = load_config([], ["sac.preset=custom", "sac.hidden_sizes=[16]",
-                           f"env.episode_seconds={episode_seconds}", "env.gate_ratio=0.33"])
+    # training-time env settings like configs/quickstart.yaml's, which evaluation must not inherit
+    cfg = load_config([], ["sac.preset=custom", "sac.hidden_sizes=[16]", f"env.episode_seconds={episode_seconds}",
+                           "env.gate_ratio=0.33", "env.control.hz=10", "env.physics.caster=fixed",
+                           "env.reward.reach_distance=0.15", "env.obs.max_entities=4"])
     learner = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2, seed=1)
     run_dir.mkdir(parents=True)
     dump_config(cfg, run_dir / "config.yaml")
@@ -146,15 +150,50 @@ def test_checkpoint_policy_is_the_deterministic_actor(tmp_path: Path) -> None:
     np.testing.assert_array_equal(policy.act(None, obs), policy.act(None, obs))
 
 
-def test_eval_checkpoint_uses_the_runs_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_eval_checkpoint_runs_under_the_evaluation_protocol(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    _tiny_run(tmp_path / "run", episode_seconds=1.0)
+    out = tmp_path / "out"
+    assert main(["eval", "--checkpoint", str(tmp_path / "run"), "--scenes", SMALL, "--episodes", "1",
+                 "--out", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith("Protocol: evaluation: 25 Hz control, 30 s episodes, each scene's own gate ratio, "
+                              "physics euler dt 2 ms with ball casters, arrival within 0.075 m")
+    row = json.loads((out / "results.json").read_text())[SMALL]
+    assert row["policy"] == f"checkpoint:{tmp_path / 'run'}"
+    assert (row["protocol"], row["control_hz"], row["episode_seconds"], row["gate_ratio"]) == \
+           ("evaluation", 25.0, 30.0, None)
+    assert row["physics"] == "euler, dt 2 ms, ball casters" and row["reach_distance"] == 0.075
+    assert (out / "results.md").read_text().startswith("Protocol: evaluation: 25 Hz")
+    episodes = pq.read_table(out / "episodes.parquet").to_pylist()
+    assert episodes[0]["steps"] > 25  # not the run's 1 s x 10 Hz
+    resolved = load_config([out / "config.yaml"]).env
+    assert resolved.obs.max_entities == 4  # the actor's input still matches the run's observation
+    assert (resolved.control.hz, resolved.physics.caster, resolved.gate_ratio) == (25.0, "ball", None)
+
+
+def test_eval_checkpoint_training_protocol_and_explicit_settings(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
     _tiny_run(tmp_path / "run", episode_seconds=1.0)
     result = run_json(capsys, ["eval", "--checkpoint", str(tmp_path / "run"), "--scenes", SMALL,
-                               "--episodes", "1", "--out", str(tmp_path / "out"), "--json", "--no-progress"])
-    assert result[SMALL]["policy"] == f"checkpoint:{tmp_path / 'run'}"
-    episodes = pq.read_table(tmp_path / "out" / "episodes.parquet").to_pylist()
-    assert episodes[0]["steps"] <= 25  # 1 s from the run's config.yaml, not the 30 s default
-    resolved = load_config([tmp_path / "out" / "config.yaml"])
-    assert resolved.env.gate_ratio is None  # evaluation gate ratio, not the run's training one
+                               "--episodes", "1", "--out", str(tmp_path / "t"), "--json", "--no-progress",
+                               "--protocol", "training"])
+    row = result[SMALL]
+    assert (row["protocol"], row["control_hz"], row["episode_seconds"], row["gate_ratio"]) == \
+           ("training", 10.0, 1.0, 0.33)
+    assert row["physics"] == "euler, dt 2 ms, fixed casters" and row["reach_distance"] == 0.15
+    assert pq.read_table(tmp_path / "t" / "episodes.parquet").to_pylist()[0]["steps"] <= 10
+    # the user's own --config file and --set still apply on top of the evaluation protocol
+    user = tmp_path / "user.yaml"
+    user.write_text("env:\n  episode_seconds: 2.0\n")
+    result = run_json(capsys, ["eval", "--checkpoint", str(tmp_path / "run"), "--scenes", SMALL,
+                               "--episodes", "1", "--out", str(tmp_path / "u"), "--json", "--no-progress",
+                               "--config", str(user), "--control-hz", "20"])
+    assert (result[SMALL]["episode_seconds"], result[SMALL]["control_hz"]) == (2.0, 20.0)
+    assert result[SMALL]["physics"] == "euler, dt 2 ms, ball casters"
+    assert main(["eval", "--policy", "orca", "--scenes", SMALL, "--episodes", "1", "--protocol", "training",
+                 "--out", str(tmp_path / "o"), *SHORT]) == 2
+    assert "--protocol training" in capsys.readouterr().err
 
 
 def test_eval_missing_checkpoint_is_a_clean_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -23,6 +23,7 @@ from typing import Any, Callable, Sequence
 
 from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, matching_scenes, read_scenes, set_aside
 from rvop_dist.eval.policies import ORCA_MARGIN, ORIGINAL_ORCA_MARGIN, PolicySpec, eval_config
+from rvop_dist.eval.protocol import protocol_fields, protocol_header
 from rvop_dist.io import atomic_write, atomic_write_text
 
 MARKDOWN_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -47,7 +48,10 @@ def _add_policy_args(p: argparse.ArgumentParser) -> None:
                    help=f"ORCA safety margin added to the robot radius, m (default {ORCA_MARGIN:g}; "
                         f"{ORIGINAL_ORCA_MARGIN:g} is the original's setting, spec §8)")
     p.add_argument("--seed", type=int, default=0, help="base seed; episode k of a scene gets its own seed")
-    p.add_argument("--control-hz", type=float, default=None, help="control rate (default: the config's, 25)")
+    p.add_argument("--control-hz", type=float, default=None, help="control rate (default: the protocol's)")
+    p.add_argument("--protocol", choices=["evaluation", "training"], default="evaluation",
+                   help="evaluation (default): 25 Hz, 30 s episodes, each scene's gate ratio, default "
+                        "physics, whatever the run trained with; training: the checkpoint run's env settings")
 
 
 def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParser], None]) -> None:
@@ -109,18 +113,19 @@ def run_eval_command(args: argparse.Namespace) -> int:
     with _executor(args) as executor:
         if args.sweep:
             return _sweep(args, spec, scenes, overrides, executor)
-        cfg = eval_config(spec, list(args.config), overrides)
+        cfg = eval_config(spec, list(args.config), overrides, protocol=args.protocol)
         start = time.perf_counter()
         rows, episodes, resumed = _evaluate(args, spec, cfg, scenes, executor)
     wall = time.perf_counter() - start
     out = Path(args.out)
-    _write_outputs(out, "results", rows, episodes, cfg)
+    header = protocol_header(cfg.env, args.protocol)
+    _write_outputs(out, "results", rows, episodes, cfg, header)
     compute = sum(float(r.get("compute_seconds") or 0.0) for r in rows)
     summary = (f"{len(scenes)} scenes x {args.episodes} episodes: {len(scenes) - resumed} evaluated now in "
                f"{wall:.1f} s wall" + (f", {resumed} resumed from {FILE_NAME}" if resumed else "")
                + f"; episode compute {compute:.0f} s summed over workers")
-    _emit(args, markdown_table(rows) + "\n\n" + summary, {r["scene"]: _json_row(r) for r in rows},
-          out / "results.json")
+    _emit(args, header + "\n\n" + markdown_table(rows) + "\n\n" + summary,
+          {r["scene"]: _json_row(r) for r in rows}, out / "results.json")
     return 0
 
 
@@ -168,7 +173,7 @@ def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequ
                                           executor=executor)
     by_scene = {r["scene"]: (r, [e for e in new_episodes if e["scene"] == r["scene"]]) for r in new_rows}
     by_scene.update(done)
-    rows = [by_scene[s][0] for s in scenes]
+    rows = [{**by_scene[s][0], **protocol_fields(cfg.env, args.protocol)} for s in scenes]
     return rows, [e for s in scenes for e in by_scene[s][1]], len(done)
 
 
@@ -182,7 +187,7 @@ def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], ov
         raise ValueError(f"--sweep {key} needs --policy orca")
     rows, episodes, by_value = [], [], {}
     for point in points:
-        cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides])
+        cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides], protocol=args.protocol)
         labels = {"sweep_key": key, "sweep_value": point.value}
         point_spec = dataclasses.replace(spec, **dict(point.policy))
         new_rows, new_eps, _ = _evaluate(args, point_spec, cfg, point.scenes, executor, labels)
@@ -192,14 +197,18 @@ def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], ov
         episodes += new_eps
         by_value[f"{key}={point.value:g}"] = {r["scene"]: _json_row(r) for r in new_rows}
     out = Path(args.out)
-    _write_outputs(out, f"sweep-{key}", rows, episodes, cfg)
+    base = eval_config(spec, list(args.config), overrides, protocol=args.protocol).env  # before the sweep's
+    header = protocol_header(base, args.protocol) + f" Swept: {key} (the table's second column)."
+    _write_outputs(out, f"sweep-{key}", rows, episodes, cfg, header)
     plot_sweep(rows, key, out / f"sweep-{key}.png")
-    table = markdown_table(rows, first=("sweep_value", f"swept {key}")) + "\n\n" + sweep_summary(rows, key)
+    table = (header + "\n\n" + markdown_table(rows, first=("sweep_value", f"swept {key}")) + "\n\n"
+             + sweep_summary(rows, key))
     _emit(args, table, by_value, out / f"sweep-{key}.json")
     return 0
 
 
-def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict], cfg: Any) -> None:
+def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict], cfg: Any,
+                   header: str) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -215,7 +224,7 @@ def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict],
     episodes_name = "episodes.parquet" if stem == "results" else f"{stem}-episodes.parquet"
     atomic_write(out / episodes_name, lambda tmp: pq.write_table(table(episodes), tmp))
     first = ("sweep_value", f"swept {rows[0]['sweep_key']}") if "sweep_key" in rows[0] else None
-    atomic_write_text(out / f"{stem}.md", markdown_table(rows, first=first) + "\n")
+    atomic_write_text(out / f"{stem}.md", header + "\n\n" + markdown_table(rows, first=first) + "\n")
     dump_config(cfg, out / "config.yaml")
 
 
@@ -272,7 +281,7 @@ def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) ->
 
     if args.every < 1:
         raise ValueError("--every must be >= 1")
-    cfg = eval_config(spec, list(args.config), overrides)
+    cfg = eval_config(spec, list(args.config), overrides, protocol=args.protocol)
     policy = spec.build(cfg.env)
     env = MultiRobotEnv(cfg.env, observe=policy.needs_observation)
     seed = episode_seed(args.seed, args.scene, args.episode)

@@ -13,6 +13,7 @@ no torch module or MuJoCo object ever crosses a process boundary.
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -20,7 +21,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from rvop_dist.config import Config, EnvConfig, load_config
+from rvop_dist.config import Config, EnvConfig, dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.orca import OrcaPlanner
 from rvop_dist.obs.observation import rotate_to_body
@@ -132,15 +133,26 @@ def run_config_path(checkpoint: str | Path) -> Path | None:
     return None
 
 
-def eval_config(spec: PolicySpec, paths: list[str], overrides: list[str]) -> Config:
-    """Config for evaluation: defaults, then the run's ``config.yaml`` (checkpoint policies),
-    then ``--config`` files and ``--set`` overrides. ``env.gate_ratio`` is reset to None after the
-    run's config so each scene uses its own evaluation gate ratio (1/4) unless ``--set`` says otherwise."""
-    base: list[str | Path] = []
-    pre: list[str] = []
-    if spec.kind == "checkpoint":
-        found = run_config_path(str(spec.path))
-        if found is not None:
-            base.append(found)
-            pre.append("env.gate_ratio=null")
-    return load_config([*base, *paths], [*pre, *overrides])
+def eval_config(
+    spec: PolicySpec, paths: list[str], overrides: list[str], *, protocol: str = "evaluation"
+) -> Config:
+    """Config for evaluation: defaults, then the run's ``config.yaml`` (checkpoint policies) under
+    ``protocol`` (``rvop_dist/eval/protocol.py``: "evaluation" resets the run's control rate,
+    episode length, gate ratio, physics, arrival distance, added mass and action delay; "training"
+    keeps them), then ``--config`` files and ``--set`` overrides."""
+    from rvop_dist.eval.protocol import protocol_overrides
+
+    reset = protocol_overrides(protocol)  # validates the name
+    found = run_config_path(str(spec.path)) if spec.kind == "checkpoint" else None
+    if found is None:
+        if protocol == "training":
+            where = f"no run config.yaml found for {spec.path}" if spec.path else "it needs --checkpoint"
+            raise ValueError(f"--protocol training applies the training run's config.yaml: {where}")
+        return load_config(paths, overrides)  # the defaults are the evaluation protocol
+    if not reset:
+        return load_config([found, *paths], overrides)
+    # Two stages, so that the protocol overrides the run's file but not the user's --config files.
+    with tempfile.TemporaryDirectory() as tmp:
+        under = Path(tmp) / "run-config-under-protocol.yaml"
+        dump_config(load_config([found], reset), under)
+        return load_config([under, *paths], overrides)
