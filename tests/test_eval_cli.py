@@ -231,6 +231,8 @@ def test_sweep_orca_margin_runs_orca_at_each_margin(tmp_path: Path,
     by_margin = {r["sweep_value"]: r["robot_success_rate"] for r in rows}
     best = max(by_margin, key=lambda m: (by_margin[m], -m))
     assert sweep_summary(rows, "orca_margin").endswith(f"best orca_margin={best:g}")
+    md = (tmp_path / "sweep-orca_margin.md").read_text()
+    assert md.startswith("Protocol: evaluation:") and md.rstrip().endswith(f"best orca_margin={best:g}")
     assert main(["eval", "--checkpoint", str(tmp_path), "--scenes", scene, "--episodes", "1",
                  "--sweep", "orca_margin=0.1", "--out", str(tmp_path / "ck"), *SHORT]) == 2
     assert "needs --policy orca" in capsys.readouterr().err

@@ -199,7 +199,7 @@ def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], ov
     out = Path(args.out)
     base = eval_config(spec, list(args.config), overrides, protocol=args.protocol).env  # before the sweep's
     header = protocol_header(base, args.protocol) + f" Swept: {key} (the table's second column)."
-    _write_outputs(out, f"sweep-{key}", rows, episodes, cfg, header)
+    _write_outputs(out, f"sweep-{key}", rows, episodes, cfg, header, sweep_summary(rows, key))
     plot_sweep(rows, key, out / f"sweep-{key}.png")
     table = (header + "\n\n" + markdown_table(rows, first=("sweep_value", f"swept {key}")) + "\n\n"
              + sweep_summary(rows, key))
@@ -208,7 +208,7 @@ def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], ov
 
 
 def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict], cfg: Any,
-                   header: str) -> None:
+                   header: str, footer: str = "") -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -224,7 +224,8 @@ def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict],
     episodes_name = "episodes.parquet" if stem == "results" else f"{stem}-episodes.parquet"
     atomic_write(out / episodes_name, lambda tmp: pq.write_table(table(episodes), tmp))
     first = ("sweep_value", f"swept {rows[0]['sweep_key']}") if "sweep_key" in rows[0] else None
-    atomic_write_text(out / f"{stem}.md", header + "\n\n" + markdown_table(rows, first=first) + "\n")
+    footer = f"\n{footer}\n" if footer else ""
+    atomic_write_text(out / f"{stem}.md", header + "\n\n" + markdown_table(rows, first=first) + "\n" + footer)
     dump_config(cfg, out / "config.yaml")
 
 
