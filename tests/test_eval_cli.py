@@ -15,7 +15,8 @@ from rvop_dist.cli import main
 from rvop_dist.config import dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.obs.observation import rotate_to_body
-from rvop_dist.eval.policies import CheckpointPolicy, OrcaPolicy, PolicySpec, run_config_path
+from rvop_dist.eval.policies import (CheckpointPolicy, OrcaPolicy, PolicySpec, needs_observation,
+                                     run_config_path)
 from rvop_dist.eval.episodes import episode_seed, evaluate, run_episode
 from rvop_dist.eval.metrics import episode_metrics
 from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points, sweep_summary
@@ -104,7 +105,7 @@ def test_orca_episodes_are_identical_without_observation_and_reward(scene: str) 
     """ORCA declares it needs no observation; its env skips RVOp and reward, nothing else changes."""
     cfg = dataclasses.replace(load_config([], []).env, episode_seconds=3.0)
     policy = OrcaPolicy(cfg)
-    assert not policy.needs_observation and CheckpointPolicy.needs_observation
+    assert not needs_observation(policy) and needs_observation(object())  # undeclared: observe
     seed = episode_seed(4, scene, 0)
     full = run_episode(MultiRobotEnv(cfg), policy, scene=scene, seed=seed)
     fast_env = MultiRobotEnv(cfg, observe=False)
@@ -127,9 +128,10 @@ def _tiny_run(run_dir: Path, *, episode_seconds: float) -> "SACLearner":  # noqa
     from rvop_dist.sac.learner import SACLearner
 
     # training-time env settings like configs/quickstart.yaml's, which evaluation must not inherit
-    cfg = load_config([], ["sac.preset=custom", "sac.hidden_sizes=[16]", f"env.episode_seconds={episode_seconds}",
-                           "env.gate_ratio=0.33", "env.control.hz=10", "env.physics.caster=fixed",
-                           "env.reward.reach_distance=0.15", "env.obs.max_entities=4"])
+    seconds = f"env.episode_seconds={episode_seconds}"
+    cfg = load_config([], ["sac.preset=custom", "sac.hidden_sizes=[16]", seconds, "env.gate_ratio=0.33",
+                           "env.control.hz=10", "env.physics.caster=fixed", "env.reward.reach_distance=0.15",
+                           "env.obs.max_entities=4"])
     learner = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2, seed=1)
     run_dir.mkdir(parents=True)
     dump_config(cfg, run_dir / "config.yaml")
@@ -157,8 +159,8 @@ def test_eval_checkpoint_runs_under_the_evaluation_protocol(tmp_path: Path,
     assert main(["eval", "--checkpoint", str(tmp_path / "run"), "--scenes", SMALL, "--episodes", "1",
                  "--out", str(out), "--no-progress"]) == 0
     printed = capsys.readouterr().out
-    assert printed.startswith("Protocol: evaluation: 25 Hz control, 30 s episodes, each scene's own gate ratio, "
-                              "physics euler dt 2 ms with ball casters, arrival within 0.075 m")
+    assert printed.startswith("Protocol: evaluation: 25 Hz control, 30 s episodes, each scene's own gate "
+                              "ratio, physics euler dt 2 ms with ball casters, arrival within 0.075 m")
     row = json.loads((out / "results.json").read_text())[SMALL]
     assert row["policy"] == f"checkpoint:{tmp_path / 'run'}"
     assert (row["protocol"], row["control_hz"], row["episode_seconds"], row["gate_ratio"]) == \

@@ -279,12 +279,13 @@ def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) ->
     from rvop_dist.env import MultiRobotEnv
     from rvop_dist.eval.render import render_episode
     from rvop_dist.eval.episodes import episode_seed, run_episode
+    from rvop_dist.eval.policies import needs_observation
 
     if args.every < 1:
         raise ValueError("--every must be >= 1")
     cfg = eval_config(spec, list(args.config), overrides, protocol=args.protocol)
     policy = spec.build(cfg.env)
-    env = MultiRobotEnv(cfg.env, observe=policy.needs_observation)
+    env = MultiRobotEnv(cfg.env, observe=needs_observation(policy))
     seed = episode_seed(args.seed, args.scene, args.episode)
     trajectory = run_episode(env, policy, scene=args.scene, seed=seed)
     title = f"{spec.label} on {args.scene} (seed {args.seed}, episode {args.episode})"

@@ -26,7 +26,7 @@ import numpy.typing as npt
 from rvop_dist.config import EnvConfig
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.metrics import EpisodeRecord, aggregate, episode_metrics
-from rvop_dist.eval.policies import Policy, PolicySpec
+from rvop_dist.eval.policies import Policy, PolicySpec, needs_observation
 
 
 def episode_seed(seed: int, scene: str, k: int) -> int:
@@ -84,7 +84,7 @@ class EpisodeWorker:
 
     def __init__(self, env_cfg: EnvConfig, spec: PolicySpec) -> None:
         self.policy = spec.build(env_cfg)
-        self.env = MultiRobotEnv(env_cfg, observe=self.policy.needs_observation)
+        self.env = MultiRobotEnv(env_cfg, observe=needs_observation(self.policy))
 
     def run(self, task: Task) -> Result:
         scene, k, seed = task

@@ -41,6 +41,11 @@ class Policy(Protocol):
         """(N, 2) body-frame commands in [-1, 1] for the env's current state."""
 
 
+def needs_observation(policy: Policy) -> bool:
+    """Whether ``policy`` reads ``obs`` (True for a policy that does not say: the safe default)."""
+    return bool(getattr(policy, "needs_observation", True))
+
+
 class OrcaPolicy:
     """ORCA-on-MuJoCo baseline (spec §8): per control step, measured positions and velocities go
     into ORCA; the preferred velocity is the raw goal vector (world frame, not normalised, so ORCA's
