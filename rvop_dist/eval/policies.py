@@ -24,6 +24,7 @@ import numpy.typing as npt
 from rvop_dist.config import Config, EnvConfig, dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.orca import OrcaPlanner
+from rvop_dist.eval.protocol import protocol_overrides
 from rvop_dist.obs.observation import rotate_to_body
 
 
@@ -145,8 +146,6 @@ def eval_config(
     ``protocol`` (``rvop_dist/eval/protocol.py``: "evaluation" resets the run's control rate,
     episode length, gate ratio, physics, arrival distance, added mass and action delay; "training"
     keeps them), then ``--config`` files and ``--set`` overrides."""
-    from rvop_dist.eval.protocol import protocol_overrides
-
     reset = protocol_overrides(protocol)  # validates the name
     found = run_config_path(str(spec.path)) if spec.kind == "checkpoint" else None
     if found is None:
