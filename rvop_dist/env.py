@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from rvop_dist.config import EnvConfig
+from rvop_dist.layout import SceneLayout
+from rvop_dist.obs.contours import static_contours
 from rvop_dist.obs.observation import build_observation
 from rvop_dist.obs.rvop import compute_rvop
-from rvop_dist.obs.contours import static_contours
 from rvop_dist.reward import compute_reward
-from rvop_dist.layout import SceneLayout
 from rvop_dist.scenes.generators import make_layout
 from rvop_dist.sim.simulator import Simulator
 
@@ -55,11 +55,16 @@ class MultiRobotEnv:
 
     ``scene`` is a scene name (``rvop-dist scenes``), a parametric family such as
     ``circle:N=20,r=4``, or a path to a scene YAML. ``reset`` may switch scenes (curriculum).
+
+    ``observe=False`` skips the RVOp observation and the reward, for policies that read the physical
+    state from ``sim`` (ORCA): obs are then (N, 0), rewards 0, ``reward_terms`` empty and
+    ``min_clearance`` NaN; physics, contacts, goals and the time limit are unchanged.
     """
 
-    def __init__(self, cfg: EnvConfig, *, scene: str | None = None) -> None:
+    def __init__(self, cfg: EnvConfig, *, scene: str | None = None, observe: bool = True) -> None:
         self.cfg = cfg
         self.scene = scene or cfg.scene
+        self.observe = observe
         self.sim = Simulator(cfg)
         self.layout: SceneLayout | None = None
         self._rng = np.random.default_rng()
@@ -77,7 +82,9 @@ class MultiRobotEnv:
         assert self.layout is not None, "call reset() first"
         return self.layout.num_robots
 
-    def reset(self, seed: int | None = None, *, scene: str | None = None, layout: SceneLayout | None = None) -> np.ndarray:
+    def reset(
+        self, seed: int | None = None, *, scene: str | None = None, layout: SceneLayout | None = None
+    ) -> np.ndarray:
         """Start an episode. Same seed and scene => same layout and trajectory."""
         if scene is not None:
             self.scene = scene
@@ -94,6 +101,8 @@ class MultiRobotEnv:
         n = layout.num_robots
         self.reached = np.zeros(n, dtype=bool)
         self.steps = 0
+        if not self.observe:
+            return np.zeros((n, 0), dtype=np.float32)
         self._rvop = self._observe_geometry()
         return self._observation()
 
@@ -113,20 +122,25 @@ class MultiRobotEnv:
         just_reached = ~was_done & (distance_to_goal < self.cfg.reward.reach_distance)
         self.reached |= just_reached
 
-        self._rvop = self._observe_geometry()
-        reward, terms = compute_reward(
-            self.cfg.reward,
-            distance=self._rvop.distance,
-            nearest=self._rvop.rvop[..., 6:8],
-            is_robot=self._rvop.is_robot,
-            positions=positions,
-            velocities=self.sim.velocities,
-            goals=self.goals,
-            was_done=was_done,
-            just_reached=just_reached,
-            robot_radius=self.cfg.robot.radius,
-            max_speed=self.cfg.robot.max_speed,
-            sensing_range=self.cfg.obs.sensing_range,
+        if self.observe:
+            self._rvop = self._observe_geometry()
+        reward, terms = (
+            (np.zeros(n), {})
+            if not self.observe
+            else compute_reward(
+                self.cfg.reward,
+                distance=self._rvop.distance,
+                nearest=self._rvop.rvop[..., 6:8],
+                is_robot=self._rvop.is_robot,
+                positions=positions,
+                velocities=self.sim.velocities,
+                goals=self.goals,
+                was_done=was_done,
+                just_reached=just_reached,
+                robot_radius=self.cfg.robot.radius,
+                max_speed=self.cfg.robot.max_speed,
+                sensing_range=self.cfg.obs.sensing_range,
+            )
         )
         robot_robot, robot_obstacle = self.sim.contacts()
         collided = robot_robot.any(axis=1) | robot_obstacle
@@ -137,10 +151,11 @@ class MultiRobotEnv:
             reached=self.reached.copy(),
             just_reached=just_reached,
             was_done=was_done,
-            min_clearance=self._rvop.distance.min(axis=1),  # every robot sees the others' columns
+            # every robot sees the others' columns
+            min_clearance=self._rvop.distance.min(axis=1) if self.observe else np.full(n, np.nan),
         )
         return StepResult(
-            obs=self._observation(),
+            obs=self._observation() if self.observe else np.zeros((n, 0), dtype=np.float32),
             reward=reward.astype(np.float32),
             terminated=just_reached,
             truncated=np.full(n, time_up) & ~self.reached,

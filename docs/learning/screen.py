@@ -10,14 +10,15 @@ import numpy as np
 import torch
 
 torch.set_num_threads(1)
-from rvop_dist.train.backend import LocalBackend
-from rvop_dist.train.checkpoint import load_checkpoint
+import logging
+
 from rvop_dist.config import load_config
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.train.driver import run
 from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.train.backend import LocalBackend
+from rvop_dist.train.checkpoint import load_checkpoint
+from rvop_dist.train.driver import run
 from rvop_dist.types import PolicyWeights
-import logging
 
 logging.disable(logging.WARNING)
 

@@ -13,21 +13,31 @@ With ``--sweep KEY=V1,V2`` the files are ``sweep-KEY.{parquet,md,png}`` and the 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from rvop_dist.config import UserError
-from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, matching_scenes, read_scenes, set_aside
-from rvop_dist.eval.policies import PolicySpec, eval_config
+from rvop_dist.eval.partial import (
+    FILE_NAME,
+    append_scene,
+    env_digest,
+    matching_scenes,
+    read_scenes,
+    set_aside,
+)
+from rvop_dist.eval.policies import ORCA_MARGIN, ORIGINAL_ORCA_MARGIN, PolicySpec, eval_config
+from rvop_dist.eval.protocol import protocol_fields, protocol_header
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_file, check_output_folder
+from rvop_dist.train.backend import Backend, LocalBackend
 
 RESULT_FILES = ("results.*", "episodes.parquet", "sweep-*", FILE_NAME)  # an --out holding any has results
 RENDER_SUFFIXES = (".gif", ".mp4", ".png")
-from rvop_dist.train.backend import Backend, LocalBackend
 
 MARKDOWN_COLUMNS: tuple[tuple[str, str], ...] = (
     ("robot_success_rate", "robot success [95 %]"),
@@ -47,37 +57,71 @@ def _add_policy_args(p: argparse.ArgumentParser) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--checkpoint", metavar="PATH", help="checkpoint folder or run directory (latest)")
     which.add_argument("--policy", choices=["orca"], help="a non-learning baseline")
-    p.add_argument("--orca-margin", type=float, default=0.03,
-                   help="ORCA safety margin added to the robot radius, m (spec §8: 0.03)")
+    p.add_argument(
+        "--orca-margin",
+        type=float,
+        default=ORCA_MARGIN,
+        help=f"ORCA safety margin added to the robot radius, m (default {ORCA_MARGIN:g}; "
+        f"{ORIGINAL_ORCA_MARGIN:g} is the original's setting, spec §8)",
+    )
     p.add_argument("--seed", type=int, default=0, help="base seed; episode k of a scene gets its own seed")
-    p.add_argument("--control-hz", type=float, default=None, help="control rate (default: the config's, 25)")
+    p.add_argument("--control-hz", type=float, default=None, help="control rate (default: the protocol's)")
+    p.add_argument(
+        "--protocol",
+        choices=["evaluation", "training"],
+        default="evaluation",
+        help="evaluation (default): 25 Hz, 30 s episodes, each scene's gate ratio, default "
+        "physics, whatever the run trained with; training: the checkpoint run's env settings",
+    )
 
 
 def add_eval_parsers(sub: Any, add_config_args: Callable[[argparse.ArgumentParser], None]) -> None:
     """Register the ``eval`` and ``render`` subcommands on the main parser's subparsers."""
     ev = sub.add_parser("eval", help="evaluate a checkpoint or ORCA on scenes (metrics table)")
     _add_policy_args(ev)
-    ev.add_argument("--scenes", default="all",
-                    help="all|training|control|difference|2-0,6-1|circle:N=20,r=4[,obstacles=10]"
-                         "|random:N=10,size=8")
+    ev.add_argument(
+        "--scenes",
+        default="all",
+        help="all|training|control|difference|2-0,6-1|circle:N=20,r=4[,obstacles=10]|random:N=10,size=8",
+    )
     ev.add_argument("--episodes", type=int, default=100, help="episodes per scene")
-    ev.add_argument("--out", type=Path, default=None,
-                    help="output folder (default: a new eval_results/<time>-<policy>)")
+    ev.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: a new eval_results/<time>-<policy>)"
+    )
     ev.add_argument("--json", action="store_true", help="print only a JSON object on stdout")
-    ev.add_argument("--workers", type=int, default=None,
-                    help="parallel episode workers (default: 1 process locally, one per CPU on Ray)")
-    ev.add_argument("--backend", choices=["auto", "processes", "ray"], default="auto",
-                    help="where episodes run: ray (actors; a private local Ray unless --address), processes "
-                         "(this machine, spawn pool), auto (default): ray when --address or RAY_ADDRESS "
-                         "names a cluster, else processes")
+    ev.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="parallel episode workers (default: 1 process locally, one per CPU on Ray)",
+    )
+    ev.add_argument(
+        "--backend",
+        choices=["auto", "processes", "ray"],
+        default="auto",
+        help="where episodes run: ray (actors; a private local Ray unless --address), processes "
+        "(this machine, spawn pool), auto (default): ray when --address or RAY_ADDRESS "
+        "names a cluster, else processes",
+    )
     ev.add_argument("--address", default=None, help="Ray cluster address (auto|HOST:PORT) for --backend ray")
     again = ev.add_mutually_exclusive_group()
-    again.add_argument("--resume", action="store_true",
-                       help="keep the scenes already finished in OUT/partial.jsonl and run only the rest")
-    again.add_argument("--overwrite", action="store_true",
-                       help="replace the results already in --out (partial.jsonl is kept as partial.jsonl.prev)")
-    ev.add_argument("--sweep", default=None, metavar="KEY=V1,V2",
-                    help="control_hz=25,10 | added_mass=0,50,100,300 | robots=10,16,20 | obstacles=0,5,10")
+    again.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the scenes already finished in OUT/partial.jsonl and run only the rest",
+    )
+    again.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the results already in --out (partial.jsonl is kept as partial.jsonl.prev)",
+    )
+    ev.add_argument(
+        "--sweep",
+        default=None,
+        metavar="KEY=V1,V2",
+        help="control_hz=25,10 | added_mass=0,50,100,300 | robots=10,16,20 | obstacles=0,5,10 "
+        "| orca_margin=0.03,0.05,0.1,0.15,0.2 (--policy orca)",
+    )
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     add_config_args(ev)
 
@@ -98,12 +142,11 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
         spec = PolicySpec("orca", margin=args.orca_margin)
     else:
         spec = PolicySpec("checkpoint", str(args.checkpoint))
-    if spec.kind == "checkpoint":
-        if not Path(spec.path).exists():
-            raise FileNotFoundError(f"--checkpoint {spec.path}: no such file or folder")
+        if not Path(args.checkpoint).exists():
+            raise FileNotFoundError(f"--checkpoint {args.checkpoint}: no such file or folder")
         from rvop_dist.train.checkpoint import load_checkpoint
 
-        load_checkpoint(Path(spec.path))  # a damaged checkpoint fails now, naming its file
+        load_checkpoint(Path(args.checkpoint))  # a damaged checkpoint fails now, naming its file
     overrides = list(args.overrides)
     if args.control_hz is not None:
         overrides.append(f"env.control.hz={args.control_hz}")
@@ -126,25 +169,35 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
     args.out = _output_folder(args, spec)
     partial = Path(args.out) / FILE_NAME
     if not args.resume and (previous := set_aside(partial)) is not None:
-        print(f"previous partial results moved to {previous} (use --resume to continue them)", file=sys.stderr)
+        print(
+            f"previous partial results moved to {previous} (use --resume to continue them)", file=sys.stderr
+        )
     backend = make_backend() if make_backend is not None else LocalBackend(processes=args.workers or 1)
     try:
         if args.sweep:
             return _sweep(args, spec, scenes, overrides, backend)
-        cfg = eval_config(spec, list(args.config), overrides)
+        cfg = eval_config(spec, list(args.config), overrides, protocol=args.protocol)
         start = time.perf_counter()
         rows, episodes, resumed = _evaluate(args, spec, cfg, scenes, backend)
     finally:
         backend.shutdown()
     wall = time.perf_counter() - start
     out = Path(args.out)
-    _write_outputs(out, "results", rows, episodes, cfg)
+    header = protocol_header(cfg.env, args.protocol)
+    _write_outputs(out, "results", rows, episodes, cfg, header)
     compute = sum(float(r.get("compute_seconds") or 0.0) for r in rows)
-    summary = (f"{len(scenes)} scenes x {args.episodes} episodes: {len(scenes) - resumed} evaluated now in "
-               f"{wall:.1f} s wall" + (f", {resumed} resumed from {FILE_NAME}" if resumed else "")
-               + f"; episode compute {compute:.0f} s summed over workers")
-    _emit(args, markdown_table(rows) + "\n\n" + summary, {r["scene"]: _json_row(r) for r in rows},
-          out / "results.json")
+    summary = (
+        f"{len(scenes)} scenes x {args.episodes} episodes: {len(scenes) - resumed} evaluated now in "
+        f"{wall:.1f} s wall"
+        + (f", {resumed} resumed from {FILE_NAME}" if resumed else "")
+        + f"; episode compute {compute:.0f} s summed over workers"
+    )
+    _emit(
+        args,
+        header + "\n\n" + markdown_table(rows) + "\n\n" + summary,
+        {r["scene"]: _json_row(r) for r in rows},
+        out / "results.json",
+    )
     return 0
 
 
@@ -185,13 +238,21 @@ def _output_folder(args: argparse.Namespace, spec: PolicySpec) -> Path:
     out = Path(args.out)
     found = sorted(p.name for pattern in RESULT_FILES for p in out.glob(pattern)) if out.is_dir() else []
     if found and not (args.resume or args.overwrite):
-        raise UserError(f"--out {out} already holds results ({', '.join(found[:3])}): continue them with "
-                        "--resume, replace them with --overwrite, or choose another --out")
+        raise UserError(
+            f"--out {out} already holds results ({', '.join(found[:3])}): continue them with "
+            "--resume, replace them with --overwrite, or choose another --out"
+        )
     return out
 
 
-def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequence[str], backend: Backend,
-              labels: dict[str, Any] | None = None) -> tuple[list[dict], list[dict], int]:
+def _evaluate(
+    args: argparse.Namespace,
+    spec: PolicySpec,
+    cfg: Any,
+    scenes: Sequence[str],
+    backend: Backend,
+    labels: dict[str, Any] | None = None,
+) -> tuple[list[dict], list[dict], int]:
     """(scene rows, episode rows, how many scenes were resumed) for ``scenes``: those already in
     ``OUT/partial.jsonl`` when ``--resume``, the rest evaluated now (each appended to
     ``partial.jsonl`` as soon as it is done)."""
@@ -199,8 +260,14 @@ def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequ
 
     partial = Path(args.out) / FILE_NAME
     digest = env_digest(cfg.env)
-    expected = {"policy": spec.label, "control_hz": cfg.env.control.hz, "added_mass": cfg.env.robot.added_mass,
-                "episodes": args.episodes, "seed": args.seed, **(labels or {})}
+    expected = {
+        "policy": spec.label,
+        "control_hz": cfg.env.control.hz,
+        "added_mass": cfg.env.robot.added_mass,
+        "episodes": args.episodes,
+        "seed": args.seed,
+        **(labels or {}),
+    }
     done = matching_scenes(read_scenes(partial), expected, digest) if args.resume else {}
     done = {s: done[s] for s in scenes if s in done}
     todo = [s for s in scenes if s not in done]
@@ -211,42 +278,66 @@ def _evaluate(args: argparse.Namespace, spec: PolicySpec, cfg: Any, scenes: Sequ
         row["env_digest"] = digest
         append_scene(partial, row, episode_rows)
 
-    new_rows, new_episodes = ([], [])
+    new_rows: list[dict[str, Any]] = []
+    new_episodes: list[dict[str, Any]] = []
     if todo:
-        new_rows, new_episodes = evaluate(cfg.env, spec, todo, episodes=args.episodes, seed=args.seed,
-                                          progress=not args.no_progress, labels=labels, on_scene=on_scene,
-                                          workers=args.workers, backend=backend)
+        new_rows, new_episodes = evaluate(
+            cfg.env,
+            spec,
+            todo,
+            episodes=args.episodes,
+            seed=args.seed,
+            progress=not args.no_progress,
+            labels=labels,
+            on_scene=on_scene,
+            workers=args.workers,
+            backend=backend,
+        )
     by_scene = {r["scene"]: (r, [e for e in new_episodes if e["scene"] == r["scene"]]) for r in new_rows}
     by_scene.update(done)
-    rows = [by_scene[s][0] for s in scenes]
+    rows = [{**by_scene[s][0], **protocol_fields(cfg.env, args.protocol)} for s in scenes]
     return rows, [e for s in scenes for e in by_scene[s][1]], len(done)
 
 
-def _sweep(args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str],
-           backend: Backend) -> int:
-    from rvop_dist.eval.sweep import base_scene_label, parse_sweep, plot_sweep, sweep_points
+def _sweep(
+    args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str], backend: Backend
+) -> int:
+    from rvop_dist.eval.sweep import base_scene_label, parse_sweep, plot_sweep, sweep_points, sweep_summary
 
     key, values = parse_sweep(args.sweep)
     points = sweep_points(key, values, scenes)
+    if any(p.policy for p in points) and spec.kind != "orca":
+        raise UserError(f"--sweep {key} needs --policy orca")
     rows, episodes, by_value = [], [], {}
     for point in points:
-        cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides])
+        cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides], protocol=args.protocol)
         labels = {"sweep_key": key, "sweep_value": point.value}
-        new_rows, new_eps, _ = _evaluate(args, spec, cfg, point.scenes, backend, labels)
+        point_spec = dataclasses.replace(spec, **dict(point.policy))  # type: ignore[arg-type]
+        new_rows, new_eps, _ = _evaluate(args, point_spec, cfg, point.scenes, backend, labels)
         for r in new_rows:
             r["sweep_scene"] = base_scene_label(key, r["scene"])
         rows += new_rows
         episodes += new_eps
         by_value[f"{key}={point.value:g}"] = {r["scene"]: _json_row(r) for r in new_rows}
     out = Path(args.out)
-    _write_outputs(out, f"sweep-{key}", rows, episodes, cfg)
+    base = eval_config(spec, list(args.config), overrides, protocol=args.protocol).env  # before the sweep's
+    header = protocol_header(base, args.protocol) + f" Swept: {key} (the table's second column)."
+    _write_outputs(out, f"sweep-{key}", rows, episodes, cfg, header, sweep_summary(rows, key))
     plot_sweep(rows, key, out / f"sweep-{key}.png")
-    table = markdown_table(rows, first=("sweep_value", f"swept {key}"))
+    table = (
+        header
+        + "\n\n"
+        + markdown_table(rows, first=("sweep_value", f"swept {key}"))
+        + "\n\n"
+        + sweep_summary(rows, key)
+    )
     _emit(args, table, by_value, out / f"sweep-{key}.json")
     return 0
 
 
-def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict], cfg: Any) -> None:
+def _write_outputs(
+    out: Path, stem: str, rows: list[dict], episodes: list[dict], cfg: Any, header: str, footer: str = ""
+) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -262,7 +353,8 @@ def _write_outputs(out: Path, stem: str, rows: list[dict], episodes: list[dict],
     episodes_name = "episodes.parquet" if stem == "results" else f"{stem}-episodes.parquet"
     atomic_write(out / episodes_name, lambda tmp: pq.write_table(table(episodes), tmp))
     first = ("sweep_value", f"swept {rows[0]['sweep_key']}") if "sweep_key" in rows[0] else None
-    atomic_write_text(out / f"{stem}.md", markdown_table(rows, first=first) + "\n")
+    footer = f"\n{footer}\n" if footer else ""
+    atomic_write_text(out / f"{stem}.md", header + "\n\n" + markdown_table(rows, first=first) + "\n" + footer)
     dump_config(cfg, out / "config.yaml")
 
 
@@ -297,8 +389,12 @@ def _fmt(value: Any, digits: int = 3) -> str:
 
 def markdown_table(rows: Sequence[dict[str, Any]], *, first: tuple[str, str] | None = None) -> str:
     """One Markdown row per scene row; rates with their 95 % interval."""
-    head = (["scene"] + ([first[1]] if first else []) + ["robots", "episodes"]
-            + [title for _, title in MARKDOWN_COLUMNS])
+    head = (
+        ["scene"]
+        + ([first[1]] if first else [])
+        + ["robots", "episodes"]
+        + [title for _, title in MARKDOWN_COLUMNS]
+    )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [str(r["scene"])] + ([_fmt(r[first[0]], 4).rstrip("0").rstrip(".")] if first else [])
@@ -314,15 +410,18 @@ def markdown_table(rows: Sequence[dict[str, Any]], *, first: tuple[str, str] | N
 
 def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) -> int:
     from rvop_dist.env import MultiRobotEnv
-    from rvop_dist.eval.render import render_episode
     from rvop_dist.eval.episodes import episode_seed, run_episode
+    from rvop_dist.eval.policies import needs_observation
+    from rvop_dist.eval.render import render_episode
 
-    cfg = eval_config(spec, list(args.config), overrides)
-    env = MultiRobotEnv(cfg.env)
+    cfg = eval_config(spec, list(args.config), overrides, protocol=args.protocol)
+    policy = spec.build(cfg.env)
+    env = MultiRobotEnv(cfg.env, observe=needs_observation(policy))
     seed = episode_seed(args.seed, args.scene, args.episode)
-    trajectory = run_episode(env, spec.build(cfg.env), scene=args.scene, seed=seed)
+    trajectory = run_episode(env, policy, scene=args.scene, seed=seed)
     title = f"{spec.label} on {args.scene} (seed {args.seed}, episode {args.episode})"
-    path = render_episode(trajectory, args.out, robot_radius=cfg.env.robot.radius, every=args.every,
-                          title=title)
+    path = render_episode(
+        trajectory, args.out, robot_radius=cfg.env.robot.radius, every=args.every, title=title
+    )
     print(path)
     return 0

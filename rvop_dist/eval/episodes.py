@@ -17,8 +17,9 @@ import functools
 import sys
 import time
 import zlib
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -26,7 +27,7 @@ import numpy.typing as npt
 from rvop_dist.config import EnvConfig
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.metrics import EpisodeRecord, aggregate, episode_metrics
-from rvop_dist.eval.policies import Policy, PolicySpec
+from rvop_dist.eval.policies import Policy, PolicySpec, needs_observation
 from rvop_dist.train.backend import Backend, Future, LocalBackend, TaskHandle
 
 
@@ -65,10 +66,17 @@ def run_episode(env: MultiRobotEnv, policy: Policy, *, scene: str, seed: int) ->
         positions[t], velocities[t], headings[t] = sim.positions, sim.velocities, sim.headings
         collided[t - 1] = result.info.collided
         reached_step[result.info.just_reached] = t
+    assert env.layout is not None  # set by reset()
     record = EpisodeRecord(
-        positions=positions[: t + 1], velocities=velocities[: t + 1], collided=collided[:t],
-        reached_step=reached_step, goals=env.goals.copy(), dt=1.0 / env.cfg.control.hz,
-        max_speed=env.cfg.robot.max_speed, time_limit_steps=limit, obstacles=env.layout.obstacles,
+        positions=positions[: t + 1],
+        velocities=velocities[: t + 1],
+        collided=collided[:t],
+        reached_step=reached_step,
+        goals=env.goals.copy(),
+        dt=1.0 / env.cfg.control.hz,
+        max_speed=env.cfg.robot.max_speed,
+        time_limit_steps=limit,
+        obstacles=env.layout.obstacles,
     )
     return Trajectory(record=record, headings=headings[: t + 1], layout=env.layout)
 
@@ -84,8 +92,8 @@ class EpisodeWorker:
     as a Ray actor (a ``Backend`` task worker)."""
 
     def __init__(self, env_cfg: EnvConfig, spec: PolicySpec) -> None:
-        self.env = MultiRobotEnv(env_cfg)
         self.policy = spec.build(env_cfg)
+        self.env = MultiRobotEnv(env_cfg, observe=needs_observation(self.policy))
 
     def run(self, task: Task) -> Result:
         scene, k, seed = task
@@ -95,7 +103,11 @@ class EpisodeWorker:
 
 
 def run_episodes(
-    env_cfg: EnvConfig, spec: PolicySpec, tasks: Sequence[Task], *, workers: int | None = None,
+    env_cfg: EnvConfig,
+    spec: PolicySpec,
+    tasks: Sequence[Task],
+    *,
+    workers: int | None = None,
     backend: Backend | None = None,
 ) -> Iterator[Result]:
     """Yield (scene, k, record, compute seconds) for every task, in completion order, on ``workers``
@@ -135,28 +147,48 @@ def _progress(items: Iterable, total: int, desc: str, enabled: bool) -> Iterable
 
 
 def _scene_rows(
-    scene: str, records: Sequence[EpisodeRecord], *, base: dict[str, Any], seed: int, radius: float,
+    scene: str,
+    records: Sequence[EpisodeRecord],
+    *,
+    base: dict[str, Any],
+    seed: int,
+    radius: float,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The aggregate row of one scene and its per-episode rows (records in episode order k)."""
     row = {**base, **aggregate(records, robot_radius=radius, seed=seed)}
     episode_rows = []
     for k, rec in enumerate(records):
         m = episode_metrics(rec, radius)
-        episode_rows.append({
-            "scene": scene, **{key: v for key, v in base.items() if key.startswith("sweep_")},
-            "k": k, "seed": episode_seed(seed, scene, k), "num_robots": rec.num_robots,
-            "steps": rec.num_steps,
-            "robot_success": float(np.mean(m["success"])), "arrived": float(np.mean(m["arrived"])),
-            "collided": float(np.mean(m["collided"])), "episode_success": bool(m["episode_success"]),
-            "episode_collision": bool(m["episode_collision"]), "episode_time": float(m["episode_time"]),
-            "min_separation": float(np.min(m["min_separation"])),
-        })
+        episode_rows.append(
+            {
+                "scene": scene,
+                **{key: v for key, v in base.items() if key.startswith("sweep_")},
+                "k": k,
+                "seed": episode_seed(seed, scene, k),
+                "num_robots": rec.num_robots,
+                "steps": rec.num_steps,
+                "robot_success": float(np.mean(m["success"])),
+                "arrived": float(np.mean(m["arrived"])),
+                "collided": float(np.mean(m["collided"])),
+                "episode_success": bool(m["episode_success"]),
+                "episode_collision": bool(m["episode_collision"]),
+                "episode_time": float(m["episode_time"]),
+                "min_separation": float(np.min(m["min_separation"])),
+            }
+        )
     return row, episode_rows
 
 
 def evaluate(
-    env_cfg: EnvConfig, spec: PolicySpec, scenes: Sequence[str], *, episodes: int, seed: int,
-    workers: int | None = None, progress: bool = True, labels: dict[str, Any] | None = None,
+    env_cfg: EnvConfig,
+    spec: PolicySpec,
+    scenes: Sequence[str],
+    *,
+    episodes: int,
+    seed: int,
+    workers: int | None = None,
+    progress: bool = True,
+    labels: dict[str, Any] | None = None,
     on_scene: Callable[[dict[str, Any], list[dict[str, Any]]], None] | None = None,
     backend: Backend | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -181,8 +213,15 @@ def evaluate(
             continue
         finished = pending.pop(scene)  # frees the trajectories once aggregated
         records = [finished[j] for j in range(episodes)]
-        base = {"scene": scene, **(labels or {}), "policy": spec.label, "control_hz": env_cfg.control.hz,
-                "added_mass": env_cfg.robot.added_mass, "episodes": episodes, "seed": seed}
+        base = {
+            "scene": scene,
+            **(labels or {}),
+            "policy": spec.label,
+            "control_hz": env_cfg.control.hz,
+            "added_mass": env_cfg.robot.added_mass,
+            "episodes": episodes,
+            "seed": seed,
+        }
         row, episode_rows = _scene_rows(scene, records, base=base, seed=seed, radius=env_cfg.robot.radius)
         row["compute_seconds"] = compute[scene]
         done[scene] = (row, episode_rows)
