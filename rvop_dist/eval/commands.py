@@ -207,6 +207,9 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise UserError(f"--orca-margin {args.orca_margin}: must be a finite number >= 0")
     if args.seed < 0:
         raise UserError(f"--seed {args.seed}: must be >= 0")
+    sweep_key = (getattr(args, "sweep", None) or "").partition("=")[0].strip()
+    if sweep_key == "orca_margin" and not args.policy:
+        raise UserError("--sweep orca_margin needs --policy orca")
     if args.control_hz is not None and not (math.isfinite(args.control_hz) and args.control_hz > 0):
         raise UserError(f"--control-hz {args.control_hz}: must be a finite number > 0")
     if args.command == "render":
