@@ -324,6 +324,9 @@ class TrainConfig(_Section):
     warmup_env_steps: int = setting(3_000, "uniform random actions before this many env steps", ge=0)
     update_after_env_steps: int = setting(600, "no gradient steps before this many env steps", ge=0)
     updates_per_transition: float = setting(0.25, "gradient steps per stored robot-transition (UTD)", ge=0)
+    n_step: int = setting(
+        1, "n-step returns: rewards summed over this many steps per stored row (cut at goal/time-out)", ge=1
+    )
     curriculum: tuple[CurriculumPhase, ...] = setting((), "phases in order; empty: always env.scene")
 
     def _check(self) -> None:

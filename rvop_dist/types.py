@@ -24,7 +24,8 @@ class Batch:
     action:        (B, ACTION_DIM) float32, body-frame velocity command in [-1, 1] (times v_max).
     reward:        (B,) float32.
     done:          (B,) float32, 1.0 only on the step the robot reached its goal; time-outs are 0
-                   (bootstrapped).
+                   (bootstrapped). With train.n_step > 1 an m-step row that bootstraps holds
+                   1 - gamma^(m-1), so the target's gamma (1 - done) is gamma^m (train/nstep.py).
     policy_version:(B,) int64, version of the weights that chose the action (-1: random warm-up).
     """
 

@@ -55,7 +55,7 @@ def config(scene: str, run_dir: str, *extra: str):
 
 
 def local_env_rate(cfg, seconds: float) -> float:
-    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0)
+    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, gamma=cfg.sac.gamma)
     learner = LearnerLoop(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2)
     worker.set_weights(learner.get_weights())
     worker.collect(10)
@@ -67,7 +67,7 @@ def local_env_rate(cfg, seconds: float) -> float:
 
 def local_learner_rate(cfg, seconds: float) -> float:
     shard = ReplayShard(100_000, cfg.env.obs.obs_dim, 2, seed=0)
-    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0)
+    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, gamma=cfg.sac.gamma)
     shard.add(worker.collect(200)[0])
     learner = LearnerLoop(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2)
     learner.set_sampler(shard_sampler([shard]))
@@ -79,7 +79,7 @@ def local_learner_rate(cfg, seconds: float) -> float:
 
 
 def wire_numbers(cfg) -> dict[str, float]:
-    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0)
+    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, gamma=cfg.sac.gamma)
     batch = worker.collect(cfg.rollout.steps_per_chunk)[0]
     out: dict[str, float] = {"chunk_rows": len(batch)}
     for fmt in ("msgpack", "arrow"):
@@ -100,7 +100,9 @@ def ray_numbers(cfg, seconds: float) -> dict[str, float]:
     try:
         obs_dim = cfg.env.obs.obs_dim
         workers = [
-            backend.rollout_worker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, worker_id=i)
+            backend.rollout_worker(
+                cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, gamma=cfg.sac.gamma, worker_id=i
+            )
             for i in range(2)
         ]
         shard = backend.replay_shard(
@@ -245,7 +247,7 @@ def solo_learner_numbers(cfg, seconds: float) -> dict[str, float]:
     """The learner actor alone: a filled shard, no rollout actor, train calls queued 2 deep."""
     from rvop_dist.train.backend import Done
 
-    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0)
+    worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, gamma=cfg.sac.gamma)
     data = worker.collect(400)[0]  # warm-up steps: random actions
     backend = _PidRecordingBackend(cfg.resources, num_cpus=2)
     try:

@@ -231,6 +231,7 @@ class RayBackend:
         hidden_sizes: tuple[int, ...],
         *,
         seed: int,
+        gamma: float,
         worker_id: int,
     ) -> RayRollout:
         actor = self.start_actor(
@@ -241,6 +242,7 @@ class RayBackend:
             train_cfg,
             hidden_sizes,
             seed=seed,
+            gamma=gamma,
             worker_id=worker_id,
         )
         return RayRollout(actor, worker_id)

@@ -31,8 +31,10 @@ def critic_target(
 
     Eqs. 2-3 of the 2019 paper (the soft state value V(s') = E[Q(s', a') - alpha log pi(a'|s')]),
     with the clipped double-Q minimum over the two target critics. ``done`` is 1.0 only for true
-    terminal steps (goal reached); time-outs bootstrap. The result is detached: it is a regression
-    target, no gradient flows into the target critics or the actor through it.
+    terminal steps (goal reached); time-outs bootstrap. With ``train.n_step`` > 1 ``done`` also
+    carries the bootstrap power: 1 - done = gamma^(m-1) for an m-step row (train/nstep.py). The
+    result is detached: it is a regression target, no gradient flows into the target critics or the
+    actor through it.
     """
     soft_value = torch.minimum(next_q1, next_q2) - _as_constant(alpha) * next_log_prob
     return (reward + gamma * (1.0 - done) * soft_value).detach()

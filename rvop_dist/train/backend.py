@@ -101,6 +101,7 @@ class Backend(Protocol):
         hidden_sizes: tuple[int, ...],
         *,
         seed: int,
+        gamma: float,
         worker_id: int,
     ) -> RolloutHandle: ...
     def replay_shard(
@@ -263,11 +264,13 @@ class LocalBackend:
         hidden_sizes: tuple[int, ...],
         *,
         seed: int,
+        gamma: float,
         worker_id: int,
     ) -> RolloutHandle:
         from rvop_dist.train.rollout import RolloutWorker
 
-        return _LocalRollout(RolloutWorker(env_cfg, train_cfg, hidden_sizes, seed=seed, worker_id=worker_id))
+        worker = RolloutWorker(env_cfg, train_cfg, hidden_sizes, seed=seed, gamma=gamma, worker_id=worker_id)
+        return _LocalRollout(worker)
 
     def replay_shard(
         self,

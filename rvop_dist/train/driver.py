@@ -122,7 +122,9 @@ class Components:
         num_workers = max(1, cfg.rollout.num_workers)
         num_shards = cfg.replay.num_shards
         workers = [
-            backend.rollout_worker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=cfg.run.seed, worker_id=i)
+            backend.rollout_worker(
+                cfg.env, cfg.train, cfg.sac.network_sizes, seed=cfg.run.seed, gamma=cfg.sac.gamma, worker_id=i
+            )
             for i in range(num_workers)
         ]
         # Keeps the learner from sampling ahead of the data (the other direction is TrainingLoop's).

@@ -15,6 +15,7 @@ from rvop_dist.env import MultiRobotEnv
 from rvop_dist.outcomes import outcome_rates, robot_outcomes
 from rvop_dist.reward import TERMS
 from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.train.nstep import NStepAccumulator
 from rvop_dist.train.schedule import curriculum_scene, use_random_actions
 from rvop_dist.types import ACTION_DIM, Batch, PolicyWeights
 
@@ -50,6 +51,7 @@ class RolloutWorker:
         hidden_sizes: tuple[int, ...],
         *,
         seed: int,
+        gamma: float,
         worker_id: int = 0,
     ) -> None:
         self.env = MultiRobotEnv(env_cfg)
@@ -59,6 +61,8 @@ class RolloutWorker:
         self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
         self._obs: np.ndarray | None = None
         self._episode: dict = {}
+        # n_step 1 keeps the one-step rows as they are; more sums rewards over a window (nstep.py).
+        self._nstep = NStepAccumulator(train_cfg.n_step, gamma) if train_cfg.n_step > 1 else None
 
     @property
     def policy_version(self) -> int:
@@ -98,22 +102,28 @@ class RolloutWorker:
                 version = self.policy.version
             result = self.env.step(actions)
             active = ~result.info.was_done
-            rows.append(
-                (
-                    obs[active],
-                    actions[active],
-                    result.reward[active],
-                    result.obs[active],
-                    result.terminated[active].astype(np.float32),
-                    np.full(int(active.sum()), version, np.int64),
+            if self._nstep is None:
+                rows.append(
+                    (
+                        obs[active],
+                        actions[active],
+                        result.reward[active],
+                        result.obs[active],
+                        result.terminated[active].astype(np.float32),
+                        np.full(int(active.sum()), version, np.int64),
+                    )
                 )
-            )
+            else:
+                rows.extend(self._nstep_rows(obs, actions, result, active, version))
             self._record(result)
             self._obs = result.obs
             if result.episode_over:
                 finished.append(self._finish_episode())
                 self._obs = None
-        batch = Batch(*(np.concatenate(parts) for parts in zip(*rows, strict=True)))
+        if rows:
+            batch = Batch(*(np.concatenate(parts) for parts in zip(*rows, strict=True)))
+        else:  # n-step windows all still open
+            batch = _empty_batch(self.env.cfg.obs.obs_dim)
         stats = RolloutStats(
             env_steps=num_steps,
             robot_transitions=len(batch),
@@ -122,6 +132,33 @@ class RolloutWorker:
             episodes=finished,
         )
         return batch, stats
+
+    def _nstep_rows(self, obs, actions, result, active, version) -> list[tuple[np.ndarray, ...]]:
+        assert self._nstep is not None
+        robots = np.flatnonzero(active)
+        finished = self._nstep.add(
+            robots,
+            obs[active],
+            actions[active],
+            result.reward[active],
+            result.obs[active],
+            result.terminated[active],
+            version,
+            episode_over=bool(result.episode_over),
+        )
+        if not finished:
+            return []
+        o, a, r, o2, d, v = zip(*finished, strict=True)
+        return [
+            (
+                np.stack(o).astype(np.float32),
+                np.stack(a).astype(np.float32),
+                np.array(r, np.float32),
+                np.stack(o2).astype(np.float32),
+                np.array(d, np.float32),
+                np.array(v, np.int64),
+            )
+        ]
 
     def _record(self, result) -> None:
         ep = self._episode
@@ -145,3 +182,15 @@ class RolloutWorker:
             collision_rate=rates["robot_collision_rate"],
             reward_terms={name: float(values.mean()) for name, values in ep["terms"].items()},
         )
+
+
+def _empty_batch(obs_dim: int) -> Batch:
+    f32 = np.float32
+    return Batch(
+        np.zeros((0, obs_dim), f32),
+        np.zeros((0, ACTION_DIM), f32),
+        np.zeros(0, f32),
+        np.zeros((0, obs_dim), f32),
+        np.zeros(0, f32),
+        np.zeros(0, np.int64),
+    )
