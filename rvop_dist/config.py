@@ -328,6 +328,14 @@ class TrainConfig(_Section):
         1, "n-step returns: rewards summed over this many steps per stored row (cut at goal/time-out)", ge=1
     )
     curriculum: tuple[CurriculumPhase, ...] = setting((), "phases in order; empty: always env.scene")
+    curriculum_gate: float = setting(
+        0.0,
+        "also leave a phase early once the mean robot success of its last curriculum_gate_episodes "
+        "episodes reaches this; 0: by env steps only",
+        ge=0,
+        le=1,
+    )
+    curriculum_gate_episodes: int = setting(50, "episodes of the phase the gate averages over", ge=1)
 
     def _check(self) -> None:
         ends = [p.until_env_steps for p in self.curriculum]

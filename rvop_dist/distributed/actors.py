@@ -48,8 +48,12 @@ class RolloutActor:
         self.worker = RolloutWorker(*args, **kwargs)
         self.wire_format = wire_format
 
-    def collect_encoded(self, num_steps: int, *, env_steps_so_far: int) -> tuple[bytes, RolloutStats]:
-        batch, stats = self.worker.collect(num_steps, env_steps_so_far=env_steps_so_far)
+    def collect_encoded(
+        self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
+    ) -> tuple[bytes, RolloutStats]:
+        batch, stats = self.worker.collect(
+            num_steps, env_steps_so_far=env_steps_so_far, curriculum_phase=curriculum_phase
+        )
         return encode_batch(batch, self.wire_format), stats
 
     def set_weights(self, weights: PolicyWeights) -> None:

@@ -86,9 +86,11 @@ class RayRollout:
     def __init__(self, actor: Any, index: int) -> None:
         self.actor, self.index = actor, index
 
-    def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]:
+    def collect(
+        self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
+    ) -> tuple[Future[Batch], Future[RolloutStats]]:
         encoded, stats = self.actor.collect_encoded.options(num_returns=2).remote(
-            num_steps, env_steps_so_far=env_steps_so_far
+            num_steps, env_steps_so_far=env_steps_so_far, curriculum_phase=curriculum_phase
         )
         return RayFuture(encoded, decode_batch), RayFuture(stats)
 

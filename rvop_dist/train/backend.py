@@ -59,7 +59,7 @@ class Done(Future[T]):
 
 class RolloutHandle(Protocol):
     def collect(
-        self, num_steps: int, *, env_steps_so_far: int
+        self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
     ) -> tuple[Future[Batch], Future[RolloutStats]]: ...
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]: ...
 
@@ -140,8 +140,12 @@ class _LocalRollout:
     def __init__(self, worker: RolloutWorker) -> None:
         self.worker = worker
 
-    def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]:
-        batch, stats = self.worker.collect(num_steps, env_steps_so_far=env_steps_so_far)
+    def collect(
+        self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
+    ) -> tuple[Future[Batch], Future[RolloutStats]]:
+        batch, stats = self.worker.collect(
+            num_steps, env_steps_so_far=env_steps_so_far, curriculum_phase=curriculum_phase
+        )
         return Done(batch), Done(stats)
 
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:

@@ -26,7 +26,7 @@ from rvop_dist.train.backend import Backend, Future, LearnerHandle, RolloutHandl
 from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from rvop_dist.train.rollout import EpisodeStats, RolloutStats
 from rvop_dist.train.run_dir import start_run_dir
-from rvop_dist.train.schedule import updates_due
+from rvop_dist.train.schedule import curriculum_phase, gate_passed, updates_due
 from rvop_dist.train.shard import RateLimiter
 from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter
 from rvop_dist.types import ACTION_DIM, PolicyWeights
@@ -43,9 +43,13 @@ class Counters:
     updates: int = 0
     episodes: int = 0
     wall_seconds: float = 0.0  # summed over resumed segments
+    curriculum_phase: int = 0  # the phase the success gate has reached (train.curriculum_gate)
 
     def as_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        out = dict(self.__dict__)
+        if not out["curriculum_phase"]:  # ungated runs keep the counters they always wrote
+            del out["curriculum_phase"]
+        return out
 
 
 @dataclass
@@ -221,7 +225,9 @@ class TrainingLoop:
             learner_is_the_brake = self._owed() > 0 and not self.learner_starved
             while ready and submitted < total and not learner_is_the_brake:
                 i = ready.pop(0)
-                batch, chunk_stats = parts.workers[i].collect(steps, env_steps_so_far=submitted)
+                batch, chunk_stats = parts.workers[i].collect(
+                    steps, env_steps_so_far=submitted, curriculum_phase=counters.curriculum_phase
+                )
                 submitted += steps
                 chunks[chunk_stats] = (i, parts.shards[i % len(parts.shards)].add(batch))
             if not chunks and not self.trains:
@@ -323,6 +329,8 @@ class Bookkeeping:
         self.train_metrics: dict[str, float] = {}
         self.worker_robot_steps_per_s = 0.0  # of the last chunk
         self.window = _EpisodeWindow()
+        # The success gate's episodes of the phase it watches (refilled after a resume).
+        self._gate_phase, self._phase_successes = -1, list[float]()
         self.worker_chunks = [0] * len(parts.workers)
         self.worker_restarts = 0
         self.shard_failures = 0
@@ -357,10 +365,25 @@ class Bookkeeping:
         c.robot_transitions += stats.robot_transitions
         c.episodes += len(stats.episodes)
         self.window.add(stats.episodes)
+        self._gate_curriculum(stats.episodes)
         self.worker_robot_steps_per_s = stats.robot_transitions / max(stats.seconds, 1e-9)
         if self.bar is not None:
             self.bar.update(stats.env_steps)
         self.maybe_log()
+
+    def _gate_curriculum(self, episodes: list[EpisodeStats]) -> None:
+        """Count the current phase's episodes; past the gate, move the phase floor one on."""
+        train, c = self.cfg.train, self.counters
+        if train.curriculum_gate <= 0 or not train.curriculum:
+            return
+        phase = curriculum_phase(train, c.env_steps, c.curriculum_phase)
+        if phase != self._gate_phase:  # a new phase (by steps or gate): its own episodes only
+            self._gate_phase, self._phase_successes = phase, []
+        scenes = train.curriculum[phase].scenes
+        self._phase_successes += [e.success_rate for e in episodes if e.scene in scenes]
+        if phase < len(train.curriculum) - 1 and gate_passed(train, self._phase_successes):
+            log.info("curriculum: phase %d passed the success gate at %d env steps", phase, c.env_steps)
+            c.curriculum_phase = phase + 1
 
     def on_wait(self, seconds: float, *, learner_idle: bool, rollout_held: bool) -> None:
         """The driver waited ``seconds`` with no train call queued / with a worker held back."""

@@ -71,8 +71,8 @@ class RolloutWorker:
     def set_weights(self, weights: PolicyWeights) -> None:
         self.policy.set_weights(weights)
 
-    def _start_episode(self, env_steps: int) -> None:
-        scene = curriculum_scene(self.train_cfg, self.env.cfg.scene, env_steps, self.rng)
+    def _start_episode(self, env_steps: int, gated_phase: int) -> None:
+        scene = curriculum_scene(self.train_cfg, self.env.cfg.scene, env_steps, self.rng, gated_phase)
         self._obs = self.env.reset(int(self.rng.integers(2**31)), scene=scene)
         n = self.env.num_robots
         self._episode = {
@@ -83,15 +83,20 @@ class RolloutWorker:
             "terms": {t: np.zeros(n) for t in TERMS},
         }
 
-    def collect(self, num_steps: int, *, env_steps_so_far: int = 0) -> tuple[Batch, RolloutStats]:
-        """Run ``num_steps`` control steps (episodes restart as needed); one row per active robot per step."""
+    def collect(
+        self, num_steps: int, *, env_steps_so_far: int = 0, curriculum_phase: int = 0
+    ) -> tuple[Batch, RolloutStats]:
+        """Run ``num_steps`` control steps (episodes restart as needed); one row per active robot per step.
+
+        ``curriculum_phase``: the phase the success gate has reached (the driver's counter).
+        """
         start = time.perf_counter()
         rows: list[tuple[np.ndarray, ...]] = []
         finished: list[EpisodeStats] = []
         for step in range(num_steps):
             global_step = env_steps_so_far + step
             if self._obs is None:
-                self._start_episode(global_step)
+                self._start_episode(global_step, curriculum_phase)
             obs = self._obs
             assert obs is not None  # _start_episode sets it
             if use_random_actions(self.train_cfg, global_step) or self.policy.version < 0:
