@@ -207,12 +207,12 @@ class _CrashingBackend(LocalBackend):
             def __init__(self):
                 self.inner, self.calls = start(*args, **kwargs), 0
 
-            def collect(self, num_steps, *, env_steps_so_far, **kwargs):
+            def collect(self, num_steps, *, env_steps_so_far, **options):
                 self.calls += 1
                 if self.calls == 3:
                     self.inner = start(*args, **kwargs)
                     return Done(_no_rows(args[0].obs.obs_dim)), _LostChunk()
-                batch, stats = self.inner.collect(num_steps, env_steps_so_far=env_steps_so_far, **kwargs)
+                batch, stats = self.inner.collect(num_steps, env_steps_so_far=env_steps_so_far, **options)
                 backend.versions.append(stats.result().policy_version)
                 return batch, stats
 
