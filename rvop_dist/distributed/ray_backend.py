@@ -86,9 +86,11 @@ class RayRollout:
     def __init__(self, actor: Any, index: int) -> None:
         self.actor, self.index = actor, index
 
-    def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]:
+    def collect(
+        self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
+    ) -> tuple[Future[Batch], Future[RolloutStats]]:
         encoded, stats = self.actor.collect_encoded.options(num_returns=2).remote(
-            num_steps, env_steps_so_far=env_steps_so_far
+            num_steps, env_steps_so_far=env_steps_so_far, curriculum_phase=curriculum_phase
         )
         return RayFuture(encoded, decode_batch), RayFuture(stats)
 
@@ -231,6 +233,7 @@ class RayBackend:
         hidden_sizes: tuple[int, ...],
         *,
         seed: int,
+        gamma: float,
         worker_id: int,
     ) -> RayRollout:
         actor = self.start_actor(
@@ -241,6 +244,7 @@ class RayBackend:
             train_cfg,
             hidden_sizes,
             seed=seed,
+            gamma=gamma,
             worker_id=worker_id,
         )
         return RayRollout(actor, worker_id)

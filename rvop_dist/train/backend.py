@@ -59,7 +59,7 @@ class Done(Future[T]):
 
 class RolloutHandle(Protocol):
     def collect(
-        self, num_steps: int, *, env_steps_so_far: int
+        self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
     ) -> tuple[Future[Batch], Future[RolloutStats]]: ...
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]: ...
 
@@ -101,6 +101,7 @@ class Backend(Protocol):
         hidden_sizes: tuple[int, ...],
         *,
         seed: int,
+        gamma: float,
         worker_id: int,
     ) -> RolloutHandle: ...
     def replay_shard(
@@ -139,8 +140,12 @@ class _LocalRollout:
     def __init__(self, worker: RolloutWorker) -> None:
         self.worker = worker
 
-    def collect(self, num_steps: int, *, env_steps_so_far: int) -> tuple[Future[Batch], Future[RolloutStats]]:
-        batch, stats = self.worker.collect(num_steps, env_steps_so_far=env_steps_so_far)
+    def collect(
+        self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
+    ) -> tuple[Future[Batch], Future[RolloutStats]]:
+        batch, stats = self.worker.collect(
+            num_steps, env_steps_so_far=env_steps_so_far, curriculum_phase=curriculum_phase
+        )
         return Done(batch), Done(stats)
 
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
@@ -263,11 +268,13 @@ class LocalBackend:
         hidden_sizes: tuple[int, ...],
         *,
         seed: int,
+        gamma: float,
         worker_id: int,
     ) -> RolloutHandle:
         from rvop_dist.train.rollout import RolloutWorker
 
-        return _LocalRollout(RolloutWorker(env_cfg, train_cfg, hidden_sizes, seed=seed, worker_id=worker_id))
+        worker = RolloutWorker(env_cfg, train_cfg, hidden_sizes, seed=seed, gamma=gamma, worker_id=worker_id)
+        return _LocalRollout(worker)
 
     def replay_shard(
         self,
