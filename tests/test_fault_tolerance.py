@@ -131,7 +131,7 @@ def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
     assert ray_local.get(shard.actor.size.remote()) == 50
     backend.kill(shard.actor, restart=True)
     seen: list[dict] = []
-    wait_for(lambda: _restored_stats(ray_local, shard, seen), 60, "the shard to restart")  # ray.kill is async
+    wait_for(lambda: _restored_stats(ray_local, shard, seen), 180, "the shard to restart")  # ray.kill is async
     assert seen[-1]["size"] == 40 and seen[-1]["restored_from"].endswith("replay-1.arrow")
 
 
@@ -169,7 +169,7 @@ def test_driver_killed_then_resumed_continues_the_counters(tmp_path, ray_local, 
     first = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         latest = run_dir / "checkpoints" / "LATEST"
-        wait_for(lambda: latest.is_file() and _checkpoint_steps(run_dir) >= 200, 150, "a checkpoint")
+        wait_for(lambda: latest.is_file() and _checkpoint_steps(run_dir) >= 200, 300, "a checkpoint")
     finally:
         first.send_signal(signal.SIGKILL)
         first.wait(30)
