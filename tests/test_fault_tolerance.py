@@ -131,7 +131,8 @@ def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
     assert ray_local.get(shard.actor.size.remote()) == 50
     backend.kill(shard.actor, restart=True)
     seen: list[dict] = []
-    wait_for(lambda: _restored_stats(ray_local, shard, seen), 180, "the shard to restart")  # ray.kill is async
+    # ray.kill is async: wait for the restarted shard
+    wait_for(lambda: _restored_stats(ray_local, shard, seen), 180, "the shard to restart")
     assert seen[-1]["size"] == 40 and seen[-1]["restored_from"].endswith("replay-1.arrow")
 
 

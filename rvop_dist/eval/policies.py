@@ -28,7 +28,8 @@ from rvop_dist.eval.protocol import protocol_overrides
 from rvop_dist.obs.observation import rotate_to_body
 
 ORIGINAL_ORCA_MARGIN = 0.03  # m added to the robot radius: the original's setting (spec §8: 0.20 + 0.03)
-ORCA_MARGIN = 0.1  # the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
+# the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
+ORCA_MARGIN = 0.1
 
 
 class Policy(Protocol):
