@@ -10,8 +10,11 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
+from typing import Any
 
 from rvop_dist.config import ConfigError, UserError, describe, load_config
 from rvop_dist.io import OutputPathError, check_output_file
@@ -92,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     args = build_parser().parse_args(argv)
+    previous = _stop_on_signals()
     try:
         return _dispatch(args)
     except KeyboardInterrupt:
@@ -105,6 +109,27 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"rvop-dist: {message}", file=sys.stderr)
         return 2
+    finally:
+        for signum, handler in previous.items():  # main() may run inside another program (tests)
+            signal.signal(signum, handler)
+
+
+def _stop_on_signals() -> dict[int, Any]:
+    """SIGTERM and SIGINT both stop the way Ctrl-C does (a training run writes its final checkpoint).
+
+    SIGINT is set explicitly because a shell's background job (``nohup ... &``) starts with it
+    ignored, and ``kill``, schedulers and ``timeout`` send SIGTERM.
+    """
+    if threading.current_thread() is not threading.main_thread():  # signals need the main thread
+        return {}
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous: dict[int, Any] = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, interrupt)
+    return previous
 
 
 def _user_error_types() -> tuple[type[BaseException], ...]:

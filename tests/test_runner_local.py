@@ -248,3 +248,30 @@ def test_resume_trains_the_updates_a_killed_run_still_owed(tmp_path):
     resumed = run(debug_config(run_dir), LocalBackend(), resume=True)
     assert resumed.counters.env_steps == 200
     assert resumed.counters.updates == int(resumed.counters.robot_transitions * 0.25)
+
+
+def test_sigterm_stops_like_ctrl_c_even_with_sigint_ignored(tmp_path):
+    """``nohup launch &`` starts with SIGINT ignored; SIGTERM (kill, timeout, schedulers) must still
+    end the run with a final checkpoint and exit code 130, not kill it mid-write."""
+    import signal
+    import subprocess
+    import time
+
+    run_dir = tmp_path / "bg"
+    cmd = [sys.executable, "-m", "rvop_dist.cli", "launch", "--local", "--config", str(DEBUG)]
+    cmd += ["--run-dir", str(run_dir), "--set", "train.total_env_steps=10000000"]
+    proc = subprocess.Popen(
+        cmd, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN), stderr=subprocess.PIPE
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (run_dir / "metrics.csv").is_file() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(2)  # a few chunks in
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err.decode()[-2000:]
+    _, counters = load_checkpoint(run_dir)
+    assert counters["env_steps"] > 0

@@ -229,7 +229,7 @@ def train_seed(
                 time.sleep(0.2)
             proc.wait(timeout=budget_s)
         except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGINT)  # final checkpoint, then exit
+            proc.send_signal(signal.SIGTERM)  # like Ctrl-C: final checkpoint, then exit
             try:
                 proc.wait(timeout=120)
             except subprocess.TimeoutExpired:
