@@ -21,6 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rvop_dist.io import atomic_write  # noqa: E402
 from rvop_dist.train.sinks import read_metrics_csv  # noqa: E402
 
 # panel title -> (series names, y label)
@@ -33,6 +34,7 @@ PANELS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("temperature", ("alpha",), "alpha"),
     ("throughput", ("time/robot_steps_per_s", "time/worker_robot_steps_per_s"), "robot steps / s"),
     ("updates", ("time/updates_per_s",), "updates / s"),
+    ("curriculum", ("curriculum/phase",), "phase"),
 )
 
 
@@ -55,7 +57,7 @@ def plot_training(run_dir: Path, out: Path | None = None, *, window: int = 5) ->
     cols = 4
     rows = -(-len(PANELS) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 3.0 * rows), constrained_layout=True)
-    for ax, (title, names, ylabel) in zip(axes.flat, PANELS, strict=True):
+    for ax, (title, names, ylabel) in zip(axes.flat, PANELS, strict=False):  # spare axes hidden below
         drawn = False
         for name in names:
             points = series.get(name)
@@ -81,8 +83,7 @@ def plot_training(run_dir: Path, out: Path | None = None, *, window: int = 5) ->
         ax.set_visible(False)
     fig.suptitle(str(run_dir), fontsize=9)
     out = Path(out) if out is not None else Path(run_dir) / "training.png"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
+    atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
     plt.close(fig)
     return out
 

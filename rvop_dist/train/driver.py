@@ -458,6 +458,8 @@ class Bookkeeping:
                 "time/robot_transitions": c.robot_transitions,
                 "time/updates": c.updates,
                 "time/episodes": c.episodes,
+                "time/wall_seconds": elapsed,  # the training loop's, summed over resumed segments
+                "curriculum/phase": curriculum_phase(self.cfg.train, c.env_steps, c.curriculum_phase),
                 "time/robot_steps_per_s": c.robot_transitions / max(elapsed, 1e-9),
                 "time/worker_robot_steps_per_s": self.worker_robot_steps_per_s,
                 "workers/restarts": self.worker_restarts,
