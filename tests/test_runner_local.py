@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from rvop_dist import cli
@@ -250,26 +251,34 @@ def test_resume_trains_the_updates_a_killed_run_still_owed(tmp_path):
     assert resumed.counters.updates == int(resumed.counters.robot_transitions * 0.25)
 
 
-def test_sigterm_stops_like_ctrl_c_even_with_sigint_ignored(tmp_path):
+@pytest.mark.parametrize(
+    "mode",
+    [
+        pytest.param(["--local"], id="local"),
+        pytest.param(["--workers", "1"], marks=pytest.mark.ray, id="ray"),
+    ],
+)
+def test_sigterm_stops_like_ctrl_c_even_with_sigint_ignored(tmp_path, mode):
     """``nohup launch &`` starts with SIGINT ignored; SIGTERM (kill, timeout, schedulers) must still
-    end the run with a final checkpoint and exit code 130, not kill it mid-write."""
+    end the run with a final checkpoint and exit code 130, not kill it mid-write. On Ray too, whose
+    ``ray.init`` swaps in its own SIGTERM handler (``sys.exit``)."""
     import signal
     import subprocess
     import time
 
     run_dir = tmp_path / "bg"
-    cmd = [sys.executable, "-m", "rvop_dist.cli", "launch", "--local", "--config", str(DEBUG)]
+    cmd = [sys.executable, "-m", "rvop_dist.cli", "launch", *mode, "--config", str(DEBUG)]
     cmd += ["--run-dir", str(run_dir), "--set", "train.total_env_steps=10000000"]
     proc = subprocess.Popen(
         cmd, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN), stderr=subprocess.PIPE
     )
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 180
         while not (run_dir / "metrics.csv").is_file() and time.monotonic() < deadline:
             time.sleep(0.2)
-        time.sleep(2)  # a few chunks in
+        time.sleep(3)  # a few chunks in
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=180)
     finally:
         proc.kill()
     assert proc.returncode == 130, err.decode()[-2000:]

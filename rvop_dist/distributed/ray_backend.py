@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Generic, TypeVar
@@ -52,6 +54,7 @@ def connect_ray(address: str | None, *, num_cpus: int) -> bool:
     if ray.is_initialized():
         log.info("using the already initialised Ray")
         return False
+    before = signal.getsignal(signal.SIGTERM)
     if address is None:
         ray.init(
             address="local",
@@ -63,6 +66,10 @@ def connect_ray(address: str | None, *, num_cpus: int) -> bool:
         )
     else:
         ray.init(address=address, namespace="rvop-dist", configure_logging=False)
+    # ray.init replaces the SIGTERM handler with sys.exit; a caller's own handler (the CLI's: stop
+    # like Ctrl-C, with a final checkpoint) comes back. Without one, Ray's stays (it runs atexit).
+    if callable(before) and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, before)
     return True
 
 
