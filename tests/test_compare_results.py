@@ -1,0 +1,60 @@
+"""tools/compare_results.py: the README's side-by-side table from eval results."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+from compare_results import load_column, table  # noqa: E402
+
+
+def write(path: Path, scenes: dict[str, float], hz: float = 25.0) -> str:
+    rows = {
+        scene: {
+            "robot_success_rate": value,
+            "robot_success_rate_lo": value - 0.05,
+            "robot_success_rate_hi": min(1.0, value + 0.05),
+            "episode_success_rate": value / 2,
+            "control_hz": hz,
+        }
+        for scene, value in scenes.items()
+    }
+    path.write_text(json.dumps(rows))
+    return str(path)
+
+
+def test_table_has_every_scene_a_mean_over_shared_scenes_and_the_thesis(tmp_path):
+    ours = load_column("ours=" + write(tmp_path / "a.json", {"2-0": 0.9, "2-2": 1.0}))
+    orca = load_column("orca=" + write(tmp_path / "b.json", {"2-0": 0.5}))
+    text = table([ours, orca], thesis=True).splitlines()
+    assert text[0] == (
+        "| scene | ours: robot success | ours: episode success | orca: robot success | "
+        "orca: episode success | thesis: success |"
+    )
+    assert text[2] == "| 2-0 | 0.900 [0.85, 0.95] | 0.450 | 0.500 [0.45, 0.55] | 0.250 | 0.982 |"
+    assert text[3] == "| 2-2 | 1.000 [0.95, 1.00] | 0.500 | - | - | 1.000 |"
+    assert len(text) == 4  # one shared scene: no mean row
+
+
+def test_mean_row_averages_the_scenes_every_column_has(tmp_path):
+    ours = load_column("ours=" + write(tmp_path / "a.json", {"2-0": 0.9, "2-2": 0.7}))
+    last = table([ours], thesis=False).splitlines()[-1]
+    assert last == "| mean of 2 | 0.800 | 0.400 |"
+
+
+def test_different_protocols_are_refused(tmp_path):
+    a = load_column("a=" + write(tmp_path / "a.json", {"2-0": 0.9}, hz=25.0))
+    b = load_column("b=" + write(tmp_path / "b.json", {"2-0": 0.9}, hz=10.0))
+    with pytest.raises(SystemExit, match="control_hz differ"):
+        table([a, b], thesis=False)
+
+
+def test_bad_column_names_the_problem(tmp_path):
+    with pytest.raises(SystemExit, match="LABEL=PATH"):
+        load_column("no-equals-sign")
+    with pytest.raises(SystemExit, match="not a readable results.json"):
+        load_column(f"x={tmp_path / 'missing.json'}")

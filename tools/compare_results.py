@@ -1,0 +1,116 @@
+"""Side-by-side table of ``rvop-dist eval`` results: the README's results table.
+
+    python tools/compare_results.py \\
+        "RVOp-SAC (models/rvop-sac-cpu)=eval_results/ship/results.json" \\
+        "ORCA 0.1 m=docs/orca_baseline_tuned/results.json" \\
+        "ORCA 0.03 m (original)=docs/orca_baseline/results.json" --thesis [--out docs/results.md]
+
+Each ``LABEL=PATH`` is a ``results.json`` written by ``rvop-dist eval`` (one entry per scene).
+Per scene, robot success and episode success with their 95 % intervals; ``--thesis`` adds the
+original's published success (spec §7.3, 100 trials at 25 Hz, its own collision rule). A last row
+gives the mean over the scenes every column has. Scenes a column lacks show "-". Runs whose
+evaluation protocols differ are refused: a table compares like with like.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+# Thesis Tables 5-4…5-6 (spec §7.3): success per scene, 100 random trials each, 25 Hz.
+THESIS_SUCCESS = {
+    "2-0": 0.9821, "2-1": 0.99, "2-2": 1.0, "2-3": 0.9893, "2-4": 0.9914,
+    "5-0": 0.9899, "5-1": 0.9893, "5-2": 0.9764, "5-3": 0.9979, "5-4": 0.9879,
+    "6-0": 1.0, "6-1": 0.9915, "6-2": 0.9950, "6-3": 0.9995, "6-4": 0.9903,
+}  # fmt: skip
+PROTOCOL_KEYS = (
+    "protocol", "control_hz", "episode_seconds", "physics", "reach_distance", "action_delay_steps"
+)  # fmt: skip
+
+
+def load_column(spec: str) -> tuple[str, dict[str, dict]]:
+    label, sep, path = spec.partition("=")
+    if not sep or not label or not path:
+        raise SystemExit(f"{spec!r}: expected LABEL=PATH/results.json")
+    file = Path(path)
+    if file.is_dir():
+        file = file / "results.json"
+    try:
+        results = json.loads(file.read_text())
+    except (OSError, ValueError) as err:
+        raise SystemExit(f"{file}: not a readable results.json ({err})") from None
+    if not isinstance(results, dict) or not all(isinstance(v, dict) for v in results.values()):
+        raise SystemExit(f"{file}: expected one entry per scene, as rvop-dist eval writes")
+    return label, results
+
+
+def protocol_of(row: dict, keys: list[str]) -> tuple:
+    return tuple(json.dumps(row.get(key), sort_keys=True) for key in keys)
+
+
+def cell(row: dict | None, key: str) -> str:
+    if row is None or row.get(key) is None:
+        return "-"
+    lo, hi = row.get(f"{key}_lo"), row.get(f"{key}_hi")
+    interval = f" [{lo:.2f}, {hi:.2f}]" if lo is not None and hi is not None else ""
+    return f"{row[key]:.3f}{interval}"
+
+
+def table(columns: list[tuple[str, dict[str, dict]]], *, thesis: bool) -> str:
+    rows = [row for _, results in columns for row in results.values()]
+    shared = [key for key in PROTOCOL_KEYS if all(key in row for row in rows)]  # older runs store fewer
+    protocols = {protocol_of(row, shared) for row in rows}
+    if len(protocols) > 1:
+        raise SystemExit(
+            f"the results were evaluated under different protocols ({', '.join(shared)} differ); "
+            "compare like with like"
+        )
+    scenes = sorted({scene for _, results in columns for scene in results})
+    head = ["scene"]
+    for label, _ in columns:
+        head += [f"{label}: robot success", f"{label}: episode success"]
+    if thesis:
+        head.append("thesis: success")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for scene in scenes:
+        row = [scene]
+        for _, results in columns:
+            found = results.get(scene)
+            row += [cell(found, "robot_success_rate"), cell(found, "episode_success_rate")]
+        if thesis:
+            row.append(f"{THESIS_SUCCESS[scene]:.3f}" if scene in THESIS_SUCCESS else "-")
+        lines.append("| " + " | ".join(row) + " |")
+    common = [s for s in scenes if all(s in results for _, results in columns)]
+    if len(common) > 1:
+        row = [f"mean of {len(common)}"]
+        for _, results in columns:
+            for key in ("robot_success_rate", "episode_success_rate"):
+                row.append(f"{sum(results[s][key] for s in common) / len(common):.3f}")
+        if thesis:
+            known = [THESIS_SUCCESS[s] for s in common if s in THESIS_SUCCESS]
+            row.append(f"{sum(known) / len(known):.3f}" if len(known) == len(common) else "-")
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("columns", nargs="+", metavar="LABEL=PATH", help="results.json of one eval run")
+    parser.add_argument("--thesis", action="store_true", help="add the original's success (spec §7.3)")
+    parser.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
+    args = parser.parse_args(argv)
+    text = table([load_column(spec) for spec in args.columns], thesis=args.thesis)
+    print(text)
+    if args.out is not None:
+        from rvop_dist.io import atomic_write_text
+
+        atomic_write_text(args.out, text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
