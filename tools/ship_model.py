@@ -1,7 +1,7 @@
 """Ship a trained checkpoint as a small, self-contained model folder (``models/<name>/``).
 
     python tools/ship_model.py runs/ship --out models/rvop-sac-cpu            # the run's latest
-    python tools/ship_model.py runs/ship/kept/ckpt-0000900000-0001200000 --out models/rvop-sac-cpu
+    python tools/ship_model.py runs/ship/checkpoints/ckpt-0000900000-0001200000 --out models/rvop-sac-cpu
 
 The folder is laid out like a run directory, so everything that takes ``--checkpoint RUN_DIR``
 (``rvop-dist eval``, ``render``, ``export``) takes it as is:
@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from plot_training import PANELS, plot_training  # noqa: E402
 
+from rvop_dist.eval.policies import run_config_path  # noqa: E402
 from rvop_dist.io import atomic_write  # noqa: E402
 from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
 
@@ -38,17 +39,17 @@ KEPT_NAMES = {name for _, names, _ in PANELS for name in names}
 
 def checkpoint_folder(path: Path) -> tuple[Path, Path]:
     """(checkpoint folder, run directory) for a run directory or one of its checkpoint folders."""
-    if (path / "checkpoints").is_dir():
-        folder = latest_checkpoint(path)
-        if folder is None:
-            raise SystemExit(f"{path}: no checkpoint under {path / 'checkpoints'}")
-        return folder, path
+    config = run_config_path(path)
+    if config is None:
+        raise SystemExit(
+            f"{path}: no run config.yaml (expected a run directory or RUN_DIR/checkpoints/ckpt-*)"
+        )
     if (path / "learner.pt").is_file():
-        for run_dir in (path.parent.parent, path.parent):  # RUN/checkpoints/ckpt-* or RUN/kept/ckpt-*
-            if (run_dir / "config.yaml").is_file():
-                return path, run_dir
-        raise SystemExit(f"{path}: no config.yaml in {path.parent.parent} or {path.parent}")
-    raise SystemExit(f"{path}: neither a run directory (checkpoints/ inside) nor a checkpoint folder")
+        return path, config.parent
+    folder = latest_checkpoint(path)
+    if folder is None:
+        raise SystemExit(f"{path}: no checkpoint under {path / 'checkpoints'}")
+    return folder, path
 
 
 def compact_metrics(source: Path, target: Path) -> int:
