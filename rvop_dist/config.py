@@ -336,6 +336,15 @@ class TrainConfig(_Section):
         le=1,
     )
     curriculum_gate_episodes: int = setting(50, "episodes of the phase the gate averages over", ge=1)
+    idle_eval_scenes: str = setting(
+        "",
+        "Ray: scenes the rollout workers evaluate while the update schedule holds them back "
+        "(deterministic actor, evaluation protocol, held-out layouts), as `eval --scenes` takes "
+        "them, e.g. training; empty: off",
+    )
+    idle_eval_layouts: int = setting(
+        10, "held-out layouts per idle-evaluation scene; a round runs each of them once", ge=1
+    )
 
     def _check(self) -> None:
         ends = [p.until_env_steps for p in self.curriculum]
@@ -495,6 +504,18 @@ def _check_local_device(cfg: Config) -> None:
         )
 
 
+def idle_eval_scenes(train: TrainConfig) -> list[str]:
+    """The scene names of ``train.idle_eval_scenes`` (groups resolved), [] when it is off."""
+    from rvop_dist.scenes.registry import resolve_scenes
+
+    if not train.idle_eval_scenes.strip():
+        return []
+    try:
+        return resolve_scenes(train.idle_eval_scenes)
+    except ValueError as err:
+        raise ConfigError(f"train.idle_eval_scenes: {err}") from None
+
+
 def _check_scenes(cfg: Config) -> None:
     """Every scene the run will draw exists and yields a valid layout (so a typo fails now)."""
     from rvop_dist.scenes.generators import make_layout
@@ -503,6 +524,7 @@ def _check_scenes(cfg: Config) -> None:
     named += [
         (f"train.curriculum[{i}].scenes", s) for i, p in enumerate(cfg.train.curriculum) for s in p.scenes
     ]
+    named += [("train.idle_eval_scenes", s) for s in idle_eval_scenes(cfg.train)]
     for key, scene in named:
         try:
             make_layout(scene, 0, gate_ratio=cfg.env.gate_ratio, robot_radius=cfg.env.robot.radius)

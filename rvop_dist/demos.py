@@ -22,8 +22,8 @@ import numpy as np
 
 from rvop_dist.config import EnvConfig, load_config
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.eval.episodes import episode_seed
 from rvop_dist.eval.policies import OrcaPolicy
+from rvop_dist.protocol import episode_seed
 from rvop_dist.sac.learner import DEMO_VERSION  # -2; -1 marks random warm-up actions
 from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.types import Batch

@@ -14,7 +14,7 @@ import torch
 from rvop_dist.cli import main
 from rvop_dist.config import dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.eval.episodes import episode_seed, evaluate, run_episode
+from rvop_dist.eval.episodes import evaluate, run_episode
 from rvop_dist.eval.metrics import episode_metrics
 from rvop_dist.eval.policies import (
     CheckpointPolicy,
@@ -25,6 +25,7 @@ from rvop_dist.eval.policies import (
 )
 from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points, sweep_summary
 from rvop_dist.obs.observation import rotate_to_body
+from rvop_dist.protocol import episode_seed
 
 SMALL = "circle:N=4,r=2"
 SHORT = ["--set", "env.episode_seconds=2", "--no-progress"]

@@ -13,10 +13,13 @@ Measures, on this machine:
   fraction of the time the learner had no train call queued, a worker was held back because the
   learner was behind, and the learner waited for samples. ``--loop --replay-in-learner`` measures
   the loaded loop twice in one run, with the shard as its own actor and inside the learner's
-  process (``resources.replay_in_learner``), and prints the ratio.
+  process (``resources.replay_in_learner``), and prints the ratio. ``--loop --idle-eval training``
+  measures it again with the rollout actor evaluating in its held time (``train.idle_eval_scenes``):
+  the learner's updates/s with and without, and the cores busy.
 
 Usage: ``.venv/bin/python tools/bench_dist.py [--seconds 8] [--scene 2-2] [--json]``,
-``.venv/bin/python tools/bench_dist.py --loop [--loop-seconds 30] [--replay-in-learner]``.
+``.venv/bin/python tools/bench_dist.py --loop [--loop-seconds 30] [--replay-in-learner]
+[--idle-eval SCENES]``.
 """
 
 from __future__ import annotations
@@ -257,7 +260,6 @@ def solo_learner_numbers(cfg, seconds: float) -> dict[str, float]:
         shard = backend.replay_shard(
             200_000, obs_dim, 2, seed=0, index=0, limiter=UNLIMITED, snapshot_dir=Path(cfg.run.run_dir)
         )
-        shard.add(Done(data)).result()
         learner = backend.learner(
             cfg.sac,
             obs_dim=obs_dim,
@@ -268,15 +270,16 @@ def solo_learner_numbers(cfg, seconds: float) -> dict[str, float]:
             torch_threads=1,
             shards=[shard],
         )
+        shard.add(Done(data)).result()  # after the learner: a replay_in_learner shard lives in it
         learner.train(20).result()
         calls = [learner.train(64), learner.train(64)]
-        cpu_before = {role: _cpu_seconds(backend.pids[role]) for role in ("learner", "replay")}
+        cpu_before = {role: _cpu_seconds(backend.pids.get(role, [])) for role in ("learner", "replay")}
         done, start = 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
             done += int(calls.pop(0).result()["updates"])
             calls.append(learner.train(64))
         elapsed = time.perf_counter() - start
-        cpu = {role: _cpu_seconds(backend.pids[role]) - cpu_before[role] for role in cpu_before}
+        cpu = {role: _cpu_seconds(backend.pids.get(role, [])) - cpu_before[role] for role in cpu_before}
     finally:
         backend.shutdown()
     return {
@@ -348,16 +351,18 @@ def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
     }
     for role in roles:
         out[f"loop_cpu_{role}"] = (last[f"cpu_{role}"] - first[f"cpu_{role}"]) / wall
+    out["loop_cores_busy"] = sum(out[f"loop_cpu_{role}"] for role in roles)  # of the machine's 2
     for role in ("learner", "replay"):
         cpu = last[f"cpu_{role}"] - first[f"cpu_{role}"]
         out[f"loop_{role}_cpu_ms_per_update_loaded"] = cpu / max(1, updates) * 1e3
-    for key in ("time/learner_idle_s", "time/rollout_held_s", "time/learner_sample_wait_s"):
+    pace = ("time/learner_idle_s", "time/rollout_held_s", "time/learner_sample_wait_s", "time/idle_eval_s")
+    for key in pace:
         out["loop_" + key[len("time/") : -len("_s")] + "_fraction"] = (last[key] - first[key]) / wall
     return out
 
 
 def loop_numbers(
-    paths: list[str], seconds: float, *, compare_replay_in_learner: bool = False
+    paths: list[str], seconds: float, *, compare_replay_in_learner: bool = False, idle_eval_scenes: str = ""
 ) -> dict[str, float]:
     cfg = loop_config(paths, tempfile.mkdtemp())
     out = solo_learner_numbers(cfg, min(seconds, 20.0))
@@ -374,6 +379,13 @@ def loop_numbers(
         )
         out["loop_hosted_vs_actor_updates_per_s"] = (
             hosted["loop_learner_loaded_updates_per_s"] / out["loop_learner_loaded_updates_per_s"]
+        )
+    if idle_eval_scenes:
+        eval_cfg = loop_config(paths, tempfile.mkdtemp(), f"train.idle_eval_scenes={idle_eval_scenes}")
+        evaluated = loaded_loop_numbers(eval_cfg, seconds, settle=5.0)
+        out.update({key.replace("loop_", "loop_idle_eval_", 1): value for key, value in evaluated.items()})
+        out["loop_idle_eval_vs_off_updates_per_s"] = (
+            evaluated["loop_learner_loaded_updates_per_s"] / out["loop_learner_loaded_updates_per_s"]
         )
     return out
 
@@ -400,12 +412,19 @@ def main() -> None:
         action="store_true",
         help="with --loop: measure the loop again with the shard inside the learner's process",
     )
+    parser.add_argument(
+        "--idle-eval",
+        default="",
+        metavar="SCENES",
+        help="with --loop: measure the loop again with train.idle_eval_scenes=SCENES (e.g. training)",
+    )
     args = parser.parse_args()
     if args.loop:
         results = loop_numbers(
             args.loop_config or LOOP_CONFIGS,
             args.loop_seconds,
             compare_replay_in_learner=args.replay_in_learner,
+            idle_eval_scenes=args.idle_eval,
         )
         _print(results, args.json)
         return

@@ -53,8 +53,10 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from rvop_dist.protocol import HELD_OUT_SEED  # noqa: E402
+
 TARGETS = (0.5, 0.8, 0.9, 0.95)
-EVAL_SEED = 1_000_003
+EVAL_SEED = HELD_OUT_SEED  # the rollout workers' idle evaluation uses the same layouts
 ROLES = {"RolloutActor": "rollout", "LearnerActor": "learner", "ReplayShardActor": "replay"}
 
 

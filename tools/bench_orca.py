@@ -30,8 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rvop_dist.config import EnvConfig  # noqa: E402
 from rvop_dist.env import MultiRobotEnv  # noqa: E402
-from rvop_dist.eval.episodes import episode_seed  # noqa: E402
 from rvop_dist.eval.policies import OrcaPolicy  # noqa: E402
+from rvop_dist.protocol import episode_seed  # noqa: E402
 
 
 def timed_episode(env: MultiRobotEnv, policy: OrcaPolicy, scene: str, seed: int, steps: int) -> dict:

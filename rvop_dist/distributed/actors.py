@@ -31,6 +31,7 @@ import torch
 from rvop_dist.distributed.wire import DEFAULT_FORMAT, decode_batch, encode_batch
 from rvop_dist.train.backend import TaskRunner
 from rvop_dist.train.checkpoint import CheckpointError, latest_checkpoint
+from rvop_dist.train.idle_eval import EvalSlice
 from rvop_dist.train.learner_loop import LearnerLoop, shard_sampler
 from rvop_dist.train.rollout import RolloutStats, RolloutWorker
 from rvop_dist.train.shard import ReplayShard
@@ -65,6 +66,9 @@ class RolloutActor:
         # writable arrays, and the actor weights are small, so copy.
         arrays = {name: np.array(value) for name, value in weights.actor_state.items()}
         self.worker.set_weights(PolicyWeights(weights.version, arrays))
+
+    def evaluate(self, num_steps: int, *, workers: int) -> EvalSlice:
+        return self.worker.evaluate(num_steps, workers=workers)
 
     def version(self) -> int:
         """Version of the loaded weights (-1: none yet, e.g. right after a restart)."""

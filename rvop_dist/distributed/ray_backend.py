@@ -33,6 +33,7 @@ from rvop_dist.distributed.actors import (
 from rvop_dist.distributed.placement import Placement
 from rvop_dist.distributed.wire import decode_batch, encode_batch
 from rvop_dist.train.backend import MAX_UPDATES_PER_TRAIN_CALL, Future, ShardHandle, TaskRunner
+from rvop_dist.train.idle_eval import EvalSlice
 from rvop_dist.train.rollout import RolloutStats
 from rvop_dist.train.shard import RateLimiter
 from rvop_dist.types import Batch, PolicyWeights
@@ -103,6 +104,9 @@ class RayRollout:
 
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
         return RayFuture(self.actor.set_weights.remote(_argument(weights)))
+
+    def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]:
+        return RayFuture(self.actor.evaluate.remote(num_steps, workers=workers))
 
     def __repr__(self) -> str:
         return f"RayRollout({self.index})"
@@ -223,6 +227,7 @@ class RayBackend:
     failures = ACTOR_FAILURES
     train_calls_in_flight = 2  # the next call waits on the actor, so the learner never waits on the driver
     max_updates_per_train_call = MAX_UPDATES_PER_TRAIN_CALL
+    workers_beside_learner = True
 
     def __init__(
         self,

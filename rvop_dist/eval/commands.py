@@ -32,8 +32,8 @@ from rvop_dist.eval.partial import (
     set_aside,
 )
 from rvop_dist.eval.policies import ORCA_MARGIN, ORIGINAL_ORCA_MARGIN, PolicySpec, eval_config
-from rvop_dist.eval.protocol import protocol_fields, protocol_header
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_file, check_output_folder
+from rvop_dist.protocol import protocol_fields, protocol_header
 from rvop_dist.train.backend import Backend, LocalBackend
 
 RESULT_FILES = ("results.*", "episodes.parquet", "sweep-*", FILE_NAME)  # an --out holding any has results
@@ -413,9 +413,10 @@ def markdown_table(rows: Sequence[dict[str, Any]], *, first: tuple[str, str] | N
 
 def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) -> int:
     from rvop_dist.env import MultiRobotEnv
-    from rvop_dist.eval.episodes import episode_seed, run_episode
+    from rvop_dist.eval.episodes import run_episode
     from rvop_dist.eval.policies import needs_observation
     from rvop_dist.eval.render import render_episode
+    from rvop_dist.protocol import episode_seed
 
     cfg = eval_config(spec, list(args.config), overrides, protocol=args.protocol)
     policy = spec.build(cfg.env)

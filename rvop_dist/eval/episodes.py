@@ -1,8 +1,7 @@
 """Evaluation runner: episodes -> ``EpisodeRecord`` -> per-scene metric rows.
 
-* ``episode_seed(seed, scene, k)``: a distinct deterministic seed per (scene, episode), from a
-  ``SeedSequence`` over (seed, crc32(scene), k), so results do not depend on which worker ran
-  which episode, on the scene order, or on Python's salted ``hash``.
+* Episode ``k`` of a scene runs on ``protocol.episode_seed(seed, scene, k)``, so results do not
+  depend on which worker ran which episode or on the scene order.
 * ``run_episode``: one episode until every robot has reached its goal or the time limit.
 * ``run_episodes``: many (scene, k) tasks on the task workers of a ``Backend`` (the one training
   uses): ``LocalBackend`` (in this process, or spawned processes) or ``RayBackend`` (actors; the
@@ -16,7 +15,6 @@ from __future__ import annotations
 import functools
 import sys
 import time
-import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -28,13 +26,8 @@ from rvop_dist.config import EnvConfig
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.metrics import EpisodeRecord, aggregate, episode_metrics
 from rvop_dist.eval.policies import Policy, PolicySpec, needs_observation
+from rvop_dist.protocol import episode_seed
 from rvop_dist.train.backend import Backend, Future, LocalBackend, TaskHandle
-
-
-def episode_seed(seed: int, scene: str, k: int) -> int:
-    """Layout/episode seed of episode ``k`` of ``scene`` (32-bit, deterministic)."""
-    entropy = [int(seed) & 0xFFFFFFFF, zlib.crc32(scene.encode()), int(k)]
-    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
 
 
 @dataclass

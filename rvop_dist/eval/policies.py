@@ -24,8 +24,8 @@ import numpy.typing as npt
 from rvop_dist.config import Config, EnvConfig, UserError, dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.orca import OrcaPlanner
-from rvop_dist.eval.protocol import protocol_overrides
 from rvop_dist.obs.observation import rotate_to_body
+from rvop_dist.protocol import protocol_overrides
 
 ORIGINAL_ORCA_MARGIN = 0.03  # m added to the robot radius: the original's setting (spec §8: 0.20 + 0.03)
 # the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
@@ -151,7 +151,7 @@ def eval_config(
     spec: PolicySpec, paths: list[str], overrides: list[str], *, protocol: str = "evaluation"
 ) -> Config:
     """Config for evaluation: defaults, then the run's ``config.yaml`` (checkpoint policies) under
-    ``protocol`` (``rvop_dist/eval/protocol.py``: "evaluation" resets the run's control rate,
+    ``protocol`` (``rvop_dist/protocol.py``: "evaluation" resets the run's control rate,
     episode length, gate ratio, physics, arrival distance, added mass and action delay; "training"
     keeps them), then ``--config`` files and ``--set`` overrides."""
     reset = protocol_overrides(protocol)  # validates the name

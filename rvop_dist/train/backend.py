@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 if TYPE_CHECKING:  # the components import torch and MuJoCo; evaluation with ORCA needs neither
     from rvop_dist.config import EnvConfig, RolloutConfig, SACConfig, TrainConfig
+    from rvop_dist.train.idle_eval import EvalSlice
     from rvop_dist.train.learner_loop import LearnerLoop
     from rvop_dist.train.rollout import RolloutStats, RolloutWorker
     from rvop_dist.train.shard import RateLimiter, ReplayShard
@@ -62,6 +63,7 @@ class RolloutHandle(Protocol):
         self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
     ) -> tuple[Future[Batch], Future[RolloutStats]]: ...
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]: ...
+    def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]: ...
 
 
 class ShardHandle(Protocol):
@@ -92,6 +94,9 @@ class Backend(Protocol):
     failures: tuple[type[BaseException], ...]  # "the component was lost": the driver resubmits
     train_calls_in_flight: int  # train calls queued on the learner, so it never waits for the driver
     max_updates_per_train_call: int
+    # Rollout workers run beside the learner, so the time the schedule holds them back is free
+    # for idle evaluation (``train.idle_eval_scenes``); not when everything shares one process.
+    workers_beside_learner: bool
 
     def chunks_in_flight(self, rollout: RolloutConfig) -> int: ...
     def rollout_worker(
@@ -151,6 +156,9 @@ class _LocalRollout:
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
         self.worker.set_weights(weights.result())
         return Done(None)
+
+    def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]:
+        return Done(self.worker.evaluate(num_steps, workers=workers))
 
 
 class _LocalShard:
@@ -254,6 +262,7 @@ class LocalBackend:
     failures: tuple[type[BaseException], ...] = ()  # nothing here is restarted: errors propagate
     train_calls_in_flight = 1  # a local call has finished before the next one is issued
     max_updates_per_train_call = MAX_UPDATES_PER_TRAIN_CALL
+    workers_beside_learner = False  # an evaluation call here would take the learner's time
 
     def __init__(self, *, processes: int = 1) -> None:
         self.processes = processes

@@ -21,9 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from rvop_dist.config import Config
+from rvop_dist.config import Config, idle_eval_scenes
 from rvop_dist.train.backend import Backend, Future, LearnerHandle, RolloutHandle, ShardHandle
 from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from rvop_dist.train.idle_eval import SLICE_STEPS, EvalRounds, EvalSlice, round_tasks
 from rvop_dist.train.rollout import EpisodeStats, RolloutStats
 from rvop_dist.train.run_dir import start_run_dir
 from rvop_dist.train.schedule import curriculum_phase, gate_passed, updates_due
@@ -194,6 +195,8 @@ class TrainingLoop:
     updates are outstanding; the driver reacts to whichever finishes first. When more updates are
     owed than the queued train calls cover, the learner is the brake: workers get no new chunk
     until the queue covers the debt (unless the learner is starved by the shards' rate limiter).
+    With ``train.idle_eval_scenes`` a worker held back that way runs held-out evaluation in
+    slices of ``SLICE_STEPS`` instead of waiting (``idle_eval.py``; not in local mode).
     """
 
     def __init__(
@@ -209,6 +212,7 @@ class TrainingLoop:
         self.weights: Future[PolicyWeights] | None = None  # the latest published version
         self.trains: list[_TrainCall] = []  # in the order the learner runs them
         self.learner_starved = False  # the last train call did fewer updates than asked
+        self.eval_paused: set[int] = set()  # workers with nothing to evaluate until new weights
 
     def run(self) -> None:
         cfg, backend, parts, counters = self.cfg, self.backend, self.parts, self.book.counters
@@ -218,6 +222,8 @@ class TrainingLoop:
         submitted = counters.env_steps
         depth = backend.chunks_in_flight(cfg.rollout)
         ready = [i for i in range(len(parts.workers)) for _ in range(depth)]
+        evaluating: dict[Future[EvalSlice], int] = {}  # idle-evaluation slice -> worker
+        idle_eval = bool(idle_eval_scenes(cfg.train)) and backend.workers_beside_learner
         self._queue_train_calls(data_coming=submitted < total)  # a resumed run may start owing updates
         while True:
             if self.stop is not None and self.stop.is_set():
@@ -233,10 +239,15 @@ class TrainingLoop:
                 shard = parts.shards[(submitted // steps) % len(parts.shards)]
                 submitted += steps
                 chunks[chunk_stats] = (i, shard.add(batch))
+            if idle_eval and learner_is_the_brake and submitted < total:
+                for i in [i for i in ready if i not in self.eval_paused]:
+                    ready.remove(i)
+                    evaluating[parts.workers[i].evaluate(SLICE_STEPS, workers=len(parts.workers))] = i
             if not chunks and not self.trains:
                 break
             waiting_since = time.monotonic()
-            done = set(backend.wait([*chunks, *(call.result for call in self.trains)], timeout=1.0))
+            pending = [*chunks, *evaluating, *(call.result for call in self.trains)]
+            done = set(backend.wait(pending, timeout=1.0))
             self.book.on_wait(
                 time.monotonic() - waiting_since,
                 learner_idle=not self.trains,
@@ -258,6 +269,17 @@ class TrainingLoop:
                     # (Ray refuses tasks while an actor restarts): send them again.
                     parts.workers[i].set_weights(self.weights)
                 ready.append(i)
+            for slice_future in [f for f in evaluating if f in done]:
+                i = evaluating.pop(slice_future)
+                ready.append(i)
+                try:
+                    evaluated = slice_future.result()
+                except backend.failures as err:
+                    self._worker_lost(i, err)
+                    continue
+                if evaluated.steps == 0:  # nothing to evaluate before the next weights
+                    self.eval_paused.add(i)
+                self.book.on_eval(evaluated)
             while self.trains and self.trains[0].result in done:
                 call = self.trains.pop(0)
                 metrics = call.result.result()
@@ -292,6 +314,7 @@ class TrainingLoop:
 
     def _publish(self, weights: Future[PolicyWeights]) -> None:
         self.weights = weights  # kept to re-send to a restarted worker
+        self.eval_paused.clear()
         for worker in self.parts.workers:  # the same object goes to every worker
             worker.set_weights(weights)
 
@@ -343,6 +366,8 @@ class Bookkeeping:
             "time/rollout_held_s": 0.0,
             "time/learner_sample_wait_s": 0.0,
         }
+        self.pace["time/idle_eval_s"] = 0.0  # rollout-worker compute spent on idle evaluation
+        self.eval_rounds = EvalRounds(round_tasks(idle_eval_scenes(cfg.train), cfg.train.idle_eval_layouts))
         self.writer = Fanout(CsvWriter(run_dir / "metrics.csv"), TensorBoardWriter(run_dir / "tb"))
         self.bar = self._open_bar() if cfg.run.progress else None
         self._segment_start = time.monotonic()
@@ -394,6 +419,26 @@ class Bookkeeping:
             self.pace["time/learner_idle_s"] += seconds
         if rollout_held:
             self.pace["time/rollout_held_s"] += seconds
+
+    def on_eval(self, evaluated: EvalSlice) -> None:
+        """A slice of idle evaluation; a completed round is written at once (``eval/*``)."""
+        self.pace["time/idle_eval_s"] += evaluated.seconds
+        for summary in self.eval_rounds.add(evaluated.episodes):
+            c = self.counters
+            elapsed = c.wall_seconds + (time.monotonic() - self._segment_start)
+            # The training clock with the result, so a milestone reads off one row.
+            summary |= {"eval/wall_seconds": elapsed, "eval/updates": c.updates}
+            self.writer.write(c.env_steps, summary)
+            success = summary["eval/robot_success"]
+            log.info(
+                "idle evaluation round %d: held-out robot success %.3f at %d env steps, %d updates",
+                summary["eval/rounds"],
+                success,
+                c.env_steps,
+                c.updates,
+            )
+            for target in self.eval_rounds.new_milestones(success):
+                log.info("milestone: held-out robot success >= %g after %.0f s of training", target, elapsed)
 
     def on_train(self, metrics: dict[str, float]) -> None:
         metrics = dict(metrics)

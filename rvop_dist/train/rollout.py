@@ -10,11 +10,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rvop_dist.config import EnvConfig, TrainConfig
+from rvop_dist.config import EnvConfig, TrainConfig, idle_eval_scenes
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.outcomes import outcome_rates, robot_outcomes
 from rvop_dist.reward import TERMS
 from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.train.idle_eval import EvalSlice, IdleEvaluator, round_tasks
 from rvop_dist.train.nstep import NStepAccumulator
 from rvop_dist.train.schedule import curriculum_scene, use_random_actions
 from rvop_dist.types import ACTION_DIM, Batch, PolicyWeights
@@ -59,6 +60,9 @@ class RolloutWorker:
         self.worker_id = worker_id
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id]))
         self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
+        self._weights: PolicyWeights | None = None  # the latest, for the idle evaluator's episodes
+        self._evaluator: IdleEvaluator | None = None  # built on the first evaluate() call
+        self._hidden_sizes = tuple(hidden_sizes)
         self._obs: np.ndarray | None = None
         self._episode: dict = {}
         # n_step 1 keeps the one-step rows as they are; more sums rewards over a window (nstep.py).
@@ -70,6 +74,18 @@ class RolloutWorker:
 
     def set_weights(self, weights: PolicyWeights) -> None:
         self.policy.set_weights(weights)
+        self._weights = weights
+
+    def evaluate(self, num_steps: int, *, workers: int = 1) -> EvalSlice:
+        """``num_steps`` control steps of held-out evaluation (``train.idle_eval_scenes``), for
+        the time the update schedule holds this worker back; ``workers`` share a round's
+        layouts. Training state is untouched."""
+        if self._evaluator is None:
+            tasks = round_tasks(idle_eval_scenes(self.train_cfg), self.train_cfg.idle_eval_layouts)
+            self._evaluator = IdleEvaluator(
+                self.env.cfg, tasks, self._hidden_sizes, worker=self.worker_id, workers=workers
+            )
+        return self._evaluator.run(num_steps, self._weights)
 
     def _start_episode(self, env_steps: int, gated_phase: int) -> None:
         scene = curriculum_scene(self.train_cfg, self.env.cfg.scene, env_steps, self.rng, gated_phase)

@@ -16,12 +16,28 @@ and scene-specific rules still hold (3-3 and 3-4 force their gate ratio; a scene
 
 from __future__ import annotations
 
+import dataclasses
+import zlib
 from typing import Any
+
+import numpy as np
 
 from rvop_dist.config import EnvConfig, PhysicsConfig, UserError
 
 PROTOCOLS = ("evaluation", "training")
 _DEFAULT = EnvConfig()
+
+# Episode seeds of held-out evaluation during and right after training (``bench_learning``, the
+# rollout workers' idle evaluation): training draws its layouts from the run seed's own stream.
+HELD_OUT_SEED = 1_000_003
+
+
+def episode_seed(seed: int, scene: str, k: int) -> int:
+    """Layout/episode seed of episode ``k`` of ``scene`` (32-bit, deterministic): a
+    ``SeedSequence`` over (seed, crc32(scene), k), so a result does not depend on which worker ran
+    which episode, on the scene order, or on Python's salted ``hash``."""
+    entropy = [int(seed) & 0xFFFFFFFF, zlib.crc32(scene.encode()), int(k)]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
 
 
 def protocol_overrides(name: str) -> list[str]:
@@ -43,6 +59,27 @@ def protocol_overrides(name: str) -> list[str]:
         f"env.robot.added_mass={_DEFAULT.robot.added_mass}",
         f"env.control.action_delay_steps={_DEFAULT.control.action_delay_steps}",
     ]
+
+
+def evaluation_env(env: EnvConfig) -> EnvConfig:
+    """``env`` under the evaluation protocol: what ``protocol_overrides("evaluation")`` does to a
+    run's config, for code that holds an ``EnvConfig`` rather than config files (the rollout
+    workers' idle evaluation). A test keeps the two the same."""
+    d, replace = _DEFAULT, dataclasses.replace
+    return replace(
+        env,
+        episode_seconds=d.episode_seconds,
+        gate_ratio=None,
+        control=replace(env.control, hz=d.control.hz, action_delay_steps=d.control.action_delay_steps),
+        physics=replace(
+            env.physics,
+            timestep=d.physics.timestep,
+            integrator=d.physics.integrator,
+            caster=d.physics.caster,
+        ),
+        reward=replace(env.reward, reach_distance=d.reward.reach_distance),
+        robot=replace(env.robot, added_mass=d.robot.added_mass),
+    )
 
 
 def protocol_fields(env: EnvConfig, name: str) -> dict[str, Any]:

@@ -1,0 +1,168 @@
+"""Held-out evaluation in a rollout worker's spare time.
+
+With one rollout actor on two cores the learner is the brake: the update schedule holds the
+actor back most of the time (74 % in ``tools/bench_dist.py --loop``). ``IdleEvaluator`` turns
+that time into a learning curve measured the way ``rvop-dist eval`` measures a checkpoint: the
+deterministic actor, the evaluation protocol (25 Hz, 30 s, each scene's evaluation gate ratio,
+default physics), and fixed layouts from ``HELD_OUT_SEED`` that training never draws. It runs in
+slices of a few control steps, so the worker is back to collecting within one slice.
+
+Each episode keeps the weights it started with (one policy version per result). A *round* is
+every (scene, layout) once; ``Bookkeeping`` logs a round's robot success as ``eval/*`` metrics.
+Plain Python, no Ray: the rollout worker owns one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from itertools import cycle
+
+import numpy as np
+
+from rvop_dist.config import EnvConfig
+from rvop_dist.env import MultiRobotEnv
+from rvop_dist.outcomes import robot_outcomes
+from rvop_dist.protocol import HELD_OUT_SEED, episode_seed, evaluation_env
+from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.types import ACTION_DIM, PolicyWeights
+
+
+@dataclass
+class EvalEpisode:
+    """One finished held-out episode."""
+
+    scene: str
+    layout: int  # k of ``episode_seed(HELD_OUT_SEED, scene, k)``
+    policy_version: int  # the weights the episode ran with, start to end
+    num_robots: int
+    successes: int  # robots that reached their goal without ever colliding
+    collisions: int  # robots that collided at least once
+    arrivals: int
+
+
+@dataclass
+class EvalSlice:
+    episodes: list[EvalEpisode]
+    steps: int  # control steps run (0: nothing to evaluate: no weights yet, or no layouts here)
+    seconds: float  # compute time of the slice
+
+
+# Control steps per evaluate() call: at 25 Hz about 0.1 s of a 14-robot scene on one core, so a
+# worker the schedule releases is back to collecting after at most that.
+SLICE_STEPS = 25
+
+TARGETS = (0.5, 0.8, 0.9, 0.95)  # held-out robot success levels logged as milestones
+
+
+def round_tasks(scenes: list[str], layouts: int) -> list[tuple[str, int]]:
+    """Every (scene, layout) of a round, layout-major (a part of a round covers every scene)."""
+    return [(scene, k) for k in range(layouts) for scene in scenes]
+
+
+class IdleEvaluator:
+    """Worker ``worker`` of ``workers`` runs every ``workers``-th task of the round, over and over."""
+
+    def __init__(
+        self,
+        env_cfg: EnvConfig,
+        tasks: list[tuple[str, int]],
+        hidden_sizes: tuple[int, ...],
+        *,
+        worker: int = 0,
+        workers: int = 1,
+    ) -> None:
+        self.env = MultiRobotEnv(evaluation_env(env_cfg))
+        self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
+        mine = tasks[worker % max(workers, 1) :: max(workers, 1)]
+        self._tasks = cycle(mine) if mine else None
+        self._obs: np.ndarray | None = None
+        self._task = ("", 0)
+        self._collided = np.zeros(0, bool)
+
+    def run(self, num_steps: int, weights: PolicyWeights | None) -> EvalSlice:
+        """Advance by up to ``num_steps`` control steps. ``weights``: the worker's latest; a new
+        episode starts with them (None: no trained weights yet, nothing to evaluate)."""
+        start = time.perf_counter()
+        finished: list[EvalEpisode] = []
+        steps = 0
+        while steps < num_steps:
+            if self._obs is None:
+                if self._tasks is None or weights is None or weights.version < 0:
+                    break
+                self._start(weights, next(self._tasks))
+            assert self._obs is not None
+            result = self.env.step(self.policy.act(self._obs, deterministic=True))
+            # The convention of evaluation: contacts after a robot's arrival do not count.
+            self._collided |= result.info.collided & ~result.info.was_done
+            self._obs = result.obs
+            steps += 1
+            if result.episode_over:
+                finished.append(self._finish())
+        return EvalSlice(finished, steps, time.perf_counter() - start)
+
+    def _start(self, weights: PolicyWeights, task: tuple[str, int]) -> None:
+        self.policy.set_weights(weights)
+        self._task = scene, k = task
+        self._obs = self.env.reset(episode_seed(HELD_OUT_SEED, scene, k), scene=scene)
+        self._collided = np.zeros(self.env.num_robots, bool)
+
+    def _finish(self) -> EvalEpisode:
+        outcomes = robot_outcomes(self.env.reached, self._collided)
+        self._obs = None
+        return EvalEpisode(
+            scene=self._task[0],
+            layout=self._task[1],
+            policy_version=self.policy.version,
+            num_robots=self.env.num_robots,
+            successes=int(outcomes["success"].sum()),
+            collisions=int(outcomes["collided"].sum()),
+            arrivals=int(outcomes["arrived"].sum()),
+        )
+
+
+class EvalRounds:
+    """Joins finished episodes into rounds (every task once; a repeat replaces the older result)
+    and summarises each complete round as ``eval/*`` metrics."""
+
+    def __init__(self, tasks: list[tuple[str, int]]) -> None:
+        self.tasks = set(tasks)
+        self.results: dict[tuple[str, int], EvalEpisode] = {}
+        self.rounds = 0
+        self.best = 0.0
+
+    def add(self, episodes: list[EvalEpisode]) -> list[dict[str, float]]:
+        """The summaries of the rounds these episodes complete (usually none)."""
+        done = []
+        for episode in episodes:
+            key = (episode.scene, episode.layout)
+            if key in self.tasks:
+                self.results[key] = episode
+            if len(self.results) == len(self.tasks):
+                done.append(self._summary())
+                self.results = {}
+        return done
+
+    def _summary(self) -> dict[str, float]:
+        self.rounds += 1
+        items = list(self.results.values())
+        robots = sum(e.num_robots for e in items)
+        out = {
+            "eval/rounds": float(self.rounds),
+            "eval/robot_success": sum(e.successes for e in items) / robots,
+            "eval/robot_collision_rate": sum(e.collisions for e in items) / robots,
+            "eval/arrival_rate": sum(e.arrivals for e in items) / robots,
+            "eval/oldest_policy_version": float(min(e.policy_version for e in items)),
+        }
+        for scene in sorted({e.scene for e in items}):
+            mine = [e for e in items if e.scene == scene]
+            out[f"eval/{scene}/robot_success"] = sum(e.successes for e in mine) / sum(
+                e.num_robots for e in mine
+            )
+        return out
+
+    def new_milestones(self, success: float) -> list[float]:
+        """The ``TARGETS`` a round with this success reaches for the first time."""
+        reached = [t for t in TARGETS if self.best < t <= success]
+        self.best = max(self.best, success)
+        return reached
