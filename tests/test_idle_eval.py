@@ -178,3 +178,10 @@ def test_ray_workers_evaluate_while_held_back(tmp_path, ray_local, tiny_config):
     assert len(rounds) >= 1 and [v for _, v in rounds] == list(range(1, len(rounds) + 1))
     assert all(0.0 <= v <= 1.0 for _, v in metrics["eval/robot_success"])
     assert metrics["time/idle_eval_s"][-1][1] > 0
+
+    # A resumed run goes on counting rounds from the checkpoint's (its milestones too).
+    before = len(rounds)
+    resumed_cfg = tiny_config(tmp_path, *extra, "train.total_env_steps=800")  # the later one wins
+    run(resumed_cfg, RayBackend(resumed_cfg.resources), resume=True)
+    counted = [v for _, v in logged_metrics(tmp_path)["eval/rounds"]]
+    assert len(counted) > before and counted == list(range(1, len(counted) + 1))

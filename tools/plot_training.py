@@ -2,9 +2,10 @@
 
 Reads ``RUN_DIR/metrics.csv`` (long format ``step,wall_time,name,value``, written by the
 driver's CsvWriter; see ``rvop_dist.train.sinks.read_metrics_csv``) and draws one panel per group:
-episode return, success/arrival, collisions, the SAC losses, the temperature alpha and the
-throughput, against environment steps. Missing series leave their panel empty with a note, so a
-short or CPU-only run still gives a picture. Writes ``RUN_DIR/training.png`` by default.
+episode return, success/arrival, collisions, held-out evaluation rounds (``train.idle_eval_scenes``),
+the SAC losses, the temperature alpha and the throughput, against environment steps. Missing
+series leave their panel empty with a note, so a short or CPU-only run still gives a picture.
+Writes ``RUN_DIR/training.png`` by default.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ PANELS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("episode return", ("charts/episode_return",), "return"),
     ("success", ("charts/success_rate", "charts/arrival_rate"), "rate"),
     ("collisions", ("charts/collision_rate",), "rate"),
+    # train.idle_eval_scenes: one point per round, evaluation protocol, held-out layouts
+    ("held-out evaluation", ("eval/robot_success", "eval/robot_collision_rate"), "rate"),
     ("critic loss", ("losses/critic",), "loss"),
     ("actor / alpha loss", ("losses/actor", "losses/alpha"), "loss"),
     ("temperature", ("alpha",), "alpha"),

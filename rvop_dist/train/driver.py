@@ -29,7 +29,7 @@ from rvop_dist.train.rollout import EpisodeStats, RolloutStats
 from rvop_dist.train.run_dir import start_run_dir
 from rvop_dist.train.schedule import curriculum_phase, gate_passed, updates_due
 from rvop_dist.train.shard import RateLimiter
-from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter
+from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter, read_metrics_csv
 from rvop_dist.types import ACTION_DIM, PolicyWeights
 
 log = logging.getLogger(__name__)
@@ -462,7 +462,21 @@ class Bookkeeping:
             snapshot = folder / f"replay-{j}.arrow"
             if snapshot.is_file():
                 shard.load_snapshot(str(snapshot)).result()
+        self._restore_eval_rounds()
         log.info("resumed from %s at %s", folder, self.counters)
+
+    def _restore_eval_rounds(self) -> None:
+        """Go on counting idle-evaluation rounds and milestones where the checkpoint left them."""
+        path = self.run_dir / "metrics.csv"
+        if not idle_eval_scenes(self.cfg.train) or not path.is_file():
+            return
+        history = read_metrics_csv(path)
+
+        def upto_checkpoint(name: str) -> list[float]:
+            return [v for step, v in history.get(name, []) if step <= self.counters.env_steps]
+
+        self.eval_rounds.rounds = int(max(upto_checkpoint("eval/rounds"), default=0))
+        self.eval_rounds.best = max(upto_checkpoint("eval/robot_success"), default=0.0)
 
     def maybe_checkpoint(self) -> None:
         if time.monotonic() - self._last_checkpoint > self.cfg.run.checkpoint_minutes * 60:

@@ -35,7 +35,7 @@ class CsvWriter:
     def write(self, step: int, metrics: Mapping[str, float]) -> None:
         now = time.time()
         for name, value in metrics.items():
-            self._csv.writerow((step, f"{now:.3f}", name, f"{float(value):.6g}"))
+            self._csv.writerow((step, f"{now:.3f}", name, _number(value)))
         self._file.flush()
 
     def close(self) -> None:
@@ -78,3 +78,11 @@ def read_metrics_csv(path: str | Path) -> dict[str, list[tuple[int, float]]]:
         for row in csv.DictReader(fh):
             series.setdefault(row["name"], []).append((int(row["step"]), float(row["value"])))
     return series
+
+
+def _number(value: float) -> str:
+    """Counters (updates, transitions) exactly, other values to 7 significant digits."""
+    v = float(value)
+    if v.is_integer() and abs(v) < 2**53:
+        return str(int(v))
+    return f"{v:.7g}"
