@@ -10,6 +10,9 @@ train:
   # gate moves on once a phase's last 50 training episodes reach 80 % robot success;
   # until_env_steps stays the latest end of each phase.
   curriculum_gate: 0.8
+  # Held-out rounds in the rollout actor's held-back time, at the evaluation protocol, on the scenes
+  # of issue 14's goals (tools/bench_dist.py --loop --idle-eval: no learner slowdown). From segment 5.
+  idle_eval_scenes: training,6-0,6-1
   total_env_steps: 100000000  # stopped by hand within the ~10 h budget
   curriculum:
     - until_env_steps: 150000

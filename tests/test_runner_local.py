@@ -251,6 +251,30 @@ def test_resume_trains_the_updates_a_killed_run_still_owed(tmp_path):
     assert resumed.counters.updates == int(resumed.counters.robot_transitions * 0.25)
 
 
+def test_a_resume_with_a_new_update_ratio_applies_it_from_there(tmp_path):
+    """Lowering train.updates_per_transition on --resume must not leave the learner idle until the
+    whole run's transitions catch up with the new ratio: it counts from the checkpoint on."""
+    run_dir = tmp_path / "r"
+    first = run(debug_config(run_dir), LocalBackend()).counters  # 0.25 updates per transition
+    assert first.updates == int(first.robot_transitions * 0.25) > 0
+    lower = debug_config(run_dir, "train.updates_per_transition=0.1", "train.total_env_steps=400")
+    resumed = run(lower, LocalBackend(), resume=True).counters
+    new_rows = resumed.robot_transitions - first.robot_transitions
+    assert new_rows > 0 and resumed.schedule_origin == (first.robot_transitions, first.updates)
+    assert resumed.updates - first.updates == int(new_rows * 0.1) > 0
+    saved = json.loads((latest_checkpoint(run_dir) / "counters.json").read_text())["counters"]
+    assert saved["updates_per_transition"] == 0.1
+    assert saved["schedule_origin"] == [first.robot_transitions, first.updates]
+
+    again = run(
+        debug_config(run_dir, "train.updates_per_transition=0.1", "train.total_env_steps=500"),
+        LocalBackend(),
+        resume=True,
+    ).counters  # same ratio: the origin stays
+    assert again.schedule_origin == resumed.schedule_origin
+    assert again.updates - first.updates == int((again.robot_transitions - first.robot_transitions) * 0.1)
+
+
 @pytest.mark.parametrize(
     "mode",
     [

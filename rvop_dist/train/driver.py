@@ -45,12 +45,32 @@ class Counters:
     episodes: int = 0
     wall_seconds: float = 0.0  # summed over resumed segments
     curriculum_phase: int = 0  # the phase the success gate has reached (train.curriculum_gate)
+    # The update schedule: the ratio it runs at, and the (transitions, updates) where that ratio
+    # took over (a resume with a new train.updates_per_transition; 0, 0 otherwise).
+    updates_per_transition: float | None = None  # None: a checkpoint from before this was saved
+    schedule_origin: tuple[int, int] = (0, 0)
+
+    def __post_init__(self) -> None:
+        self.schedule_origin = (int(self.schedule_origin[0]), int(self.schedule_origin[1]))  # JSON: a list
 
     def as_dict(self) -> dict[str, Any]:
         out = dict(self.__dict__)
-        if not out["curriculum_phase"]:  # ungated runs keep the counters they always wrote
-            del out["curriculum_phase"]
+        for name, quiet in (("curriculum_phase", 0), ("schedule_origin", (0, 0))):
+            if out[name] == quiet:  # runs that do not use them keep the counters they always wrote
+                del out[name]
+        if out["updates_per_transition"] is None:
+            del out["updates_per_transition"]
         return out
+
+    def adopt_ratio(self, ratio: float) -> bool:
+        """Run the schedule at ``ratio`` from here on; True if that changed it (a resume with a new
+        ``train.updates_per_transition``). Without this the new ratio would apply to every
+        transition of the run so far: a lower one would leave the learner idle for hours."""
+        changed = self.updates_per_transition is not None and self.updates_per_transition != ratio
+        if changed:
+            self.schedule_origin = (self.robot_transitions, self.updates)
+        self.updates_per_transition = ratio
+        return changed
 
 
 @dataclass
@@ -293,7 +313,11 @@ class TrainingLoop:
         """Updates due by the schedule and not yet asked of the learner."""
         c = self.book.counters
         due = updates_due(
-            self.cfg.train, env_steps=c.env_steps, transitions=c.robot_transitions, updates_done=c.updates
+            self.cfg.train,
+            env_steps=c.env_steps,
+            transitions=c.robot_transitions,
+            updates_done=c.updates,
+            origin=c.schedule_origin,
         )
         return due - sum(call.updates for call in self.trains)
 
@@ -349,7 +373,7 @@ class Bookkeeping:
         self, cfg: Config, run_dir: Path, parts: Components, *, failures: tuple[type[BaseException], ...]
     ) -> None:
         self.cfg, self.run_dir, self.parts, self.failures = cfg, run_dir, parts, failures
-        self.counters = Counters()
+        self.counters = Counters(updates_per_transition=cfg.train.updates_per_transition)
         self.interrupted = False
         self.last_metrics: dict[str, float] = {}
         self.train_metrics: dict[str, float] = {}
@@ -458,6 +482,14 @@ class Bookkeeping:
         state, counters = load_checkpoint(self.run_dir)
         self.parts.learner.load_state_dict(state).result()
         self.counters = Counters(**counters["counters"])
+        ratio, before = self.cfg.train.updates_per_transition, self.counters.updates_per_transition
+        if self.counters.adopt_ratio(ratio):
+            log.info(
+                "train.updates_per_transition %g -> %g: the new ratio counts from %d transitions, %d updates",
+                before,
+                ratio,
+                *self.counters.schedule_origin,
+            )
         for j, shard in enumerate(self.parts.shards):
             snapshot = folder / f"replay-{j}.arrow"
             if snapshot.is_file():

@@ -15,16 +15,19 @@ def use_random_actions(cfg: TrainConfig, env_steps: int) -> bool:
     return env_steps < cfg.warmup_env_steps
 
 
-def updates_due(cfg: TrainConfig, *, env_steps: int, transitions: int, updates_done: int) -> int:
+def updates_due(
+    cfg: TrainConfig, *, env_steps: int, transitions: int, updates_done: int, origin: tuple[int, int] = (0, 0)
+) -> int:
     """Gradient steps to run now so that updates / transitions tracks ``updates_per_transition``.
 
-    Counts robot-transitions inserted since ``update_after_env_steps``, like RLlib's
-    replay ratio and Reverb's samples-per-insert: a pure function of the counters, so a resumed
-    run continues on the same schedule.
+    Like RLlib's replay ratio and Reverb's samples-per-insert: a pure function of the counters, so
+    a resumed run continues on the same schedule. ``origin`` (transitions, updates): where the
+    current ratio took over (a resume that changed it); before it the old ratio held.
     """
     if env_steps < cfg.update_after_env_steps:
         return 0
-    return max(0, int(transitions * cfg.updates_per_transition) - updates_done)
+    transitions0, updates0 = origin
+    return max(0, int((transitions - transitions0) * cfg.updates_per_transition) - (updates_done - updates0))
 
 
 def curriculum_phase(cfg: TrainConfig, env_steps: int, gated_phase: int = 0) -> int:
