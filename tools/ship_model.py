@@ -10,8 +10,9 @@ The folder is laid out like a run directory, so everything that takes ``--checkp
 * ``checkpoints/ckpt-*/``: ``learner.pt``, ``counters.json`` and a fresh ``manifest.json``,
   written with ``save_checkpoint`` (atomically), without the replay snapshot (tens of MB; a
   ``--resume`` from a shipped model starts with an empty replay);
-* ``metrics.csv``: the run's curves for the panels of ``tools/plot_training.py`` and the ``time/``
-  counters (the full file holds every loss; this keeps what a reader plots);
+* ``metrics.csv``: the run's curves for the panels of ``tools/plot_training.py``, the held-out
+  rounds (``eval/``) and the ``time/`` counters (the full file holds every loss; this keeps what a
+  reader plots);
 * ``training.png``: those curves.
 
 The training log (``TRAINING.md``) is written by hand, segment by segment; this tool leaves it alone.
@@ -33,7 +34,7 @@ from rvop_dist.eval.policies import run_config_path  # noqa: E402
 from rvop_dist.io import atomic_write  # noqa: E402
 from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
 
-KEPT_PREFIXES = ("time/", "curriculum/")
+KEPT_PREFIXES = ("time/", "curriculum/", "eval/")  # eval/: the held-out rounds, per scene too
 KEPT_NAMES = {name for _, names, _ in PANELS for name in names}
 
 

@@ -1,7 +1,7 @@
 env:
   scene: 2-2
   episode_seconds: 30.0
-  gate_ratio: 0.3333333333
+  gate_ratio: null
   robot:
     radius: 0.2
     wheel_radius: 0.04
@@ -15,7 +15,7 @@ env:
     integrator: euler
     caster: fixed
   control:
-    hz: 10.0
+    hz: 25.0
     heading_tau: 0.5
     wheel_formula: thesis
     action_delay_steps: 0
@@ -46,7 +46,7 @@ sac:
   hidden_sizes: []
   gamma: 0.99
   tau: 0.005
-  lr: 0.0005
+  lr: 0.0002
   alpha_lr: 0.0005
   initial_alpha: 0.5
   target_entropy: null
@@ -113,6 +113,8 @@ train:
       2-4: 0.08
   curriculum_gate: 0.8
   curriculum_gate_episodes: 50
+  idle_eval_scenes: training,6-0,6-1
+  idle_eval_layouts: 10
 rollout:
   num_workers: 1
   steps_per_chunk: 50
