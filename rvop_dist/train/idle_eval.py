@@ -74,7 +74,8 @@ class IdleEvaluator:
     ) -> None:
         self.env = MultiRobotEnv(evaluation_env(env_cfg))
         self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
-        mine = tasks[worker % max(workers, 1) :: max(workers, 1)]
+        stride = max(workers, 1)
+        mine = tasks[worker % stride :: stride]
         self._tasks = cycle(mine) if mine else None
         self._obs: np.ndarray | None = None
         self._task = ("", 0)

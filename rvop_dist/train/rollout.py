@@ -62,7 +62,6 @@ class RolloutWorker:
         self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
         self._weights: PolicyWeights | None = None  # the latest, for the idle evaluator's episodes
         self._evaluator: IdleEvaluator | None = None  # built on the first evaluate() call
-        self._hidden_sizes = tuple(hidden_sizes)
         self._obs: np.ndarray | None = None
         self._episode: dict = {}
         # n_step 1 keeps the one-step rows as they are; more sums rewards over a window (nstep.py).
@@ -83,7 +82,7 @@ class RolloutWorker:
         if self._evaluator is None:
             tasks = round_tasks(idle_eval_scenes(self.train_cfg), self.train_cfg.idle_eval_layouts)
             self._evaluator = IdleEvaluator(
-                self.env.cfg, tasks, self._hidden_sizes, worker=self.worker_id, workers=workers
+                self.env.cfg, tasks, self.policy.hidden_sizes, worker=self.worker_id, workers=workers
             )
         return self._evaluator.run(num_steps, self._weights)
 
