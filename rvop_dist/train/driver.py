@@ -279,7 +279,7 @@ class TrainingLoop:
                     stats = stats_future.result()
                 except backend.failures as err:  # worker lost: the backend restarts it, resubmit there
                     submitted -= steps
-                    self._worker_lost(i, err)
+                    self._worker_lost(i, err, "its chunk (resubmitted)")
                     ready.append(i)
                     continue
                 self.book.on_chunk(i, stats)
@@ -295,7 +295,7 @@ class TrainingLoop:
                 try:
                     evaluated = slice_future.result()
                 except backend.failures as err:
-                    self._worker_lost(i, err)
+                    self._worker_lost(i, err, "an idle-evaluation slice")
                     continue
                 if evaluated.steps == 0:  # nothing to evaluate before the next weights
                     self.eval_paused.add(i)
@@ -342,13 +342,9 @@ class TrainingLoop:
         for worker in self.parts.workers:  # the same object goes to every worker
             worker.set_weights(weights)
 
-    def _worker_lost(self, i: int, err: BaseException) -> None:
+    def _worker_lost(self, i: int, err: BaseException, what: str) -> None:
         self.book.worker_restarts += 1
-        log.warning(
-            "rollout worker %d lost its chunk (%s); resubmitting with the latest weights",
-            i,
-            type(err).__name__,
-        )
+        log.warning("rollout worker %d lost %s (%s); it gets the latest weights", i, what, type(err).__name__)
         if self.weights is not None:  # queued before the next collect on the restarted worker
             self.parts.workers[i].set_weights(self.weights)
 
