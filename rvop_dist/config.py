@@ -142,6 +142,13 @@ class ObsConfig(_Section):
     max_entities: int = setting(16, "O_max: neighbours (robots and obstacles) in one observation", ge=1)
     sensing_range: float = setting(3.0, "d_max (m): entities farther away are not observed", gt=0)
     apex: Literal["rvo", "vo"] = setting("rvo", "cone apex: rvo = (v_A + v_B)/2, vo = v_B")
+    safety_margin: float = setting(
+        0.0,
+        "m added to the robot radius in the observed geometry and the reward: the policy sees every "
+        "entity this much larger and is penalised as if it touched at this gap (physics, contacts and "
+        "evaluation keep the true radius)",
+        ge=0,
+    )
 
     @property
     def self_dim(self) -> int:

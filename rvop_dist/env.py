@@ -96,7 +96,7 @@ class MultiRobotEnv:
             )
         self.layout = layout
         self.sim.reset(layout)
-        self._contours = static_contours(layout.obstacles, self.cfg.robot.radius)
+        self._contours = static_contours(layout.obstacles, self._seen_radius)
         self.goals = np.asarray(layout.goals, dtype=np.float64)
         n = layout.num_robots
         self.reached = np.zeros(n, dtype=bool)
@@ -137,7 +137,7 @@ class MultiRobotEnv:
                 goals=self.goals,
                 was_done=was_done,
                 just_reached=just_reached,
-                robot_radius=self.cfg.robot.radius,
+                robot_radius=self._seen_radius,
                 max_speed=self.cfg.robot.max_speed,
                 sensing_range=self.cfg.obs.sensing_range,
             )
@@ -151,8 +151,12 @@ class MultiRobotEnv:
             reached=self.reached.copy(),
             just_reached=just_reached,
             was_done=was_done,
-            # every robot sees the others' columns
-            min_clearance=self._rvop.distance.min(axis=1) if self.observe else np.full(n, np.nan),
+            # every robot sees the others' columns; the margin is added back (twice between robots)
+            min_clearance=(
+                (self._rvop.distance + self.cfg.obs.safety_margin * (1 + self._rvop.is_robot)).min(axis=1)
+                if self.observe
+                else np.full(n, np.nan)
+            ),
         )
         return StepResult(
             obs=self._observation() if self.observe else np.zeros((n, 0), dtype=np.float32),
@@ -162,12 +166,17 @@ class MultiRobotEnv:
             info=info,
         )
 
+    @property
+    def _seen_radius(self) -> float:
+        """The radius the policy's geometry and reward use: the true one plus the safety margin."""
+        return self.cfg.robot.radius + self.cfg.obs.safety_margin
+
     def _observe_geometry(self):
         return compute_rvop(
             self.sim.positions,
             self.sim.velocities,
             self._contours,
-            robot_radius=self.cfg.robot.radius,
+            robot_radius=self._seen_radius,
             sensing_range=self.cfg.obs.sensing_range,
             apex=self.cfg.obs.apex,
         )

@@ -197,6 +197,7 @@ def export_metadata(
             "max_entities": env.obs.max_entities,
             "sensing_range": env.obs.sensing_range,
             "apex": env.obs.apex,
+            "safety_margin": env.obs.safety_margin,
             "index_map": "README 'Observation index map'",
         },
         "robot": {

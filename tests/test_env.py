@@ -127,3 +127,30 @@ def test_pettingzoo_parallel_api():
 
     env = RVOpParallelEnv(EnvConfig(episode_seconds=1.0), scene="circle:N=3,r=2")
     parallel_api_test(env, num_cycles=30)
+
+
+def test_safety_margin_inflates_what_the_policy_sees_and_is_penalised_for_but_not_the_physics():
+    """Hand-derived: a robot 0.08 m from a cylinder and 0.5 m between two robots' shells. With a
+    0.05 m margin the observed clearance to the cylinder is 0.08 - 0.05 = 0.03 m (< the 0.04 m
+    collision tolerance: the collision penalty fires), the robots' gap shrinks by 2 x 0.05 m, and
+    neither physics nor the reported clearance changes."""
+    cylinder = Obstacles(circles=np.array([[0.0, 0.58, 0.3]]))  # R = 0.2: shell gap 0.58 - 0.3 - 0.2 = 0.08
+    layout = two_robot_layout([[0.0, 0.0], [0.9, 0.0]], [[-4.0, 0.0], [4.0, 0.0]], obstacles=cylinder)
+    seen = {}
+    for margin in (0.0, 0.05):
+        env = MultiRobotEnv(
+            dataclasses.replace(EnvConfig(), obs=dataclasses.replace(EnvConfig().obs, safety_margin=margin))
+        )
+        env.reset(layout=layout)
+        distance, is_robot = env._rvop.distance[0], env._rvop.is_robot
+        result = env.step(np.zeros((2, 2)))
+        seen[margin] = distance, is_robot, result, env.sim.positions.copy()
+    (d0, robot, r0, p0), (d5, _, r5, p5) = seen[0.0], seen[0.05]
+    assert d0[~robot].min() == pytest.approx(0.08, abs=1e-9)
+    assert d5[~robot].min() == pytest.approx(0.03, abs=1e-9)
+    assert d0[robot][1] == pytest.approx(0.5, abs=1e-9) and d5[robot][1] == pytest.approx(0.4, abs=1e-9)
+    assert r0.info.reward_terms["obstacle_collision"][0] == 0.0
+    assert r5.info.reward_terms["obstacle_collision"][0] < -9.0  # -c = -10, less the speed term
+    np.testing.assert_array_equal(p0, p5)
+    np.testing.assert_array_equal(r0.info.collided, r5.info.collided)
+    np.testing.assert_allclose(r5.info.min_clearance, r0.info.min_clearance, atol=1e-9)

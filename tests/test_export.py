@@ -34,7 +34,11 @@ OVERRIDES = [
     "env.episode_seconds=4",
     f"env.scene={SCENE}",
 ]
-VARIANTS = {"plain": [], "goal_norm": ["sac.goal_features=true", "sac.obs_norm=running"]}
+VARIANTS = {
+    "plain": [],
+    # a safety margin too: the runtime must inflate the geometry exactly as the env did in training
+    "goal_norm": ["sac.goal_features=true", "sac.obs_norm=running", "env.obs.safety_margin=0.03"],
+}
 
 
 def normalizer_values(obs_dim: int = 180) -> tuple[np.ndarray, np.ndarray]:
@@ -146,17 +150,19 @@ def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exp
     """A MuJoCo episode driven by the training stack (env obs -> InferencePolicy, as evaluation
     does); at every step each robot's RobotPolicy, fed only what that robot knows, must give the
     same observation, action and wheel speeds. The actor has the recipe's input transform (goal
-    features, active normaliser): the one a shipped model has."""
+    features, active normaliser) and the geometry a safety margin."""
     cfg, run_dir, out = exports("goal_norm")
     state, _ = load_checkpoint(run_dir)
     stack = InferencePolicy(180, 2, [64, 64])
     stack.set_weights(PolicyWeights(0, {k: v.numpy() for k, v in state["actor"].items()}))
     robot = RobotPolicy.load(out.with_suffix(".npz"))
+    assert robot.seen_radius == pytest.approx(0.23)
     assert robot.control_hz == 10.0 and stack.actor.goal_features and bool(stack.actor.normalizer.active)
 
     env = MultiRobotEnv(cfg.env)
     obs = env.reset(seed=11)
-    n, reach = env.num_robots, 2.0 * cfg.env.robot.radius + cfg.env.obs.sensing_range
+    seen_radius = cfg.env.robot.radius + cfg.env.obs.safety_margin
+    n, reach = env.num_robots, 2.0 * seen_radius + cfg.env.obs.sensing_range
     checked = 0
     for _ in range(30):
         actions = stack.act(obs, deterministic=True)

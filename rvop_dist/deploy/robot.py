@@ -94,6 +94,8 @@ class RobotPolicy:
         if apex not in ("rvo", "vo"):
             raise ValueError(f"policy observation.apex {apex!r}, expected 'rvo' or 'vo'")
         self.apex: Literal["rvo", "vo"] = apex
+        # the radius the policy's geometry was trained with; exports before the margin existed have none
+        self.seen_radius = self.robot.radius + float(obs.get("safety_margin", 0.0))
         self.control_hz = float(meta["control"]["hz"])
         if network.obs_dim != 4 + 11 * self.max_entities:
             raise ValueError(
@@ -101,7 +103,7 @@ class RobotPolicy:
                 f"gives {4 + 11 * self.max_entities}"
             )
         self._obstacles: Obstacles | None = None
-        self._contours: Contours = static_contours(Obstacles(), self.robot.radius)
+        self._contours: Contours = static_contours(Obstacles(), self.seen_radius)
 
     @classmethod
     def load(cls, path: str | Path) -> RobotPolicy:
@@ -127,7 +129,7 @@ class RobotPolicy:
         others = np.asarray(neighbours, dtype=np.float64).reshape(-1, 6)
         if obstacles is not self._obstacles:
             self._contours = static_contours(
-                obstacles if obstacles is not None else Obstacles(), self.robot.radius
+                obstacles if obstacles is not None else Obstacles(), self.seen_radius
             )
             self._obstacles = obstacles
         positions = np.concatenate([own[None, :2], others[:, 0:2]])
@@ -138,7 +140,7 @@ class RobotPolicy:
             positions,
             velocities,
             self._contours,
-            robot_radius=self.robot.radius,
+            robot_radius=self.seen_radius,
             sensing_range=self.sensing_range,
             apex=self.apex,
         )
