@@ -26,7 +26,8 @@ Per control step, for every active robot A:
 All obstacles are convex (circles become circumscribing regular polygons, walls are two-vertex
 polygons), so every obstacle vertex is convex and RVO2's non-convex branches are not needed.
 Neighbour search and line construction are vectorised over robots; the incremental LP loops over
-line *slots* and is vectorised over robots, so no Python loop runs per robot.
+line *slots* and is vectorised over robots, so no Python loop runs per robot. The robot lines and
+the linear programs live in ``rvop_dist.safety`` (shared with the safety filter).
 """
 
 from __future__ import annotations
@@ -37,30 +38,19 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.layout import Obstacles
+from rvop_dist.safety.halfplanes import agent_lines as _agent_lines
+from rvop_dist.safety.halfplanes import det as _det
+from rvop_dist.safety.halfplanes import dot as _dot
+from rvop_dist.safety.halfplanes import left_leg as _left_leg
+from rvop_dist.safety.halfplanes import normalize as _normalize
+from rvop_dist.safety.halfplanes import perp as _perp
+from rvop_dist.safety.halfplanes import right_leg as _right_leg
+from rvop_dist.safety.lp import RVO_EPSILON
+from rvop_dist.safety.lp import linear_program2 as _linear_program2
+from rvop_dist.safety.lp import linear_program3 as _linear_program3
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-
-RVO_EPSILON = 1e-5  # same tolerance as RVO2 for parallel lines and "already covered" tests
-
-
-def _det(a: FloatArray, b: FloatArray) -> FloatArray:
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
-def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
-
-
-def _perp(a: FloatArray) -> FloatArray:
-    """Rotate by +90 degrees."""
-    return np.stack([-a[..., 1], a[..., 0]], axis=-1)
-
-
-def _normalize(a: FloatArray) -> FloatArray:
-    n = np.sqrt(_dot(a, a))[..., None]
-    return a / np.where(n > 0.0, n, 1.0)
-
 
 # --------------------------------------------------------------------------- obstacles
 
@@ -124,21 +114,6 @@ class ObstacleEdges:
     @property
     def count(self) -> int:
         return len(self.start)
-
-
-def _left_leg(rel: FloatArray, radius: float) -> FloatArray:
-    """Unit direction of the left tangent from the origin to a disc of ``radius`` at ``rel``."""
-    dsq = _dot(rel, rel)
-    leg = np.sqrt(np.maximum(dsq - radius**2, 0.0))
-    x, y = rel[..., 0], rel[..., 1]
-    return np.stack([x * leg - y * radius, x * radius + y * leg], axis=-1) / dsq[..., None]
-
-
-def _right_leg(rel: FloatArray, radius: float) -> FloatArray:
-    dsq = _dot(rel, rel)
-    leg = np.sqrt(np.maximum(dsq - radius**2, 0.0))
-    x, y = rel[..., 0], rel[..., 1]
-    return np.stack([x * leg + y * radius, -x * radius + y * leg], axis=-1) / dsq[..., None]
 
 
 def _obstacle_lines(
@@ -245,150 +220,6 @@ def _obstacle_lines(
         ~(on_left_leg & foreign_left) & ~(on_right_leg & foreign_right),
     )
     return point, direction, valid
-
-
-def _agent_lines(
-    rel_pos: FloatArray,
-    rel_vel: FloatArray,
-    velocity: FloatArray,
-    responsibility: FloatArray,
-    *,
-    combined_radius: float,
-    inv_tau: float,
-    inv_dt: float,
-) -> tuple[FloatArray, FloatArray]:
-    """ORCA lines against neighbour robots. rel_pos = p_B - p_A, rel_vel = v_A - v_B: (A, M, 2);
-    velocity (A, 1, 2); responsibility (A, M) share of u taken by A (0.5 or 1)."""
-    dsq = _dot(rel_pos, rel_pos)
-    r, r_sq = combined_radius, combined_radius**2
-    apart = dsq > r_sq
-    # Cut-off centre at rel_pos / tau when apart; at rel_pos / dt when already overlapping.
-    w = rel_vel - np.where(apart, inv_tau, inv_dt)[..., None] * rel_pos
-    w_sq = _dot(w, w)
-    dot1 = _dot(w, rel_pos)
-    on_disc = ~apart | ((dot1 < 0.0) & (dot1**2 > r_sq * w_sq))
-    w_len = np.sqrt(w_sq)
-    unit_w = w / np.where(w_len > 0.0, w_len, 1.0)[..., None]
-    disc_dir = np.stack([unit_w[..., 1], -unit_w[..., 0]], axis=-1)
-    disc_u = (r * np.where(apart, inv_tau, inv_dt) - w_len)[..., None] * unit_w
-
-    left = _det(rel_pos, w) > 0.0  # legs are only used when apart, so dsq > r_sq > 0 there
-    leg_dir = np.where(left[..., None], _left_leg(rel_pos, r), -_right_leg(rel_pos, r))
-    leg_u = _dot(rel_vel, leg_dir)[..., None] * leg_dir - rel_vel
-
-    direction = np.where(on_disc[..., None], disc_dir, leg_dir)
-    u = np.where(on_disc[..., None], disc_u, leg_u)
-    return velocity + responsibility[..., None] * u, direction
-
-
-# --------------------------------------------------------------------------- linear programs
-
-
-def _linear_program1(
-    points: FloatArray,
-    dirs: FloatArray,
-    prior_valid: BoolArray,
-    radius: float,
-    opt: FloatArray,
-    direction_opt: bool,
-) -> tuple[BoolArray, FloatArray]:
-    """Best point on the last line of ``points``/``dirs`` (R, i+1, 2) inside the earlier valid
-    lines and the speed disc. Returns (feasible (R,), point (R, 2))."""
-    p, d = points[:, -1], dirs[:, -1]
-    dot = _dot(p, d)
-    disc = dot**2 + radius**2 - _dot(p, p)
-    feasible = disc >= 0.0
-    root = np.sqrt(np.maximum(disc, 0.0))
-    t_left, t_right = -dot - root, -dot + root
-    if points.shape[1] > 1:
-        pj, dj = points[:, :-1], dirs[:, :-1]
-        den = _det(d[:, None], dj)
-        num = _det(dj, p[:, None] - pj)
-        parallel = np.abs(den) <= RVO_EPSILON
-        feasible &= ~np.any(prior_valid & parallel & (num < 0.0), axis=1)
-        t = num / np.where(parallel, 1.0, den)
-        bounding = prior_valid & ~parallel
-        t_right = np.minimum(t_right, np.where(bounding & (den >= 0.0), t, np.inf).min(axis=1))
-        t_left = np.maximum(t_left, np.where(bounding & (den < 0.0), t, -np.inf).max(axis=1))
-    feasible &= t_left <= t_right
-    if direction_opt:
-        t_best = np.where(_dot(opt, d) > 0.0, t_right, t_left)
-    else:
-        t_best = np.minimum(np.maximum(_dot(d, opt - p), t_left), t_right)
-    return feasible, p + t_best[:, None] * d
-
-
-def _linear_program2(
-    points: FloatArray,
-    dirs: FloatArray,
-    valid: BoolArray,
-    radius: float,
-    opt: FloatArray,
-    direction_opt: bool,
-) -> tuple[FloatArray, npt.NDArray[np.int64]]:
-    """Incremental 2-D LP, batched over rows: the point of the disc |v| <= radius that is left of
-    every valid line and closest to ``opt`` (or, with ``direction_opt``, furthest along the unit
-    vector ``opt``). points/dirs (B, L, 2), valid (B, L), opt (B, 2).
-
-    Returns (result (B, 2), fail (B,)): fail is the slot of the first line that made the problem
-    infeasible (result is then the optimum of the earlier lines) or L when feasible.
-    """
-    n_rows, n_slots = valid.shape
-    if direction_opt:
-        result = opt * radius
-    else:
-        speed = np.sqrt(_dot(opt, opt))[:, None]
-        result = np.where(speed > radius, opt * (radius / np.where(speed > 0, speed, 1.0)), opt)
-    fail = np.full(n_rows, n_slots, dtype=np.int64)
-    for i in range(n_slots):
-        violated = (fail == n_slots) & valid[:, i] & (_det(dirs[:, i], points[:, i] - result) > 0.0)
-        rows = np.flatnonzero(violated)
-        if rows.size == 0:
-            continue
-        ok, new = _linear_program1(
-            points[rows, : i + 1], dirs[rows, : i + 1], valid[rows, :i], radius, opt[rows], direction_opt
-        )
-        result[rows[ok]] = new[ok]
-        fail[rows[~ok]] = i
-    return result, fail
-
-
-def _linear_program3(
-    points: FloatArray,
-    dirs: FloatArray,
-    valid: BoolArray,
-    n_obstacle_slots: int,
-    begin: npt.NDArray[np.int64],
-    radius: float,
-    result: FloatArray,
-) -> FloatArray:
-    """Fallback when the LP is infeasible: keep obstacle lines hard and minimise the largest
-    violation of the robot lines, by a 1-D sweep of LPs over each violated line's projection.
-    Rows start at slot ``begin`` (B,) with the partial ``result`` (B, 2); returns (B, 2)."""
-    result = result.copy()
-    distance = np.zeros(len(result))
-    k = n_obstacle_slots
-    for i in range(int(begin.min()), valid.shape[1]):
-        p_i, d_i = points[:, i], dirs[:, i]
-        need = (i >= begin) & valid[:, i] & (_det(d_i, p_i - result) > distance)
-        rows = np.flatnonzero(need)
-        if rows.size == 0:
-            continue
-        pi, di = p_i[rows, None], d_i[rows, None]
-        pj, dj = points[rows, k:i], dirs[rows, k:i]
-        det_ij = _det(di, dj)
-        parallel = np.abs(det_ij) <= RVO_EPSILON
-        along = _det(dj, pi - pj) / np.where(parallel, 1.0, det_ij)
-        proj_point = np.where(parallel[..., None], 0.5 * (pi + pj), pi + along[..., None] * di)
-        proj_valid = valid[rows, k:i] & ~(parallel & (_dot(di, dj) > 0.0))
-        lines_p = np.concatenate([points[rows, :k], proj_point], axis=1)
-        lines_d = np.concatenate([dirs[rows, :k], _normalize(dj - di)], axis=1)
-        lines_v = np.concatenate([valid[rows, :k], proj_valid], axis=1)
-        new, fail = _linear_program2(lines_p, lines_d, lines_v, radius, _perp(d_i[rows]), True)
-        good = fail == lines_v.shape[1]
-        result[rows[good]] = new[good]
-        distance[rows] = _det(d_i[rows], p_i[rows] - result[rows])
-    return result
 
 
 # --------------------------------------------------------------------------- planner

@@ -1,0 +1,1 @@
+"""Safety filter (issue 25); filled in below."""
