@@ -5,7 +5,24 @@ wheel speeds and twist; see ``robot.py``. No MuJoCo, torch, Ray or YAML is impor
 (``tests/test_boundaries.py`` checks it).
 """
 
-from rvop_dist.deploy.network import ActorNetwork, load_exported
-from rvop_dist.deploy.robot import NEIGHBOUR_FIELDS, Command, OwnState, RobotPolicy
+from rvop_dist.deploy.network import ActorNetwork, ExportFileError, load_exported
+from rvop_dist.deploy.robot import (
+    NEIGHBOUR_FIELDS,
+    BadInputError,
+    Command,
+    NonFiniteInputError,
+    OwnState,
+    RobotPolicy,
+)
 
-__all__ = ["NEIGHBOUR_FIELDS", "ActorNetwork", "Command", "OwnState", "RobotPolicy", "load_exported"]
+__all__ = [
+    "NEIGHBOUR_FIELDS",
+    "ActorNetwork",
+    "BadInputError",
+    "Command",
+    "ExportFileError",
+    "NonFiniteInputError",
+    "OwnState",
+    "RobotPolicy",
+    "load_exported",
+]

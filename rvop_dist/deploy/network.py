@@ -14,13 +14,17 @@ JSON's ``network.layers`` list in evaluation order: the ReLU trunk, then the mea
 output goes through tanh. That is the SAC actor's deterministic action tanh(mu); the log-std
 head is not exported (a robot never samples).
 
-Loaded with ``allow_pickle=False``: a weights file cannot run code.
+Loaded with ``allow_pickle=False``: a weights file cannot run code. The npz must match the JSON's
+``weights_sha256`` (an export whose JSON has none, from before the hash, loads with a warning), and
+every array must be finite: a NaN weight would give a NaN command on every step.
 """
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +33,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+log = logging.getLogger(__name__)
+
 FORMAT = "rvop-dist-policy"
 # 2: the input transform (normaliser, goal features) is exported. Version 1 files lack it, so a
 # version-1 export of a normalised or goal-feature actor is wrong: they are refused, not guessed at.
@@ -36,6 +42,10 @@ FORMAT_VERSION = 2
 ACTIVATIONS = ("relu", "tanh")
 GOAL_FEATURES = 3  # goal unit vector (2) + tanh(goal distance), as rvop_dist.sac.networks.GOAL_FEATURES
 GOAL_MIN_DISTANCE = 1e-6  # the unit vector's denominator floor, as in network_input
+
+
+class ExportFileError(ValueError):
+    """An export's files do not fit together or cannot be used; the message names the files."""
 
 
 def exported_paths(path: str | Path) -> tuple[Path, Path]:
@@ -135,37 +145,62 @@ def load_exported(path: str | Path) -> tuple[ActorNetwork, dict[str, Any]]:
             raise FileNotFoundError(f"{p}: missing (an export is policy.onnx + policy.npz + policy.json)")
     meta = json.loads(json_path.read_text())
     check_format(meta, json_path)
+    check_weights_hash(meta, npz_path, json_path)
     layers = []
     with np.load(npz_path, allow_pickle=False) as arrays:
+        for key in arrays.files:
+            if not np.isfinite(arrays[key]).all():
+                raise ExportFileError(f"{npz_path}: array {key!r} is not finite (holds nan or inf)")
         normalizer, goal_features = input_transform(meta["network"]["input"], arrays, npz_path, json_path)
         for k, spec in enumerate(meta["network"]["layers"]):
             if spec["activation"] not in ACTIVATIONS:
-                raise ValueError(
+                raise ExportFileError(
                     f"{json_path}: network.layers[{k}].activation {spec['activation']!r}, "
                     f"expected one of {ACTIVATIONS}"
                 )
             for key in (spec["weight"], spec["bias"]):
                 if key not in arrays:
-                    raise ValueError(f"{npz_path}: no array {key!r} (named in {json_path.name} layer {k})")
+                    raise ExportFileError(
+                        f"{npz_path}: no array {key!r} (named in {json_path.name} layer {k})"
+                    )
             weight = arrays[spec["weight"]].astype(np.float32)
             bias = arrays[spec["bias"]].astype(np.float32)
             if weight.ndim != 2 or bias.shape != (weight.shape[0],):
-                raise ValueError(f"{npz_path}: layer {k} has weight {weight.shape} and bias {bias.shape}")
+                raise ExportFileError(
+                    f"{npz_path}: layer {k} has weight {weight.shape} and bias {bias.shape}"
+                )
             layers.append(Layer(weight, bias, spec["activation"]))
     network = ActorNetwork(layers, normalizer=normalizer, goal_features=goal_features)
     expected = (meta["network"]["obs_dim"], meta["network"]["act_dim"])
     if (network.obs_dim, network.act_dim) != tuple(expected):
-        raise ValueError(
+        raise ExportFileError(
             f"{npz_path}: weights map {network.obs_dim} -> {network.act_dim}, "
             f"{json_path.name} says {expected[0]} -> {expected[1]}"
         )
     return network, meta
 
 
+def check_weights_hash(meta: dict[str, Any], npz_path: Path, json_path: Path) -> None:
+    """The npz must be the one the JSON describes: a copy from another export, or a half-copied
+    pair, would otherwise run other weights under this metadata."""
+    expected = meta.get("weights_sha256")
+    if expected is None:
+        log.warning(
+            "%s has no weights_sha256 (an older export): %s is loaded unchecked", json_path, npz_path.name
+        )
+        return
+    digest = hashlib.sha256(npz_path.read_bytes()).hexdigest()
+    if digest != expected:
+        raise ExportFileError(
+            f"{npz_path} does not match {json_path}: its SHA-256 is {digest[:12]}..., weights_sha256 says "
+            f"{str(expected)[:12]}... (files from different exports? re-export or copy all three together)"
+        )
+
+
 def check_format(meta: dict[str, Any], json_path: Path) -> None:
     """Refuse another format or a format version this runtime does not read."""
     if meta.get("format") != FORMAT:
-        raise ValueError(
+        raise ExportFileError(
             f"{json_path}: format {meta.get('format')!r}, expected {FORMAT!r} (not an rvop-dist export)"
         )
     version = meta.get("format_version")
@@ -176,7 +211,7 @@ def check_format(meta: dict[str, Any], json_path: Path) -> None:
             if version == 1
             else "it was written by another rvop-dist"
         )
-        raise ValueError(
+        raise ExportFileError(
             f"{json_path}: format_version {version!r}, this runtime reads version {FORMAT_VERSION} only "
             f"({why}); re-export the checkpoint with this rvop-dist (rvop-dist export)"
         )
@@ -190,12 +225,14 @@ def input_transform(
     if spec["normalize"]:
         for key in (spec["shift"], spec["scale"]):
             if key not in arrays:
-                raise ValueError(
+                raise ExportFileError(
                     f"{npz_path}: no array {key!r} (the normaliser in {json_path.name} network.input)"
                 )
         clip = float(spec["clip"])
         if not clip > 0:
-            raise ValueError(f"{json_path}: network.input.clip {spec['clip']!r}, expected a positive number")
+            raise ExportFileError(
+                f"{json_path}: network.input.clip {spec['clip']!r}, expected a positive number"
+            )
         shift, scale = (arrays[spec[key]].astype(np.float32) for key in ("shift", "scale"))
         normalizer = InputNormalizer(shift, scale, clip)
     return normalizer, bool(spec["goal_features"])

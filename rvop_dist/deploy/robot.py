@@ -11,11 +11,18 @@ Per control step (run it at the rate it was trained at, ``RobotPolicy.control_hz
 
 Everything is in one world (map) frame: metres, radians (counter-clockwise, 0 along +x), m/s,
 rad/s. Imports numpy and the pure-numpy parts of rvop_dist only: no MuJoCo, torch, Ray or YAML.
+
+Bad inputs never become a command. A wrong shape (a wiring bug) raises ``BadInputError`` naming
+the argument and the shape expected. A nan or inf in the own state, the goal, a neighbour or an
+obstacle (a sensor or link glitch), an observation that overflows, or a non-finite network output
+raises ``NonFiniteInputError`` naming the field, e.g. ``neighbours[2].vx is nan``; with
+``on_bad_input="stop"`` ``act`` returns a stop command instead (zero wheel speeds, the message in
+``Command.reason``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
@@ -31,6 +38,18 @@ from rvop_dist.obs.rvop import compute_rvop
 from rvop_dist.sim.control import differential_wheel_speeds
 
 NEIGHBOUR_FIELDS = ("x", "y", "vx", "vy", "goal_x", "goal_y")
+GOAL_FIELDS = ("x", "y")
+CIRCLE_FIELDS, WALL_FIELDS, VERTEX_FIELDS = ("cx", "cy", "r"), ("x1", "y1", "x2", "y2"), ("x", "y")
+ON_BAD_INPUT = ("raise", "stop")
+
+
+class BadInputError(ValueError):
+    """An input the policy cannot act on; the message names the argument or field."""
+
+
+class NonFiniteInputError(BadInputError):
+    """A nan or inf in an input, the observation or the network output: what ``on_bad_input="stop"``
+    turns into a stop command (wrong shapes always raise)."""
 
 
 class OwnState(NamedTuple):
@@ -50,6 +69,7 @@ class Command(NamedTuple):
     wheel_left: float  # wheel speed set-points, rad/s (what the wheel velocity loop should track)
     wheel_right: float
     action: npt.NDArray[np.float32]  # (2,) the policy output: body-frame command / v_max, in [-1, 1]
+    reason: str = ""  # why this is a stop command (on_bad_input="stop"); "" for a policy command
 
 
 @dataclass(frozen=True)
@@ -77,9 +97,18 @@ class RobotModel:
 
 
 class RobotPolicy:
-    """``RobotPolicy.load("policy.npz").act(own_state, goal, neighbours, obstacles) -> Command``."""
+    """``RobotPolicy.load("policy.npz").act(own_state, goal, neighbours, obstacles) -> Command``.
 
-    def __init__(self, network: ActorNetwork, meta: dict[str, Any]) -> None:
+    ``on_bad_input``: "raise" (default) raises ``NonFiniteInputError`` on a nan or inf; "stop"
+    makes ``act`` return a stop command (zero wheel speeds) with the reason instead.
+    """
+
+    def __init__(
+        self, network: ActorNetwork, meta: dict[str, Any], *, on_bad_input: Literal["raise", "stop"] = "raise"
+    ) -> None:
+        if on_bad_input not in ON_BAD_INPUT:
+            raise ValueError(f"on_bad_input {on_bad_input!r}: expected 'raise' or 'stop'")
+        self.on_bad_input = on_bad_input
         obs = meta["observation"]
         if obs["index_map_version"] != INDEX_MAP_VERSION:
             raise ValueError(
@@ -106,9 +135,9 @@ class RobotPolicy:
         self._contours: Contours = static_contours(Obstacles(), self.seen_radius)
 
     @classmethod
-    def load(cls, path: str | Path) -> RobotPolicy:
+    def load(cls, path: str | Path, *, on_bad_input: Literal["raise", "stop"] = "raise") -> RobotPolicy:
         """From an export: ``policy.npz`` (or the ``.json`` / ``.onnx`` beside it)."""
-        return cls(*load_exported(path))
+        return cls(*load_exported(path), on_bad_input=on_bad_input)
 
     def observe(
         self,
@@ -123,18 +152,19 @@ class RobotPolicy:
         neighbours: (K, 6) rows ``NEIGHBOUR_FIELDS`` = x, y, vx, vy, goal_x, goal_y of the other
         robots (any K, those beyond the sensing range are ignored; a robot parked at its goal is
         still a neighbour). Give them in a fixed order (e.g. by robot id): it breaks distance ties.
-        obstacles: the static map; contours are rebuilt only when another object is passed.
+        obstacles: the static map; contours are rebuilt (and the obstacles checked) only when
+        another object is passed.
+        Raises ``BadInputError`` / ``NonFiniteInputError`` (module docstring).
         """
-        own = np.asarray(own_state, dtype=np.float64).reshape(6)
-        others = np.asarray(neighbours, dtype=np.float64).reshape(-1, 6)
+        own = _vector(own_state, "own_state", OwnState._fields)
+        goal_xy = _vector(goal, "goal", GOAL_FIELDS)
+        others = _table(neighbours, "neighbours", NEIGHBOUR_FIELDS, rows="K")
         if obstacles is not self._obstacles:
-            self._contours = static_contours(
-                obstacles if obstacles is not None else Obstacles(), self.seen_radius
-            )
-            self._obstacles = obstacles
+            self._contours = static_contours(_checked_obstacles(obstacles), self.seen_radius)
+            self._obstacles = obstacles  # only once checked: a refused map is checked again next call
         positions = np.concatenate([own[None, :2], others[:, 0:2]])
         velocities = np.concatenate([own[None, 3:5], others[:, 2:4]])
-        goals = np.concatenate([np.asarray(goal, dtype=np.float64).reshape(1, 2), others[:, 4:6]])
+        goals = np.concatenate([goal_xy[None], others[:, 4:6]])
         # every robot in the list is an observer in compute_rvop; only row 0 (this robot) is kept
         rvop = compute_rvop(
             positions,
@@ -157,11 +187,21 @@ class RobotPolicy:
             goals=goals,
             max_entities=self.max_entities,
         )
+        # finite inputs can still overflow (e.g. positions near 1e308)
+        bad = np.flatnonzero(~np.isfinite(obs[0]))
+        if bad.size:
+            raise NonFiniteInputError(
+                f"observation[{bad[0]}] is {obs[0, bad[0]]} from finite inputs (values too large?)"
+            )
         return obs[0]
 
     def command(self, action: npt.ArrayLike) -> Command:
         """Policy action (2,) in [-1, 1] -> wheel speeds and twist, with the training controller."""
-        action = np.asarray(action, dtype=np.float32).reshape(2)
+        action = np.asarray(action, dtype=np.float32)
+        if action.shape != (2,):
+            raise BadInputError(f"action: expected shape (2,), got {action.shape}")
+        if not np.isfinite(action).all():
+            raise NonFiniteInputError(f"action {action.tolist()} is not finite")
         r = self.robot
         velocity = np.clip(action.astype(np.float64), -1.0, 1.0) * r.max_speed  # as MultiRobotEnv.step
         left, right = differential_wheel_speeds(
@@ -174,6 +214,10 @@ class RobotPolicy:
         )[0]
         v = r.wheel_radius * (left + right) / 2.0
         omega = r.wheel_radius * (right - left) / r.wheel_separation
+        if not np.isfinite([v, omega, left, right]).all():  # cannot happen for a finite action: a last guard
+            raise NonFiniteInputError(
+                f"the controller gave wheel speeds {left}, {right} for action {action.tolist()}"
+            )
         return Command(float(v), float(omega), float(left), float(right), action)
 
     def act(
@@ -183,5 +227,84 @@ class RobotPolicy:
         neighbours: npt.ArrayLike = (),
         obstacles: Obstacles | None = None,
     ) -> Command:
-        """One control step: observation -> tanh(mu) -> wheel speeds (arguments as ``observe``)."""
-        return self.command(self.network(self.observe(own_state, goal, neighbours, obstacles)))
+        """One control step: observation -> tanh(mu) -> wheel speeds (arguments as ``observe``).
+
+        A nan or inf anywhere raises, or with ``on_bad_input="stop"`` gives ``stop_command(reason)``.
+        """
+        try:
+            action = self.network(self.observe(own_state, goal, neighbours, obstacles))
+            if not np.isfinite(action).all():
+                raise NonFiniteInputError(f"network output {np.asarray(action).tolist()} is not finite")
+            return self.command(action)
+        except NonFiniteInputError as err:
+            if self.on_bad_input == "raise":
+                raise
+            return stop_command(str(err))
+
+
+def stop_command(reason: str) -> Command:
+    """Zero wheel speeds: the robot brakes to a stop instead of acting on numbers it cannot trust."""
+    return Command(0.0, 0.0, 0.0, 0.0, np.zeros(2, np.float32), reason)
+
+
+def _array(value: Any, name: str, expected: str) -> npt.NDArray[np.float64]:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):  # ragged lists, strings, None
+        raise BadInputError(
+            f"{name}: expected {expected}, got {type(value).__name__} {value!r:.60}"
+        ) from None
+
+
+def _vector(value: Any, name: str, fields: Sequence[str]) -> npt.NDArray[np.float64]:
+    """One record of ``fields`` as a float64 vector; the shape and every value checked."""
+    expected = f"{len(fields)} numbers ({', '.join(fields)})"
+    out = _array(value, name, expected)
+    if out.shape != (len(fields),):
+        raise BadInputError(f"{name}: expected {expected}, got shape {out.shape}")
+    _check_finite(out[None], fields, lambda i, field: f"{name}.{field}")
+    return out
+
+
+def _table(value: Any, name: str, fields: Sequence[str], *, rows: str) -> npt.NDArray[np.float64]:
+    """(rows, len(fields)) float64: never reshaped, so a wrong width cannot shift fields into
+    other rows; an empty sequence is zero rows."""
+    expected = f"shape ({rows}, {len(fields)}) rows ({', '.join(fields)})"
+    out = _array(value, name, expected)
+    if out.shape == (0,):
+        return np.zeros((0, len(fields)))
+    if out.ndim != 2 or out.shape[1] != len(fields):
+        raise BadInputError(f"{name}: expected {expected}, got {out.shape}")
+    _check_finite(out, fields, lambda i, field: f"{name}[{i}].{field}")
+    return out
+
+
+def _check_finite(
+    values: npt.NDArray[np.float64], fields: Sequence[str], where: Callable[[int, str], str]
+) -> None:
+    bad = np.argwhere(~np.isfinite(values))
+    if len(bad):
+        i, j = (int(k) for k in bad[0])
+        raise NonFiniteInputError(f"{where(i, fields[j])} is {values[i, j]}")
+
+
+def _checked_obstacles(obstacles: Obstacles | None) -> Obstacles:
+    """The map, every array's shape and value checked: a nan obstacle is refused, not dropped."""
+    if obstacles is None:
+        return Obstacles()
+    if not isinstance(obstacles, Obstacles):
+        raise BadInputError(
+            f"obstacles: expected an Obstacles (rvop_dist.layout) or None, got {type(obstacles).__name__}"
+        )
+    polygons = obstacles.polygons
+    if not isinstance(polygons, (tuple, list)):
+        raise BadInputError(
+            f"obstacles.polygons: expected a tuple of (k, 2) arrays, got {type(polygons).__name__}"
+        )
+    return Obstacles(
+        circles=_table(obstacles.circles, "obstacles.circles", CIRCLE_FIELDS, rows="N"),
+        polygons=tuple(
+            _table(p, f"obstacles.polygons[{k}]", VERTEX_FIELDS, rows="k") for k, p in enumerate(polygons)
+        ),
+        walls=_table(obstacles.walls, "obstacles.walls", WALL_FIELDS, rows="N"),
+    )
