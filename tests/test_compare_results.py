@@ -1,4 +1,4 @@
-"""tools/compare_results.py: the README's side-by-side table from eval results."""
+"""tools/compare_results.py: the results table of docs/shipped-policy.md from eval results."""
 
 from __future__ import annotations
 

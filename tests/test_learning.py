@@ -3,7 +3,7 @@
 Trained through the same local driver loop as any run (configs/reach.yaml: 9,000 env steps,
 about 1.5 CPU-minutes on a quiet core), then evaluated with the deterministic policy on held-out
 seeds. A random policy reaches almost never. The threshold, 70 % of robots reaching their goal,
-sits well below what every measured seed reaches (README "Learning speed": seeds 0-4), so the
+sits well below what every measured seed reaches (docs/research-ablations.md: seeds 0-4), so the
 test fails only when learning breaks, not on an unlucky seed or a slower machine (the budget is
 in env steps, not seconds).
 """
