@@ -86,7 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--out",
         type=Path,
         default=Path("policy.onnx"),
-        help="ONNX file; the .npz weights and .json sidecar go beside it",
+        help="ONNX file; the .npz weights and .json sidecar go beside it (none of the three may exist)",
+    )
+    export.add_argument(
+        "--allow-default-config",
+        action="store_true",
+        help="export the default robot/observation settings when the run's config.yaml is missing or empty",
     )
     _add_config_args(export)
     return parser
@@ -203,9 +208,10 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "export":
         from rvop_dist.export import export_config, export_policy
 
-        files = export_policy(
-            args.checkpoint, args.out, export_config(args.checkpoint, args.config, args.overrides)
+        cfg = export_config(
+            args.checkpoint, args.config, args.overrides, allow_defaults=args.allow_default_config
         )
+        files = export_policy(args.checkpoint, args.out, cfg)
         print(f"{files.onnx}\n{files.npz}\n{files.json}")
         return 0
     from rvop_dist.eval.commands import run_eval_command

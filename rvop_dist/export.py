@@ -13,7 +13,13 @@ Writes three files next to each other (``--out policy.onnx``):
 
 The checkpoint is read with the project's loader (``torch.load(weights_only=True)``); the robot
 and observation settings come from the run's ``config.yaml`` next to the checkpoint, or from
-``--config`` / ``--set`` when exporting a bare checkpoint folder.
+``--config`` when exporting a bare checkpoint folder. A missing or empty run config is an error,
+never a source of defaults, unless ``--allow-default-config`` asks for the defaults.
+
+Nothing is replaced and nothing goes into a run or model folder: an ``--out`` whose .onnx, .npz or
+.json already exists, or that lies inside a folder holding ``checkpoints/``, ``metrics.csv`` or
+``learner.pt``, is refused. The three files are written to a temporary folder beside ``--out`` and
+renamed into place at the end, so a failed export leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -22,6 +28,9 @@ import contextlib
 import hashlib
 import json
 import logging
+import os
+import shutil
+import tempfile
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -30,6 +39,7 @@ from typing import Any, cast
 
 import numpy as np
 import torch
+import yaml
 from torch import nn
 
 from rvop_dist.config import Config, UserError, load_config, to_dict
@@ -46,7 +56,9 @@ from rvop_dist.sac.networks import (
     network_input,
     with_identity_normalizer,
 )
-from rvop_dist.train.checkpoint import load_checkpoint
+from rvop_dist.train.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
+
+log = logging.getLogger(__name__)
 
 ONNX_OPSET = 18  # the lowest the torch.export-based exporter writes; onnxruntime >= 1.14 runs it
 INPUT_NAME, OUTPUT_NAME = "obs", "action"
@@ -83,33 +95,103 @@ class DeterministicActor(nn.Module):
         return torch.tanh(self.mu_head(self.trunk(network_input(obs, self.normalizer, self.goal_features))))
 
 
+LEARNER_KEYS = ("obs_dim", "act_dim", "hidden_sizes", "actor")  # what an actor is built from
+
+
+def check_learner_state(state: dict[str, Any], checkpoint: str | Path) -> None:
+    """Raise ``CheckpointError`` naming the file and every missing key if ``state`` (a loaded
+    learner.pt) is not an SACLearner state, e.g. another program's valid torch file."""
+    missing = [key for key in LEARNER_KEYS if key not in state]
+    if missing:
+        raise CheckpointError(
+            f"{_learner_file(checkpoint)} is not an rvop-dist learner state: missing keys "
+            f"{', '.join(map(repr, missing))} (it holds {', '.join(map(repr, list(state)[:6])) or 'nothing'})"
+        )
+
+
+def _learner_file(checkpoint: str | Path) -> Path:
+    """The learner.pt a checkpoint path or run directory resolves to (only for messages)."""
+    path = Path(checkpoint)
+    if (path / "checkpoints").is_dir():
+        path = latest_checkpoint(path) or path
+    return path / "learner.pt"
+
+
 def load_actor(checkpoint: str | Path) -> tuple[TanhGaussianActor, dict[str, Any], dict[str, Any]]:
     """(actor in eval mode, learner_state, counters) of a checkpoint folder or run directory (latest)."""
     state, counters = load_checkpoint(Path(checkpoint))
+    check_learner_state(state, checkpoint)
     obs_dim, weights = int(state["obs_dim"]), state["actor"]
-    actor = TanhGaussianActor(
-        obs_dim,
-        int(state["act_dim"]),
-        list(state["hidden_sizes"]),
-        goal_features=has_goal_features(weights, obs_dim),  # the input layer is read from the weights
-    )
-    actor.load_state_dict(with_identity_normalizer(actor, weights), strict=True)
+    try:
+        actor = TanhGaussianActor(
+            obs_dim,
+            int(state["act_dim"]),
+            list(state["hidden_sizes"]),
+            goal_features=has_goal_features(weights, obs_dim),  # the input layer is read from the weights
+        )
+        actor.load_state_dict(with_identity_normalizer(actor, weights), strict=True)
+    except (RuntimeError, KeyError, TypeError, ValueError) as err:  # torch's shape report is many lines
+        reason = " ".join(str(err).split())[:300]
+        raise CheckpointError(
+            f"{_learner_file(checkpoint)}: its actor weights do not fit obs_dim {obs_dim}, "
+            f"hidden_sizes {state['hidden_sizes']} ({reason})"
+        ) from None
     return actor.eval().requires_grad_(False), state, counters
 
 
+ALLOW_DEFAULTS = "--allow-default-config"
+
+
 def export_config(
-    checkpoint: str | Path, paths: Sequence[str | Path] = (), overrides: Sequence[str] = ()
+    checkpoint: str | Path,
+    paths: Sequence[str | Path] = (),
+    overrides: Sequence[str] = (),
+    *,
+    allow_defaults: bool = False,
 ) -> Config:
-    """Defaults, then the run's config.yaml, then ``paths`` and ``overrides``. A checkpoint without
-    a run config needs ``paths`` or ``overrides``: the defaults alone could silently describe
-    another robot or control rate than the one the policy was trained for."""
-    found = run_config_path(checkpoint)
-    if found is None and not paths and not overrides:
-        raise FileNotFoundError(
-            f"{checkpoint}: no config.yaml of its run found (looked in it and two folders up); pass the "
-            "training config with --config RUN_DIR/config.yaml so the export records the right robot and rate"
-        )
+    """Defaults, then the run's config.yaml, then ``paths`` and ``overrides``.
+
+    The run's config must exist and hold settings; without it, a non-empty ``paths`` file must
+    stand in (the training config). Defaults, even with ``--set`` overrides, could silently
+    describe another robot radius, sensing range or control rate than the policy was trained
+    with, so they need ``allow_defaults``."""
+    found = export_run_config(checkpoint)
+    if found is not None and _is_empty_yaml(found):
+        if not allow_defaults:
+            raise UserError(
+                f"{found} is empty, so the export would record the default robot radius, sensing range "
+                f"and control rate; pass the run's training config with --config, or {ALLOW_DEFAULTS} "
+                "to export the defaults on purpose"
+            )
+        found = None
+    if found is None and not any(not _is_empty_yaml(Path(p)) for p in paths if Path(p).is_file()):
+        if not allow_defaults:
+            raise UserError(
+                f"{checkpoint}: no config.yaml of its run found (looked in it, and in RUN_DIR for "
+                "RUN_DIR/checkpoints/ckpt-*); pass the training config with --config RUN_DIR/config.yaml "
+                f"so the export records the right robot and rate, or {ALLOW_DEFAULTS} to export the defaults"
+            )
+        log.warning("%s: exporting with the default config (%s)", checkpoint, ALLOW_DEFAULTS)
     return load_config([*([found] if found else []), *paths], overrides)
+
+
+def export_run_config(checkpoint: str | Path) -> Path | None:
+    """``run_config_path`` (rvop_dist/eval/policies.py), trusted two folders up only for a
+    checkpoint inside a run's ``checkpoints/``: a checkpoint folder copied away from its run must
+    not pick up whatever config.yaml lies two folders above its copy."""
+    found = run_config_path(checkpoint)
+    path = Path(checkpoint)
+    if found is not None and found.parent != path and path.parent.name != "checkpoints":
+        return None
+    return found
+
+
+def _is_empty_yaml(path: Path) -> bool:
+    """True for a file with no settings (blank or only comments); a broken file is load_config's to report."""
+    try:
+        return yaml.safe_load(path.read_text()) in (None, {})
+    except yaml.YAMLError:
+        return False
 
 
 def layer_arrays(actor: TanhGaussianActor) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
@@ -237,14 +319,14 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
     out = Path(out)
     if out.suffix.lower() != ".onnx":
         raise UserError(f"--out {out}: use a file name ending in .onnx (the .npz and .json go beside it)")
-    check_output_file(out, "--out")
+    npz_path, json_path = exported_paths(out)
+    check_export_destination(out)
     actor, state, counters = load_actor(checkpoint)
     if int(state["obs_dim"]) != cfg.env.obs.obs_dim:
         raise UserError(
             f"{checkpoint}: actor takes obs_dim {state['obs_dim']}, the config's env.obs gives "
             f"{cfg.env.obs.obs_dim} (is --config the run's training config?)"
         )
-    npz_path, json_path = exported_paths(out)
     arrays, layers = layer_arrays(actor)
     transform_arrays, input_spec = input_arrays(actor)
     arrays.update(transform_arrays)
@@ -253,14 +335,65 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
         with open(tmp, "wb") as fh:  # np.savez would append ".npz" to a path
             np.savez(fh, **cast(dict[str, Any], arrays))  # numpy's stub matches **ndarray to allow_pickle
 
-    atomic_write(npz_path, write_npz)
-    digest = hashlib.sha256(npz_path.read_bytes()).hexdigest()
-    atomic_write(out, lambda tmp: _write_onnx(DeterministicActor(actor), int(state["obs_dim"]), tmp))
-    meta = export_metadata(
-        cfg, state, counters, layers, input_spec, checkpoint=checkpoint, onnx_name=out.name, npz_sha256=digest
-    )
-    atomic_write_text(json_path, json.dumps(meta, indent=2) + "\n")
+    # All three are written in a temporary folder beside --out, then renamed into place (the JSON,
+    # which holds the npz's hash, last): a failure leaves no partial export behind.
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        staged = [staging / p.name for p in (npz_path, out, json_path)]
+        atomic_write(staged[0], write_npz)
+        digest = hashlib.sha256(staged[0].read_bytes()).hexdigest()
+        atomic_write(
+            staged[1], lambda tmp: _write_onnx(DeterministicActor(actor), int(state["obs_dim"]), tmp)
+        )
+        meta = export_metadata(
+            cfg,
+            state,
+            counters,
+            layers,
+            input_spec,
+            checkpoint=checkpoint,
+            onnx_name=out.name,
+            npz_sha256=digest,
+        )
+        atomic_write_text(staged[2], json.dumps(meta, indent=2) + "\n")
+        for src, dst in zip(staged, (npz_path, out, json_path), strict=True):
+            os.replace(src, dst)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return ExportedFiles(out, npz_path, json_path)
+
+
+def check_export_destination(out: Path) -> None:
+    """Refuse, before any work, an ``--out`` that would replace a file or write into a run or model folder.
+
+    One rule for the three files: none is ever replaced. An existing .onnx was already refused;
+    its .npz and .json siblings are part of the same export, so they are refused too."""
+    files = (out, *exported_paths(out))
+    for path in files:
+        if path.exists():
+            names = ", ".join(p.name for p in files)
+            raise UserError(
+                f"--out {out}: {path} already exists (an export writes {names} and replaces none of them); "
+                "remove it or choose another --out"
+            )
+    check_output_file(out, "--out")
+    for folder in out.absolute().parents:
+        if _is_run_or_model_folder(folder):
+            raise UserError(
+                f"--out {out}: {folder}: a run or model folder, which exports never write into; "
+                f"choose an --out outside it, e.g. --out exports/{out.name}"
+            )
+
+
+def _is_run_or_model_folder(folder: Path) -> bool:
+    """A run, a shipped model or a checkpoint folder. config.yaml alone is not enough: many
+    projects keep one, and exports into them are fine."""
+    return (
+        (folder / "checkpoints").is_dir()
+        or (folder / "metrics.csv").is_file()
+        or (folder / "learner.pt").is_file()
+    )
 
 
 def _write_onnx(model: DeterministicActor, obs_dim: int, path: Path) -> None:
