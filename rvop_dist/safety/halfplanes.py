@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from rvop_dist.obs.contours import Contours
+
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
@@ -90,3 +92,104 @@ def agent_lines(
     direction = np.where(on_disc[..., None], disc_dir, leg_dir)
     u = np.where(on_disc[..., None], disc_u, leg_u)
     return velocity + responsibility[..., None] * u, direction
+
+
+def contour_clearance(positions: FloatArray, contours: Contours) -> tuple[FloatArray, FloatArray]:
+    """Nearest point of every static entity's inflated contour, for every robot.
+
+    positions (B, 2). Returns (normal (B, E, 2), clearance (B, E)): ``normal`` is the unit vector
+    from the robot into the obstacle at its nearest contour point, ``clearance`` the distance to
+    that point, negative when the robot is inside the contour (penetration depth).
+    """
+    pos = positions[:, None, :]
+    s = contours.straight
+    # Straight pieces: nearest point of the segment; inside when on the obstacle side of its line.
+    p1, edge, n_in = s[:, 2:4], s[:, 4:6] - s[:, 2:4], s[:, 0:2]
+    rel1 = p1 - pos
+    t = np.clip(-dot(rel1, edge) / dot(edge, edge), 0.0, 1.0)
+    to_s = rel1 + t[..., None] * edge
+    dist_s = np.sqrt(dot(to_s, to_s))
+    inside_s = dot(rel1, n_in) < 0.0
+    # from the robot into the obstacle; a robot exactly on the contour takes the piece's normal
+    normal_s = np.where(
+        (dist_s > 0.0)[..., None],
+        to_s / np.where(dist_s > 0.0, dist_s, 1.0)[..., None] * np.where(inside_s, -1.0, 1.0)[..., None],
+        n_in,
+    )
+    # Arcs: the radial projection when it falls on the arc, else the nearer end point.
+    a, terms = contours.arcs, contours.arc_terms
+    centre, rho = a[:, 0:2], a[:, 2]
+    w1 = np.stack([terms.w1.real, terms.w1.imag], axis=-1)
+    w2 = np.stack([terms.w2.real, terms.w2.imag], axis=-1)
+    from_c = pos - centre
+    dc = np.sqrt(dot(from_c, from_c))
+    radial = (det(w1, from_c) >= 0.0) & (det(w2, from_c) >= 0.0) & (dc > 0.0)
+    to_a1, to_a2 = a[:, 3:5] - pos, a[:, 5:7] - pos
+    d1, d2 = dot(to_a1, to_a1), dot(to_a2, to_a2)
+    to_end = np.where((d1 <= d2)[..., None], to_a1, to_a2)
+    to_a = np.where(radial[..., None], from_c * (rho / np.where(dc > 0.0, dc, 1.0) - 1.0)[..., None], to_end)
+    dist_a = np.sqrt(dot(to_a, to_a))
+    inside_a = dc < rho
+    normal_a = np.where(
+        (dist_a > 0.0)[..., None],
+        to_a / np.where(dist_a > 0.0, dist_a, 1.0)[..., None] * np.where(inside_a, -1.0, 1.0)[..., None],
+        normalize(-from_c),
+    )
+    # Per entity, the piece nearest to the robot; index -1 (table padding) hits the inf column.
+    dist = np.concatenate([dist_s, dist_a, np.full((len(positions), 1), np.inf)], axis=1)
+    signed = np.concatenate(
+        [np.where(inside_s, -dist_s, dist_s), np.where(inside_a, -dist_a, dist_a)], axis=1
+    )
+    normals = np.concatenate([normal_s, normal_a], axis=1)
+    pieces = contours.piece_table[None]  # (1, E, P)
+    best = np.take_along_axis(pieces, np.argmin(dist[:, pieces[0]], axis=2)[..., None], axis=2)[..., 0]
+    return np.take_along_axis(normals, best[..., None], axis=1), np.take_along_axis(signed, best, axis=1)
+
+
+def contour_lines(
+    positions: FloatArray,
+    contours: Contours,
+    *,
+    margin: float,
+    inv_tau: float,
+    reach: float,
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """One line per static entity whose gap (clearance - margin) is below ``reach``, nearest first:
+    {v : v . n <= gap * inv_tau}. Farther entities are dropped: with |v| <= v_max their line cannot
+    bind once gap * inv_tau >= v_max, so ``reach`` = v_max * tau. Returns (point, direction, valid),
+    (B, K, 2), (B, K, 2), (B, K), K = the most entities any robot keeps."""
+    n_rows = len(positions)
+    if contours.num_entities == 0:
+        return np.zeros((n_rows, 0, 2)), np.zeros((n_rows, 0, 2)), np.zeros((n_rows, 0), bool)
+    normal, clearance = contour_clearance(positions, contours)
+    gap = clearance - margin
+    near = gap < reach
+    k = int(near.sum(axis=1).max(initial=0))
+    order = np.argsort(np.where(near, gap, np.inf), axis=1, kind="stable")[:, :k]
+    n = np.take_along_axis(normal, order[..., None], axis=1)
+    point = n * (np.take_along_axis(gap, order, axis=1) * inv_tau)[..., None]
+    return point, perp(n), np.take_along_axis(near, order, axis=1)
+
+
+def overlap_lines(
+    rel_pos: FloatArray,
+    rel_vel: FloatArray,
+    velocity: FloatArray,
+    responsibility: FloatArray,
+    *,
+    combined_radius: FloatArray,
+    inv_tau: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Lines for neighbours already closer than ``combined_radius`` (arguments as ``agent_lines``).
+
+    Every relative velocity is then in the velocity obstacle, so ORCA's nearest-boundary rule has
+    nothing to hold on to (RVO2 resolves the overlap within one time step, a hard push). Instead,
+    like an obstacle line: the closing speed along n = rel_pos / |rel_pos| becomes at most
+    gap / tau (gap < 0: they separate at |gap| / tau), and A takes its share of the change u.
+    A neighbour at the same position has no direction and gives no constraint (zero direction).
+    """
+    dist = np.sqrt(dot(rel_pos, rel_pos))
+    n = rel_pos / np.where(dist > 0.0, dist, 1.0)[..., None]
+    gap = dist - combined_radius
+    u = (gap * inv_tau - dot(rel_vel, n))[..., None] * n
+    return velocity + responsibility[..., None] * u, perp(n)
