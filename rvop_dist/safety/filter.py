@@ -280,9 +280,18 @@ def _lines(
         point, direction = agent_lines(
             *args, share, combined_radius=combined, inv_tau=inv_tau, inv_dt=inv_tau
         )
-        o_point, o_direction = overlap_lines(*args, share, combined_radius=combined, inv_tau=inv_tau)
-    overlap = (dot(rel_pos, rel_pos) <= combined**2)[..., None]
-    point, direction = np.where(overlap, o_point, point), np.where(overlap, o_direction, direction)
+        overlap = dot(rel_pos, rel_pos) <= combined**2
+        if overlap.any():
+            o_point, o_direction = overlap_lines(*args, share, combined_radius=combined, inv_tau=inv_tau)
+            point = np.where(overlap[..., None], o_point, point)
+            direction = np.where(overlap[..., None], o_direction, direction)
+    # A line whose forbidden side misses the speed disc (det(d, p) <= -v_max) never binds: drop it,
+    # and move the remaining lines to the front so the LP loops over fewer slots.
+    valid = rows.in_range & (det(direction, point) > -max_speed)
+    keep = np.argsort(~valid, axis=1, kind="stable")[:, : int(valid.sum(axis=1).max(initial=0))]
+    point = np.take_along_axis(point, keep[..., None], axis=1)
+    direction = np.take_along_axis(direction, keep[..., None], axis=1)
+    valid = np.take_along_axis(valid, keep, axis=1)
     b = len(rows.pos)
     if contours is None:
         obst = np.zeros((b, 0, 2)), np.zeros((b, 0, 2)), np.zeros((b, 0), bool)
@@ -292,7 +301,7 @@ def _lines(
         obst = contour_lines(rows.pos, contours, margin=config.margin, inv_tau=1.0 / tau_o, reach=reach)
     points = np.concatenate([obst[0], point], axis=1)
     dirs = np.concatenate([obst[1], direction], axis=1)
-    return points, dirs, np.concatenate([obst[2], rows.in_range], axis=1), obst[2].shape[1]
+    return points, dirs, np.concatenate([obst[2], valid], axis=1), obst[2].shape[1]
 
 
 def violations(points: FloatArray, dirs: FloatArray, valid: BoolArray, v: FloatArray) -> FloatArray:

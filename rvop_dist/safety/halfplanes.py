@@ -16,6 +16,8 @@ and a unit direction d (arrays (..., 2)); the allowed velocities are on its left
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import numpy.typing as npt
 
@@ -33,9 +35,20 @@ def dot(a: FloatArray, b: FloatArray) -> FloatArray:
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
 
 
+_PERP = np.array([-1.0, 1.0])  # (x, y) -> (-y, x) as a swap and a sign: cheaper than np.stack
+_X_AXIS = np.array([1.0, 0.0])
+
+
 def perp(a: FloatArray) -> FloatArray:
     """Rotate by +90 degrees."""
-    return np.stack([-a[..., 1], a[..., 0]], axis=-1)
+    return a[..., ::-1] * _PERP
+
+
+def pair(x: FloatArray, y: FloatArray) -> FloatArray:
+    """(..., 2) from x and y (np.stack costs several times more on the small arrays used here)."""
+    out = np.empty(np.broadcast_shapes(np.shape(x), np.shape(y)) + (2,))
+    out[..., 0], out[..., 1] = x, y
+    return out
 
 
 def normalize(a: FloatArray) -> FloatArray:
@@ -48,14 +61,14 @@ def left_leg(rel: FloatArray, radius: float | FloatArray) -> FloatArray:
     dsq = dot(rel, rel)
     leg = np.sqrt(np.maximum(dsq - radius**2, 0.0))
     x, y = rel[..., 0], rel[..., 1]
-    return np.stack([x * leg - y * radius, x * radius + y * leg], axis=-1) / dsq[..., None]
+    return pair(x * leg - y * radius, x * radius + y * leg) / dsq[..., None]
 
 
 def right_leg(rel: FloatArray, radius: float | FloatArray) -> FloatArray:
     dsq = dot(rel, rel)
     leg = np.sqrt(np.maximum(dsq - radius**2, 0.0))
     x, y = rel[..., 0], rel[..., 1]
-    return np.stack([x * leg + y * radius, -x * radius + y * leg], axis=-1) / dsq[..., None]
+    return pair(x * leg + y * radius, -x * radius + y * leg) / dsq[..., None]
 
 
 def agent_lines(
@@ -82,7 +95,7 @@ def agent_lines(
     on_disc = ~apart | ((dot1 < 0.0) & (dot1**2 > r_sq * w_sq))
     w_len = np.sqrt(w_sq)
     unit_w = w / np.where(w_len > 0.0, w_len, 1.0)[..., None]
-    disc_dir = np.stack([unit_w[..., 1], -unit_w[..., 0]], axis=-1)
+    disc_dir = -perp(unit_w)  # (w_y, -w_x)
     disc_u = (r * np.where(apart, inv_tau, inv_dt) - w_len)[..., None] * unit_w
 
     left = det(rel_pos, w) > 0.0  # legs are only used when apart, so dsq > r_sq > 0 there
@@ -94,56 +107,94 @@ def agent_lines(
     return velocity + responsibility[..., None] * u, direction
 
 
-def contour_clearance(positions: FloatArray, contours: Contours) -> tuple[FloatArray, FloatArray]:
+class _Shapes(NamedTuple):
+    """A ``Contours`` as shapes: circles (centre, inflated radius) and, for every other entity
+    (convex polygon or wall), its edges before inflation, padded to W by repeating the first:
+    start (E', W, 2), edge vector, 1 / |edge|^2, outward unit normal; and the inflation (E',)."""
+
+    centre: FloatArray
+    rho: FloatArray
+    start: FloatArray
+    edge: FloatArray
+    inv_len_sq: FloatArray
+    out_normal: FloatArray
+    inflate: FloatArray
+
+
+_shapes_cache: list[tuple[Contours, _Shapes]] = []  # the last contours used: the map rarely changes
+
+
+def _shapes(contours: Contours) -> _Shapes:
+    if _shapes_cache and _shapes_cache[0][0] is contours:
+        return _shapes_cache[0][1]
+    nc, n_straight = contours.num_circles, len(contours.straight)
+    table = contours.piece_table[nc:]
+    ids = np.where((table >= 0) & (table < n_straight), table, -1)
+    # straight pieces come first in an entity's row: pad with its first one (same min and max)
+    ids = np.where(ids >= 0, ids, ids[:, :1])[:, : int((ids >= 0).sum(axis=1).max(initial=1))]
+    s = contours.straight[ids] if len(ids) else np.zeros((0, 1, 6))
+    first_arc = np.argmax(table >= n_straight, axis=1)
+    inflate = (
+        contours.arcs[table[np.arange(len(table)), first_arc] - n_straight, 2] if len(ids) else np.zeros(0)
+    )
+    n_in = s[..., 0:2]
+    start = s[..., 2:4] + inflate[:, None, None] * n_in  # the straight piece is the edge moved out
+    edge = s[..., 4:6] - s[..., 2:4]
+    shapes = _Shapes(
+        contours.bounds[:nc, :2], contours.bounds[:nc, 2], start, edge, 1.0 / dot(edge, edge), -n_in, inflate
+    )
+    _shapes_cache[:] = [(contours, shapes)]
+    return shapes
+
+
+def contour_clearance(
+    positions: FloatArray, contours: Contours, *, within: float = np.inf
+) -> tuple[FloatArray, FloatArray]:
     """Nearest point of every static entity's inflated contour, for every robot.
 
     positions (B, 2). Returns (normal (B, E, 2), clearance (B, E)): ``normal`` is the unit vector
     from the robot into the obstacle at its nearest contour point, ``clearance`` the distance to
-    that point, negative when the robot is inside the contour (penetration depth).
+    that point, negative inside the contour (minus the penetration depth). The inflated contour is
+    the obstacle grown by the inflation, so clearance = signed distance to the obstacle - inflation.
+    Polygons and walls whose bounding disc is ``within`` or farther get clearance inf (not computed).
     """
-    pos = positions[:, None, :]
-    s = contours.straight
-    # Straight pieces: nearest point of the segment; inside when on the obstacle side of its line.
-    p1, edge, n_in = s[:, 2:4], s[:, 4:6] - s[:, 2:4], s[:, 0:2]
-    rel1 = p1 - pos
-    t = np.clip(-dot(rel1, edge) / dot(edge, edge), 0.0, 1.0)
-    to_s = rel1 + t[..., None] * edge
-    dist_s = np.sqrt(dot(to_s, to_s))
-    inside_s = dot(rel1, n_in) < 0.0
-    # from the robot into the obstacle; a robot exactly on the contour takes the piece's normal
-    normal_s = np.where(
-        (dist_s > 0.0)[..., None],
-        to_s / np.where(dist_s > 0.0, dist_s, 1.0)[..., None] * np.where(inside_s, -1.0, 1.0)[..., None],
-        n_in,
-    )
-    # Arcs: the radial projection when it falls on the arc, else the nearer end point.
-    a, terms = contours.arcs, contours.arc_terms
-    centre, rho = a[:, 0:2], a[:, 2]
-    w1 = np.stack([terms.w1.real, terms.w1.imag], axis=-1)
-    w2 = np.stack([terms.w2.real, terms.w2.imag], axis=-1)
-    from_c = pos - centre
-    dc = np.sqrt(dot(from_c, from_c))
-    radial = (det(w1, from_c) >= 0.0) & (det(w2, from_c) >= 0.0) & (dc > 0.0)
-    to_a1, to_a2 = a[:, 3:5] - pos, a[:, 5:7] - pos
-    d1, d2 = dot(to_a1, to_a1), dot(to_a2, to_a2)
-    to_end = np.where((d1 <= d2)[..., None], to_a1, to_a2)
-    to_a = np.where(radial[..., None], from_c * (rho / np.where(dc > 0.0, dc, 1.0) - 1.0)[..., None], to_end)
-    dist_a = np.sqrt(dot(to_a, to_a))
-    inside_a = dc < rho
-    normal_a = np.where(
-        (dist_a > 0.0)[..., None],
-        to_a / np.where(dist_a > 0.0, dist_a, 1.0)[..., None] * np.where(inside_a, -1.0, 1.0)[..., None],
-        normalize(-from_c),
-    )
-    # Per entity, the piece nearest to the robot; index -1 (table padding) hits the inf column.
-    dist = np.concatenate([dist_s, dist_a, np.full((len(positions), 1), np.inf)], axis=1)
-    signed = np.concatenate(
-        [np.where(inside_s, -dist_s, dist_s), np.where(inside_a, -dist_a, dist_a)], axis=1
-    )
-    normals = np.concatenate([normal_s, normal_a], axis=1)
-    pieces = contours.piece_table[None]  # (1, E, P)
-    best = np.take_along_axis(pieces, np.argmin(dist[:, pieces[0]], axis=2)[..., None], axis=2)[..., 0]
-    return np.take_along_axis(normals, best[..., None], axis=1), np.take_along_axis(signed, best, axis=1)
+    sh = _shapes(contours)
+    nc = contours.num_circles
+    to_c = sh.centre - positions[:, None, :]  # circles: closed form
+    dc = np.sqrt(dot(to_c, to_c))
+    normal = np.zeros((len(positions), contours.num_entities, 2))
+    normal[:, :nc] = np.where((dc > 0.0)[..., None], to_c / np.where(dc > 0.0, dc, 1.0)[..., None], _X_AXIS)
+    clearance = np.full((len(positions), contours.num_entities), np.inf)
+    clearance[:, :nc] = dc - sh.rho
+    # convex polygons and walls, only the (robot, entity) pairs whose bounding disc is near
+    to_b = contours.bounds[nc:, :2] - positions[:, None, :]
+    rows, ents = np.nonzero(np.sqrt(dot(to_b, to_b)) - contours.bounds[nc:, 2] < within)
+    if rows.size:
+        n, c = _polygon_clearance(positions[rows], ents, sh)
+        normal[rows, nc + ents], clearance[rows, nc + ents] = n, c
+    return normal, clearance
+
+
+def _polygon_clearance(
+    pos: FloatArray, ents: npt.NDArray[np.intp], sh: _Shapes
+) -> tuple[FloatArray, FloatArray]:
+    """``contour_clearance`` of polygon/wall ``ents`` (P,) (indices among them) from ``pos`` (P, 2):
+    outside, the nearest edge point; inside, the nearest edge line."""
+    start, edge, out_normal = sh.start[ents], sh.edge[ents], sh.out_normal[ents]  # (P, W, 2)
+    rel = pos[:, None, :] - start
+    t = np.clip(dot(rel, edge) * sh.inv_len_sq[ents], 0.0, 1.0)
+    from_edge = rel - t[..., None] * edge
+    dsq = dot(from_edge, from_edge)
+    beyond = dot(rel, out_normal)
+    every = np.arange(len(ents))
+    nearest, deepest = np.argmin(dsq, axis=1), np.argmax(beyond, axis=1)
+    depth = beyond[every, deepest]
+    inside = depth < 0.0  # strictly inside every edge line (never for a wall: its two sides cancel)
+    dist = np.sqrt(dsq[every, nearest])
+    on_edge = ~inside & (dist <= 0.0)
+    away = from_edge[every, nearest] / np.where(on_edge, 1.0, dist)[:, None]
+    normal = np.where((inside | on_edge)[:, None], -out_normal[every, deepest], -away)
+    return normal, np.where(inside, depth, dist) - sh.inflate[ents]
 
 
 def contour_lines(
@@ -158,17 +209,15 @@ def contour_lines(
     {v : v . n <= gap * inv_tau}. Farther entities are dropped: with |v| <= v_max their line cannot
     bind once gap * inv_tau >= v_max, so ``reach`` = v_max * tau. Returns (point, direction, valid),
     (B, K, 2), (B, K, 2), (B, K), K = the most entities any robot keeps."""
-    n_rows = len(positions)
-    if contours.num_entities == 0:
-        return np.zeros((n_rows, 0, 2)), np.zeros((n_rows, 0, 2)), np.zeros((n_rows, 0), bool)
-    normal, clearance = contour_clearance(positions, contours)
+    normal, clearance = contour_clearance(positions, contours, within=reach + margin)
     gap = clearance - margin
     near = gap < reach
     k = int(near.sum(axis=1).max(initial=0))
     order = np.argsort(np.where(near, gap, np.inf), axis=1, kind="stable")[:, :k]
     n = np.take_along_axis(normal, order[..., None], axis=1)
-    point = n * (np.take_along_axis(gap, order, axis=1) * inv_tau)[..., None]
-    return point, perp(n), np.take_along_axis(near, order, axis=1)
+    valid = np.take_along_axis(near, order, axis=1)
+    gap = np.where(valid, np.take_along_axis(gap, order, axis=1), 0.0)  # padding: inf -> a harmless 0
+    return n * (gap * inv_tau)[..., None], perp(n), valid
 
 
 def overlap_lines(

@@ -1,0 +1,157 @@
+"""Benchmark the safety filter's cost per robot-step beside the observation's, in one run.
+
+States come from a real episode of a scene (default 6-2: 30 robots, 35 small obstacles) stepped in
+``MultiRobotEnv``: every robot is commanded towards its goal at v_max plus uniform noise of
+``--noise`` v_max (random actions that still cross the crowded centre), and the env executes the
+filtered commands, so the states are the ones a filtered evaluation sees. Then, on each recorded
+control step, interleaved so that machine noise hits all alike:
+
+* observation: ``compute_rvop`` + ``build_observation`` for all robots at O_max = 16 (what
+  ``MultiRobotEnv`` builds per step), per robot-step = time / N;
+* filter, scene form: ``filter_actions`` for all active robots (evaluation), time / active robots;
+* filter, one robot: ``filter_action`` per active robot with the others as its neighbours (the
+  deploy call), per call.
+
+Prints medians over the steps (microseconds per robot-step), the ratios to the observation, and
+how often the filter acted.
+
+    .venv/bin/python tools/bench_safety.py [--scene 6-2] [--steps 400] [--noise 0.5] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rvop_dist.config import EnvConfig  # noqa: E402
+from rvop_dist.env import MultiRobotEnv  # noqa: E402
+from rvop_dist.obs.observation import build_observation  # noqa: E402
+from rvop_dist.obs.rvop import compute_rvop  # noqa: E402
+from rvop_dist.safety import Neighbours, SafetyConfig, command_velocity, filter_action, filter_actions  # noqa: E402
+
+
+def record(
+    scene: str, steps: int, noise: float, seed: int, config: SafetyConfig
+) -> tuple[MultiRobotEnv, list]:
+    """Step a filtered noisy goal-seeking episode; per step (positions, velocities, headings,
+    yaw rates, actions, active)."""
+    env = MultiRobotEnv(EnvConfig(scene=scene))
+    env.reset(seed)
+    rng = np.random.default_rng(seed)
+    states = []
+    for _ in range(steps):
+        sim = env.sim
+        pos, vel, head = sim.positions.copy(), sim.velocities.copy(), sim.headings.copy()
+        to_goal = env.goals - pos
+        world = to_goal / np.maximum(np.linalg.norm(to_goal, axis=1, keepdims=True), 1e-9)
+        c, s = np.cos(head), np.sin(head)
+        body = np.stack([c * world[:, 0] + s * world[:, 1], -s * world[:, 0] + c * world[:, 1]], axis=1)
+        actions = np.clip(body + rng.uniform(-noise, noise, body.shape), -1.0, 1.0)
+        active = ~env.reached
+        states.append((pos, vel, head, sim.yaw_rates.copy(), actions, active))
+        filtered, _ = filter_actions(actions, head, pos, vel, **filter_kwargs(env, config, active))
+        if env.step(np.where(active[:, None], filtered, 0.0)).episode_over:
+            break
+    return env, states
+
+
+def filter_kwargs(env: MultiRobotEnv, config: SafetyConfig, active: np.ndarray) -> dict:
+    return dict(
+        radius=env.cfg.robot.radius,
+        max_speed=env.cfg.robot.max_speed,
+        active=active,
+        contours=env._contours,
+        config=config,
+        max_neighbours=env.cfg.obs.max_entities,
+        sensing_range=env.cfg.obs.sensing_range,
+    )
+
+
+def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig) -> dict:
+    env, states = record(scene, steps, noise, seed, config)
+    cfg, n = env.cfg, env.num_robots
+    obs_us, batch_us, single_us, acted, change = [], [], [], [], []
+    for pos, vel, head, yaw_rates, actions, active in states:
+        t0 = time.perf_counter()
+        rvop = compute_rvop(
+            pos,
+            vel,
+            env._contours,
+            robot_radius=cfg.robot.radius + cfg.obs.safety_margin,
+            sensing_range=cfg.obs.sensing_range,
+            apex=cfg.obs.apex,
+        )
+        build_observation(
+            rvop,
+            positions=pos,
+            headings=head,
+            velocities=vel,
+            yaw_rates=yaw_rates,
+            goals=env.goals,
+            cfg=cfg.obs,
+        )
+        t1 = time.perf_counter()
+        kw = filter_kwargs(env, config, active)
+        _, out = filter_actions(actions, head, pos, vel, **kw)
+        t2 = time.perf_counter()
+        rows = np.flatnonzero(active)
+        del kw["active"]
+        for i in rows:
+            others = np.arange(n) != i
+            nb = Neighbours(pos[others], vel[others], cfg.robot.radius, reciprocal=active[others])
+            filter_action(actions[i], head[i], pos[i], vel[i], neighbours=nb, **kw)
+        t3 = time.perf_counter()
+        obs_us.append(1e6 * (t1 - t0) / n)
+        batch_us.append(1e6 * (t2 - t1) / len(rows))
+        single_us.append(1e6 * (t3 - t2) / len(rows))
+        acted.append(out.changed[rows].mean())
+        moved = rows[out.changed[rows]]
+        if moved.size:
+            delta = out.velocities[moved] - command_velocity(actions[moved], head[moved], cfg.robot.max_speed)
+            change.append(float(np.linalg.norm(delta, axis=1).mean()))
+    med = {k: statistics.median(v) for k, v in (("obs", obs_us), ("batch", batch_us), ("single", single_us))}
+    mean_change = float(np.mean(change)) if change else 0.0
+    return {
+        "scene": scene,
+        "robots": n,
+        "steps": len(states),
+        "acted": float(np.mean(acted)),
+        "change": mean_change,
+        **med,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--scene", default="6-2")
+    parser.add_argument("--steps", type=int, default=400, help="control steps recorded (at most)")
+    parser.add_argument("--noise", type=float, default=0.5, help="uniform action noise, fraction of v_max")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--margin", type=float, default=SafetyConfig.margin)
+    parser.add_argument("--horizon", type=float, default=SafetyConfig.horizon)
+    args = parser.parse_args(argv)
+    r = bench(
+        args.scene, args.steps, args.noise, args.seed, SafetyConfig(margin=args.margin, horizon=args.horizon)
+    )
+    print(
+        f"scene {r['scene']} ({r['robots']} robots), {r['steps']} control steps, O_max 16; "
+        f"the filter acted on {100 * r['acted']:.1f} % of robot-steps, mean change {r['change']:.3f} m/s"
+    )
+    print("| per robot-step (median over steps) | us | / observation |")
+    print("|---|---|---|")
+    print(f"| observation (compute_rvop + build_observation, whole scene) | {r['obs']:.1f} | 1.00 |")
+    print(f"| filter, scene form (filter_actions) | {r['batch']:.1f} | {r['batch'] / r['obs']:.2f} |")
+    print(f"| filter, one robot (filter_action, deploy) | {r['single']:.1f} | {r['single'] / r['obs']:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
