@@ -7,8 +7,8 @@ the speed disc |v| <= radius.
 
 * ``linear_program1``: the best point on one line, given the earlier lines (a 1-D interval);
 * ``linear_program2``: Seidel-style incremental LP: the point closest to ``opt`` (or furthest
-  along a direction) in all half-planes, visiting the lines in order and re-solving on one only
-  when the current optimum violates it;
+  along a direction) in all half-planes, visiting each line once and re-solving on it only when
+  the current optimum violates it;
 * ``linear_program3``: the infeasible case: the least-violating velocity, i.e. the minimum over v
   of the largest violation of the soft lines, with the first ``n_obstacle_slots`` lines hard.
 
@@ -31,30 +31,30 @@ RVO_EPSILON = 1e-5  # same tolerance as RVO2 for parallel lines and "already cov
 def linear_program1(
     points: FloatArray,
     dirs: FloatArray,
-    line: npt.NDArray[np.int64],
     prior_valid: BoolArray,
     radius: float,
     opt: FloatArray,
     direction_opt: bool,
     eps: float = RVO_EPSILON,
 ) -> tuple[BoolArray, FloatArray]:
-    """Best point on line ``line[r]`` of row r of ``points``/``dirs`` (R, L, 2) inside the lines
-    ``prior_valid`` (R, L) marks and the speed disc. Returns (feasible (R,), point (R, 2))."""
-    every = np.arange(len(line))
-    p, d = points[every, line], dirs[every, line]
+    """Best point on the last line of ``points``/``dirs`` (R, i+1, 2) inside the earlier valid
+    lines and the speed disc. Returns (feasible (R,), point (R, 2))."""
+    p, d = points[:, -1], dirs[:, -1]
     pd = dot(p, d)
     disc = pd**2 + radius**2 - dot(p, p)
     feasible = disc >= 0.0
     root = np.sqrt(np.maximum(disc, 0.0))
     t_left, t_right = -pd - root, -pd + root
-    den = det(d[:, None], dirs)
-    num = det(dirs, p[:, None] - points)
-    parallel = np.abs(den) <= eps
-    feasible &= ~np.any(prior_valid & parallel & (num < 0.0), axis=1)
-    t = num / np.where(parallel, 1.0, den)
-    bounding = prior_valid & ~parallel
-    t_right = np.minimum(t_right, np.where(bounding & (den >= 0.0), t, np.inf).min(axis=1))
-    t_left = np.maximum(t_left, np.where(bounding & (den < 0.0), t, -np.inf).max(axis=1))
+    if points.shape[1] > 1:
+        pj, dj = points[:, :-1], dirs[:, :-1]
+        den = det(d[:, None], dj)
+        num = det(dj, p[:, None] - pj)
+        parallel = np.abs(den) <= eps
+        feasible &= ~np.any(prior_valid & parallel & (num < 0.0), axis=1)
+        t = num / np.where(parallel, 1.0, den)
+        bounding = prior_valid & ~parallel
+        t_right = np.minimum(t_right, np.where(bounding & (den >= 0.0), t, np.inf).min(axis=1))
+        t_left = np.maximum(t_left, np.where(bounding & (den < 0.0), t, -np.inf).max(axis=1))
     feasible &= t_left <= t_right
     if direction_opt:
         t_best = np.where(dot(opt, d) > 0.0, t_right, t_left)
@@ -79,9 +79,6 @@ def linear_program2(
     Returns (result (B, 2), fail (B,)): fail is the slot of the first line that made the problem
     infeasible (result is then the optimum of the earlier lines) or L when feasible. ``eps``: lines
     whose directions' cross product is at most this are treated as parallel (RVO2's 1e-5).
-
-    Lines are visited in slot order, as in RVO2, but each pass jumps every row straight to its next
-    violated line (the optimum only changes there), so the loop runs once per re-solve, not per slot.
     """
     n_rows, n_slots = valid.shape
     if direction_opt:
@@ -90,30 +87,22 @@ def linear_program2(
         speed = np.sqrt(dot(opt, opt))[:, None]
         result = np.where(speed > radius, opt * (radius / np.where(speed > 0, speed, 1.0)), opt)
     fail = np.full(n_rows, n_slots, dtype=np.int64)
-    slot = np.arange(n_slots)
-    rows = np.arange(n_rows) if n_slots else np.zeros(0, np.int64)
-    pending = valid.copy()  # lines not yet visited by the row
-    while rows.size:
-        violated = pending[rows] & (det(dirs[rows], points[rows] - result[rows, None]) > 0.0)
-        line = np.argmax(violated, axis=1)
-        hit = violated[np.arange(len(rows)), line]
-        rows, line = rows[hit], line[hit]
+    for i in range(n_slots):
+        violated = (fail == n_slots) & valid[:, i] & (det(dirs[:, i], points[:, i] - result) > 0.0)
+        rows = np.flatnonzero(violated)
         if rows.size == 0:
-            break
+            continue
         ok, new = linear_program1(
-            points[rows],
-            dirs[rows],
-            line,
-            valid[rows] & (slot < line[:, None]),
+            points[rows, : i + 1],
+            dirs[rows, : i + 1],
+            valid[rows, :i],
             radius,
             opt[rows],
             direction_opt,
             eps,
         )
         result[rows[ok]] = new[ok]
-        fail[rows[~ok]] = line[~ok]
-        pending[rows] &= slot > line[:, None]
-        rows = rows[ok]  # a failed row stops, as RVO2 returns at its first infeasible line
+        fail[rows[~ok]] = i
     return result, fail
 
 
