@@ -299,6 +299,10 @@ def test_non_finite_own_state_is_a_clear_error(field: str) -> None:
 
 
 def test_bad_shapes_and_settings_are_clear_errors() -> None:
+    with pytest.raises(ValueError, match="^heading must be finite"):
+        filter_action([0.5, 0.0], np.nan, [0, 0], [0, 0], radius=R, max_speed=VMAX)
+    with pytest.raises(ValueError, match="^actions must be finite"):
+        filter_actions([[np.nan, 0.0]], [0.0], [[0, 0]], [[0, 0]], radius=R, max_speed=VMAX)
     with pytest.raises(ValueError, match="neighbours.velocities must have shape"):
         safe_velocity(
             [0, 0],

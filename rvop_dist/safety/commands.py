@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from rvop_dist.safety.filter import SafetyBatch, SafetyResult, safe_velocities, safe_velocity
+from rvop_dist.safety.filter import SafetyBatch, SafetyResult, finite, safe_velocities, safe_velocity
 from rvop_dist.sim.control import clip_norm, differential_wheel_speeds
 
 FloatArray = npt.NDArray[np.float64]
@@ -71,7 +71,7 @@ def filter_action(
     """``safe_velocity`` on the policy's action (2,): (action to execute, result). The action comes
     back as the very object passed when the filter leaves it alone. ``kwargs``: ``safe_velocity``'s."""
     max_speed = float(kwargs["max_speed"])
-    cmd = command_velocity(action, heading, max_speed)
+    cmd = command_velocity(finite("action", action, (2,)), finite("heading", heading, ()), max_speed)
     result = safe_velocity(position, velocity, cmd, **kwargs)
     if not result.changed:
         return action, result
@@ -87,9 +87,9 @@ def filter_actions(
 ) -> tuple[FloatArray, SafetyBatch]:
     """``safe_velocities`` on a scene's actions (N, 2): rows the filter leaves alone are the input's."""
     max_speed = float(kwargs["max_speed"])
-    acts = np.array(actions, dtype=np.float64)
-    out = safe_velocities(positions, velocities, command_velocity(acts, headings, max_speed), **kwargs)
+    acts = finite("actions", actions, (-1, 2)).copy()
+    heads = finite("headings", np.broadcast_to(np.asarray(headings, dtype=np.float64), acts.shape[:-1]))
+    out = safe_velocities(positions, velocities, command_velocity(acts, heads, max_speed), **kwargs)
     rows = np.flatnonzero(out.changed)
-    heads = np.broadcast_to(np.asarray(headings, dtype=np.float64), acts.shape[:-1])
     acts[rows] = velocity_to_action(out.velocities[rows], heads[rows], max_speed)
     return acts, out
