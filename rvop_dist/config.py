@@ -352,6 +352,11 @@ class TrainConfig(_Section):
     idle_eval_layouts: int = setting(
         10, "held-out layouts per idle-evaluation scene; a round runs each of them once", ge=1
     )
+    idle_eval_local: bool = setting(
+        False,
+        "local mode: run idle evaluation too, in the learner's process (it has no idle core, so "
+        "this slows training; for stepping through it under pdb)",
+    )
 
     def _check(self) -> None:
         ends = [p.until_env_steps for p in self.curriculum]

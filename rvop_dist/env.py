@@ -90,6 +90,8 @@ class MultiRobotEnv:
             self.scene = scene
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+        # What rebuilds this layout for ``load_state_dict``: its scene and seed (None: not seeded).
+        self._layout_seed = seed if layout is None else None
         if layout is None:
             layout = make_layout(
                 self.scene, self._rng, gate_ratio=self.cfg.gate_ratio, robot_radius=self.cfg.robot.radius
@@ -105,6 +107,28 @@ class MultiRobotEnv:
             return np.zeros((n, 0), dtype=np.float32)
         self._rvop = self._observe_geometry()
         return self._observation()
+
+    def state_dict(self) -> dict:
+        """The episode in progress (scene, layout seed, step count, reached flags, physics), so a
+        resumed training run continues it exactly. Needs an episode reset with a seed."""
+        if self.layout is None or self._layout_seed is None:
+            raise RuntimeError("state_dict() needs an episode started with reset(seed)")
+        return {
+            "scene": self.scene,
+            "seed": int(self._layout_seed),
+            "steps": self.steps,
+            "reached": self.reached.copy(),
+            "sim": self.sim.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue the episode of a ``state_dict()``: same layout, physics and counters."""
+        self.reset(int(state["seed"]), scene=str(state["scene"]))
+        self.sim.set_state(state["sim"])
+        self.steps = int(state["steps"])
+        self.reached = np.array(state["reached"], dtype=bool)
+        if self.observe:
+            self._rvop = self._observe_geometry()
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Apply body-frame velocity commands (N, 2) in [-1, 1] (scaled by v_max) for one control period."""

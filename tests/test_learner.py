@@ -162,13 +162,16 @@ def test_nonfinite_loss_skips_update_counts_and_finally_raises():
 
 
 def test_linear_lr_schedule():
-    assert lr_factor("constant", 10, None, 0.01) == 1.0
-    assert lr_factor("linear", 0, 100, 0.01) == 1.0
-    assert lr_factor("linear", 50, 100, 0.01) == pytest.approx(0.505)
-    assert lr_factor("linear", 500, 100, 0.01) == pytest.approx(0.01)
-    with pytest.raises(ValueError, match="total_updates"):
-        SACLearner(dataclasses.replace(TINY, lr_schedule="linear"), obs_dim=OBS, act_dim=ACT)
+    assert lr_factor("constant", 0.1, 0.01) == 1.0
+    assert lr_factor("linear", 0.0, 0.01) == 1.0
+    assert lr_factor("linear", 0.5, 0.01) == pytest.approx(0.505)
+    assert lr_factor("linear", 5.0, 0.01) == pytest.approx(0.01)
     linear = dataclasses.replace(TINY, lr_schedule="linear")
+    with pytest.raises(ValueError, match="total_updates"):
+        SACLearner(linear, obs_dim=OBS, act_dim=ACT).update(random_batch(64, OBS))
+    by_progress = SACLearner(linear, obs_dim=OBS, act_dim=ACT)
+    by_progress.progress = 0.25  # the training loop's way: the share of the run's env steps done
+    assert by_progress.update(random_batch(64, OBS))["lr_factor"] == pytest.approx(1 - 0.99 * 0.25)
     learner = SACLearner(linear, obs_dim=OBS, act_dim=ACT, total_updates=4)
     for _ in range(3):
         metrics = learner.update(random_batch(64, OBS))

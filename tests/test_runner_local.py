@@ -101,21 +101,67 @@ def _adam_steps(state) -> int:
     return int(next(iter(opt.values()))["step"])
 
 
-def test_ctrl_c_writes_a_final_checkpoint(tmp_path, monkeypatch):
+def test_ctrl_c_finishes_the_chunk_then_writes_a_final_checkpoint(tmp_path, monkeypatch):
+    import os
+    import signal
+
     calls = {"n": 0}
     original = RolloutWorker.collect
 
     def interrupting(self, *args, **kwargs):
         calls["n"] += 1
-        if calls["n"] == 4:
-            raise KeyboardInterrupt
+        if calls["n"] == 4:  # Ctrl-C while the 4th chunk is collected: it is finished, then the stop
+            os.kill(os.getpid(), signal.SIGINT)
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(RolloutWorker, "collect", interrupting)
     summary = run(debug_config(tmp_path / "r"), LocalBackend())
     assert summary.interrupted
     _, counters = load_checkpoint(summary.run_dir)
-    assert counters["env_steps"] == 60
+    assert counters["env_steps"] == 80
+
+
+def test_a_second_ctrl_c_stops_at_once_keeping_the_last_checkpoint(tmp_path, monkeypatch, caplog):
+    import os
+    import signal
+
+    calls = {"n": 0}
+    original = RolloutWorker.collect
+
+    def interrupting(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 4:  # Ctrl-C, and again before the chunk is done
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(RolloutWorker, "collect", interrupting)
+    run_dir = tmp_path / "r"
+    with pytest.raises(KeyboardInterrupt), caplog.at_level("WARNING"):
+        run(debug_config(run_dir, "run.checkpoint_minutes=0.00001"), LocalBackend())
+    assert "stopped without a final checkpoint" in caplog.text and "continues from" in caplog.text
+    assert load_checkpoint(run_dir)[1]["env_steps"] == 60  # the one written before the 4th chunk
+    assert not (run_dir / "run.lock").exists()
+
+
+def test_a_signal_during_the_final_checkpoint_lets_it_finish(tmp_path, monkeypatch, caplog):
+    import os
+    import signal
+
+    from rvop_dist.train import checkpoint, driver
+
+    original = checkpoint.save_checkpoint
+
+    def signalled(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # twice: both wait for the write
+        os.kill(os.getpid(), signal.SIGTERM)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(driver, "save_checkpoint", signalled)
+    with caplog.at_level("WARNING"):
+        summary = run(debug_config(tmp_path / "r"), LocalBackend())
+    assert "a checkpoint is being written; it finishes first" in caplog.text
+    assert load_checkpoint(summary.run_dir)[1]["env_steps"] == 200
 
 
 def test_cli_config_errors_name_the_key(tmp_path, capsys):
@@ -219,6 +265,9 @@ class _CrashingBackend(LocalBackend):
 
             def set_weights(self, weights):
                 return self.inner.set_weights(weights)
+
+            def state_dict(self):
+                return self.inner.state_dict()
 
         return Crashing()
 

@@ -7,8 +7,8 @@ wire bytes (``wire.py``), so the methods that send or take a chunk say so in the
 * ``RolloutActor``: a ``RolloutWorker`` with torch on 1 thread.
 * ``ReplayShardActor``: a ``ReplayShard``; after a restart by Ray it reloads its last Arrow
   snapshot from the run's latest checkpoint.
-* ``LearnerActor``: a ``LearnerLoop`` whose sampler draws ``batch / S`` rows from every shard
-  actor, keeping one request in flight per shard so sampling overlaps the gradient step. With
+* ``LearnerActor``: a ``LearnerLoop`` whose ``ShardSampler`` draws ``batch / S`` rows from every
+  shard actor, keeping one request in flight per shard so sampling overlaps the gradient step. With
   ``resources.replay_in_learner`` it hosts the shards itself instead (``host_shards``): chunks
   arrive on a second thread (the ``replay`` concurrency group) while ``train`` runs, and sampling
   is a local call, so no shard process, no sample round trips and no batch encoding.
@@ -18,6 +18,7 @@ wire bytes (``wire.py``), so the methods that send or take a chunk say so in the
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import warnings
 from collections.abc import Callable
@@ -32,8 +33,9 @@ from rvop_dist.distributed.wire import DEFAULT_FORMAT, decode_batch, encode_batc
 from rvop_dist.train.backend import TaskRunner
 from rvop_dist.train.checkpoint import CheckpointError, latest_checkpoint
 from rvop_dist.train.idle_eval import EvalSlice
-from rvop_dist.train.learner_loop import LearnerLoop, shard_sampler
+from rvop_dist.train.learner_loop import LearnerLoop
 from rvop_dist.train.rollout import RolloutStats, RolloutWorker
+from rvop_dist.train.sampler import LocalSource, ShardSampler
 from rvop_dist.train.shard import ReplayShard
 from rvop_dist.types import Batch, PolicyWeights
 
@@ -52,6 +54,11 @@ class RolloutActor:
         torch.set_num_threads(1)  # many actors share the cores: never oversubscribe
         self.worker = RolloutWorker(*args, **kwargs)
         self.wire_format = wire_format
+        if _was_restarted():  # Ray re-ran the constructor: never replay the stream from its start
+            self.worker.new_stream(int.from_bytes(os.urandom(8), "little"))
+            log.warning(
+                "rollout worker %d restarted: it continues on a new random stream", self.worker.worker_id
+            )
 
     def collect_encoded(
         self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
@@ -69,6 +76,12 @@ class RolloutActor:
 
     def evaluate(self, num_steps: int, *, workers: int) -> EvalSlice:
         return self.worker.evaluate(num_steps, workers=workers)
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.worker.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.worker.load_state_dict(state)
 
     def version(self) -> int:
         """Version of the loaded weights (-1: none yet, e.g. right after a restart)."""
@@ -118,8 +131,8 @@ class ReplayShardActor:
     def save_snapshot(self, path: str) -> str:
         return self.shard.save_snapshot(path)
 
-    def load_snapshot(self, path: str) -> None:
-        self.shard.load_snapshot(path)
+    def load_snapshot(self, path: str) -> bool:
+        return self.shard.load_snapshot(path)
 
 
 def _was_restarted() -> bool:
@@ -128,50 +141,45 @@ def _was_restarted() -> bool:
         return bool(ray.get_runtime_context().was_current_actor_reconstructed)
 
 
-class PrefetchSampler:
-    """Learner-side sampler over shard actors: one ``sample_encoded`` request in flight per shard.
+class _Sample:
+    """A shard actor's answer to one sample request (wire bytes, or None: refused for now)."""
 
-    ``__call__(rows)`` returns a Batch of ``S * (rows // S)`` rows once every shard has answered
-    with data, then immediately asks every shard for the next one (so the shards draw while the
-    learner runs its gradient step). Returns None while a shard is rate-limited, slow or restarting.
-    """
+    def __init__(self, ref: Any) -> None:
+        self.ref = ref
 
-    def __init__(self, shards: list[Any], *, wait_s: float = 0.05) -> None:
-        self.shards = shards  # Ray actor handles of ReplayShardActor
-        self.wait_s = wait_s
-        self.pending: list[Any] = [None] * len(shards)  # ObjectRef per shard
-        self.held: list[Batch | None] = [None] * len(shards)  # answered, not yet consumed
+    def result(self) -> Batch | None:
+        answer = ray.get(self.ref)
+        return None if answer is None else decode_batch(answer, copy=True)
 
-    def _request(self, j: int, share: int) -> None:
-        self.pending[j] = self.shards[j].sample_encoded.remote(share)
 
-    def __call__(self, rows: int) -> Batch | None:
-        share = max(1, rows // len(self.shards))
-        for j in range(len(self.shards)):
-            if self.held[j] is None and self.pending[j] is None:
-                self._request(j, share)
-        waiting = [ref for ref in self.pending if ref is not None]
-        if waiting:
-            ready, _ = ray.wait(waiting, num_returns=len(waiting), timeout=self.wait_s)
-            ready_set = set(ready)
-            for j, ref in enumerate(self.pending):
-                if ref is None or ref not in ready_set:
-                    continue
-                self.pending[j] = None
-                try:
-                    answer = ray.get(ref)
-                except ACTOR_FAILURES:  # the shard died; Ray restarts it, ask again next time
-                    continue
-                if answer is None:  # rate-limited or empty
-                    continue
-                self.held[j] = decode_batch(answer, copy=True)
-        parts = [part for part in self.held if part is not None]
-        if len(parts) < len(self.shards):
-            return None
-        self.held = [None] * len(self.shards)
-        for j in range(len(self.shards)):  # prefetch the next batch while this one trains
-            self._request(j, share)
-        return parts[0] if len(parts) == 1 else Batch.concat(parts)
+class ShardActorSource:
+    """A ``ReplayShardActor`` as one of the ``ShardSampler``'s sources."""
+
+    def __init__(self, actor: Any) -> None:
+        self.actor = actor
+
+    def sample(self, rows: int) -> _Sample:
+        return _Sample(self.actor.sample_encoded.remote(rows))
+
+
+def wait_for_samples(futures: list[Any], timeout: float) -> list[Any]:
+    """Those of the sample requests that have finished within ``timeout`` (all, if they do)."""
+    refs = [f.ref for f in futures]
+    ready, _ = ray.wait(refs, num_returns=len(refs), timeout=timeout)
+    finished = set(ready)
+    return [f for f in futures if f.ref in finished]
+
+
+def shard_actor_sampler(shards: list[Any], *, wait_s: float = 0.05) -> ShardSampler:
+    """Sampling shard actors: one request in flight per shard, the next asked as soon as a batch
+    is handed over (prefetch), so the shards draw while the learner runs its gradient step."""
+    return ShardSampler(
+        [ShardActorSource(actor) for actor in shards],
+        prefetch=True,
+        wait=wait_for_samples,
+        wait_s=wait_s,
+        failures=ACTOR_FAILURES,
+    )
 
 
 class LearnerActor:
@@ -186,19 +194,13 @@ class LearnerActor:
 
     def connect_shards(self, shards: list[Any]) -> int:
         """Sample from these ReplayShardActor handles, with prefetch."""
-        self.loop.set_sampler(PrefetchSampler(shards))
+        self.loop.set_sampler(shard_actor_sampler(shards))
         return len(shards)
 
     def host_shards(self, specs: list[dict[str, Any]]) -> int:
         """Build ``ReplayShard(**spec)`` for every spec in this process and sample them directly."""
         self.hosted = [ReplayShard(**spec) for spec in specs]
-        sample = shard_sampler(self.hosted)
-
-        def locked_sample(rows: int) -> Batch | None:
-            with self.hosted_lock:
-                return sample(rows)
-
-        self.loop.set_sampler(locked_sample)
+        self.loop.set_sampler(ShardSampler([LocalSource(shard, self.hosted_lock) for shard in self.hosted]))
         return len(self.hosted)
 
     @ray.method(concurrency_group="replay")
@@ -213,12 +215,12 @@ class LearnerActor:
             return self.hosted[index].save_snapshot(path)
 
     @ray.method(concurrency_group="replay")
-    def shard_load_snapshot(self, index: int, path: str) -> None:
+    def shard_load_snapshot(self, index: int, path: str) -> bool:
         with self.hosted_lock:
-            self.hosted[index].load_snapshot(path)
+            return self.hosted[index].load_snapshot(path)
 
-    def train(self, num_updates: int) -> dict[str, float]:
-        return self.loop.train(num_updates)
+    def train(self, num_updates: int, *, progress: float) -> dict[str, float]:
+        return self.loop.train(num_updates, progress=progress)
 
     def get_weights(self) -> PolicyWeights:
         # Stored once in the object store; the driver hands that one reference to every worker.

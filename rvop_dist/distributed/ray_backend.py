@@ -108,6 +108,12 @@ class RayRollout:
     def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]:
         return RayFuture(self.actor.evaluate.remote(num_steps, workers=workers))
 
+    def state_dict(self) -> Future[dict[str, Any]]:
+        return RayFuture(self.actor.state_dict.remote())
+
+    def load_state_dict(self, state: dict[str, Any]) -> Future[None]:
+        return RayFuture(self.actor.load_state_dict.remote(state))
+
     def __repr__(self) -> str:
         return f"RayRollout({self.index})"
 
@@ -127,7 +133,7 @@ class RayShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return RayFuture(self.actor.save_snapshot.remote(path))
 
-    def load_snapshot(self, path: str) -> Future[None]:
+    def load_snapshot(self, path: str) -> Future[bool]:
         return RayFuture(self.actor.load_snapshot.remote(path))
 
     def __repr__(self) -> str:
@@ -153,7 +159,7 @@ class HostedShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return RayFuture(self._host().shard_save_snapshot.remote(self.index, path))
 
-    def load_snapshot(self, path: str) -> Future[None]:
+    def load_snapshot(self, path: str) -> Future[bool]:
         return RayFuture(self._host().shard_load_snapshot.remote(self.index, path))
 
     def __repr__(self) -> str:
@@ -164,8 +170,8 @@ class RayLearner:
     def __init__(self, actor: Any) -> None:
         self.actor = actor
 
-    def train(self, num_updates: int) -> Future[dict[str, float]]:
-        return RayFuture(self.actor.train.remote(num_updates))
+    def train(self, num_updates: int, *, progress: float) -> Future[dict[str, float]]:
+        return RayFuture(self.actor.train.remote(num_updates, progress=progress))
 
     def get_weights(self) -> Future[PolicyWeights]:
         return RayFuture(self.actor.get_weights.remote())
@@ -331,7 +337,6 @@ class RayBackend:
         act_dim: int,
         device: str,
         seed: int,
-        total_updates: int,
         torch_threads: int,
         shards: Sequence[ShardHandle],
     ) -> RayLearner:
@@ -349,7 +354,6 @@ class RayBackend:
             act_dim=act_dim,
             device=device,
             seed=seed,
-            total_updates=total_updates,
             torch_threads=torch_threads,
         )
         if hosted:  # the shards live in the learner's process and die with it (it does not restart)

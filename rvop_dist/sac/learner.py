@@ -32,19 +32,15 @@ class NonFiniteLossError(RuntimeError):
     """Raised after ``SACConfig.max_nonfinite_in_a_row`` consecutive updates with a NaN/inf loss."""
 
 
-def lr_factor(schedule: str, step: int, total_updates: int | None, final_fraction: float) -> float:
-    """Multiplier on the base learning rate before update number ``step`` (0-based).
+def lr_factor(schedule: str, progress: float, final_fraction: float) -> float:
+    """Multiplier on the base learning rate at ``progress`` (0 at the start, 1 at the end).
 
-    "constant": 1. "linear": from 1 at step 0 down to ``final_fraction`` at ``total_updates``,
-    then held there.
+    "constant": 1. "linear": from 1 at progress 0 down to ``final_fraction`` at 1, then held there.
     """
     if schedule == "constant":
         return 1.0
     if schedule == "linear":
-        if not total_updates or total_updates <= 0:
-            raise ValueError("lr_schedule 'linear' needs total_updates > 0")
-        progress = min(step / total_updates, 1.0)
-        return 1.0 - (1.0 - final_fraction) * progress
+        return 1.0 - (1.0 - final_fraction) * min(max(progress, 0.0), 1.0)
     raise ValueError(f"unknown lr_schedule {schedule!r}")
 
 
@@ -57,7 +53,9 @@ class SACLearner:
         device: torch device for the networks ("cpu" or "cuda").
         seed: seeds network initialisation and the policy noise (own generator; torch's
             global RNG is left alone).
-        total_updates: length of the linear LR schedule in gradient updates.
+        total_updates: length of the linear LR schedule in gradient updates, for a caller that
+            does not set ``progress`` (the training loop sets it from the env steps, so the
+            schedule ends where the run does).
     """
 
     def __init__(
@@ -74,7 +72,8 @@ class SACLearner:
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.device = torch.device(device)
         self.total_updates = total_updates
-        lr_factor(cfg.lr_schedule, 0, total_updates, cfg.lr_final_fraction)  # fail at construction
+        self.progress: float | None = None  # where the LR schedule stands, when the caller knows
+        lr_factor(cfg.lr_schedule, 0.0, cfg.lr_final_fraction)  # an unknown schedule fails here
         self.target_entropy = float(cfg.target_entropy if cfg.target_entropy is not None else -act_dim)
 
         hidden = tuple(cfg.network_sizes)
@@ -116,7 +115,12 @@ class SACLearner:
         return {n: torch.as_tensor(getattr(batch, n), dtype=torch.float32).to(self.device) for n in names}
 
     def _set_learning_rates(self) -> float:
-        factor = lr_factor(self.cfg.lr_schedule, self.version, self.total_updates, self.cfg.lr_final_fraction)
+        progress = self.progress
+        if progress is None and self.cfg.lr_schedule != "constant":
+            if not self.total_updates or self.total_updates <= 0:
+                raise ValueError("lr_schedule 'linear' needs total_updates > 0 or a progress")
+            progress = self.version / self.total_updates
+        factor = lr_factor(self.cfg.lr_schedule, progress or 0.0, self.cfg.lr_final_fraction)
         for opt, base in self._base_lrs:
             for group in opt.param_groups:
                 group["lr"] = base * factor

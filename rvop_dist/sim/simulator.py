@@ -113,6 +113,41 @@ class Simulator:
             self._hit_robot |= robot_robot
             self._hit_obstacle |= robot_obstacle
 
+    # ------------------------------------------------------------------ save and restore
+
+    # Everything mj_step reads that is not rebuilt from the model: time, qpos, qvel, act, the
+    # solver's warm start, controls and applied forces (MuJoCo's "integration" state).
+    _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """The episode's full physical state (after ``reset`` to the same layout, ``set_state``
+        continues it bit for bit): MuJoCo's integration state, the command delay line and the
+        contacts of the last step."""
+        data = self._live
+        state = np.empty(mujoco.mj_stateSize(self.model, self._STATE))
+        mujoco.mj_getState(self.model, data, state, self._STATE)
+        return {
+            "mujoco": state,
+            "delayed": self._delayed.copy(),
+            "delay_head": np.array(self._delay_head),
+            "hit_robot": self._hit_robot.copy(),
+            "hit_obstacle": self._hit_obstacle.copy(),
+        }
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore a ``get_state()`` taken in an episode of the layout this one was reset to."""
+        data = self._live
+        saved = np.asarray(state["mujoco"], dtype=np.float64)
+        if saved.shape != (mujoco.mj_stateSize(self.model, self._STATE),):
+            raise ValueError(f"simulator state of {saved.shape} values does not fit this scene's model")
+        # No mj_forward: mj_step recomputes every derived quantity before it uses one, and the
+        # robots' state is read from qpos/qvel, so the next step is the uninterrupted one.
+        mujoco.mj_setState(self.model, data, saved, self._STATE)
+        self._delayed = np.array(state["delayed"], dtype=np.float64)
+        self._delay_head = int(state["delay_head"])
+        self._hit_robot = np.array(state["hit_robot"], dtype=bool)
+        self._hit_obstacle = np.array(state["hit_obstacle"], dtype=bool)
+
     # ------------------------------------------------------------------ state read-out
 
     @property

@@ -64,16 +64,18 @@ class RolloutHandle(Protocol):
     ) -> tuple[Future[Batch], Future[RolloutStats]]: ...
     def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]: ...
     def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]: ...
+    def state_dict(self) -> Future[dict[str, Any]]: ...
+    def load_state_dict(self, state: dict[str, Any]) -> Future[None]: ...
 
 
 class ShardHandle(Protocol):
     def add(self, batch: Future[Batch]) -> Future[None]: ...
     def save_snapshot(self, path: str) -> Future[str]: ...
-    def load_snapshot(self, path: str) -> Future[None]: ...
+    def load_snapshot(self, path: str) -> Future[bool]: ...  # False: no saved limiter state
 
 
 class LearnerHandle(Protocol):
-    def train(self, num_updates: int) -> Future[dict[str, float]]: ...
+    def train(self, num_updates: int, *, progress: float) -> Future[dict[str, float]]: ...
     def get_weights(self) -> Future[PolicyWeights]: ...
     def state_dict(self) -> Future[dict[str, Any]]: ...
     def load_state_dict(self, state: dict[str, Any]) -> Future[None]: ...
@@ -128,7 +130,6 @@ class Backend(Protocol):
         act_dim: int,
         device: str,
         seed: int,
-        total_updates: int,
         torch_threads: int,
         shards: Sequence[ShardHandle],
     ) -> LearnerHandle: ...
@@ -160,6 +161,13 @@ class _LocalRollout:
     def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]:
         return Done(self.worker.evaluate(num_steps, workers=workers))
 
+    def state_dict(self) -> Future[dict[str, Any]]:
+        return Done(self.worker.state_dict())
+
+    def load_state_dict(self, state: dict[str, Any]) -> Future[None]:
+        self.worker.load_state_dict(state)
+        return Done(None)
+
 
 class _LocalShard:
     def __init__(self, shard: ReplayShard) -> None:
@@ -172,18 +180,17 @@ class _LocalShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return Done(self.shard.save_snapshot(path))
 
-    def load_snapshot(self, path: str) -> Future[None]:
-        self.shard.load_snapshot(path)
-        return Done(None)
+    def load_snapshot(self, path: str) -> Future[bool]:
+        return Done(self.shard.load_snapshot(path))
 
 
 class _LocalLearner:
     def __init__(self, loop: LearnerLoop) -> None:
         self.loop = loop
 
-    def train(self, num_updates: int) -> Future[dict[str, float]]:
+    def train(self, num_updates: int, *, progress: float) -> Future[dict[str, float]]:
         # Nothing else runs while we wait here: a shard that refuses a sample now refuses it forever.
-        return Done(self.loop.train(num_updates, wait_s=0.0))
+        return Done(self.loop.train(num_updates, progress=progress, wait_s=0.0))
 
     def get_weights(self) -> Future[PolicyWeights]:
         return Done(self.loop.get_weights())
@@ -308,11 +315,11 @@ class LocalBackend:
         act_dim: int,
         device: str,
         seed: int,
-        total_updates: int,
         torch_threads: int,
         shards: Sequence[ShardHandle],
     ) -> LearnerHandle:
-        from rvop_dist.train.learner_loop import LearnerLoop, shard_sampler
+        from rvop_dist.train.learner_loop import LearnerLoop
+        from rvop_dist.train.sampler import LocalSource, ShardSampler
 
         loop = LearnerLoop(
             cfg,
@@ -320,7 +327,6 @@ class LocalBackend:
             act_dim=act_dim,
             device=device,
             seed=seed,
-            total_updates=total_updates,
             torch_threads=torch_threads,
         )
         local_shards = []
@@ -328,7 +334,7 @@ class LocalBackend:
             if not isinstance(shard, _LocalShard):
                 raise TypeError(f"the local learner samples local shards, got {type(shard).__name__}")
             local_shards.append(shard.shard)
-        loop.set_sampler(shard_sampler(local_shards))
+        loop.set_sampler(ShardSampler([LocalSource(shard) for shard in local_shards]))
         return _LocalLearner(loop)
 
     def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> TaskHandle[TaskIn, TaskOut]:

@@ -1,14 +1,18 @@
 """Checkpoints: learner state, counters, resolved config and replay snapshots.
 
 Layout: ``RUN_DIR/checkpoints/ckpt-<updates>-<env_steps>/`` holding ``learner.pt`` (tensors and
-plain containers only, loaded with ``torch.load(weights_only=True)``), ``counters.json``,
-``replay-<shard>.arrow`` and ``manifest.json`` (the size of every file, the SHA-256 of
-``learner.pt`` and ``counters.json``). A checkpoint is written into a temporary folder and renamed
-into place, then ``LATEST`` is rewritten atomically, so a crash mid-write leaves the previous one
-usable. The manifest's ``sequence`` numbers checkpoints in write order (names sort by counters,
-which another run in the same folder would not continue; copies keep the number, unlike file
-times). Clean-up keeps the checkpoint just written and the newest intact one before it, so
-``LATEST`` always names a folder that exists.
+plain containers only, loaded with ``torch.load(weights_only=True)``), ``workers.pt`` (each
+rollout worker's random stream and episode in progress, the same kind of file), ``counters.json``
+(counters and the driver's state), ``replay-<shard>.arrow`` and ``manifest.json`` (the size of
+every file, the SHA-256 of ``learner.pt``, ``workers.pt`` and ``counters.json``). A checkpoint
+is written into a temporary folder and renamed into place, then ``LATEST`` is rewritten
+atomically, so a crash mid-write leaves the previous one usable. The manifest's ``sequence``
+numbers checkpoints in write order (names sort by counters, which another run in the same
+folder would not continue; copies keep the number, unlike file times). Clean-up keeps the
+checkpoint just written and the newest intact one before it, so ``LATEST`` always names a
+folder that exists. A write that a crash interrupted leaves a hidden ``.ckpt-*.tmp`` (removed
+by ``recover_checkpoints``) and, when it was replacing a checkpoint of the same name, possibly
+that one as ``.ckpt-*.old``: it counts as a checkpoint and is put back.
 
 ``latest_checkpoint`` returns the newest intact checkpoint (normally ``LATEST``'s); when the newest
 is missing or damaged it warns and returns the one written before it. A damaged file raises
@@ -30,11 +34,12 @@ import torch
 
 from rvop_dist.config import UserError
 from rvop_dist.io import atomic_write, atomic_write_text
+from rvop_dist.train.tensor_tree import to_numpy, to_tensors
 
 log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
-_HASHED = ("learner.pt", "counters.json")  # replay snapshots carry their own column checksums
+_HASHED = ("learner.pt", "workers.pt", "counters.json")  # replay snapshots carry their own column checksums
 _warned: set[str] = set()
 
 
@@ -47,9 +52,11 @@ def save_checkpoint(
     *,
     learner_state: dict[str, Any],
     counters: dict[str, Any],
+    workers: list[dict[str, Any]] | None = None,
     write_replay: Callable[[Path], None] | None = None,
 ) -> Path:
-    """Write a complete checkpoint; ``write_replay(folder)`` writes the shard snapshots there."""
+    """Write a complete checkpoint; ``write_replay(folder)`` writes the shard snapshots there.
+    ``workers``: each rollout worker's ``state_dict()`` (numpy arrays and plain values)."""
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     name = f"ckpt-{int(counters.get('updates', 0)):010d}-{int(counters.get('env_steps', 0)):010d}"
@@ -57,6 +64,8 @@ def save_checkpoint(
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     atomic_write(tmp / "learner.pt", lambda p: torch.save(learner_state, p))
+    if workers is not None:
+        atomic_write(tmp / "workers.pt", lambda p: torch.save(to_tensors(workers), p))
     atomic_write_text(tmp / "counters.json", json.dumps(counters, indent=2))
     if write_replay is not None:
         write_replay(tmp)
@@ -102,8 +111,29 @@ def _written(folder: Path) -> tuple[int, str]:
 
 
 def _checkpoints(root: Path) -> list[Path]:
-    """Checkpoint folders, newest written first (hidden temporaries excluded)."""
-    return sorted((p for p in root.glob("ckpt-*") if p.is_dir()), key=_written, reverse=True)
+    """Checkpoint folders, newest written first: a ``.ckpt-*.old`` whose replacement never
+    arrived counts (a crash between the two renames of ``save_checkpoint``), temporaries do not."""
+    folders = [p for p in root.glob("ckpt-*") if p.is_dir()]
+    folders += [p for p in root.glob(".ckpt-*.old") if p.is_dir() and not (root / p.name[1:-4]).exists()]
+    return sorted(folders, key=_written, reverse=True)
+
+
+def recover_checkpoints(run_dir: Path) -> None:
+    """Tidy what a crash mid-write left (the caller holds the run folder's lock): put a surviving
+    ``.ckpt-*.old`` back under its name, and remove unfinished ``.ckpt-*.tmp`` folders."""
+    root = Path(run_dir) / "checkpoints"
+    if not root.is_dir():
+        return
+    for old in sorted(root.glob(".ckpt-*.old")):
+        final = root / old.name[1:-4]
+        if final.exists():
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            old.rename(final)
+            log.warning("checkpoint %s was left aside by an interrupted write; it is back as %s", old, final)
+    for tmp in sorted(root.glob(".ckpt-*.tmp")):
+        shutil.rmtree(tmp, ignore_errors=True)
+        log.warning("removed %s, a checkpoint whose write was interrupted", tmp)
 
 
 def _clean_up(root: Path, final: Path) -> None:
@@ -209,6 +239,13 @@ def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 def _load_learner(file: Path) -> dict[str, Any]:
+    state = _load_torch(file)
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{file} is not a learner state (a {type(state).__name__}, not a dict)")
+    return state
+
+
+def _load_torch(file: Path) -> Any:
     try:
         state = torch.load(file, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:  # torch's message suggests weights_only=False: never do that
@@ -223,8 +260,6 @@ def _load_learner(file: Path) -> dict[str, Any]:
         if "weights_only" in reason or "pickle" in reason.lower():
             reason = "not a torch tensor archive"
         raise CheckpointError(f"{file} is damaged or not a checkpoint ({reason})") from None
-    if not isinstance(state, dict):
-        raise CheckpointError(f"{file} is not a learner state (a {type(state).__name__}, not a dict)")
     return state
 
 
@@ -238,3 +273,14 @@ def _read_counters(file: Path) -> dict[str, Any]:
     if not isinstance(counters, dict):
         raise CheckpointError(f"{file} is damaged (expected a JSON mapping of counters)")
     return counters
+
+
+def load_workers(folder: Path) -> list[dict[str, Any]] | None:
+    """The rollout workers' states of a checkpoint folder; None for checkpoints without them."""
+    file = Path(folder) / "workers.pt"
+    if not file.is_file():
+        return None
+    state = _load_torch(file)
+    if not isinstance(state, list):
+        raise CheckpointError(f"{file} is not a list of rollout worker states")
+    return to_numpy(state)

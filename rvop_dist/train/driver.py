@@ -12,29 +12,35 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
 import subprocess
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rvop_dist.config import Config, idle_eval_scenes
+from rvop_dist.sac.learner import NonFiniteLossError
 from rvop_dist.train.backend import Backend, Future, LearnerHandle, RolloutHandle, ShardHandle
-from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from rvop_dist.train.checkpoint import (
+    CheckpointError,
+    latest_checkpoint,
+    load_checkpoint,
+    load_workers,
+    save_checkpoint,
+)
 from rvop_dist.train.idle_eval import SLICE_STEPS, EvalRounds, EvalSlice, round_tasks
-from rvop_dist.train.rollout import EpisodeStats, RolloutStats
+from rvop_dist.train.rollout import WORKER_STATE_FORMAT, EpisodeStats, RolloutStats
 from rvop_dist.train.run_dir import start_run_dir
 from rvop_dist.train.schedule import curriculum_phase, gate_passed, updates_due
 from rvop_dist.train.shard import RateLimiter
-from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter, read_metrics_csv
+from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter, read_metrics_csv, trim_csv
 from rvop_dist.types import ACTION_DIM, PolicyWeights
 
 log = logging.getLogger(__name__)
-
-ROBOTS_PER_STEP_ESTIMATE = 20  # curriculum scenes hold 4-30 robots
 
 
 @dataclass
@@ -49,13 +55,14 @@ class Counters:
     # took over (a resume with a new train.updates_per_transition; 0, 0 otherwise).
     updates_per_transition: float | None = None  # None: a checkpoint from before this was saved
     schedule_origin: tuple[int, int] = (0, 0)
+    skipped_updates: int = 0  # updates skipped for a non-finite loss (not in ``updates``)
 
     def __post_init__(self) -> None:
         self.schedule_origin = (int(self.schedule_origin[0]), int(self.schedule_origin[1]))  # JSON: a list
 
     def as_dict(self) -> dict[str, Any]:
         out = dict(self.__dict__)
-        for name, quiet in (("curriculum_phase", 0), ("schedule_origin", (0, 0))):
+        for name, quiet in (("curriculum_phase", 0), ("schedule_origin", (0, 0)), ("skipped_updates", 0)):
             if out[name] == quiet:  # runs that do not use them keep the counters they always wrote
                 del out[name]
         if out["updates_per_transition"] is None:
@@ -111,23 +118,73 @@ class _EpisodeWindow:
 def run(
     cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.Event | None = None
 ) -> RunSummary:
-    """Train until ``cfg.train.total_env_steps``; Ctrl-C stops cleanly with a final checkpoint.
+    """Train until ``cfg.train.total_env_steps``; Ctrl-C or SIGTERM stops cleanly with a final checkpoint.
 
-    ``stop``: setting this event from another thread stops the run the same way as Ctrl-C.
+    ``stop``: setting this event from another thread stops the run the same way. A stop waits for
+    the work in flight (a chunk, a train call) so that the final checkpoint is a state the run
+    passes through; a second signal stops at once, keeping the last checkpoint written.
     """
-    run_dir = start_run_dir(cfg, resume=resume).run_dir  # refuses a used folder; checks a resume first
-    parts = Components.start(cfg, backend, run_dir)
-    book = Bookkeeping(cfg, run_dir, parts, failures=backend.failures)
-    if resume:
-        book.restore()
+    stop = stop or threading.Event()
+    plan = start_run_dir(cfg, resume=resume)  # refuses a used or locked folder; checks a resume first
     try:
-        TrainingLoop(cfg, backend, parts, book, stop=stop).run()
-    except KeyboardInterrupt:
-        log.warning("interrupted: writing a final checkpoint")
-        book.interrupted = True
+        parts = Components.start(cfg, backend, plan.run_dir)
+        book = Bookkeeping(cfg, plan.run_dir, parts, failures=backend.failures)
+        loop = TrainingLoop(cfg, backend, parts, book, stop=stop)
+        if resume:
+            loop.restore(book.restore())
+        finished = False
+        with _StopOnSignals(stop, book):
+            try:
+                loop.run()
+                finished = True
+            finally:
+                book.close(loop.state() if finished else None)
     finally:
-        book.close()
+        plan.release()
+    if loop.nonfinite:
+        c = book.counters
+        raise NonFiniteLossError(
+            f"{cfg.sac.max_nonfinite_in_a_row} SAC updates in a row had a non-finite loss or gradient "
+            f"({c.skipped_updates} skipped in total, after {c.updates} updates); the last finite state is "
+            "the final checkpoint. Check the batch for NaN/inf observations or rewards, or lower sac.lr / "
+            "set sac.grad_clip."
+        )
+    book.interrupted = stop.is_set()
     return book.summary()
+
+
+class _StopOnSignals:
+    """SIGINT and SIGTERM set ``stop`` (the loop ends after the work in flight, then the final
+    checkpoint); a second one stops at once, unless a checkpoint is being written, which always
+    finishes. Only in the main thread, where Python delivers signals."""
+
+    def __init__(self, stop: threading.Event, book: Bookkeeping) -> None:
+        self.stop, self.book = stop, book
+        self.previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopOnSignals:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self.previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+
+    def _handle(self, signum: int, frame: object) -> None:
+        name = signal.Signals(signum).name
+        if self.book.writing:
+            log.warning("%s: a checkpoint is being written; it finishes first", name)
+        elif not self.stop.is_set():
+            self.stop.set()
+            log.warning(
+                "%s: stopping after the work in flight, then a final checkpoint "
+                "(send it again to stop at once, keeping the last checkpoint)",
+                name,
+            )
+        else:
+            raise KeyboardInterrupt(name)
 
 
 # --------------------------------------------------------------------------- wiring
@@ -172,17 +229,12 @@ class Components:
             )
             for j in range(num_shards)
         ]
-        # The linear LR schedule needs a horizon in updates before robot counts are known.
-        total_updates = int(
-            cfg.train.total_env_steps * ROBOTS_PER_STEP_ESTIMATE * cfg.train.updates_per_transition
-        )
         learner = backend.learner(
             cfg.sac,
             obs_dim=obs_dim,
             act_dim=ACTION_DIM,
             device=cfg.resources.learner_device,
             seed=int(learner_seed.generate_state(1)[0]),
-            total_updates=total_updates,
             torch_threads=cfg.resources.torch_threads,
             shards=shards,
         )
@@ -216,7 +268,13 @@ class TrainingLoop:
     owed than the queued train calls cover, the learner is the brake: workers get no new chunk
     until the queue covers the debt (unless the learner is starved by the shards' rate limiter).
     With ``train.idle_eval_scenes`` a worker held back that way runs held-out evaluation in
-    slices of ``SLICE_STEPS`` instead of waiting (``idle_eval.py``; not in local mode).
+    slices of ``SLICE_STEPS`` instead of waiting (``idle_eval.py``; in local mode only with
+    ``train.idle_eval_local``).
+
+    Checkpoints are taken at the top of an iteration with nothing in flight (``_drain``), so a
+    checkpoint is a state the run passes through: the learner's version equals the counted
+    updates, the replay holds exactly the counted rows, and a resumed run re-enters the loop
+    there. In local mode everything has finished by the top of an iteration, so resuming is exact.
     """
 
     def __init__(
@@ -226,88 +284,138 @@ class TrainingLoop:
         parts: Components,
         book: Bookkeeping,
         *,
-        stop: threading.Event | None = None,
+        stop: threading.Event,
     ) -> None:
         self.cfg, self.backend, self.parts, self.book, self.stop = cfg, backend, parts, book, stop
         self.weights: Future[PolicyWeights] | None = None  # the latest published version
         self.trains: list[_TrainCall] = []  # in the order the learner runs them
+        self.chunks: dict[Future[RolloutStats], tuple[int, Future[None]]] = {}  # stats -> (worker, add)
+        self.evaluating: dict[Future[EvalSlice], int] = {}  # idle-evaluation slice -> worker
+        depth = backend.chunks_in_flight(cfg.rollout)
+        self.ready = [i for i in range(len(parts.workers)) for _ in range(depth)]  # free chunk slots
+        self.submitted = 0  # env steps asked of the workers (counted ones plus those in flight)
         self.learner_starved = False  # the last train call did fewer updates than asked
+        self.nonfinite = False  # the learner stopped on a streak of non-finite losses
         self.eval_paused: set[int] = set()  # workers with nothing to evaluate until new weights
+        self.idle_eval = bool(idle_eval_scenes(cfg.train)) and (
+            backend.workers_beside_learner or cfg.train.idle_eval_local
+        )
+        if idle_eval_scenes(cfg.train) and not self.idle_eval:
+            log.warning(
+                "train.idle_eval_scenes is set, but local mode runs no idle evaluation (one process "
+                "has no idle core); set train.idle_eval_local=true to run it anyway"
+            )
+
+    # ------------------------------------------------------------------ state kept by checkpoints
+
+    def state(self) -> dict[str, Any]:
+        """The loop's own state at a quiet point (``_drain``): which workers take the next chunks."""
+        return {
+            "ready": list(self.ready),
+            "eval_paused": sorted(self.eval_paused),
+            "learner_starved": self.learner_starved,
+        }
+
+    def restore(self, state: dict[str, Any] | None) -> None:
+        if state is None:  # a checkpoint from before exact resume
+            return
+        workers = len(self.parts.workers)
+        ready = [int(i) for i in state["ready"] if int(i) < workers]
+        if len(ready) == len(self.ready):  # same workers and depth as the stopped run
+            self.ready = ready
+        self.eval_paused = {int(i) for i in state["eval_paused"] if int(i) < workers}
+        self.learner_starved = bool(state["learner_starved"])
+
+    # ------------------------------------------------------------------ the loop
 
     def run(self) -> None:
-        cfg, backend, parts, counters = self.cfg, self.backend, self.parts, self.book.counters
+        cfg, parts, counters = self.cfg, self.parts, self.book.counters
         total, steps = cfg.train.total_env_steps, cfg.rollout.steps_per_chunk
+        paused = set(self.eval_paused)  # publishing clears it; a resumed run keeps the saved one
         self._publish(parts.learner.get_weights())
-        chunks: dict[Future[RolloutStats], tuple[int, Future[None]]] = {}  # stats -> (worker, shard add)
-        submitted = counters.env_steps
-        depth = backend.chunks_in_flight(cfg.rollout)
-        ready = [i for i in range(len(parts.workers)) for _ in range(depth)]
-        evaluating: dict[Future[EvalSlice], int] = {}  # idle-evaluation slice -> worker
-        idle_eval = bool(idle_eval_scenes(cfg.train)) and backend.workers_beside_learner
-        self._queue_train_calls(data_coming=submitted < total)  # a resumed run may start owing updates
+        self.eval_paused = paused
+        self.submitted = counters.env_steps
         while True:
-            if self.stop is not None and self.stop.is_set():
-                raise KeyboardInterrupt
+            if self.book.checkpoint_due():
+                self._drain()
+                self.book.checkpoint(self.state())
+            if self.stop.is_set():
+                break
+            self._queue_train_calls(data_coming=bool(self.chunks) or self.submitted < total)
             learner_is_the_brake = self._owed() > 0 and not self.learner_starved
-            while ready and submitted < total and not learner_is_the_brake:
-                i = ready.pop(0)
+            while self.ready and self.submitted < total and not learner_is_the_brake:
+                i = self.ready.pop(0)
                 batch, chunk_stats = parts.workers[i].collect(
-                    steps, env_steps_so_far=submitted, curriculum_phase=counters.curriculum_phase
+                    steps, env_steps_so_far=self.submitted, curriculum_phase=counters.curriculum_phase
                 )
                 # Chunks go round the shards in turn (not by worker), so every shard fills even
                 # with fewer workers than shards (the learner samples from all of them).
-                shard = parts.shards[(submitted // steps) % len(parts.shards)]
-                submitted += steps
-                chunks[chunk_stats] = (i, shard.add(batch))
-            if idle_eval and learner_is_the_brake and submitted < total:
-                for i in [i for i in ready if i not in self.eval_paused]:
-                    ready.remove(i)
-                    evaluating[parts.workers[i].evaluate(SLICE_STEPS, workers=len(parts.workers))] = i
-            if not chunks and not self.trains:
+                shard = parts.shards[(self.submitted // steps) % len(parts.shards)]
+                self.submitted += steps
+                self.chunks[chunk_stats] = (i, shard.add(batch))
+            if self.idle_eval and learner_is_the_brake and self.submitted < total:
+                for i in [i for i in self.ready if i not in self.eval_paused]:
+                    self.ready.remove(i)
+                    self.evaluating[parts.workers[i].evaluate(SLICE_STEPS, workers=len(parts.workers))] = i
+            if not self._in_flight():
                 break
-            waiting_since = time.monotonic()
-            pending = [*chunks, *evaluating, *(call.result for call in self.trains)]
-            done = set(backend.wait(pending, timeout=1.0))
-            self.book.on_wait(
-                time.monotonic() - waiting_since,
-                learner_idle=not self.trains,
-                rollout_held=learner_is_the_brake and bool(ready) and submitted < total,
+            self._wait_and_account(
+                rollout_held=learner_is_the_brake and bool(self.ready) and self.submitted < total
             )
-            for stats_future in [f for f in chunks if f in done]:
-                i, added = chunks.pop(stats_future)
-                try:
-                    stats = stats_future.result()
-                except backend.failures as err:  # worker lost: the backend restarts it, resubmit there
-                    submitted -= steps
-                    self._worker_lost(i, err, "its chunk (resubmitted)")
-                    ready.append(i)
-                    continue
-                self.book.on_chunk(i, stats)
-                self._check_added(added)
-                if stats.policy_version < 0 and self.weights is not None:
-                    # Back from a restart, but the re-sent weights were lost with the restart
-                    # (Ray refuses tasks while an actor restarts): send them again.
-                    parts.workers[i].set_weights(self.weights)
-                ready.append(i)
-            for slice_future in [f for f in evaluating if f in done]:
-                i = evaluating.pop(slice_future)
-                ready.append(i)
-                try:
-                    evaluated = slice_future.result()
-                except backend.failures as err:
-                    self._worker_lost(i, err, "an idle-evaluation slice")
-                    continue
-                if evaluated.steps == 0:  # nothing to evaluate before the next weights
-                    self.eval_paused.add(i)
-                self.book.on_eval(evaluated)
-            while self.trains and self.trains[0].result in done:
-                call = self.trains.pop(0)
-                metrics = call.result.result()
-                self.learner_starved = metrics.get("updates", 0) < call.updates
-                self.book.on_train(metrics)
-                self._publish(call.weights)
-            self._queue_train_calls(data_coming=bool(chunks) or submitted < total)
-            self.book.maybe_checkpoint()
+        self._drain()
+
+    def _in_flight(self) -> list[Future[Any]]:
+        return [*self.chunks, *self.evaluating, *(call.result for call in self.trains)]
+
+    def _drain(self) -> None:
+        """Wait for every chunk, evaluation slice and train call in flight and account for it."""
+        while self._in_flight():
+            self._wait_and_account(rollout_held=False)
+
+    def _wait_and_account(self, *, rollout_held: bool) -> None:
+        backend, parts = self.backend, self.parts
+        waiting_since = time.monotonic()
+        done = set(backend.wait(self._in_flight(), timeout=1.0))
+        self.book.on_wait(
+            time.monotonic() - waiting_since, learner_idle=not self.trains, rollout_held=rollout_held
+        )
+        steps = self.cfg.rollout.steps_per_chunk
+        for stats_future in [f for f in self.chunks if f in done]:
+            i, added = self.chunks.pop(stats_future)
+            try:
+                stats = stats_future.result()
+            except backend.failures as err:  # worker lost: the backend restarts it, resubmit there
+                self.submitted -= steps
+                self._worker_lost(i, err, "its chunk (resubmitted)")
+                self.ready.append(i)
+                continue
+            self.book.on_chunk(i, stats)
+            self._check_added(added)
+            if stats.policy_version < 0 and self.weights is not None:
+                # Back from a restart, but the re-sent weights were lost with the restart
+                # (Ray refuses tasks while an actor restarts): send them again.
+                parts.workers[i].set_weights(self.weights)
+            self.ready.append(i)
+        for slice_future in [f for f in self.evaluating if f in done]:
+            i = self.evaluating.pop(slice_future)
+            self.ready.append(i)
+            try:
+                evaluated = slice_future.result()
+            except backend.failures as err:
+                self._worker_lost(i, err, "an idle-evaluation slice")
+                continue
+            if evaluated.steps == 0:  # nothing to evaluate before the next weights
+                self.eval_paused.add(i)
+            self.book.on_eval(evaluated)
+        while self.trains and self.trains[0].result in done:
+            call = self.trains.pop(0)
+            metrics = call.result.result()
+            if metrics.pop("stopped_nonfinite", 0.0):
+                self.nonfinite = True
+                self.stop.set()
+            self.learner_starved = metrics.get("updates", 0) < call.updates
+            self.book.on_train(metrics)
+            self._publish(call.weights)
 
     def _owed(self) -> int:
         """Updates due by the schedule and not yet asked of the learner."""
@@ -329,11 +437,14 @@ class TrainingLoop:
                     "the learner got no samples; ending %d updates short of the schedule", self._owed()
                 )
             return
+        # Where the LR schedule stands: the share of the run's env steps counted so far, so a
+        # linear schedule ends exactly at train.total_env_steps.
+        progress = self.book.counters.env_steps / self.cfg.train.total_env_steps
         while len(self.trains) < self.backend.train_calls_in_flight:
             n = min(self._owed(), self.backend.max_updates_per_train_call)
             if n <= 0:
                 return
-            result = learner.train(n)
+            result = learner.train(n, progress=progress)
             self.trains.append(_TrainCall(result, learner.get_weights(), n))
 
     def _publish(self, weights: Future[PolicyWeights]) -> None:
@@ -371,11 +482,12 @@ class Bookkeeping:
         self.cfg, self.run_dir, self.parts, self.failures = cfg, run_dir, parts, failures
         self.counters = Counters(updates_per_transition=cfg.train.updates_per_transition)
         self.interrupted = False
+        self.writing = False  # a checkpoint is being written (signals wait for it)
         self.last_metrics: dict[str, float] = {}
         self.train_metrics: dict[str, float] = {}
         self.worker_robot_steps_per_s = 0.0  # of the last chunk
         self.window = _EpisodeWindow()
-        # The success gate's episodes of the phase it watches (refilled after a resume).
+        # The success gate's episodes of the phase it watches.
         self._gate_phase, self._phase_successes = -1, list[float]()
         self.worker_chunks = [0] * len(parts.workers)
         self.worker_restarts = 0
@@ -388,7 +500,8 @@ class Bookkeeping:
         }
         self.pace["time/idle_eval_s"] = 0.0  # rollout-worker compute spent on idle evaluation
         self.eval_rounds = EvalRounds(round_tasks(idle_eval_scenes(cfg.train), cfg.train.idle_eval_layouts))
-        self.writer = Fanout(CsvWriter(run_dir / "metrics.csv"), TensorBoardWriter(run_dir / "tb"))
+        self.csv = CsvWriter(run_dir / "metrics.csv")
+        self.writer = Fanout(self.csv, TensorBoardWriter(run_dir / "tb"))
         self.bar = self._open_bar() if cfg.run.progress else None
         self._segment_start = time.monotonic()
         self._last_checkpoint = time.monotonic()
@@ -445,7 +558,7 @@ class Bookkeeping:
         self.pace["time/idle_eval_s"] += evaluated.seconds
         for summary in self.eval_rounds.add(evaluated.episodes):
             c = self.counters
-            elapsed = c.wall_seconds + (time.monotonic() - self._segment_start)
+            elapsed = self.elapsed()
             # The training clock with the result, so a milestone reads off one row.
             summary |= {"eval/wall_seconds": elapsed, "eval/updates": c.updates}
             self.writer.write(c.env_steps, summary)
@@ -463,19 +576,26 @@ class Bookkeeping:
     def on_train(self, metrics: dict[str, float]) -> None:
         metrics = dict(metrics)
         self.counters.updates += int(metrics.pop("updates", 0))
+        self.counters.skipped_updates += int(metrics.pop("updates_skipped", 0))
         self.pace["time/learner_sample_wait_s"] += metrics.pop("time/sample_wait_s", 0.0)
         metrics.pop("version", None)
         self.train_metrics = metrics
         self.maybe_log()
 
+    def elapsed(self) -> float:
+        """Seconds of training, summed over the segments of a resumed run."""
+        return self.counters.wall_seconds + (time.monotonic() - self._segment_start)
+
     # ------------------------------------------------------------------ resume / checkpoint
 
-    def restore(self) -> None:
+    def restore(self) -> dict[str, Any] | None:
+        """Continue from the latest checkpoint: learner, replay, workers, counters and this
+        bookkeeping; returns the training loop's saved state (None: nothing to restore it from)."""
         folder = latest_checkpoint(self.run_dir)
         if folder is None:
             log.warning("--resume: no checkpoint in %s yet, starting fresh", self.run_dir)
-            return
-        state, counters = load_checkpoint(self.run_dir)
+            return None
+        state, counters = load_checkpoint(folder)
         self.parts.learner.load_state_dict(state).result()
         self.counters = Counters(**counters["counters"])
         ratio, before = self.cfg.train.updates_per_transition, self.counters.updates_per_transition
@@ -486,15 +606,70 @@ class Bookkeeping:
                 ratio,
                 *self.counters.schedule_origin,
             )
+        lost: list[str] = []  # what an older checkpoint cannot give back
+        if "loop" not in state:
+            lost.append("the learner's held sample rows")
+        limiter_saved = True
         for j, shard in enumerate(self.parts.shards):
             snapshot = folder / f"replay-{j}.arrow"
             if snapshot.is_file():
-                shard.load_snapshot(str(snapshot)).result()
-        self._restore_eval_rounds()
+                limiter_saved &= shard.load_snapshot(str(snapshot)).result()
+        if not limiter_saved:
+            lost.append("the replay rate limiters (they restart balanced)")
+        lost += self._restore_workers(folder)
+        driver = counters.get("driver")
+        if driver is None:
+            lost.append(
+                "the driver's windows and timers (the curriculum gate and the metrics windows restart)"
+            )
+            self._restore_eval_rounds_from_metrics()
+        else:
+            self._restore_driver(driver)
+        self._trim_metrics(driver)
+        if lost:
+            log.warning(
+                "%s was written before exact resume; it cannot restore %s, so this run does not "
+                "continue exactly as an uninterrupted one would",
+                folder,
+                "; ".join(lost),
+            )
         log.info("resumed from %s at %s", folder, self.counters)
+        return None if driver is None else driver.get("loop")
 
-    def _restore_eval_rounds(self) -> None:
-        """Go on counting idle-evaluation rounds and milestones where the checkpoint left them."""
+    def _restore_workers(self, folder: Path) -> list[str]:
+        states = load_workers(folder)
+        workers = self.parts.workers
+        if states is None:
+            # Never replay: the old checkpoint's workers started from their seeds at every resume.
+            for i, worker in enumerate(workers):
+                worker.load_state_dict(_fresh_stream(self.cfg.run.seed, i, self.counters.env_steps)).result()
+            return ["the rollout workers' random streams and episodes in progress (they start new ones)"]
+        for i, worker in enumerate(workers):
+            if i < len(states):
+                worker.load_state_dict(states[i]).result()
+            else:  # more workers than the stopped run: a worker id it never used, a stream of its own
+                log.info("rollout worker %d is new in this segment: it starts its own stream", i)
+        if len(states) > len(workers):
+            log.warning(
+                "%d rollout worker(s) of the stopped run are not in this one: their episodes in progress end",
+                len(states) - len(workers),
+            )
+        return []
+
+    def _restore_driver(self, driver: dict[str, Any]) -> None:
+        chunks = [int(n) for n in driver["worker_chunks"]]
+        self.worker_chunks = (chunks + [0] * len(self.worker_chunks))[: len(self.worker_chunks)]
+        self.worker_restarts = int(driver["worker_restarts"])
+        self.shard_failures = int(driver["shard_failures"])
+        self.pace.update({k: float(v) for k, v in driver["pace"].items()})
+        self._gate_phase = int(driver["gate"]["phase"])
+        self._phase_successes = [float(v) for v in driver["gate"]["successes"]]
+        self.eval_rounds.load_state_dict(driver["eval_rounds"])
+        self.window.items = [EpisodeStats(**e) for e in driver["window"]]
+        self.train_metrics = {k: float(v) for k, v in driver["train_metrics"].items()}
+
+    def _restore_eval_rounds_from_metrics(self) -> None:
+        """Older checkpoints: go on counting idle-evaluation rounds and milestones from metrics.csv."""
         path = self.run_dir / "metrics.csv"
         if not idle_eval_scenes(self.cfg.train) or not path.is_file():
             return
@@ -506,14 +681,48 @@ class Bookkeeping:
         self.eval_rounds.rounds = int(max(upto_checkpoint("eval/rounds"), default=0))
         self.eval_rounds.best = max(upto_checkpoint("eval/robot_success"), default=0.0)
 
-    def maybe_checkpoint(self) -> None:
-        if time.monotonic() - self._last_checkpoint > self.cfg.run.checkpoint_minutes * 60:
-            self.checkpoint()
+    def _trim_metrics(self, driver: dict[str, Any] | None) -> None:
+        """Drop the metrics the stopped (or crashed) process wrote after its checkpoint."""
+        size = None if driver is None else driver.get("metrics_bytes")
+        self.writer.close()
+        removed = trim_csv(self.run_dir / "metrics.csv", int(size)) if size is not None else 0
+        if removed:
+            log.info("metrics.csv: removed %d rows written after the checkpoint", removed)
+        self.csv = CsvWriter(self.run_dir / "metrics.csv")
+        tb = TensorBoardWriter(self.run_dir / "tb", purge_step=self.counters.env_steps + 1)
+        self.writer = Fanout(self.csv, tb)
 
-    def checkpoint(self) -> Path:
+    def _driver_state(self, loop: dict[str, Any]) -> dict[str, Any]:
+        """What this bookkeeping needs to go on as if never stopped (JSON)."""
+        return {
+            "worker_chunks": list(self.worker_chunks),
+            "worker_restarts": self.worker_restarts,
+            "shard_failures": self.shard_failures,
+            "pace": dict(self.pace),
+            "gate": {"phase": self._gate_phase, "successes": list(self._phase_successes)},
+            "eval_rounds": self.eval_rounds.state_dict(),
+            "window": [asdict(e) for e in self.window.items],
+            "train_metrics": dict(self.train_metrics),
+            "metrics_bytes": self.csv.tell(),
+            "loop": loop,
+        }
+
+    def checkpoint_due(self) -> bool:
+        return time.monotonic() - self._last_checkpoint > self.cfg.run.checkpoint_minutes * 60
+
+    def checkpoint(self, loop: dict[str, Any]) -> Path:
+        """Write a checkpoint; the caller has drained the loop (nothing in flight)."""
+        self.writing = True
+        try:
+            return self._write_checkpoint(loop)
+        finally:
+            self.writing = False
+
+    def _write_checkpoint(self, loop: dict[str, Any]) -> Path:
         self.counters.wall_seconds += time.monotonic() - self._segment_start
         self._segment_start = time.monotonic()
         state = self.parts.learner.state_dict().result()
+        workers = [future.result() for future in [w.state_dict() for w in self.parts.workers]]
 
         def write_replay(folder: Path) -> None:
             if self.cfg.replay.snapshot:
@@ -522,10 +731,12 @@ class Bookkeeping:
                 for future in saved:
                     future.result()
 
+        counters = self.counters.as_dict()
         path = save_checkpoint(
             self.run_dir,
             learner_state=state,
-            counters={"counters": self.counters.as_dict(), **self.counters.as_dict()},
+            counters={"counters": counters, **counters, "driver": self._driver_state(loop)},
+            workers=workers,
             write_replay=write_replay,
         )
         self._last_checkpoint = time.monotonic()
@@ -540,13 +751,14 @@ class Bookkeeping:
             return
         self._last_log = now
         c = self.counters
-        elapsed = c.wall_seconds + (now - self._segment_start)
+        elapsed = self.elapsed()
         metrics = {**self.window.metrics(), **self.train_metrics}
         metrics.update(
             {
                 "time/env_steps": c.env_steps,
                 "time/robot_transitions": c.robot_transitions,
                 "time/updates": c.updates,
+                "time/updates_skipped": c.skipped_updates,
                 "time/episodes": c.episodes,
                 "time/wall_seconds": elapsed,  # the training loop's, summed over resumed segments
                 "curriculum/phase": curriculum_phase(self.cfg.train, c.env_steps, c.curriculum_phase),
@@ -579,17 +791,49 @@ class Bookkeeping:
             mininterval=1.0,
         )
 
-    def close(self) -> None:
+    def close(self, loop: dict[str, Any] | None) -> None:
+        """The final checkpoint (``loop``: the loop's state, drained), then the last metrics row
+        (after the checkpoint, so a resume trims it). ``loop`` None: the run was stopped at once
+        or failed; the last checkpoint written stays the one to resume from."""
         try:
+            if loop is not None:
+                try:
+                    self.checkpoint(loop)
+                except self.failures as err:  # e.g. the learner died: keep the previous checkpoint
+                    log.error("final checkpoint failed (%s); --resume continues from the previous one", err)
+            else:
+                self._say_what_was_kept()
             self.maybe_log(force=True)
-            try:
-                self.checkpoint()
-            except self.failures as err:  # e.g. the learner died: keep the previous checkpoint
-                log.error("final checkpoint failed (%s); --resume continues from the previous one", err)
         finally:
             if self.bar is not None:
                 self.bar.close()
             self.writer.close()
+
+    def _say_what_was_kept(self) -> None:
+        try:
+            folder = latest_checkpoint(self.run_dir)
+        except CheckpointError:
+            folder = None
+        if folder is None:
+            log.warning("stopped without a final checkpoint; %s holds none yet", self.run_dir)
+        else:
+            log.warning(
+                "stopped without a final checkpoint; --resume %s continues from %s", self.run_dir, folder
+            )
+
+
+def _fresh_stream(seed: int, worker_id: int, env_steps: int) -> dict[str, Any]:
+    """A worker state for a resume from a checkpoint without worker states: no episode, and a
+    stream of its own for this point of the run (not the one every earlier segment began with)."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id, env_steps]))
+    return {
+        "format": WORKER_STATE_FORMAT,
+        "worker_id": worker_id,
+        "rng": rng.bit_generator.state,
+        "episode": None,
+        "nstep": None,
+        "idle_eval": None,
+    }
 
 
 def _git_sha() -> str:

@@ -15,8 +15,7 @@ Plain Python, no Ray: the rollout worker owns one.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from itertools import cycle
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -75,11 +74,13 @@ class IdleEvaluator:
         self.env = MultiRobotEnv(evaluation_env(env_cfg))
         self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
         stride = max(workers, 1)
-        mine = tasks[worker % stride :: stride]
-        self._tasks = cycle(mine) if mine else None
+        self.workers = stride
+        self._tasks = tasks[worker % stride :: stride]
+        self._next = 0  # index into _tasks of the next episode (they repeat in turn)
         self._obs: np.ndarray | None = None
         self._task = ("", 0)
         self._collided = np.zeros(0, bool)
+        self._weights: PolicyWeights | None = None  # the episode in progress runs with these
 
     def run(self, num_steps: int, weights: PolicyWeights | None) -> EvalSlice:
         """Advance by up to ``num_steps`` control steps. ``weights``: the worker's latest; a new
@@ -89,9 +90,10 @@ class IdleEvaluator:
         steps = 0
         while steps < num_steps:
             if self._obs is None:
-                if self._tasks is None or weights is None or weights.version < 0:
+                if not self._tasks or weights is None or weights.version < 0:
                     break
-                self._start(weights, next(self._tasks))
+                self._start(weights, self._tasks[self._next % len(self._tasks)])
+                self._next += 1
             assert self._obs is not None
             result = self.env.step(self.policy.act(self._obs, deterministic=True))
             # The convention of evaluation: contacts after a robot's arrival do not count.
@@ -102,7 +104,35 @@ class IdleEvaluator:
                 finished.append(self._finish())
         return EvalSlice(finished, steps, time.perf_counter() - start)
 
+    def state_dict(self) -> dict:
+        """Where the rounds stand, and the episode in progress with the weights it runs with."""
+        state: dict = {"next": self._next, "workers": self.workers, "episode": None}
+        if self._obs is not None and self._weights is not None:
+            state["episode"] = {
+                "task": list(self._task),
+                "env": self.env.state_dict(),
+                "obs": self._obs,
+                "collided": self._collided,
+                "version": self._weights.version,
+                "actor": self._weights.actor_state,
+            }
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self._next = int(state["next"])
+        episode = state["episode"]
+        if episode is None:
+            self._obs = None
+            return
+        self._weights = PolicyWeights(int(episode["version"]), dict(episode["actor"]))
+        self.policy.set_weights(self._weights)
+        self._task = (str(episode["task"][0]), int(episode["task"][1]))
+        self.env.load_state_dict(episode["env"])
+        self._obs = np.asarray(episode["obs"])
+        self._collided = np.array(episode["collided"], dtype=bool)
+
     def _start(self, weights: PolicyWeights, task: tuple[str, int]) -> None:
+        self._weights = weights
         self.policy.set_weights(weights)
         self._task = scene, k = task
         self._obs = self.env.reset(episode_seed(HELD_OUT_SEED, scene, k), scene=scene)
@@ -131,6 +161,19 @@ class EvalRounds:
         self.results: dict[tuple[str, int], EvalEpisode] = {}
         self.rounds = 0
         self.best = 0.0
+
+    def state_dict(self) -> dict:
+        """Rounds so far, the best success and the round in progress (its finished episodes)."""
+        return {
+            "rounds": self.rounds,
+            "best": self.best,
+            "results": [asdict(e) for e in self.results.values()],
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.rounds, self.best = int(state["rounds"]), float(state["best"])
+        episodes = [EvalEpisode(**e) for e in state["results"]]
+        self.results = {(e.scene, e.layout): e for e in episodes}
 
     def add(self, episodes: list[EvalEpisode]) -> list[dict[str, float]]:
         """The summaries of the rounds these episodes complete (usually none)."""

@@ -4,27 +4,24 @@ With ``SACConfig.demo_path`` a demonstration buffer (``rvop_dist/demos.py``) is 
 is behaviour-cloned on it for ``bc_pretrain_updates`` steps before the first RL update, and every
 batch is ``demo_fraction`` demonstrations, the rest replay (RLPD's symmetric sampling).
 
-The sampler is injected by the backend (``Backend.learner``): locally ``shard_sampler`` calls the
-shards directly; on Ray ``distributed/actors.py`` passes one that keeps a sample request in flight
-per shard (prefetch), so sampling overlaps the gradient step.
+The sampler is injected by the backend (``Backend.learner``): a ``ShardSampler``
+(``train/sampler.py``) over the shards wherever they live, the same class in every placement.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 import torch
 
 from rvop_dist.config import SACConfig
-from rvop_dist.sac.learner import SACLearner
+from rvop_dist.sac.learner import NonFiniteLossError, SACLearner
 from rvop_dist.train.replay import ReplayBuffer
-from rvop_dist.train.shard import ReplayShard
+from rvop_dist.train.sampler import ShardSampler
+from rvop_dist.train.tensor_tree import to_numpy, to_tensors
 from rvop_dist.types import Batch, PolicyWeights
-
-Sampler = Callable[[int], "Batch | None"]  # rows -> batch (None: rate-limited, retry later)
 
 
 class LearnerLoop:
@@ -44,26 +41,39 @@ class LearnerLoop:
             cfg, obs_dim=obs_dim, act_dim=act_dim, device=device, seed=seed, total_updates=total_updates
         )
         self.batch_size = cfg.batch_size
-        self.sampler: Sampler | None = None
+        self.sampler: ShardSampler | None = None
         self.demos: ReplayBuffer | None = None
         self.demo_rows = 0  # rows of every batch drawn from the demonstrations
         self.pretrain_metrics: dict[str, float] = {}
+        self.stopped = ""  # why training stopped (a non-finite streak); "" while it goes on
         if cfg.demo_path:
             self.demos = ReplayBuffer.from_snapshot(cfg.demo_path, seed=seed + 7)
             self.demo_rows = round(cfg.batch_size * cfg.demo_fraction)
             for _ in range(cfg.bc_pretrain_updates):
                 self.pretrain_metrics = self.learner.pretrain_step(self.demos.sample(cfg.batch_size))
 
-    def set_sampler(self, sampler: Sampler) -> None:
+    def set_sampler(self, sampler: ShardSampler) -> None:
         self.sampler = sampler
 
-    def train(self, num_updates: int, *, wait_s: float = 30.0) -> dict[str, float]:
-        """Run up to ``num_updates`` SAC updates; returns averaged metrics and ``updates`` done."""
+    def train(
+        self, num_updates: int, *, progress: float | None = None, wait_s: float = 30.0
+    ) -> dict[str, float]:
+        """Run up to ``num_updates`` SAC updates; returns averaged metrics and ``updates`` applied.
+
+        ``progress``: the run's share of env steps done, where the LR schedule stands. An update
+        skipped for a non-finite loss is not an update: it is counted in ``updates_skipped`` and
+        another batch takes its place. After ``sac.max_nonfinite_in_a_row`` of them in a row the
+        call returns with ``stopped_nonfinite`` (and so does every later one).
+        """
         assert self.sampler is not None, "set_sampler() first"
+        if self.stopped:  # a non-finite streak ended training: no more updates
+            return {"updates": 0.0, "updates_skipped": 0.0, "stopped_nonfinite": 1.0}
+        if progress is not None:
+            self.learner.progress = progress
         start = time.perf_counter()
         sums: dict[str, float] = {}
         lags: list[np.ndarray] = []
-        done = 0
+        done = skipped = 0
         waited = 0.0  # in sampler calls that gave nothing, and the sleeps after them
         deadline = start + wait_s
         while done < num_updates:
@@ -78,19 +88,34 @@ class LearnerLoop:
                 time.sleep(0.005)
                 waited += time.perf_counter() - asked
                 continue
-            metrics = self.learner.update(batch)
+            # Lag as sampled: versions behind the weights this update starts from (0: current).
+            stamped = batch.policy_version[batch.policy_version >= 0]
+            version = self.learner.version
+            try:
+                metrics = self.learner.update(batch)
+            except NonFiniteLossError as err:
+                # Stop, but return what was done: the driver counts it, then ends the run with
+                # a final checkpoint of the last finite state (the skipped updates changed nothing).
+                self.stopped = str(err)
+                skipped += 1
+                break
+            if self.learner.version == version:  # skipped: non-finite loss, nothing changed
+                skipped += 1
+                continue
+            if len(stamped):
+                lags.append(version - stamped)
             for key, value in metrics.items():
                 sums[key] = sums.get(key, 0.0) + float(value)
-            stamped = batch.policy_version[batch.policy_version >= 0]
-            if len(stamped):
-                lags.append(self.learner.version - stamped)
             done += 1
         seconds = time.perf_counter() - start
         out = {key: value / max(done, 1) for key, value in sums.items()}
         out["updates"] = float(done)
+        out["updates_skipped"] = float(skipped)
         out["time/updates_per_s"] = done / seconds if seconds > 0 else 0.0
         out["time/sample_wait_s"] = waited
         out["version"] = float(self.learner.version)
+        if self.stopped:
+            out["stopped_nonfinite"] = 1.0
         if lags:
             lag = np.concatenate(lags)
             out.update(
@@ -106,21 +131,22 @@ class LearnerLoop:
         return self.learner.get_weights()
 
     def state_dict(self) -> dict[str, Any]:
-        return self.learner.state_dict()
+        """The learner's state plus the loop's own (``loop``): the answers the sampler holds and the
+        demonstration buffer's random stream."""
+        loop: dict[str, Any] = {"progress": self.learner.progress}
+        if self.sampler is not None:
+            loop["sampler"] = to_tensors(self.sampler.state_dict())
+        if self.demos is not None:
+            loop["demo_rng"] = self.demos.rng_state()
+        return {**self.learner.state_dict(), "loop": loop}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.learner.load_state_dict(state)
-
-
-def shard_sampler(shards: Sequence[ReplayShard]) -> Sampler:
-    """Draw ``rows // len(shards)`` from every shard and concatenate (None if any is not ready)."""
-
-    def sample(rows: int) -> Batch | None:
-        share = max(1, rows // len(shards))
-        parts = [s.sample(share) for s in shards]
-        batches = [p for p in parts if p is not None]
-        if len(batches) < len(parts):
-            return None
-        return batches[0] if len(batches) == 1 else Batch.concat(batches)
-
-    return sample
+        loop = state.get("loop")  # absent in checkpoints from before exact resume
+        if loop is None:
+            return
+        self.learner.progress = loop.get("progress")
+        if self.sampler is not None and "sampler" in loop:
+            self.sampler.load_state_dict(to_numpy(loop["sampler"]))
+        if self.demos is not None and "demo_rng" in loop:
+            self.demos.set_rng_state(loop["demo_rng"])

@@ -33,6 +33,39 @@ class NStepAccumulator:
     gamma: float
     _pending: dict[int, list[_Pending]] = field(default_factory=dict)
 
+    def state_dict(self) -> dict:
+        """The open windows (a resumed run completes them as the uninterrupted one would)."""
+        return {
+            "windows": {
+                robot: [
+                    {
+                        "obs": p.obs,
+                        "action": p.action,
+                        "version": p.version,
+                        "reward": p.reward,
+                        "steps": p.steps,
+                    }
+                    for p in window
+                ]
+                for robot, window in self._pending.items()
+            }
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self._pending = {
+            int(robot): [
+                _Pending(
+                    np.asarray(p["obs"]),
+                    np.asarray(p["action"]),
+                    int(p["version"]),
+                    float(p["reward"]),
+                    int(p["steps"]),
+                )
+                for p in window
+            ]
+            for robot, window in state["windows"].items()
+        }
+
     def reset(self) -> None:
         """A new episode: windows never span episodes (``add`` flushes them on episode_over)."""
         self._pending.clear()

@@ -106,6 +106,12 @@ class ReplayBuffer:
 
     # ------------------------------------------------------------------ state
 
+    def rng_state(self) -> dict[str, Any]:
+        return dict(self._rng.bit_generator.state)
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        self._rng.bit_generator.state = state
+
     def _meta(self) -> dict[str, Any]:
         return {
             "format": SNAPSHOT_FORMAT,
@@ -153,7 +159,7 @@ class ReplayBuffer:
 
     # ------------------------------------------------------------------ Arrow snapshots
 
-    def _arrow_table(self) -> pa.Table:
+    def _arrow_table(self, extra: dict[str, Any] | None) -> pa.Table:
         arrays, checksums = [], {}
         for name in Batch.FIELDS:
             column = self._data[name][: self._size]
@@ -161,12 +167,13 @@ class ReplayBuffer:
             flat = pa.array(column.reshape(-1))
             width = self._shapes[name]
             arrays.append(pa.FixedSizeListArray.from_arrays(flat, width[0]) if width else flat)
-        meta = self._meta() | {"crc32": checksums}
+        meta = self._meta() | {"crc32": checksums} | ({"extra": extra} if extra else {})
         return pa.Table.from_arrays(arrays, names=list(Batch.FIELDS), metadata={_META_KEY: json.dumps(meta)})
 
-    def save_snapshot(self, path: str | Path) -> None:
-        """Write the buffer to an Arrow IPC file at ``path`` atomically (old file kept on failure)."""
-        table = self._arrow_table()
+    def save_snapshot(self, path: str | Path, *, extra: dict[str, Any] | None = None) -> None:
+        """Write the buffer to an Arrow IPC file at ``path`` atomically (old file kept on failure).
+        ``extra``: JSON-able state of the owner, kept in the metadata (``load_snapshot`` returns it)."""
+        table = self._arrow_table(extra)
 
         def write(tmp: Path) -> None:
             with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, table.schema) as writer:
@@ -174,8 +181,8 @@ class ReplayBuffer:
 
         atomic_write(Path(path), write)
 
-    def load_snapshot(self, path: str | Path) -> None:
-        """Replace this buffer's contents with the snapshot at ``path``.
+    def load_snapshot(self, path: str | Path) -> dict[str, Any]:
+        """Replace this buffer's contents with the snapshot at ``path``; returns its ``extra``.
 
         Raises SnapshotError if the file is missing, truncated, corrupt (checksum mismatch) or
         was written by a buffer of another capacity/obs_dim/act_dim.
@@ -210,6 +217,7 @@ class ReplayBuffer:
             for name, column in columns.items():
                 self._data[name][: self._size] = column
             del table, columns  # release the mapped buffers before the file is closed
+        return dict(meta.get("extra") or {})
 
     def _column_to_numpy(self, column: pa.ChunkedArray, name: str) -> np.ndarray:
         array = column.combine_chunks()

@@ -20,6 +20,8 @@ from rvop_dist.train.nstep import NStepAccumulator
 from rvop_dist.train.schedule import curriculum_scene, use_random_actions
 from rvop_dist.types import ACTION_DIM, Batch, PolicyWeights
 
+WORKER_STATE_FORMAT = "rvop-rollout-worker-v1"
+
 
 @dataclass
 class EpisodeStats:
@@ -58,6 +60,7 @@ class RolloutWorker:
         self.env = MultiRobotEnv(env_cfg)
         self.train_cfg = train_cfg
         self.worker_id = worker_id
+        self.seed = seed
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id]))
         self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
         self._weights: PolicyWeights | None = None  # the latest, for the idle evaluator's episodes
@@ -79,12 +82,62 @@ class RolloutWorker:
         """``num_steps`` control steps of held-out evaluation (``train.idle_eval_scenes``), for
         the time the update schedule holds this worker back; ``workers`` share a round's
         layouts. Training state is untouched."""
+        return self._idle_evaluator(workers).run(num_steps, self._weights)
+
+    def _idle_evaluator(self, workers: int) -> IdleEvaluator:
         if self._evaluator is None:
             tasks = round_tasks(idle_eval_scenes(self.train_cfg), self.train_cfg.idle_eval_layouts)
             self._evaluator = IdleEvaluator(
                 self.env.cfg, tasks, self.policy.hidden_sizes, worker=self.worker_id, workers=workers
             )
-        return self._evaluator.run(num_steps, self._weights)
+        return self._evaluator
+
+    # ------------------------------------------------------------------ state
+
+    def state_dict(self) -> dict:
+        """Everything the next ``collect`` depends on besides the weights: the random stream, the
+        episode in progress (physics included), the open n-step windows and the idle evaluator.
+        Numpy arrays and plain values; ``train/checkpoint.py`` stores them."""
+        episode = None
+        if self._obs is not None:
+            episode = {**self._episode, "env": self.env.state_dict(), "obs": self._obs}
+        return {
+            "format": WORKER_STATE_FORMAT,
+            "worker_id": self.worker_id,
+            "rng": self.rng.bit_generator.state,
+            "episode": episode,
+            "nstep": self._nstep.state_dict() if self._nstep is not None else None,
+            "idle_eval": self._evaluator.state_dict() if self._evaluator is not None else None,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("format") != WORKER_STATE_FORMAT or int(state["worker_id"]) != self.worker_id:
+            raise ValueError(f"not the state of rollout worker {self.worker_id} ({state.get('format')!r})")
+        self.rng.bit_generator.state = state["rng"]
+        episode = state["episode"]
+        self._obs = None
+        if episode is not None:
+            self.env.load_state_dict(episode["env"])
+            self._obs = np.asarray(episode["obs"])
+            self._episode = {
+                "scene": str(episode["scene"]),
+                "steps": int(episode["steps"]),
+                "return": float(episode["return"]),
+                "collided": np.array(episode["collided"], dtype=bool),
+                "terms": {name: np.array(v, dtype=np.float64) for name, v in episode["terms"].items()},
+            }
+        if self._nstep is not None and state["nstep"] is not None:
+            self._nstep.load_state_dict(state["nstep"])
+        if state["idle_eval"] is not None:
+            self._idle_evaluator(int(state["idle_eval"]["workers"])).load_state_dict(state["idle_eval"])
+
+    def new_stream(self, entropy: int) -> None:
+        """Leave the seeded stream for an independent one, and the episode in progress with it:
+        a restarted worker (Ray re-runs its constructor) must not replay the stream it had."""
+        self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.worker_id, entropy]))
+        self._obs = None
+        if self._nstep is not None:
+            self._nstep.reset()
 
     def _start_episode(self, env_steps: int, gated_phase: int) -> None:
         scene = curriculum_scene(self.train_cfg, self.env.cfg.scene, env_steps, self.rng, gated_phase)

@@ -6,23 +6,39 @@ plan: the saved config merged with the new ``--set``s has been validated by ``lo
 the checkpoint to continue from must load and fit that config (network sizes, observation size,
 replay capacity per shard), and missing replay snapshots are reported loudly. Only then is the
 folder created and ``config.yaml`` written, so a failed ``--resume`` leaves the run as it was.
+
+One writer per run folder: ``run.lock`` holds the process id and host of the run training there.
+A second ``launch`` or ``--resume`` on a live run is refused naming the holder; the lock of a
+process that is gone (on this host) is taken over with a warning. Scene files the run trains on
+are hashed at launch (``scene_files.json``); a resume against a changed file is refused unless
+asked for (``accept_changed_scenes``). A finished run is not resumed without a larger
+``train.total_env_steps``, and a replay buffer larger than this machine's memory is refused
+before anything is written.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
+import os
+import socket
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rvop_dist.config import Config, UserError, dump_config
-from rvop_dist.io import check_output_folder
-from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint
+from rvop_dist.config import Config, UserError, dump_config, idle_eval_scenes
+from rvop_dist.io import atomic_write_text, check_output_folder
+from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, recover_checkpoints
 from rvop_dist.train.replay import read_snapshot_meta
+from rvop_dist.train.schedule import updates_due
 
 log = logging.getLogger(__name__)
 
 RUN_FILES = ("config.yaml", "metrics.csv", "checkpoints", "tb")  # any of these: the folder holds a run
 ACTION_DIM = 2  # (v, omega) per robot
+LOCK = "run.lock"
+SCENE_HASHES = "scene_files.json"
 
 
 class RunDirError(UserError):
@@ -35,15 +51,24 @@ class RunPlan:
     resume: bool
     checkpoint: Path | None  # what a resume continues from; None: a fresh start
 
+    def release(self) -> None:
+        """Give up the run folder's lock (if this process holds it)."""
+        path = self.run_dir / LOCK
+        holder = _read_lock(path)
+        if holder is not None and holder.get("pid") == os.getpid() and holder.get("host") == _host():
+            path.unlink(missing_ok=True)
+
 
 def holds_run(run_dir: Path) -> bool:
     return any((Path(run_dir) / name).exists() for name in RUN_FILES)
 
 
-def check_run_dir(cfg: Config, *, resume: bool) -> RunPlan:
+def check_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = False) -> RunPlan:
     """Everything about the run folder that can fail, checked without writing a file."""
     run_dir = Path(cfg.run.run_dir)
     check_output_folder(run_dir, "run.run_dir")
+    _check_memory(cfg)
+    _refuse_if_locked(run_dir)
     if not resume:
         if holds_run(run_dir):
             raise RunDirError(
@@ -63,17 +88,165 @@ def check_run_dir(cfg: Config, *, resume: bool) -> RunPlan:
     state, counters = load_checkpoint(folder)
     if not isinstance(counters.get("counters"), dict):
         raise RunDirError(f"--resume: {folder / 'counters.json'} has no 'counters' mapping to continue from")
+    if _finished(cfg, counters["counters"]):
+        done = int(counters["counters"]["env_steps"])
+        raise RunDirError(
+            f"--resume {run_dir}: the run is finished ({done} env steps, train.total_env_steps is "
+            f"{cfg.train.total_env_steps}); to train on, resume with a larger budget, e.g. "
+            f"--set train.total_env_steps={2 * done}"
+        )
     _check_learner_fits(state, cfg, folder)
     _check_snapshots(cfg, folder)
+    if not accept_changed_scenes:
+        _check_scene_files(cfg, run_dir)
     return RunPlan(run_dir, True, folder)
 
 
-def start_run_dir(cfg: Config, *, resume: bool) -> RunPlan:
-    """``check_run_dir``, then create the folder and write the resolved ``config.yaml``."""
-    plan = check_run_dir(cfg, resume=resume)
+def _finished(cfg: Config, counters: dict) -> bool:
+    """Every env step collected and every update the schedule owes for them done."""
+    c = {k: counters.get(k, 0) for k in ("env_steps", "robot_transitions", "updates")}
+    owed = updates_due(
+        cfg.train,
+        env_steps=int(c["env_steps"]),
+        transitions=int(c["robot_transitions"]),
+        updates_done=int(c["updates"]),
+        origin=tuple(counters.get("schedule_origin", (0, 0))),
+    )
+    return int(c["env_steps"]) >= cfg.train.total_env_steps and owed <= 0
+
+
+def start_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = False) -> RunPlan:
+    """``check_run_dir``, then take the folder's lock, tidy an interrupted checkpoint write (on a
+    resume), and write the resolved ``config.yaml`` and the scene files' hashes. The caller
+    releases the lock (``RunPlan.release``)."""
+    plan = check_run_dir(cfg, resume=resume, accept_changed_scenes=accept_changed_scenes)
     plan.run_dir.mkdir(parents=True, exist_ok=True)
-    dump_config(cfg, plan.run_dir / "config.yaml")
+    _take_lock(plan.run_dir)
+    try:
+        if resume:
+            recover_checkpoints(plan.run_dir)
+        dump_config(cfg, plan.run_dir / "config.yaml")
+        atomic_write_text(plan.run_dir / SCENE_HASHES, json.dumps(scene_file_hashes(cfg), indent=2))
+    except BaseException:
+        plan.release()
+        raise
     return plan
+
+
+# --------------------------------------------------------------------------- the lock
+
+
+def _host() -> str:
+    return socket.gethostname()
+
+
+def _read_lock(path: Path) -> dict | None:
+    """The lock's holder; None: no lock; {}: unreadable (being written, or damaged)."""
+    try:
+        holder = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError):
+        return {}
+    return holder if isinstance(holder, dict) else {}
+
+
+def _lock_holder(run_dir: Path) -> str | None:
+    """Who holds ``run_dir``'s lock, if a live process does ("process 123 on host h since ...")."""
+    holder = _read_lock(Path(run_dir) / LOCK)
+    if holder is None:
+        return None
+    pid, host = holder.get("pid"), holder.get("host")
+    who = f"process {pid} on {host} since {holder.get('since', '?')}"
+    if host != _host() or not isinstance(pid, int):
+        return who  # another machine sharing the folder: no way to tell, so it counts as live
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None
+    except PermissionError:  # alive, another user's
+        return who
+    return who
+
+
+def _refuse_if_locked(run_dir: Path) -> None:
+    who = _lock_holder(run_dir)
+    if who is not None:
+        raise RunDirError(
+            f"{run_dir} is in use by {who}: one run at a time trains in a folder; wait for it to end "
+            f"or stop it (if that process is gone, delete {Path(run_dir) / LOCK})"
+        )
+
+
+def _take_lock(run_dir: Path) -> None:
+    path = Path(run_dir) / LOCK
+    me = json.dumps({"pid": os.getpid(), "host": _host(), "since": time.strftime("%Y-%m-%d %H:%M:%S")})
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            _refuse_if_locked(run_dir)
+            stale = _read_lock(path) or {}
+            log.warning(
+                "%s: taking over the lock of process %s on %s, which is gone",
+                run_dir,
+                stale.get("pid"),
+                stale.get("host"),
+            )
+            path.unlink(missing_ok=True)
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(me)
+        return
+    raise RunDirError(f"{run_dir}: could not take {path} (another process keeps taking it)")
+
+
+# --------------------------------------------------------------------------- what a resume must fit
+
+
+def scene_file_hashes(cfg: Config) -> dict[str, str]:
+    """SHA-256 of every scene file the run draws from (env.scene, the curriculum, idle evaluation)."""
+    names = [
+        cfg.env.scene,
+        *(s for p in cfg.train.curriculum for s in p.scenes),
+        *idle_eval_scenes(cfg.train),
+    ]
+    files = sorted({n for n in names if n.endswith((".yaml", ".yml")) and Path(n).is_file()})
+    return {name: hashlib.sha256(Path(name).read_bytes()).hexdigest() for name in files}
+
+
+def _check_scene_files(cfg: Config, run_dir: Path) -> None:
+    path = run_dir / SCENE_HASHES
+    if not path.is_file():  # runs from before the hashes were kept
+        return
+    try:
+        saved = json.loads(path.read_text())
+    except ValueError:
+        raise RunDirError(f"--resume: {path} is damaged (not the JSON a launch writes)") from None
+    now = scene_file_hashes(cfg)
+    changed = sorted(name for name, digest in saved.items() if now.get(name) != digest)
+    if changed:
+        raise RunDirError(
+            f"--resume {run_dir}: scene file {changed[0]} changed since the run was launched "
+            f"({len(changed)} changed); restore it, or resume with --accept-changed-scenes to train on "
+            "the new version"
+        )
+
+
+def _check_memory(cfg: Config) -> None:
+    """Refuse a replay buffer that cannot fit in this machine's memory, before anything is built."""
+    row = 4 * (2 * cfg.env.obs.obs_dim + ACTION_DIM + 2) + 8  # obs, next_obs, action, reward, done; version
+    need = cfg.replay.capacity * row
+    try:
+        have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        return
+    if need > have:
+        raise RunDirError(
+            f"replay.capacity {cfg.replay.capacity} at env.obs.max_entities {cfg.env.obs.max_entities}: "
+            f"the replay buffer needs {need / 2**30:.1f} GiB ({row} bytes a row), this machine has "
+            f"{have / 2**30:.1f} GiB; lower replay.capacity (or env.obs.max_entities)"
+        )
 
 
 def _check_learner_fits(state: dict, cfg: Config, folder: Path) -> None:

@@ -65,11 +65,19 @@ class ReplayShard:
         }
 
     def save_snapshot(self, path: str) -> str:
-        self.buffer.save_snapshot(path)
+        rate = self.limiter.samples_per_insert if self.limiter is not None else None
+        self.buffer.save_snapshot(path, extra={"sampled_rows": self.sampled_rows, "samples_per_insert": rate})
         return path
 
-    def load_snapshot(self, path: str) -> None:
-        self.buffer.load_snapshot(path)
-        # A restored shard starts with the limiter balanced: as if sampled at the target rate.
-        if self.limiter is not None:
-            self.sampled_rows = int(self.limiter.samples_per_insert * self.buffer.inserted_total)
+    def load_snapshot(self, path: str) -> bool:
+        """Restore a snapshot with the limiter where it stood; False if the snapshot predates
+        saved limiter state. Then, or when the rate changed (a resume with a new
+        ``train.updates_per_transition``), the limiter starts balanced at the new rate: as if
+        sampled at it all along."""
+        extra = self.buffer.load_snapshot(path)
+        rate = self.limiter.samples_per_insert if self.limiter is not None else None
+        if "sampled_rows" in extra and extra.get("samples_per_insert") == rate:
+            self.sampled_rows = int(extra["sampled_rows"])
+            return True
+        self.sampled_rows = int((rate or 0.0) * self.buffer.inserted_total)
+        return "sampled_rows" in extra

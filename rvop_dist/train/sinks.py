@@ -38,15 +38,34 @@ class CsvWriter:
             self._csv.writerow((step, f"{now:.3f}", name, _number(value)))
         self._file.flush()
 
+    def tell(self) -> int:
+        """Bytes written so far (every row is flushed): a checkpoint records where it stood."""
+        return self._file.tell()
+
     def close(self) -> None:
         self._file.close()
 
 
+def trim_csv(path: Path, size: int) -> int:
+    """Cut ``path`` back to its first ``size`` bytes (atomically); returns the rows removed.
+
+    A resumed run drops the rows that a stopped or crashed process wrote after its checkpoint, so
+    the file reads as if the run had never stopped."""
+    from rvop_dist.io import atomic_write_bytes
+
+    data = Path(path).read_bytes()
+    if len(data) <= size:
+        return 0
+    atomic_write_bytes(Path(path), data[:size])
+    return data[size:].count(b"\n")
+
+
 class TensorBoardWriter:
-    def __init__(self, log_dir: str | Path) -> None:
+    def __init__(self, log_dir: str | Path, *, purge_step: int | None = None) -> None:
+        """``purge_step``: a resumed run; TensorBoard hides the stopped run's events from there on."""
         from torch.utils.tensorboard import SummaryWriter
 
-        self._writer = SummaryWriter(str(log_dir))
+        self._writer = SummaryWriter(str(log_dir), purge_step=purge_step)
 
     def write(self, step: int, metrics: Mapping[str, float]) -> None:
         for name, value in metrics.items():
