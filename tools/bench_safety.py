@@ -10,7 +10,10 @@ control step, interleaved so that machine noise hits all alike:
   ``MultiRobotEnv`` builds per step), per robot-step = time / N;
 * filter, scene form: ``filter_actions`` for all active robots (evaluation), time / active robots;
 * filter, one robot: ``filter_action`` per active robot with the others as its neighbours (the
-  deploy call), per call.
+  deploy call), per call;
+* observation, one robot: what ``RobotPolicy.observe`` computes for one robot (``compute_rvop``
+  over it and the others, then ``assemble_observation``), per call, for ``--deploy-robots``
+  robots per step.
 
 Prints medians over the steps (microseconds per robot-step), the ratios to the observation, and
 how often the filter acted.
@@ -32,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rvop_dist.config import EnvConfig  # noqa: E402
 from rvop_dist.env import MultiRobotEnv  # noqa: E402
-from rvop_dist.obs.observation import build_observation  # noqa: E402
+from rvop_dist.obs.observation import assemble_observation, build_observation  # noqa: E402
 from rvop_dist.obs.rvop import compute_rvop  # noqa: E402
 from rvop_dist.safety import Neighbours, SafetyConfig, command_velocity, filter_action, filter_actions  # noqa: E402
 
@@ -74,10 +77,40 @@ def filter_kwargs(env: MultiRobotEnv, config: SafetyConfig, active: np.ndarray) 
     )
 
 
-def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig) -> dict:
+def observe_one(env: MultiRobotEnv, i: int, pos: np.ndarray, vel: np.ndarray, head: np.ndarray) -> None:
+    """Robot i's observation as ``RobotPolicy.observe`` builds it (every listed robot observes)."""
+    cfg = env.cfg
+    order = np.concatenate([[i], np.flatnonzero(np.arange(len(pos)) != i)])
+    rvop = compute_rvop(
+        pos[order],
+        vel[order],
+        env._contours,
+        robot_radius=cfg.robot.radius + cfg.obs.safety_margin,
+        sensing_range=cfg.obs.sensing_range,
+        apex=cfg.obs.apex,
+    )
+    headings = np.zeros(len(pos))
+    headings[0] = head[i]
+    assemble_observation(
+        rvop,
+        positions=pos[order],
+        headings=headings,
+        velocities=vel[order],
+        yaw_rates=np.zeros(len(pos)),
+        goals=env.goals[order],
+        max_entities=cfg.obs.max_entities,
+    )
+
+
+def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig, deploy_robots: int) -> dict:
     env, states = record(scene, steps, noise, seed, config)
     cfg, n = env.cfg, env.num_robots
-    obs_us, batch_us, single_us, acted, change = [], [], [], [], []
+    obs_us: list[float] = []
+    batch_us: list[float] = []
+    single_us: list[float] = []
+    one_obs_us: list[float] = []
+    acted: list[float] = []
+    change: list[float] = []
     for pos, vel, head, yaw_rates, actions, active in states:
         t0 = time.perf_counter()
         rvop = compute_rvop(
@@ -108,6 +141,11 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig)
             nb = Neighbours(pos[others], vel[others], cfg.robot.radius, reciprocal=active[others])
             filter_action(actions[i], head[i], pos[i], vel[i], neighbours=nb, **kw)
         t3 = time.perf_counter()
+        picked = rows[(len(one_obs_us) + np.arange(deploy_robots)) % len(rows)]
+        for i in picked:
+            observe_one(env, i, pos, vel, head)
+        t4 = time.perf_counter()
+        one_obs_us.append(1e6 * (t4 - t3) / len(picked))
         obs_us.append(1e6 * (t1 - t0) / n)
         batch_us.append(1e6 * (t2 - t1) / len(rows))
         single_us.append(1e6 * (t3 - t2) / len(rows))
@@ -116,7 +154,8 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig)
         if moved.size:
             delta = out.velocities[moved] - command_velocity(actions[moved], head[moved], cfg.robot.max_speed)
             change.append(float(np.linalg.norm(delta, axis=1).mean()))
-    med = {k: statistics.median(v) for k, v in (("obs", obs_us), ("batch", batch_us), ("single", single_us))}
+    samples = (("obs", obs_us), ("batch", batch_us), ("single", single_us), ("one_obs", one_obs_us))
+    med = {k: statistics.median(v) for k, v in samples}
     mean_change = float(np.mean(change)) if change else 0.0
     return {
         "scene": scene,
@@ -136,21 +175,27 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=400, help="control steps recorded (at most)")
     parser.add_argument("--noise", type=float, default=0.5, help="uniform action noise, fraction of v_max")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--deploy-robots", type=int, default=5, help="one-robot observations timed per step")
     parser.add_argument("--margin", type=float, default=SafetyConfig.margin)
     parser.add_argument("--horizon", type=float, default=SafetyConfig.horizon)
     args = parser.parse_args(argv)
-    r = bench(
-        args.scene, args.steps, args.noise, args.seed, SafetyConfig(margin=args.margin, horizon=args.horizon)
-    )
+    config = SafetyConfig(margin=args.margin, horizon=args.horizon)
+    r = bench(args.scene, args.steps, args.noise, args.seed, config, args.deploy_robots)
     print(
         f"scene {r['scene']} ({r['robots']} robots), {r['steps']} control steps, O_max 16; "
         f"the filter acted on {100 * r['acted']:.1f} % of robot-steps, mean change {r['change']:.3f} m/s"
     )
-    print("| per robot-step (median over steps) | us | / observation |")
+    rows = (
+        ("observation, scene form (compute_rvop + build_observation)", "obs"),
+        ("filter, scene form (filter_actions)", "batch"),
+        ("observation, one robot (as RobotPolicy.observe)", "one_obs"),
+        ("filter, one robot (filter_action, deploy)", "single"),
+    )
+    print("| median us per robot-step | us | / scene observation |")
     print("|---|---|---|")
-    print(f"| observation (compute_rvop + build_observation, whole scene) | {r['obs']:.1f} | 1.00 |")
-    print(f"| filter, scene form (filter_actions) | {r['batch']:.1f} | {r['batch'] / r['obs']:.2f} |")
-    print(f"| filter, one robot (filter_action, deploy) | {r['single']:.1f} | {r['single'] / r['obs']:.2f} |")
+    for title, key in rows:
+        print(f"| {title} | {r[key]:.1f} | {r[key] / r['obs']:.2f} |")
+    print(f"\ndeploy, per call: filter / observation = {r['single'] / r['one_obs']:.2f}")
 
 
 if __name__ == "__main__":
