@@ -385,3 +385,22 @@ def test_obstacle_clearance_matches_the_sampled_contour() -> None:
         ok = gap.min(axis=1) > 0.05
         cosine = np.sum(towards[ok] * normal[ok, e], axis=1) / np.linalg.norm(towards[ok], axis=1)
         assert np.all(cosine > 0.99)
+
+
+def test_closed_loop_circle_swap_keeps_every_pair_apart() -> None:
+    # holonomic robots that track the filtered velocity exactly (ORCA's assumption), antipodal swap
+    n, dt = 8, 0.1
+    angle = 2 * np.pi * np.arange(n) / n
+    pos = 2.0 * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    goals, vel = -pos, np.zeros((n, 2))
+    closest = np.inf
+    for _ in range(150):
+        to_goal = goals - pos
+        dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
+        cmd = to_goal / np.maximum(dist, 1e-9) * np.minimum(dist / dt, VMAX)  # stop at the goal
+        vel = safe_velocities(pos, vel, cmd, radius=R, max_speed=VMAX, config=CFG).velocities
+        pos = pos + dt * vel
+        gaps = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(n) * 1e9
+        closest = min(closest, float(gaps.min()))
+    assert closest >= 2 * R  # no contact at any step (the margin absorbs the discrete steps)
+    assert np.all(np.isfinite(pos))
