@@ -263,7 +263,9 @@ def _nearest(dsq: FloatArray, max_neighbours: int, sensing_range: float) -> tupl
         raise ValueError(f"max_neighbours must be >= 0, got {max_neighbours}")
     m = min(max_neighbours, dsq.shape[1])
     order = np.argsort(dsq, axis=1, kind="stable")[:, :m]
-    return order, np.take_along_axis(dsq, order, axis=1) < sensing_range**2
+    in_range = np.take_along_axis(dsq, order, axis=1) < sensing_range**2
+    m = int(in_range.sum(axis=1).max(initial=0))  # nearest first: the slots after are out of range
+    return order[:, :m], in_range[:, :m]
 
 
 def _lines(
@@ -338,5 +340,7 @@ def solve(
         result[over] *= (max_speed / s[over] * (1.0 - 4.0 * np.finfo(float).eps))[:, None]
         out[rows] = result
         feasible[rows] = fail == ok.shape[1]
-    viol = violations(points, dirs, valid, out)
-    return SafetyBatch(out, ~passes, feasible, np.where(feasible, 0.0, viol))
+    violation = np.zeros(len(commands))
+    bad = np.flatnonzero(~feasible)
+    violation[bad] = violations(points[bad], dirs[bad], valid[bad], out[bad])
+    return SafetyBatch(out, ~passes, feasible, violation)

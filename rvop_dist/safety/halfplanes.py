@@ -11,7 +11,10 @@ and a unit direction d (arrays (..., 2)); the allowed velocities are on its left
   (``rvop_dist.obs.contours``): the speed towards that point is at most gap / tau. Obstacles are
   convex, so the tangent line at the nearest point separates the robot from the whole obstacle
   and the robot cannot reach it within tau. Unlike RVO2's edge lines it does not depend on the
-  current velocity, which keeps it simple and conservative.
+  current velocity, which keeps it simple and conservative. The nearest point comes from the
+  obstacle itself (circle, or the convex polygon / wall edges recovered from the contour's
+  straight pieces): clearance = signed distance to the obstacle - inflation.
+* ``overlap_lines``: the filter's line for a neighbour already within the combined radius.
 """
 
 from __future__ import annotations
@@ -121,7 +124,8 @@ class _Shapes(NamedTuple):
     inflate: FloatArray
 
 
-_shapes_cache: list[tuple[Contours, _Shapes]] = []  # the last contours used: the map rarely changes
+# The last contours used (Contours is frozen, so identity is enough): the map rarely changes.
+_shapes_cache: list[tuple[Contours, _Shapes]] = []
 
 
 def _shapes(contours: Contours) -> _Shapes:
