@@ -268,6 +268,12 @@ def test_filter_output_keeps_its_half_planes_and_never_exceeds_v_max(seed: int, 
     worst = line_violation(points, dirs, out.velocity[None]).max(initial=0.0)
     if out.feasible:
         assert worst <= 1e-9
+        g = grid(0.02)
+        g = g[line_violation(points, dirs, g).max(axis=1, initial=0.0) <= 0.0]
+        assert (
+            np.linalg.norm(out.velocity - 3.0 * cmd[0])
+            <= np.linalg.norm(g - 3.0 * cmd[0], axis=1).min(initial=np.inf) + 1e-9
+        )
     else:
         assert worst == pytest.approx(out.violation, abs=1e-12) and worst > 0.0
 
