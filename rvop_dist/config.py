@@ -226,6 +226,25 @@ class EnvConfig(_Section):
                 "physics.timestep",
                 f"{self.physics.timestep} s is longer than one control step (1/{self.control.hz} Hz)",
             )
+        _, problem = control_steps(self.control.hz, self.physics.timestep)
+        if problem:
+            raise _FieldError(self, "control.hz", problem)
+
+
+def control_steps(hz: float, timestep: float) -> tuple[int, str | None]:
+    """(physics steps per control step, None), or (0, why) when 1/hz is not a whole number of
+    physics steps: rounding would run another rate than the one asked for (400 Hz on a 2 ms step
+    ran at 500 Hz, 30 Hz at 29.4 Hz), so the nearest rates that the step realises are named."""
+    steps = 1.0 / (hz * timestep)
+    whole = round(steps)
+    if whole >= 1 and abs(steps - whole) <= 1e-6 * steps:  # float noise only (25 Hz: 20.000000000000004)
+        return int(whole), None
+    nearest = [k for k in (math.floor(steps), math.ceil(steps)) if k >= 1]
+    rates = " or ".join(f"{1.0 / (k * timestep):.10g} Hz" for k in dict.fromkeys(nearest))
+    return 0, (
+        f"{hz:g} Hz is not a whole number of {timestep:g} s physics steps ({steps:.4g} per control step); "
+        f"the nearest rates it realises are {rates} (or choose another env.physics.timestep)"
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from rvop_dist.config import EnvConfig
+from rvop_dist.config import ConfigError, EnvConfig, control_steps
 from rvop_dist.layout import SceneLayout
 from rvop_dist.sim.control import wheel_targets
 from rvop_dist.sim.model import CompiledScene, ModelCache, place_obstacles
@@ -36,11 +36,11 @@ class Simulator:
         self.control_cfg = env.control
         self.physics_cfg = env.physics
         self.cache = ModelCache(robot=env.robot, physics=env.physics, max_size=cache_size)
-        steps = round((1.0 / env.control.hz) / env.physics.timestep)
-        if steps < 1:
-            rate, dt = env.control.hz, env.physics.timestep
-            raise ValueError(f"control at {rate} Hz is faster than the {dt} s physics step")
-        self._steps_per_control = int(steps)
+        # Never round: an EnvConfig built without validation must not run another rate than it says.
+        steps, problem = control_steps(env.control.hz, env.physics.timestep)
+        if problem:
+            raise ConfigError(f"env.control.hz: {problem}")
+        self._steps_per_control = steps
         self._scene: CompiledScene | None = None
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
