@@ -1,4 +1,4 @@
-"""Distributed mode: wire format, actor options and the same code path as local.
+"""Distributed mode: wire format, actor options, the one sampler, and the same learner as local.
 
 The Ray import boundary is tested in test_boundaries.py."""
 
@@ -86,18 +86,22 @@ def test_actor_options_per_role():
 
 
 @pytest.mark.ray
-def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
-    from rvop_dist.distributed.actors import PrefetchSampler, ReplayShardActor
+def test_shard_actor_sampler_prefetches_and_keeps_partial_answers(ray_local):
+    """A shard that refuses does not waste the rows another shard gave: they are held, and that
+    shard is charged once, for rows that end up in a batch."""
+    from rvop_dist.distributed.actors import ReplayShardActor, shard_actor_sampler
     from rvop_dist.train.shard import RateLimiter
 
     limiter = RateLimiter(samples_per_insert=1.0, tolerance=0.0, min_size=8)
     shards = [ray_local.remote(ReplayShardActor).remote(100, 4, 2, seed=j, limiter=limiter) for j in range(2)]
     ray_local.get([s.size.remote() for s in shards])  # actors are up
-    sampler = PrefetchSampler(shards, wait_s=5.0)
+    sampler = shard_actor_sampler(shards, wait_s=5.0)
     assert sampler(8) is None  # empty shards
-    ray_local.get(
-        [s.add_encoded.remote(encode_batch(random_batch(8, 4, seed=j))) for j, s in enumerate(shards)]
-    )
+    ray_local.get(shards[0].add_encoded.remote(encode_batch(random_batch(8, 4, seed=0))))
+    for _ in range(3):  # shard 1 is still empty: shard 0's answer is held, not asked again
+        assert sampler(8) is None
+    assert ray_local.get(shards[0].stats.remote())["sampled"] == 4
+    ray_local.get(shards[1].add_encoded.remote(encode_batch(random_batch(8, 4, seed=1))))
     batch = sampler(8)  # 4 rows from each shard; then a prefetch of 4 more is in flight
     assert batch is not None and len(batch) == 8
     # The prefetched request fits the ratio (8 inserted, 8 sampled); the one after it does not.
@@ -108,30 +112,45 @@ def test_prefetch_sampler_waits_for_rate_limited_shards(ray_local):
 
 
 @pytest.mark.ray
-def test_local_and_ray_take_the_same_code_path(tmp_path, ray_local, tiny_config):
-    """Same config, warm-up over the whole run: identical data, so counters match exactly.
-
-    What may differ: which rows the learner draws (Ray prefetches one sample per shard, and the
-    rate limiter decides when), so the learner metrics agree only within a tolerance.
-    """
+@pytest.mark.parametrize("replay_in_learner", [False, True], ids=["shard-actors", "in-learner"])
+def test_local_and_ray_learners_given_the_same_rows_compute_the_same_losses(
+    tmp_path, ray_local, tiny_config, replay_in_learner
+):
+    """The same shards (seeds, rows) behind the local learner and the Ray learner: the same
+    batches, so every loss of every train call is equal (one sampler class in every placement)."""
     from rvop_dist.distributed.ray_backend import RayBackend
+    from rvop_dist.train.backend import Done
+    from rvop_dist.train.shard import RateLimiter
 
-    extra = ("train.warmup_env_steps=400", "rollout.num_workers=1")
-    local = run(tiny_config(tmp_path / "local", *extra, "rollout.num_workers=0"), LocalBackend())
-    backend = RayBackend(ResourcesConfig())
+    cfg = tiny_config(tmp_path, f"resources.replay_in_learner={str(replay_in_learner).lower()}")
+    obs_dim = cfg.env.obs.obs_dim
+    rows = [random_batch(64, obs_dim, seed=k) for k in range(4)]
+    limiter = RateLimiter(samples_per_insert=1000.0, tolerance=0.0, min_size=1)
+
+    def losses(backend) -> list[dict[str, float]]:
+        shards = [
+            backend.replay_shard(
+                1000, obs_dim, 2, seed=11 + j, index=j, limiter=limiter, snapshot_dir=tmp_path
+            )
+            for j in range(2)
+        ]
+        learner = backend.learner(
+            cfg.sac, obs_dim=obs_dim, act_dim=2, device="cpu", seed=3, torch_threads=1, shards=shards
+        )
+        for k, batch in enumerate(rows):
+            shards[k % 2].add(Done(batch)).result()
+        out = [learner.train(16, progress=p).result() for p in (0.0, 0.5)]
+        return [{k: v for k, v in m.items() if not k.startswith("time/")} for m in out]
+
+    local = losses(LocalBackend())
+    backend = RayBackend(cfg.resources)
     try:
-        distributed = run(tiny_config(tmp_path / "ray", *extra), backend)
+        distributed = losses(backend)
     finally:
         backend.shutdown()
     assert ray_local.is_initialized()  # the backend did not stop a Ray it did not start
-    assert local.counters.env_steps == distributed.counters.env_steps == 400
-    assert local.counters.robot_transitions == distributed.counters.robot_transitions
-    assert local.counters.episodes == distributed.counters.episodes
-    assert local.counters.updates == distributed.counters.updates > 0
-    local_m, ray_m = logged_metrics(tmp_path / "local"), logged_metrics(tmp_path / "ray")
-    assert set(local_m) == set(ray_m)
-    assert abs(local_m["alpha"][-1][1] - ray_m["alpha"][-1][1]) < 0.03
-    assert distributed.worker_restarts == 0
+    assert local[0]["updates"] == local[1]["updates"] == 16
+    assert distributed == local
 
 
 @pytest.mark.ray
