@@ -76,8 +76,9 @@ def test_eval_orca_json_parquet_and_markdown(tmp_path: Path, capsys: pytest.Capt
     assert all(e["steps"] <= 50 for e in episodes)  # 2 s at 25 Hz: the --set reached the env
     assert len((tmp_path / "partial.jsonl").read_text().splitlines()) == 2
     md = (tmp_path / "results.md").read_text().splitlines()
-    assert md[0].startswith("Protocol: evaluation: 25 Hz control, 2 s episodes") and md[1] == ""
-    assert md[2].startswith("| scene |") and len(md) == 6
+    assert md[0].startswith("Protocol: evaluation: 25 Hz control, 2 s episodes") and md[2] == ""
+    assert md[1].startswith("Measured: no checkpoint; control period 0.04 s")
+    assert md[3].startswith("| scene |") and len(md) == 7
     assert load_config([tmp_path / "config.yaml"]).env.episode_seconds == 2.0
 
 

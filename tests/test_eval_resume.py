@@ -77,14 +77,16 @@ def test_resume_skips_finished_scenes_and_survives_a_cut_off_line(
     assert [r["scene"] for r in pq.read_table(tmp_path / "results.parquet").to_pylist()] == [A, B, C]
 
 
-def test_resume_recomputes_when_the_config_differs_and_fresh_runs_keep_the_old_file(
+def test_resume_refuses_other_settings_and_fresh_runs_keep_the_old_file(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], evaluated_scenes: list[list[str]]
 ) -> None:
     eval_json(capsys, tmp_path, A)
-    eval_json(capsys, tmp_path, A, "--resume", "--set", "env.episode_seconds=1.5")  # other env: other digest
-    eval_json(capsys, tmp_path, A, "--resume", "--seed", "1")  # other seed: other label
-    assert evaluated_scenes == [[A], [A], [A]]
     before = (tmp_path / "partial.jsonl").read_text()
+    base = ["eval", "--policy", "orca", "--scenes", A, "--episodes", "2", "--out", str(tmp_path), *SHORT]
+    for other in (["--set", "env.episode_seconds=1.5"], ["--seed", "1"]):  # other digest, other label
+        assert main([*base, "--resume", *other]) == 2  # one table never mixes two measurements
+        assert "fresh --out" in capsys.readouterr().err
+    assert evaluated_scenes == [[A]] and (tmp_path / "partial.jsonl").read_text() == before
     eval_json(capsys, tmp_path, A, "--overwrite")  # not resumed: starts afresh, the old file is set aside
     assert (tmp_path / "partial.jsonl.prev").read_text() == before
     assert len((tmp_path / "partial.jsonl").read_text().splitlines()) == 1

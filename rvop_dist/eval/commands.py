@@ -22,17 +22,19 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from rvop_dist.config import UserError
-from rvop_dist.eval.partial import (
-    FILE_NAME,
-    append_scene,
-    env_digest,
-    matching_scenes,
-    read_scenes,
-    set_aside,
+from rvop_dist.config import UserError, control_steps
+from rvop_dist.eval.outputs import check_picture_path, refuse_run_folder
+from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, resumed_scenes, set_aside
+from rvop_dist.eval.policies import (
+    ORCA_MARGIN,
+    ORIGINAL_ORCA_MARGIN,
+    PolicySpec,
+    checkpoint_identity,
+    config_changes,
+    eval_config,
+    run_base_config,
 )
-from rvop_dist.eval.policies import ORCA_MARGIN, ORIGINAL_ORCA_MARGIN, PolicySpec, eval_config
-from rvop_dist.io import atomic_write, atomic_write_text, check_output_file, check_output_folder
+from rvop_dist.io import atomic_write, atomic_write_text, check_output_folder
 from rvop_dist.protocol import protocol_fields, protocol_header
 from rvop_dist.train.backend import Backend, LocalBackend
 
@@ -72,6 +74,12 @@ def _add_policy_args(p: argparse.ArgumentParser) -> None:
         default="evaluation",
         help="evaluation (default): 25 Hz, 30 s episodes, each scene's gate ratio, default "
         "physics, whatever the run trained with; training: the checkpoint run's env settings",
+    )
+    p.add_argument(
+        "--allow-default-config",
+        action="store_true",
+        help="evaluate a checkpoint without its run's config.yaml under the default settings "
+        "(otherwise an error: they may not be what it was trained with)",
     )
 
 
@@ -141,31 +149,37 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
     if args.policy:
         spec = PolicySpec("orca", margin=args.orca_margin)
     else:
-        spec = PolicySpec("checkpoint", str(args.checkpoint))
         if not Path(args.checkpoint).exists():
             raise FileNotFoundError(f"--checkpoint {args.checkpoint}: no such file or folder")
         from rvop_dist.train.checkpoint import load_checkpoint
 
         load_checkpoint(Path(args.checkpoint))  # a damaged checkpoint fails now, naming its file
+        # Resolved once: a run that trains on must not hand later workers a newer checkpoint.
+        spec = PolicySpec("checkpoint", str(args.checkpoint))
+        spec = dataclasses.replace(spec, folder=checkpoint_identity(spec)[0])
     overrides = list(args.overrides)
     if args.control_hz is not None:
         overrides.append(f"env.control.hz={args.control_hz}")
     if args.command == "render":
         return _render(args, spec, overrides)
+    from rvop_dist.eval.episodes import check_episode_memory
     from rvop_dist.scenes.registry import resolve_scenes
 
     try:
         scenes = resolve_scenes(args.scenes)
     except ValueError as err:  # an unknown scene or group name
         raise UserError(f"--scenes {args.scenes}: {err}") from None
+    check_episode_memory(args.episodes, len(scenes))
+    _config(args, spec, overrides)  # a bad --set fails before any file is moved
     if args.sweep:  # check the sweep now: its errors must come before any file is moved or written
         from rvop_dist.eval.sweep import parse_sweep, sweep_points
 
         try:
-            sweep_points(*parse_sweep(args.sweep), scenes)
+            points = sweep_points(*parse_sweep(args.sweep), scenes)
         except ValueError as err:
             raise UserError(str(err)) from None
-    eval_config(spec, list(args.config), overrides)  # a bad --set fails before any file is moved
+        for point in points:  # each point's settings too (control_hz=25,30: 30 Hz is not realisable)
+            _config(args, spec, [*overrides, *point.overrides])
     args.out = _output_folder(args, spec)
     partial = Path(args.out) / FILE_NAME
     if not args.resume and (previous := set_aside(partial)) is not None:
@@ -176,18 +190,18 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
     try:
         if args.sweep:
             return _sweep(args, spec, scenes, overrides, backend)
-        cfg = eval_config(spec, list(args.config), overrides, protocol=args.protocol)
+        cfg = _config(args, spec, overrides)
         start = time.perf_counter()
         rows, episodes, resumed = _evaluate(args, spec, cfg, scenes, backend)
     finally:
         backend.shutdown()
     wall = time.perf_counter() - start
     out = Path(args.out)
-    header = protocol_header(cfg.env, args.protocol)
+    header = protocol_header(cfg.env, args.protocol) + "\n" + _provenance_line(rows[0])
     _write_outputs(out, "results", rows, episodes, cfg, header)
     compute = sum(float(r.get("compute_seconds") or 0.0) for r in rows)
     summary = (
-        f"{len(scenes)} scenes x {args.episodes} episodes: {len(scenes) - resumed} evaluated now in "
+        f"{len(rows)} scenes x {args.episodes} episodes: {len(rows) - resumed} evaluated now in "
         f"{wall:.1f} s wall"
         + (f", {resumed} resumed from {FILE_NAME}" if resumed else "")
         + f"; episode compute {compute:.0f} s summed over workers"
@@ -215,16 +229,57 @@ def _check_arguments(args: argparse.Namespace) -> None:
     if args.command == "render":
         if args.every < 1 or args.episode < 0:
             raise UserError("--every must be >= 1 and --episode >= 0")
-        if Path(args.out).suffix.lower() not in RENDER_SUFFIXES:
-            raise UserError(f"--out {args.out}: use a .gif, .mp4 or .png file name")
-        check_output_file(args.out, "--out")
+        check_picture_path(args.out, RENDER_SUFFIXES)
         return
     if args.episodes < 1 or (args.workers is not None and args.workers < 1):
         raise UserError("--episodes and --workers must be >= 1")
     if args.out is not None:
         check_output_folder(args.out, "--out")
+        refuse_run_folder(args.out, f"--out {args.out}")
     elif args.resume:
         raise UserError("--resume needs --out FOLDER: the folder of the evaluation to continue")
+    else:  # the default, eval_results/<time>-<policy> below the current folder
+        refuse_run_folder(Path("eval_results"), "--out (default eval_results/)")
+
+
+def _config(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) -> Any:
+    return eval_config(
+        spec,
+        list(args.config),
+        overrides,
+        protocol=args.protocol,
+        allow_defaults=args.allow_default_config,
+    )
+
+
+def _provenance(spec: PolicySpec, cfg: Any) -> dict[str, Any]:
+    """What a result measured, as row fields: the checkpoint folder and its manifest's SHA-256,
+    the control period the physics step really gives, and every setting that differs from the
+    run's config (from the defaults without one), as JSON {key: {"run": old, "eval": new}}."""
+    folder, sha = checkpoint_identity(spec)
+    steps, _ = control_steps(cfg.env.control.hz, cfg.env.physics.timestep)
+    base, base_name = run_base_config(spec)
+    return {
+        "checkpoint": folder,
+        "checkpoint_sha256": sha,
+        "physics_steps_per_control": steps,
+        "control_period_s": steps * cfg.env.physics.timestep,
+        "config_base": base_name,
+        "config_changes": json.dumps(config_changes(base, cfg), sort_keys=True, default=str),
+    }
+
+
+def _provenance_line(row: dict[str, Any]) -> str:
+    checkpoint = (
+        f"checkpoint {row['checkpoint']} (manifest sha256 {row['checkpoint_sha256'][:12]})"
+        if row.get("checkpoint")
+        else "no checkpoint"
+    )
+    return (
+        f"Measured: {checkpoint}; control period {row['control_period_s']:g} s "
+        f"({row['physics_steps_per_control']} physics steps); settings changed from "
+        f"{row['config_base']}: {row['config_changes']}."
+    )
 
 
 def _output_folder(args: argparse.Namespace, spec: PolicySpec) -> Path:
@@ -263,22 +318,25 @@ def _evaluate(
 
     partial = Path(args.out) / FILE_NAME
     digest = env_digest(cfg.env)
+    provenance = _provenance(spec, cfg)
     expected = {
         "policy": spec.label,
         "control_hz": cfg.env.control.hz,
         "added_mass": cfg.env.robot.added_mass,
         "episodes": args.episodes,
         "seed": args.seed,
+        **provenance,
         **(labels or {}),
     }
-    done = matching_scenes(read_scenes(partial), expected, digest) if args.resume else {}
-    done = {s: done[s] for s in scenes if s in done}
+    # Earlier scenes stay in the results, also those not asked for this time.
+    done = resumed_scenes(partial, expected, digest) if args.resume else {}
     todo = [s for s in scenes if s not in done]
+    order = [s for s in done if s not in scenes] + list(scenes)
     if done:
-        print(f"resuming: {len(done)} of {len(scenes)} scenes already in {partial}", file=sys.stderr)
+        print(f"resuming: {len(done)} scenes already in {partial}", file=sys.stderr)
 
     def on_scene(row: dict[str, Any], episode_rows: list[dict[str, Any]]) -> None:
-        row["env_digest"] = digest
+        row.update(env_digest=digest, **provenance)
         append_scene(partial, row, episode_rows)
 
     new_rows: list[dict[str, Any]] = []
@@ -298,8 +356,8 @@ def _evaluate(
         )
     by_scene = {r["scene"]: (r, [e for e in new_episodes if e["scene"] == r["scene"]]) for r in new_rows}
     by_scene.update(done)
-    rows = [{**by_scene[s][0], **protocol_fields(cfg.env, args.protocol)} for s in scenes]
-    return rows, [e for s in scenes for e in by_scene[s][1]], len(done)
+    rows = [{**by_scene[s][0], **protocol_fields(cfg.env, args.protocol)} for s in order]
+    return rows, [{**e, **provenance} for s in order for e in by_scene[s][1]], len(done)
 
 
 def _sweep(
@@ -313,7 +371,7 @@ def _sweep(
         raise UserError(f"--sweep {key} needs --policy orca")
     rows, episodes, by_value = [], [], {}
     for point in points:
-        cfg = eval_config(spec, list(args.config), [*overrides, *point.overrides], protocol=args.protocol)
+        cfg = _config(args, spec, [*overrides, *point.overrides])
         labels = {"sweep_key": key, "sweep_value": point.value}
         point_spec = dataclasses.replace(spec, **dict(point.policy))  # type: ignore[arg-type]
         new_rows, new_eps, _ = _evaluate(args, point_spec, cfg, point.scenes, backend, labels)
@@ -323,8 +381,9 @@ def _sweep(
         episodes += new_eps
         by_value[f"{key}={point.value:g}"] = {r["scene"]: _json_row(r) for r in new_rows}
     out = Path(args.out)
-    base = eval_config(spec, list(args.config), overrides, protocol=args.protocol).env  # before the sweep's
+    base = _config(args, spec, overrides).env  # before the sweep's
     header = protocol_header(base, args.protocol) + f" Swept: {key} (the table's second column)."
+    header += "\n" + _provenance_line(rows[0])
     _write_outputs(out, f"sweep-{key}", rows, episodes, cfg, header, sweep_summary(rows, key))
     plot_sweep(rows, key, out / f"sweep-{key}.png")
     table = (
@@ -411,6 +470,25 @@ def markdown_table(rows: Sequence[dict[str, Any]], *, first: tuple[str, str] | N
     return "\n".join(lines)
 
 
+GIF_MAX_FRAME_SECONDS = 655.35  # a GIF frame's delay is a 16-bit count of 1/100 s
+
+
+def _check_every(args: argparse.Namespace, env: Any) -> None:
+    """--every within one episode (and a GIF frame's longest delay), before anything runs:
+    --every 100000 once overflowed PIL and left a corrupt GIF."""
+    steps, seconds = env.max_steps, args.every / env.control.hz
+    if args.every > steps:
+        raise UserError(
+            f"--every {args.every}: more than the {steps} control steps of an episode "
+            f"({env.episode_seconds:g} s at {env.control.hz:g} Hz); use 1 to {steps}"
+        )
+    if Path(args.out).suffix.lower() == ".gif" and seconds > GIF_MAX_FRAME_SECONDS:
+        raise UserError(
+            f"--every {args.every}: {seconds:g} s per frame, longer than a GIF frame may last "
+            f"({GIF_MAX_FRAME_SECONDS} s)"
+        )
+
+
 def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) -> int:
     from rvop_dist.env import MultiRobotEnv
     from rvop_dist.eval.episodes import run_episode
@@ -418,7 +496,8 @@ def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) ->
     from rvop_dist.eval.render import render_episode
     from rvop_dist.protocol import episode_seed
 
-    cfg = eval_config(spec, list(args.config), overrides, protocol=args.protocol)
+    cfg = _config(args, spec, overrides)
+    _check_every(args, cfg.env)
     policy = spec.build(cfg.env)
     env = MultiRobotEnv(cfg.env, observe=needs_observation(policy))
     seed = episode_seed(args.seed, args.scene, args.episode)

@@ -13,6 +13,8 @@
 from __future__ import annotations
 
 import functools
+import itertools
+import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -22,7 +24,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from rvop_dist.config import EnvConfig
+from rvop_dist.config import EnvConfig, UserError
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.metrics import EpisodeRecord, aggregate, episode_metrics
 from rvop_dist.eval.policies import Policy, PolicySpec, needs_observation
@@ -98,37 +100,54 @@ class EpisodeWorker:
 def run_episodes(
     env_cfg: EnvConfig,
     spec: PolicySpec,
-    tasks: Sequence[Task],
+    tasks: Iterable[Task],
     *,
     workers: int | None = None,
     backend: Backend | None = None,
 ) -> Iterator[Result]:
     """Yield (scene, k, record, compute seconds) for every task, in completion order, on ``workers``
     task workers of ``backend`` (default: ``LocalBackend``, in this process or ``workers`` spawned
-    processes; workers default: the backend's parallelism). One task in flight per worker."""
-    if not tasks:
-        return
+    processes; workers default: the backend's parallelism). One task in flight per worker. Tasks
+    are drawn from ``tasks`` as workers free up, so a generator is never listed in full."""
     backend = backend or LocalBackend(processes=workers or 1)
+    queue = iter(tasks)
+    first = list(itertools.islice(queue, workers or backend.task_parallelism()))
+    if not first:
+        return
     make = functools.partial(EpisodeWorker, env_cfg, spec)
-    count = min(workers or backend.task_parallelism(), len(tasks))
-    handles = [backend.task_worker(make) for _ in range(count)]
-    queue = list(reversed(tasks))  # pop() takes them in scene order
+    handles = [backend.task_worker(make) for _ in first]  # no more workers than tasks
     running: dict[Future[Result], TaskHandle[Task, Result]] = {}
     try:
-        for handle in handles:
-            running[handle.run(queue.pop())] = handle
-            if not queue:
-                break
+        for handle, task in zip(handles, first, strict=True):
+            running[handle.run(task)] = handle
         while running:
             for future in backend.wait(list(running), timeout=None):
                 handle = running.pop(future)
                 result = future.result()
-                if queue:  # a free worker takes the next task
-                    running[handle.run(queue.pop())] = handle
+                following = next(queue, None)
+                if following is not None:  # a free worker takes the next task
+                    running[handle.run(following)] = handle
                 yield result
     finally:
         for handle in handles:
             handle.close()
+
+
+EPISODE_BYTES = 2_000  # at the least, what one episode keeps until its scene is done: its row and metrics
+
+
+def check_episode_memory(episodes: int, scenes: int) -> None:
+    """UserError, with the figure, when the episodes' results alone cannot fit in this machine's
+    memory: a scene's rows are kept until its last episode is in (99999999999999999999 once grew
+    until the process was killed)."""
+    need = episodes * EPISODE_BYTES
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > have:
+        raise UserError(
+            f"--episodes {episodes}: a scene's {episodes} episode results need at least {need / 1e9:.3g} GB "
+            f"({EPISODE_BYTES} bytes each) until the scene is done, more than this machine's "
+            f"{have / 1e9:.3g} GB of memory ({scenes} scene(s) to run); use fewer episodes"
+        )
 
 
 def _progress(items: Iterable, total: int, desc: str, enabled: bool) -> Iterable:
@@ -194,12 +213,13 @@ def evaluate(
     last episode is in (tasks run in scene order), with the scene's episode rows, so a long run
     reports (and the CLI saves) partial results.
     """
-    tasks = [(s, k, episode_seed(seed, s, k)) for s in scenes for k in range(episodes)]
+    check_episode_memory(episodes, len(scenes))
+    tasks = ((s, k, episode_seed(seed, s, k)) for s in scenes for k in range(episodes))  # streamed
     pending: dict[str, dict[int, EpisodeRecord]] = {s: {} for s in scenes}
     compute = {s: 0.0 for s in scenes}
     done: dict[str, tuple[dict[str, Any], list[dict[str, Any]]]] = {}
     stream = run_episodes(env_cfg, spec, tasks, workers=workers, backend=backend)
-    for scene, k, record, seconds in _progress(stream, len(tasks), "eval episodes", progress):
+    for scene, k, record, seconds in _progress(stream, len(scenes) * episodes, "eval episodes", progress):
         pending[scene][k] = record
         compute[scene] += seconds
         if len(pending[scene]) < episodes:

@@ -21,7 +21,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from rvop_dist.config import EnvConfig
+from rvop_dist.config import EnvConfig, UserError
 
 FILE_NAME = "partial.jsonl"
 MATCH_KEYS = ("scene", "policy", "control_hz", "added_mass", "episodes", "seed", "sweep_key", "sweep_value")
@@ -51,9 +51,12 @@ def append_scene(path: Path, row: dict[str, Any], episodes: list[dict[str, Any]]
         os.fsync(fh.fileno())
 
 
+TEXT_FIELDS = ("checkpoint", "checkpoint_sha256", "config_base", "config_changes")  # null stays None
+
+
 def _restore(row: dict[str, Any]) -> dict[str, Any]:
     """null -> NaN for the float metrics (the Markdown table prints NaN as a dash)."""
-    return {k: (math.nan if v is None else v) for k, v in row.items()}
+    return {k: (math.nan if v is None and k not in TEXT_FIELDS else v) for k, v in row.items()}
 
 
 def read_scenes(path: Path) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]:
@@ -91,6 +94,40 @@ def matching_scenes(
             continue
         matched[row["scene"]] = (row, episodes)
     return matched
+
+
+def resumed_scenes(
+    path: Path, labels: dict[str, Any], digest: str
+) -> dict[str, tuple[dict[str, Any], list[dict[str, Any]]]]:
+    """The scenes of this evaluation (this sweep point) already in ``path``, in file order, the
+    last line winning. UserError if one of them was measured otherwise (another checkpoint, label
+    or env digest): ``--resume`` never mixes two measurements in one table."""
+    point = {key: labels.get(key) for key in ("sweep_key", "sweep_value")}
+    done: dict[str, tuple[dict[str, Any], list[dict[str, Any]]]] = {}
+    for row, episodes in read_scenes(path):
+        if any(row.get(key) != value for key, value in point.items()):
+            continue  # another point of a sweep
+        scene = str(row.get("scene"))
+        if row.get("checkpoint_sha256") != labels.get("checkpoint_sha256"):
+            was, now = (
+                f"{d.get('checkpoint')} (sha256 {str(d.get('checkpoint_sha256'))[:12]})"
+                for d in (row, labels)
+            )
+            raise UserError(
+                f"--resume: {path} holds {scene} from checkpoint {was}, this evaluation is of {now}: "
+                "evaluate into a fresh --out"
+            )
+        for key in (*MATCH_KEYS[1:6], "env_digest"):
+            old = row.get(key, digest if key == "env_digest" else None)  # older lines lack the digest
+            new = digest if key == "env_digest" else labels.get(key)
+            if old != new:
+                what = "env settings (digest)" if key == "env_digest" else key
+                raise UserError(
+                    f"--resume: {path} holds {scene} measured with {what} {old}, this evaluation has {new}: "
+                    "resume with the same settings, or evaluate into a fresh --out"
+                )
+        done[scene] = (row, episodes)
+    return done
 
 
 def set_aside(path: Path) -> Path | None:

@@ -13,13 +13,16 @@ no torch module or MuJoCo object ever crosses a process boundary.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
+import yaml
 
 from rvop_dist.config import Config, EnvConfig, UserError, dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
@@ -119,6 +122,7 @@ class PolicySpec:
     kind: str
     path: str | None = None
     margin: float = ORCA_MARGIN
+    folder: str | None = None  # the checkpoint folder ``path`` resolved to once (a run may train on)
 
     @property
     def label(self) -> str:
@@ -132,30 +136,98 @@ class PolicySpec:
         if self.kind == "checkpoint":
             from rvop_dist.train.checkpoint import load_checkpoint
 
-            state, _ = load_checkpoint(Path(str(self.path)))
+            state, _ = load_checkpoint(Path(str(self.folder or self.path)))
             return CheckpointPolicy(state)
         raise ValueError(f"unknown policy kind {self.kind!r} (orca or checkpoint)")
 
 
-def run_config_path(checkpoint: str | Path) -> Path | None:
+def run_config_path(checkpoint: str | Path, *, required: bool = False) -> Path | None:
     """The ``config.yaml`` of the run a checkpoint belongs to: ``PATH/config.yaml`` for a run
-    directory, ``RUN_DIR/config.yaml`` for ``RUN_DIR/checkpoints/ckpt-*``; None if absent."""
+    directory, ``RUN_DIR/config.yaml`` for ``RUN_DIR/checkpoints/ckpt-*``; None if absent (a
+    UserError with ``required``). An empty one is a UserError: it says nothing of the robot,
+    observation and rates the policy was trained with, and the defaults would stand in silently."""
     path = Path(checkpoint)
-    for candidate in (path / "config.yaml", path.parent.parent / "config.yaml"):
+    candidates = [path / "config.yaml"]
+    if path.parent.name == "checkpoints":  # a checkpoint folder copied elsewhere has no run above it
+        candidates.append(path.parent.parent / "config.yaml")
+    for candidate in candidates:
         if candidate.is_file():
+            try:
+                data = yaml.safe_load(candidate.read_text())
+            except (OSError, yaml.YAMLError):
+                return candidate  # load_config names the problem
+            if not data:
+                raise UserError(
+                    f"{candidate} is empty: the settings {checkpoint} was trained with are unknown; "
+                    "restore the run's config.yaml"
+                )
             return candidate
+    if required:
+        raise UserError(
+            f"{checkpoint}: no config.yaml of its run found (looked in {', '.join(map(str, candidates))})"
+        )
     return None
 
 
+def checkpoint_identity(spec: PolicySpec) -> tuple[str | None, str | None]:
+    """(resolved checkpoint folder, SHA-256 of its manifest.json) of a checkpoint policy, so a
+    result names exactly what it measured; (None, None) for ORCA. A checkpoint written before
+    manifests existed is named by the SHA-256 of its learner.pt."""
+    if spec.kind != "checkpoint":
+        return None, None
+    from rvop_dist.train.checkpoint import MANIFEST, CheckpointError, latest_checkpoint
+
+    folder = Path(str(spec.folder or spec.path))
+    if (folder / "checkpoints").is_dir():
+        found = latest_checkpoint(folder)
+        if found is None:
+            raise CheckpointError(f"{folder}: no checkpoint found under {folder / 'checkpoints'}")
+        folder = found
+    named = folder / MANIFEST if (folder / MANIFEST).is_file() else folder / "learner.pt"
+    return str(folder.resolve()), hashlib.sha256(named.read_bytes()).hexdigest()
+
+
+def config_changes(base: Config, cfg: Config) -> dict[str, dict[str, Any]]:
+    """Every setting of ``cfg`` that differs from ``base``, dotted: {key: {"run": old, "eval": new}}."""
+
+    def flat(value: Any, prefix: str = "") -> dict[str, Any]:
+        if isinstance(value, dict):
+            return {k: v for key, sub in value.items() for k, v in flat(sub, f"{prefix}{key}.").items()}
+        return {prefix[:-1]: value}
+
+    old, new = flat(dataclasses.asdict(base)), flat(dataclasses.asdict(cfg))
+    return {k: {"run": old.get(k), "eval": new[k]} for k in new if old.get(k) != new[k]}
+
+
+def run_base_config(spec: PolicySpec) -> tuple[Config, str]:
+    """What an evaluation's settings are compared with: (the run's config, its path) for a
+    checkpoint with one, else (the defaults, "defaults")."""
+    found = run_config_path(str(spec.path)) if spec.kind == "checkpoint" else None
+    return (load_config([found], []), str(found)) if found else (load_config([], []), "defaults")
+
+
 def eval_config(
-    spec: PolicySpec, paths: list[str], overrides: list[str], *, protocol: str = "evaluation"
+    spec: PolicySpec,
+    paths: list[str],
+    overrides: list[str],
+    *,
+    protocol: str = "evaluation",
+    allow_defaults: bool = False,
 ) -> Config:
     """Config for evaluation: defaults, then the run's ``config.yaml`` (checkpoint policies) under
     ``protocol`` (``rvop_dist/protocol.py``: "evaluation" resets the run's control rate,
     episode length, gate ratio, physics, arrival distance, added mass and action delay; "training"
-    keeps them), then ``--config`` files and ``--set`` overrides."""
+    keeps them), then ``--config`` files and ``--set`` overrides. A checkpoint without its run's
+    config needs ``--config`` files or ``allow_defaults`` (``--allow-default-config``): the
+    defaults may describe another robot and observation than it was trained with."""
     reset = protocol_overrides(protocol)  # validates the name
     found = run_config_path(str(spec.path)) if spec.kind == "checkpoint" else None
+    if found is None and spec.kind == "checkpoint" and not (paths or allow_defaults):
+        raise UserError(
+            f"--checkpoint {spec.path}: no config.yaml of its run found (in it, or two folders up for "
+            "RUN/checkpoints/ckpt-*); pass the run's --config, or --allow-default-config to evaluate it "
+            "with the default settings"
+        )
     if found is None:
         if protocol == "training":
             where = f"no run config.yaml found for {spec.path}" if spec.path else "it needs --checkpoint"

@@ -29,6 +29,7 @@ from matplotlib.patches import Circle  # noqa: E402
 
 from rvop_dist.eval.episodes import Trajectory  # noqa: E402
 from rvop_dist.eval.metrics import episode_metrics  # noqa: E402
+from rvop_dist.eval.outputs import write_picture  # noqa: E402
 from rvop_dist.scenes.draw import GOAL_COLOR, draw_obstacles  # noqa: E402
 
 TRAIL_SECONDS = 3.0  # length of the trail behind each robot in the animation
@@ -51,7 +52,8 @@ def frame_steps(num_steps: int, every: int) -> npt.NDArray[np.int64]:
 def _axes(trajectory: Trajectory, title: str, *, width_px: int = 480):
     w, h = trajectory.layout.view
     fig_w = width_px / 100.0
-    fig, ax = plt.subplots(figsize=(fig_w, fig_w * h / w + 0.35), dpi=100)
+    # At most 3 widths tall: a 2 x 1000 m view asked for a 480 000-pixel canvas (bad_alloc).
+    fig, ax = plt.subplots(figsize=(fig_w, min(fig_w * h / w, 3.0 * fig_w) + 0.35), dpi=100)
     draw_obstacles(ax, trajectory.layout.obstacles)
     goals = trajectory.record.goals
     ax.scatter(goals[:, 0], goals[:, 1], marker="x", s=18, color=GOAL_COLOR, linewidths=1.0, zorder=3)
@@ -179,8 +181,7 @@ def render_summary(trajectory: Trajectory, path: str | Path, *, robot_radius: fl
             )
             ax.legend(loc="lower right", fontsize=7)
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=100)
+        write_picture(path, lambda tmp: fig.savefig(tmp, dpi=100))
     finally:
         plt.close(fig)
     return path
@@ -200,11 +201,13 @@ def render_episode(
         raise ValueError(f"--out {path}: use a .gif, .mp4 or .png file name")
     frames = render_frames(trajectory, robot_radius=robot_radius, every=every, title=title)
     fps = 1.0 / (every * trajectory.record.dt)  # real time
-    path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
-        imageio.mimwrite(path, frames, duration=1000.0 / fps, loop=0)  # duration per frame, ms
+        write_picture(path, lambda tmp: imageio.mimwrite(tmp, frames, duration=1000.0 / fps, loop=0))  # ms
     else:
         # yuv420p needs even sizes; macro_block_size=1 keeps ours and lets ffmpeg pad nothing.
         even = [f[: f.shape[0] // 2 * 2, : f.shape[1] // 2 * 2] for f in frames]
-        imageio.mimwrite(path, even, fps=fps, codec="libx264", macro_block_size=1, quality=7)
+        write_picture(
+            path,
+            lambda tmp: imageio.mimwrite(tmp, even, fps=fps, codec="libx264", macro_block_size=1, quality=7),
+        )
     return path

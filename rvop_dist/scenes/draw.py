@@ -1,6 +1,6 @@
 """Top-down drawings of scene layouts with matplotlib (Agg backend, no display needed).
 
-``draw_layout`` writes one PNG (or any format matplotlib infers from the suffix) of a layout;
+``draw_layout`` writes one PNG of a layout (atomically; ``show_scene`` is ``scene show``);
 ``draw_obstacles`` and ``draw_robots`` draw onto an existing axes so an episode renderer can
 reuse them frame by frame. World frame, metres; the view extent is centred on the origin.
 """
@@ -23,6 +23,7 @@ from rvop_dist.layout import FloatArray, Obstacles, SceneLayout  # noqa: E402
 
 OBSTACLE_COLOR = "#b22222"  # red, as in the original renders
 ROBOT_COLOR = "#1f77b4"
+MAX_INCHES = 24.0  # the longest side of a scene picture (2880 pixels at 120 dpi)
 GOAL_COLOR = "#2ca02c"
 
 
@@ -94,9 +95,15 @@ def draw_layout(
     robot_radius: float = 0.2,
     title: str | None = None,
 ) -> None:
-    """Write a top-down picture of ``layout`` to ``path`` (parent folders are created)."""
+    """Write a top-down PNG of ``layout`` to ``path`` (parent folders are created; an existing
+    picture there is replaced atomically). UserError for another extension or a run folder."""
+    from rvop_dist.eval.outputs import check_picture_path, write_picture
+
+    check_picture_path(Path(path), (".png",))
     w, h = layout.view
-    fig, ax = plt.subplots(figsize=(max(4.0, 0.5 * w), max(4.0, 0.5 * h)))
+    # Half an inch per metre, at most MAX_INCHES a side: 2 km once asked for a 120 000-pixel canvas.
+    size = (min(max(4.0, 0.5 * w), MAX_INCHES), min(max(4.0, 0.5 * h), MAX_INCHES))
+    fig, ax = plt.subplots(figsize=size)
     try:
         draw_obstacles(ax, layout.obstacles)
         draw_robots(ax, layout.starts, layout.headings, robot_radius=robot_radius, goals=layout.goals)
@@ -107,8 +114,28 @@ def draw_layout(
         ax.set_ylabel("y (m)")
         ax.grid(True, linewidth=0.3, alpha=0.5)
         ax.set_title(title if title is not None else f"{layout.name}: {layout.num_robots} robots")
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=120, bbox_inches="tight")
+        write_picture(Path(path), lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))
     finally:
         plt.close(fig)
+
+
+def show_scene(name: str, seed: int, out: Path | None) -> Path:
+    """``rvop-dist scene show``: every check (seed, the picture path, the scene's size) before the
+    layout is built, then the PNG. Returns the path written."""
+    from rvop_dist.config import UserError
+    from rvop_dist.eval.outputs import check_picture_path
+    from rvop_dist.scenes.generators import make_layout
+    from rvop_dist.scenes.validation import SceneError
+
+    if seed < 0:
+        raise UserError(f"--seed {seed}: must be >= 0")
+    out = out or Path(f"scene-{Path(name).stem.replace(':', '_')}-{seed}.png")
+    check_picture_path(out, (".png",))
+    try:
+        layout = make_layout(name, seed)
+    except SceneError:
+        raise
+    except ValueError as err:  # an unknown scene or family parameter
+        raise UserError(f"scene {name!r}: {err}") from None
+    draw_layout(layout, out, title=f"{name} (seed {seed})")
+    return out

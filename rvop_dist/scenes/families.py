@@ -23,7 +23,8 @@ import numpy as np
 from rvop_dist.layout import FloatArray, SceneLayout
 from rvop_dist.scenes import primitives as P
 from rvop_dist.scenes.primitives import random_headings
-from rvop_dist.scenes.validation import SceneError, draw_valid, validate_layout
+from rvop_dist.scenes.scene_file import MAX_COORDINATE
+from rvop_dist.scenes.validation import MAX_OBSTACLES, MAX_ROBOTS, SceneError, draw_valid, validate_layout
 from rvop_dist.suggest import did_you_mean
 
 START_JITTER = 0.05  # m, per axis, circle family
@@ -53,16 +54,45 @@ def _positive_float(v: str) -> float:
     return x
 
 
+class _TooLarge(ValueError):
+    """A parameter above its bound; the message says which bound."""
+
+
+def _at_most(parse: Callable[[str], Any], upper: float, unit: str) -> Callable[[str], Any]:
+    """``parse`` bounded above: sizes are refused before a layout is built (circle:N=10**8 once
+    allocated gigabytes before any check ran)."""
+
+    def bounded(v: str) -> Any:
+        x = parse(v)
+        if x > upper:
+            raise _TooLarge(f"at most {upper:g} {unit}")
+        return x
+
+    return bounded
+
+
 # family → {parameter: (parser, default, what the parser accepts)}
 FAMILIES: dict[str, dict[str, tuple[Callable[[str], Any], Any, str]]] = {
     "circle": {
-        "N": (_positive_int, 20, "a positive integer"),
-        "r": (_positive_float, 4.0, "a positive number (m)"),
-        "obstacles": (_non_negative_int, 0, "a non-negative integer"),
+        "N": (_at_most(_positive_int, MAX_ROBOTS, "robots per scene"), 20, "a positive integer"),
+        "r": (
+            _at_most(_positive_float, MAX_COORDINATE, "m (a scene spans at most ±1 km)"),
+            4.0,
+            "a positive number (m)",
+        ),
+        "obstacles": (
+            _at_most(_non_negative_int, MAX_OBSTACLES, "obstacles per scene"),
+            0,
+            "a non-negative integer",
+        ),
     },
     "random": {
-        "N": (_positive_int, 10, "a positive integer"),
-        "size": (_positive_float, 8.0, "a positive number (m)"),
+        "N": (_at_most(_positive_int, MAX_ROBOTS, "robots per scene"), 10, "a positive integer"),
+        "size": (
+            _at_most(_positive_float, 2 * MAX_COORDINATE, "m (a scene spans at most ±1 km)"),
+            8.0,
+            "a positive number (m)",
+        ),
     },
 }
 
@@ -87,6 +117,8 @@ def parse_family(name: str) -> tuple[str, dict[str, Any]]:
         parser, _, accepts = schema[key]
         try:
             params[key] = parser(value)
+        except _TooLarge as err:
+            raise ValueError(f"scene {name!r}: parameter {key!r} must be {err}, got {value!r}") from None
         except ValueError:
             raise ValueError(f"scene {name!r}: parameter {key!r} must be {accepts}, got {value!r}") from None
         seen.add(key)

@@ -26,6 +26,7 @@ or ``"scene.yaml: robot 1: start overlaps robot 0 (distance 0.30 m < 0.40 m)"``.
 from __future__ import annotations
 
 import re
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,7 @@ OBSTACLE_FIELDS: dict[str, dict[str, bool]] = {
 _OBSTACLE_REF = re.compile(r"obstacle (cylinder|polygon|wall) (\d+)")
 VIEW_MARGIN = 1.0  # m, added on each side of the default view
 MAX_COORDINATE = 1000.0  # m; far beyond any scene, small enough for float32 observations and drawing
+PROGRESS_BYTES = 500_000  # scene files larger than this report progress on stderr
 
 
 def _suggest(word: str, options: list[str]) -> str:
@@ -115,6 +117,7 @@ def _parse_obstacles(prefix: str, obstacles: object, file_index: dict[tuple[str,
     if not isinstance(obstacles, list):
         raise SceneError(f"{prefix}obstacles: expected a list of obstacles, got {obstacles!r}")
     circles, polygons, walls = [], [], []
+    per_kind: dict[str, int] = {}  # counted as we go: a search per obstacle made 150 000 take hours
     for i, data in enumerate(obstacles):
         item = f"{prefix}obstacles[{i}]"
         if not isinstance(data, Mapping):
@@ -139,7 +142,8 @@ def _parse_obstacles(prefix: str, obstacles: object, file_index: dict[tuple[str,
             if np.allclose(a, b, rtol=0.0, atol=1e-9):
                 raise SceneError(f"{item}: wall has zero length (from == to)")
             walls.append(np.concatenate([a, b]))
-        file_index[(kind, sum(k == kind for k, _ in file_index))] = i
+        file_index[(kind, per_kind.get(kind, 0))] = i
+        per_kind[kind] = per_kind.get(kind, 0) + 1
     return Obstacles(
         circles=np.array(circles, dtype=np.float64).reshape(-1, 3),
         polygons=tuple(polygons),
@@ -186,15 +190,28 @@ def parse_scene(data: object, *, source: str, robot_radius: float = 0.2) -> Scen
     return layout
 
 
+class _FastStrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """StrictLoader's rules on libyaml's parser: a 10 MB scene parses in ~25 s, not ~90 s."""
+
+    yaml_constructors = StrictLoader.yaml_constructors
+    yaml_implicit_resolvers = StrictLoader.yaml_implicit_resolvers
+
+
 def load_scene_file(path: str | Path, *, robot_radius: float = 0.2) -> SceneLayout:
-    """Read, parse and validate a scene YAML file; raises :class:`SceneError` naming the file."""
+    """Read, parse and validate a scene YAML file; raises :class:`SceneError` naming the file.
+    A large file (over PROGRESS_BYTES) says on stderr what it is doing: it takes seconds per MB."""
     path = Path(path)
     try:
-        data = yaml.load(path.read_text(), Loader=StrictLoader)  # a SafeLoader subclass
+        size = path.stat().st_size
+        if size > PROGRESS_BYTES:
+            print(f"reading scene file {path} ({size / 1e6:.1f} MB) ...", file=sys.stderr, flush=True)
+        data = yaml.load(path.read_text(), Loader=_FastStrictLoader)
     except OSError as err:
         raise SceneError(f"{path}: cannot read scene file ({err.strerror})") from None
     except yaml.YAMLError as err:
         raise SceneError(f"{path}: not valid YAML: {' '.join(str(err).split())}") from None
+    if size > PROGRESS_BYTES:
+        print(f"checking scene file {path} ...", file=sys.stderr, flush=True)
     return parse_scene(data, source=str(path), robot_radius=robot_radius)
 
 

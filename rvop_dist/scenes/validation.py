@@ -17,6 +17,9 @@ from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 
 _EPS = 1e-9  # m; below this a length counts as zero
 MAX_ATTEMPTS = 20  # draws of one generated scene before its last error is raised
+MAX_ROBOTS = 10_000  # per scene: every control step compares every pair (5e7 pairs here)
+MAX_OBSTACLES = 1_000_000  # per scene (a 10 MB scene file holds about 150 000)
+_PAIR_BLOCK = 4_000_000  # distances per block of the pairwise check: memory stays ~100 MB at any N
 
 
 class SceneError(ValueError):
@@ -116,14 +119,18 @@ def _check_pairwise(points: FloatArray, min_dist: float, label: str) -> None:
 
     ``label`` formats the clash, e.g. ``"start overlaps robot {i}"``.
     """
-    if len(points) < 2:
-        return
-    d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
-    d[np.tril_indices(len(points))] = np.inf  # keep pairs (i, j) with i < j
-    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
-    if d[i, j] < min_dist:
+    n = len(points)
+    best, i, j = np.inf, 0, 0
+    rows = max(1, _PAIR_BLOCK // max(n, 1))
+    for start in range(0, n - 1, rows):  # blocks of rows: an N x N matrix would not fit at large N
+        d = np.linalg.norm(points[start : start + rows, None, :] - points[None, :, :], axis=-1)
+        d[np.arange(n)[None, :] <= np.arange(start, start + len(d))[:, None]] = np.inf  # pairs i < j
+        k = int(np.argmin(d))
+        if d.flat[k] < best:
+            best, i, j = float(d.flat[k]), start + k // n, k % n
+    if best < min_dist:
         clash = label.format(i=i)
-        raise SceneError(f"robot {j}: {clash} (distance {d[i, j]:.2f} m < {min_dist:.2f} m)")
+        raise SceneError(f"robot {j}: {clash} (distance {best:.2f} m < {min_dist:.2f} m)")
 
 
 def _check_points_vs_obstacles(points: FloatArray, what: str, obstacles: Obstacles, radius: float) -> None:
@@ -155,6 +162,13 @@ def validate_layout(layout: SceneLayout, robot_radius: float) -> None:
     n = len(starts)
     if n == 0:
         raise SceneError(f"scene {layout.name!r}: has no robots")
+    if n > MAX_ROBOTS:
+        raise SceneError(f"scene {layout.name!r}: {n} robots, more than the {MAX_ROBOTS} a scene may hold")
+    obstacles = len(layout.obstacles.circles) + len(layout.obstacles.polygons) + len(layout.obstacles.walls)
+    if obstacles > MAX_OBSTACLES:
+        raise SceneError(
+            f"scene {layout.name!r}: {obstacles} obstacles, more than the {MAX_OBSTACLES} a scene may hold"
+        )
     goals = _check_shape("robot goals", layout.goals, (n, 2))
     _check_shape("robot headings", layout.headings, (n,))
     _check_obstacles(layout.obstacles)
