@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from rvop_dist.config import ConfigError, UserError, describe, load_config
-from rvop_dist.io import OutputPathError, check_output_file
+from rvop_dist.io import OutputPathError
 from rvop_dist.train.backend import Backend, LocalBackend
 
 
@@ -38,6 +38,17 @@ Decentralised multi-robot collision avoidance (RVOp-SAC) in MuJoCo: train with S
 on a Ray cluster, evaluate against ORCA, render episodes, and export a trained policy to run on
 robots. Start with `rvop-dist launch --local --config configs/debug.yaml` (seconds); each
 command has its own --help."""
+
+
+LAUNCH_DESCRIPTION = """\
+Train a policy: in one process (--local), or with N Ray rollout actors (--workers N), on an
+embedded local Ray or on a cluster (--address auto|HOST:PORT).
+
+Every setting lives in one config tree with the sections env, sac, replay, train, rollout,
+resources and run. See every key with its help and range, resolved with your files and overrides:
+  rvop-dist config show [--config FILE ...] [--set KEY=VALUE ...]
+Change them with --config FILE (YAML, repeatable, applied in order) and --set KEY=VALUE
+(e.g. --set sac.lr=3e-4)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,7 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--seed", type=int, default=0, help="layout seed (>= 0)")
     show.add_argument("--out", type=Path, default=None, help="PNG path (default: scene-NAME-SEED.png)")
 
-    launch = sub.add_parser("launch", help="train (local single process, or Ray with --workers N)")
+    launch = sub.add_parser(
+        "launch",
+        help="train (local single process, or Ray with --workers N)",
+        description=LAUNCH_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     _add_config_args(launch)
     mode = launch.add_mutually_exclusive_group()
     mode.add_argument("--local", action="store_true", help="one process, no Ray (debug mode)")
@@ -73,6 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--run-dir", default=None, help="run directory (default: run.run_dir)")
     launch.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR")
     launch.add_argument("--learner-device", default=None, help="cpu or cuda")
+    launch.add_argument(
+        "--accept-changed-scenes",
+        action="store_true",
+        help="with --resume: train on scene files that changed since the launch (refused otherwise)",
+    )
 
     from rvop_dist.eval.commands import add_eval_parsers
 
@@ -187,21 +208,9 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(describe(load_config(list(args.config), list(args.overrides))))
         return 0
     if args.command == "scene":
-        from rvop_dist.scenes.draw import draw_layout
-        from rvop_dist.scenes.generators import make_layout
+        from rvop_dist.scenes.draw import show_scene
 
-        if args.seed < 0:
-            raise UserError(f"--seed {args.seed}: must be >= 0")
-        out = args.out or Path(f"scene-{Path(args.name).stem.replace(':', '_')}-{args.seed}.png")
-        check_output_file(out, "--out")
-        try:
-            layout = make_layout(args.name, args.seed)
-        except ValueError as err:  # an unknown scene or family parameter; SceneError passes through
-            if isinstance(err, _user_error_types()):
-                raise
-            raise UserError(f"scene {args.name!r}: {err}") from None
-        draw_layout(layout, out, title=f"{args.name} (seed {args.seed})")
-        print(out)
+        print(show_scene(args.name, args.seed, args.out))
         return 0
     if args.command == "launch":
         return _launch(args)
@@ -241,6 +250,7 @@ def _launch(args: argparse.Namespace) -> int:
         raise UserError(f"--workers {args.workers}: must be >= 1 (for one process without Ray use --local)")
     if args.resume and args.run_dir:
         raise UserError("--resume RUN_DIR names the run folder; drop --run-dir")
+    _refuse_conflicting_launch_flags(args)
     from rvop_dist.train.run_dir import RunDirError, check_run_dir  # imports torch: after the quick checks
 
     if args.resume:
@@ -258,7 +268,8 @@ def _launch(args: argparse.Namespace) -> int:
     if args.learner_device:
         overrides.append(f"resources.learner_device={args.learner_device}")
     cfg = load_config(paths, overrides)
-    check_run_dir(cfg, resume=bool(args.resume))  # before Ray starts; run() checks again, then writes
+    accept = bool(args.accept_changed_scenes)
+    check_run_dir(cfg, resume=bool(args.resume), accept_changed_scenes=accept)  # before Ray starts
 
     from rvop_dist.train.driver import run
 
@@ -275,11 +286,27 @@ def _launch(args: argparse.Namespace) -> int:
             num_shards=cfg.replay.num_shards,
         )
     try:
-        summary = run(cfg, backend, resume=bool(args.resume))
+        summary = run(cfg, backend, resume=bool(args.resume), accept_changed_scenes=accept)
     finally:
         backend.shutdown()
     _print_summary(summary)
     return 130 if summary.interrupted else 0
+
+
+def _refuse_conflicting_launch_flags(args: argparse.Namespace) -> None:
+    """Two flags that say different things are an error, never one of them silently ignored."""
+    settings = [o.split("=", 1) for o in args.overrides if "=" in o]
+    run_dirs = [value.strip() for key, value in settings if key.strip() == "run.run_dir"]
+    for flag, value in (("--resume", args.resume), ("--run-dir", args.run_dir)):
+        other = [d for d in run_dirs if value and Path(d) != Path(value)]
+        if other:
+            raise UserError(f"{flag} {value} and --set run.run_dir={other[0]} name two run folders; keep one")
+    if args.local and args.address:
+        raise UserError(f"--local runs without Ray, so --address {args.address} would be ignored; drop one")
+    if args.accept_changed_scenes and not args.resume:
+        raise UserError(
+            "--accept-changed-scenes is for --resume (a new launch records the scene files it finds)"
+        )
 
 
 def _print_summary(summary) -> None:
@@ -301,6 +328,12 @@ def _print_summary(summary) -> None:
         if key in m:
             print(f"  {key:28s} {m[key]:.4g}")
     print(f"metrics: {summary.run_dir / 'metrics.csv'}   tensorboard --logdir {summary.run_dir / 'tb'}")
+    if Path("models/rvop-sac-cpu").is_dir():
+        print("next, the shipped model:")
+        print("  rvop-dist eval --checkpoint models/rvop-sac-cpu --scenes training --episodes 20 --workers 2")
+        print("  rvop-dist render --checkpoint models/rvop-sac-cpu --scene 6-2 --out 6-2.gif")
+    if "charts/success_rate" in m:
+        print(f"training success {m['charts/success_rate']:.2f} (robot success, last 20 training episodes)")
 
 
 if __name__ == "__main__":

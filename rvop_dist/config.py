@@ -183,7 +183,12 @@ class RewardConfig(_Section):
     reach_distance: float = setting(
         0.075, "d_reach (m): the goal counts as reached within this distance", gt=0
     )
-    collision_tolerance: float = setting(0.04, "|v_n| (m/s) below this counts for the collision terms", ge=0)
+    collision_tolerance: float = setting(
+        0.04,
+        "gap (m): an obstacle nearer than this (|v_n|), or a robot whose shell gap is below it, turns on "
+        "the collision terms",
+        ge=0,
+    )
     mixing: bool = setting(False, "mix neighbours' rewards in (spec §4.3, fixed and normalised form only)")
     mixing_self_weight: float = setting(15.0, "weight of the robot's own reward in the mix", ge=0)
     mixing_max_neighbours: int = setting(5, "neighbours mixed in at most", ge=1)

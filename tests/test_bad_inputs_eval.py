@@ -214,9 +214,6 @@ def test_a_gif_rendered_again_to_its_path_is_replaced_atomically(
     assert sorted(p.name for p in (tmp_path / "img").iterdir()) == ["d.gif", "s.png"]  # no temp files
 
 
-@pytest.mark.xfail(
-    reason="cli's scene branch still calls io.check_output_file; it must call scenes.draw.show_scene"
-)
 def test_a_scene_picture_drawn_again_to_its_path_is_replaced(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -116,7 +116,12 @@ class _EpisodeWindow:
 
 
 def run(
-    cfg: Config, backend: Backend, *, resume: bool = False, stop: threading.Event | None = None
+    cfg: Config,
+    backend: Backend,
+    *,
+    resume: bool = False,
+    stop: threading.Event | None = None,
+    accept_changed_scenes: bool = False,
 ) -> RunSummary:
     """Train until ``cfg.train.total_env_steps``; Ctrl-C or SIGTERM stops cleanly with a final checkpoint.
 
@@ -125,7 +130,8 @@ def run(
     passes through; a second signal stops at once, keeping the last checkpoint written.
     """
     stop = stop or threading.Event()
-    plan = start_run_dir(cfg, resume=resume)  # refuses a used or locked folder; checks a resume first
+    # Refuses a used or locked folder; checks a resume completely before writing.
+    plan = start_run_dir(cfg, resume=resume, accept_changed_scenes=accept_changed_scenes)
     try:
         parts = Components.start(cfg, backend, plan.run_dir)
         book = Bookkeeping(cfg, plan.run_dir, parts, failures=backend.failures)
@@ -289,7 +295,9 @@ class TrainingLoop:
         self.cfg, self.backend, self.parts, self.book, self.stop = cfg, backend, parts, book, stop
         self.weights: Future[PolicyWeights] | None = None  # the latest published version
         self.trains: list[_TrainCall] = []  # in the order the learner runs them
-        self.chunks: dict[Future[RolloutStats], tuple[int, Future[None]]] = {}  # stats -> (worker, add)
+        # stats -> (worker, env steps, shard add)
+        self.chunks: dict[Future[RolloutStats], tuple[int, int, Future[None]]] = {}
+        self.chunk_count = 0  # chunks submitted (not lost): they go round the shards in turn
         self.evaluating: dict[Future[EvalSlice], int] = {}  # idle-evaluation slice -> worker
         depth = backend.chunks_in_flight(cfg.rollout)
         self.ready = [i for i in range(len(parts.workers)) for _ in range(depth)]  # free chunk slots
@@ -311,6 +319,7 @@ class TrainingLoop:
     def state(self) -> dict[str, Any]:
         """The loop's own state at a quiet point (``_drain``): which workers take the next chunks."""
         return {
+            "chunk_count": self.chunk_count,
             "ready": list(self.ready),
             "eval_paused": sorted(self.eval_paused),
             "learner_starved": self.learner_starved,
@@ -325,6 +334,7 @@ class TrainingLoop:
             self.ready = ready
         self.eval_paused = {int(i) for i in state["eval_paused"] if int(i) < workers}
         self.learner_starved = bool(state["learner_starved"])
+        self.chunk_count = int(state.get("chunk_count", self.chunk_count))
 
     # ------------------------------------------------------------------ the loop
 
@@ -335,6 +345,8 @@ class TrainingLoop:
         self._publish(parts.learner.get_weights())
         self.eval_paused = paused
         self.submitted = counters.env_steps
+        if not self.chunk_count:  # a fresh run, or a checkpoint from before the count was kept
+            self.chunk_count = counters.env_steps // steps
         while True:
             if self.book.checkpoint_due():
                 self._drain()
@@ -345,14 +357,16 @@ class TrainingLoop:
             learner_is_the_brake = self._owed() > 0 and not self.learner_starved
             while self.ready and self.submitted < total and not learner_is_the_brake:
                 i = self.ready.pop(0)
+                size = min(steps, total - self.submitted)  # the last chunk ends at the budget
                 batch, chunk_stats = parts.workers[i].collect(
-                    steps, env_steps_so_far=self.submitted, curriculum_phase=counters.curriculum_phase
+                    size, env_steps_so_far=self.submitted, curriculum_phase=counters.curriculum_phase
                 )
                 # Chunks go round the shards in turn (not by worker), so every shard fills even
                 # with fewer workers than shards (the learner samples from all of them).
-                shard = parts.shards[(self.submitted // steps) % len(parts.shards)]
-                self.submitted += steps
-                self.chunks[chunk_stats] = (i, shard.add(batch))
+                shard = parts.shards[self.chunk_count % len(parts.shards)]
+                self.chunk_count += 1
+                self.submitted += size
+                self.chunks[chunk_stats] = (i, size, shard.add(batch))
             if self.idle_eval and learner_is_the_brake and self.submitted < total:
                 for i in [i for i in self.ready if i not in self.eval_paused]:
                     self.ready.remove(i)
@@ -379,13 +393,13 @@ class TrainingLoop:
         self.book.on_wait(
             time.monotonic() - waiting_since, learner_idle=not self.trains, rollout_held=rollout_held
         )
-        steps = self.cfg.rollout.steps_per_chunk
         for stats_future in [f for f in self.chunks if f in done]:
-            i, added = self.chunks.pop(stats_future)
+            i, size, added = self.chunks.pop(stats_future)
             try:
                 stats = stats_future.result()
             except backend.failures as err:  # worker lost: the backend restarts it, resubmit there
-                self.submitted -= steps
+                self.submitted -= size
+                self.chunk_count -= 1
                 self._worker_lost(i, err, "its chunk (resubmitted)")
                 self.ready.append(i)
                 continue
