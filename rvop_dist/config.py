@@ -27,6 +27,7 @@ from typing import Any, Literal
 
 import yaml
 
+from rvop_dist.safety.filter import SafetyConfig as FilterSettings
 from rvop_dist.strict_yaml import StrictLoader
 from rvop_dist.suggest import did_you_mean
 
@@ -452,6 +453,29 @@ class RunConfig(_Section):
             raise _FieldError(self, "run_dir", "must name a folder")
 
 
+_FILTER_DEFAULTS = FilterSettings()  # the filter's own defaults: one source of the numbers
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyFilterConfig(_Section):
+    """The safety filter (issue 25, ``rvop_dist.safety``) that ``eval``/``render --safety-filter``
+    and an exported policy's ``RobotPolicy(safety=...)`` put between the policy and the wheels."""
+
+    margin: float = setting(
+        _FILTER_DEFAULTS.margin, "gap (m) kept to other robots and obstacles beyond the seen radius", ge=0
+    )
+    horizon: float = setting(
+        _FILTER_DEFAULTS.horizon, "tau (s): no robot contact within this time at constant velocities", gt=0
+    )
+    obstacle_horizon: float | None = setting(
+        _FILTER_DEFAULTS.obstacle_horizon, "tau (s) against static obstacles; null: horizon", gt=0
+    )
+
+    def filter_settings(self) -> FilterSettings:
+        """The ``rvop_dist.safety.SafetyConfig`` these settings describe."""
+        return FilterSettings(self.margin, self.horizon, self.obstacle_horizon)
+
+
 @dataclass(frozen=True, slots=True)
 class Config(_Section):
     """The whole tree; ``rvop-dist config show`` prints it resolved, with this help."""
@@ -463,6 +487,7 @@ class Config(_Section):
     rollout: RolloutConfig = setting(factory=RolloutConfig)
     resources: ResourcesConfig = setting(factory=ResourcesConfig)
     run: RunConfig = setting(factory=RunConfig)
+    safety: SafetyFilterConfig = setting(factory=SafetyFilterConfig)
 
 
 # --------------------------------------------------------------------------- checks

@@ -186,3 +186,14 @@ def test_describe_prints_help_and_loads_back(tmp_path, capsys):
 def test_dead_field_is_gone():
     with pytest.raises(ConfigError, match=r"unknown key 'rollout\.weight_sync_every_chunks'"):
         load_config(overrides=["rollout.weight_sync_every_chunks=1"])
+
+
+def test_safety_section_defaults_are_the_filters_and_set_overrides_them():
+    from rvop_dist.config import ConfigError, load_config
+    from rvop_dist.safety import SafetyConfig
+
+    assert load_config([], []).safety.filter_settings() == SafetyConfig()
+    cfg = load_config([], ["safety.margin=0.05", "safety.obstacle_horizon=0.5"])
+    assert cfg.safety.filter_settings() == SafetyConfig(margin=0.05, horizon=1.0, obstacle_horizon=0.5)
+    with pytest.raises(ConfigError, match="safety.horizon"):
+        load_config([], ["safety.horizon=0"])
