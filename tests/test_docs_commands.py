@@ -151,9 +151,15 @@ def test_readme_test_command_is_what_ci_runs():
     assert command in (ROOT / "README.md").read_text()
 
 
-def test_resume_section_is_marked_for_the_resume_fix():
-    text = GUIDE.read_text()
-    assert "## Resume\n<!-- resume: updated by the resume fix -->\n" in text
+def test_the_resume_section_names_files_that_exist():
+    """The resume guarantees point at the test and the audit that back them."""
+    section = GUIDE.read_text().split("## Resume\n", 1)[1].split("\n## ", 1)[0]
+    for name in (
+        "tests/test_resume_exact.py",
+        "tools/audit_checkpoints.py",
+        "docs/resume/audit-ray-2workers.json",
+    ):
+        assert name in section and (ROOT / name).is_file(), name
 
 
 # --------------------------------------------------------------------------- quoted messages
