@@ -188,3 +188,23 @@ def test_ctrl_c_while_the_command_line_is_imported_is_one_line():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 130
     assert out.stderr.strip() == "rvop-dist: interrupted"
+
+
+@pytest.mark.parametrize("command", ["eval", "export"])
+def test_a_torch_file_that_is_no_learner_state_is_one_line(tmp_path, capsys, command):
+    import torch
+
+    folder = tmp_path / "ckpt"
+    folder.mkdir()
+    torch.save({"x": torch.zeros(2)}, folder / "learner.pt")
+    (folder / "counters.json").write_text('{"counters": {}}')
+    argv = {
+        "eval": ["eval", "--checkpoint", str(folder), "--scenes", "2-2", "--episodes", "1", "--no-progress"],
+        "export": ["export", "--checkpoint", str(folder), "--out", str(tmp_path / "p.onnx")],
+    }[command]
+    rc = cli.main(
+        [*argv, "--allow-default-config", *(["--out", str(tmp_path / "e")] if command == "eval" else [])]
+    )
+    line = one_line(capsys)
+    assert rc == 2 and "learner.pt is not an rvop-dist learner state: missing keys" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt"]  # nothing written

@@ -238,10 +238,20 @@ def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     return _load_learner(path / "learner.pt"), _read_counters(path / "counters.json")
 
 
+# What every reader of learner.pt uses (resume, eval, export); another program's torch file lacks them.
+LEARNER_KEYS = ("format", "obs_dim", "act_dim", "hidden_sizes", "actor")
+
+
 def _load_learner(file: Path) -> dict[str, Any]:
     state = _load_torch(file)
     if not isinstance(state, dict):
         raise CheckpointError(f"{file} is not a learner state (a {type(state).__name__}, not a dict)")
+    missing = [key for key in LEARNER_KEYS if key not in state]
+    if missing:
+        raise CheckpointError(
+            f"{file} is not an rvop-dist learner state: missing keys {', '.join(map(repr, missing))} "
+            f"(it holds {', '.join(map(repr, list(state)[:6])) or 'nothing'})"
+        )
     return state
 
 
