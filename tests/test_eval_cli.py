@@ -457,3 +457,18 @@ def test_policy_spec_is_picklable_and_rejects_unknown_kinds() -> None:
     with pytest.raises(ValueError):
         PolicySpec("magic").build(load_config([], []).env)
     assert dataclasses.is_dataclass(spec)
+
+
+def test_eval_safety_filter_records_its_settings_and_what_it_did(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["eval", "--policy", "orca", "--scenes", SMALL, "--episodes", "1", "--json", *SHORT]
+    raw = run_json(capsys, [*argv, "--out", str(tmp_path / "raw")])[SMALL]
+    assert raw["safety_filter"] is False and raw["safety_margin"] is None
+    assert "safety_acted_rate" not in raw
+    out = tmp_path / "filtered"
+    on = run_json(capsys, [*argv, "--out", str(out), "--safety-filter", "--set", "safety.margin=0.05"])[SMALL]
+    assert on["safety_filter"] is True and on["policy"].endswith("+safety")
+    assert (on["safety_margin"], on["safety_horizon"], on["safety_obstacle_horizon"]) == (0.05, 1.0, None)
+    assert 0.0 <= on["safety_acted_rate"] <= 1.0 and on["safety_mean_change"] >= 0.0
+    assert main([*argv, "--out", str(tmp_path / "bad"), "--safety-filter", "--set", "safety.horizon=0"]) == 2

@@ -410,3 +410,15 @@ def test_closed_loop_circle_swap_keeps_every_pair_apart() -> None:
         closest = min(closest, float(gaps.min()))
     assert closest >= 2 * R  # no contact at any step (the margin absorbs the discrete steps)
     assert np.all(np.isfinite(pos))
+
+
+def test_a_map_without_obstacles_gives_no_obstacle_lines():
+    """Contours of an empty map (an open circle scene) are valid input: the same as none."""
+    empty = static_contours(Obstacles(), 0.2)
+    pos, vel = np.zeros((2, 2)), np.zeros((2, 2))
+    pos[1] = [0.5, 0.0]
+    cmds = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    with_empty = safe_velocities(pos, vel, cmds, radius=0.2, max_speed=1.0, contours=empty)
+    without = safe_velocities(pos, vel, cmds, radius=0.2, max_speed=1.0)
+    np.testing.assert_array_equal(with_empty.velocities, without.velocities)
+    assert with_empty.changed.all()

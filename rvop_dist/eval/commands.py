@@ -36,6 +36,7 @@ from rvop_dist.eval.policies import (
 )
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_folder
 from rvop_dist.protocol import protocol_fields, protocol_header
+from rvop_dist.safety import SafetyConfig
 from rvop_dist.train.backend import Backend, LocalBackend
 
 RESULT_FILES = ("results.*", "episodes.parquet", "sweep-*", FILE_NAME)  # an --out holding any has results
@@ -65,6 +66,13 @@ def _add_policy_args(p: argparse.ArgumentParser) -> None:
         default=ORCA_MARGIN,
         help=f"ORCA safety margin added to the robot radius, m (default {ORCA_MARGIN:g}; "
         f"{ORIGINAL_ORCA_MARGIN:g} is the original's setting, spec §8)",
+    )
+    p.add_argument(
+        "--safety-filter",
+        action="store_true",
+        help="pass every action through the safety filter (rvop_dist.safety), with the config "
+        "section safety (e.g. --set safety.margin=0.05); results record its settings, how often it "
+        "acted and its mean change of the command",
     )
     p.add_argument("--seed", type=int, default=0, help="base seed; episode k of a scene gets its own seed")
     p.add_argument("--control-hz", type=float, default=None, help="control rate (default: the protocol's)")
@@ -160,6 +168,8 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
     overrides = list(args.overrides)
     if args.control_hz is not None:
         overrides.append(f"env.control.hz={args.control_hz}")
+    if args.safety_filter:  # a bad --set safety.* fails here, before any file is written
+        spec = dataclasses.replace(spec, safety=_config(args, spec, overrides).safety.filter_settings())
     if args.command == "render":
         return _render(args, spec, overrides)
     from rvop_dist.eval.episodes import check_episode_memory
@@ -266,6 +276,11 @@ def _provenance(spec: PolicySpec, cfg: Any) -> dict[str, Any]:
         "control_period_s": steps * cfg.env.physics.timestep,
         "config_base": base_name,
         "config_changes": json.dumps(config_changes(base, cfg), sort_keys=True, default=str),
+        "safety_filter": spec.safety is not None,
+        **{  # the filter's settings; None without it
+            f"safety_{f.name}": None if spec.safety is None else getattr(spec.safety, f.name)
+            for f in dataclasses.fields(SafetyConfig)
+        },
     }
 
 

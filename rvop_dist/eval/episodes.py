@@ -72,6 +72,7 @@ def run_episode(env: MultiRobotEnv, policy: Policy, *, scene: str, seed: int) ->
         max_speed=env.cfg.robot.max_speed,
         time_limit_steps=limit,
         obstacles=env.layout.obstacles,
+        safety=getattr(policy, "counts", None),  # a SafetyFilteredPolicy's, for this episode
     )
     return Trajectory(record=record, headings=headings[: t + 1], layout=env.layout)
 

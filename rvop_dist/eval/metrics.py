@@ -37,7 +37,9 @@ of all episodes (RL-RVOp's "success rate" is ``robot_success_rate``) with an epi
 Wilson interval. ``avg_speed``, ``extra_distance`` and ``time_to_goal`` are means over
 *successful* robots (pooled, i.e. each successful robot weighs the same), ``avg_speed_norm`` is
 the mean of average_speed / max_speed. ``min_separation`` is the worst case over all episodes,
-``min_separation_mean`` the mean of the per-episode minima.
+``min_separation_mean`` the mean of the per-episode minima. With the safety filter,
+``safety_acted_rate`` is the fraction of active robot-steps whose command it changed and
+``safety_mean_change`` the mean |v_filtered - v_command| (m/s) over those.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -56,6 +59,14 @@ from rvop_dist.outcomes import OUTCOME_RATES, outcome_rates, robot_outcomes
 FloatArray = npt.NDArray[np.float64]
 
 
+class SafetyCounts(NamedTuple):
+    """What the safety filter did in one episode: robot-steps seen, changed, summed change (m/s)."""
+
+    steps: int
+    acted: int
+    change: float
+
+
 @dataclass(frozen=True)
 class EpisodeRecord:
     """One evaluated episode; all world frame, metres, seconds (see the module docstring).
@@ -63,7 +74,9 @@ class EpisodeRecord:
     positions: (T+1, N, 2); velocities: (T+1, N, 2) m/s; collided: (T, N) bool;
     reached_step: (N,) int, -1 if never; goals: (N, 2); dt: control period (s);
     max_speed: v_max (m/s); time_limit_steps: control steps allowed (T may be larger);
-    obstacles: the episode's static obstacles, or None.
+    obstacles: the episode's static obstacles, or None. ``safety``: with the safety filter, the
+    robot-steps it saw (active robots), how many it changed and the summed change |v_out - v_cmd|
+    (m/s) of those; None without it.
     """
 
     positions: FloatArray
@@ -75,6 +88,7 @@ class EpisodeRecord:
     max_speed: float
     time_limit_steps: int
     obstacles: Obstacles | None = None
+    safety: SafetyCounts | None = None
 
     def __post_init__(self) -> None:
         t1, n, _ = np.shape(self.positions)
@@ -246,4 +260,9 @@ def aggregate(
     minima = np.array([float(np.min(p["min_separation"])) for p in per])
     out["min_separation"] = float(minima.min())
     out["min_separation_mean"] = float(minima.mean()) if np.all(np.isfinite(minima)) else math.nan
+    counts = [r.safety for r in records if r.safety is not None]
+    if counts:  # with the safety filter: how often it acted and by how much
+        steps, acted = sum(c.steps for c in counts), sum(c.acted for c in counts)
+        out["safety_acted_rate"] = acted / steps if steps else 0.0
+        out["safety_mean_change"] = sum(c.change for c in counts) / acted if acted else 0.0
     return out

@@ -26,9 +26,11 @@ import yaml
 
 from rvop_dist.config import Config, EnvConfig, UserError, dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
+from rvop_dist.eval.metrics import SafetyCounts
 from rvop_dist.eval.orca import OrcaPlanner
 from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.protocol import protocol_overrides
+from rvop_dist.safety import SafetyConfig, command_velocity, filter_actions
 
 ORIGINAL_ORCA_MARGIN = 0.03  # m added to the robot radius: the original's setting (spec §8: 0.20 + 0.03)
 # the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
@@ -41,8 +43,9 @@ class Policy(Protocol):
     def reset(self, env: MultiRobotEnv) -> None:
         """Called after ``env.reset`` (new layout, new obstacles)."""
 
-    def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        """(N, 2) body-frame commands in [-1, 1] for the env's current state."""
+    def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.floating[Any]]:
+        """(N, 2) body-frame commands in [-1, 1] for the env's current state (float32, or float64
+        where a float32 would round them: the safety filter's)."""
 
 
 def needs_observation(policy: Policy) -> bool:
@@ -114,31 +117,81 @@ class CheckpointPolicy:
         return self.policy.act(obs, deterministic=True)
 
 
+class SafetyFilteredPolicy:
+    """``inner``'s actions through the safety filter (``rvop_dist.safety.filter_actions``), with
+    what the robot itself senses: the other robots (the nearest O_max within d_max; parked ones as
+    non-reciprocal obstacles) and the contours the observation uses, all at the seen radius
+    (robot radius + env.obs.safety_margin). Counts what it did per episode (``counts``)."""
+
+    def __init__(self, inner: Policy, env_cfg: EnvConfig, settings: SafetyConfig) -> None:
+        self.inner, self.settings = inner, settings
+        self.needs_observation = needs_observation(inner)
+        self.max_speed = env_cfg.robot.max_speed
+        self.max_neighbours = env_cfg.obs.max_entities
+        self.sensing_range = env_cfg.obs.sensing_range
+        self.counts = SafetyCounts(0, 0, 0.0)
+
+    def reset(self, env: MultiRobotEnv) -> None:
+        self.inner.reset(env)
+        self.counts = SafetyCounts(0, 0, 0.0)
+
+    def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
+        actions = self.inner.act(env, obs)
+        sim, active = env.sim, ~env.reached
+        filtered, out = filter_actions(
+            actions,
+            sim.headings,
+            sim.positions,
+            sim.velocities,
+            radius=env._seen_radius,
+            max_speed=self.max_speed,
+            active=active,
+            contours=env._contours,
+            config=self.settings,
+            max_neighbours=self.max_neighbours,
+            sensing_range=self.sensing_range,
+        )
+        rows = np.flatnonzero(out.changed)
+        change = 0.0
+        if rows.size:
+            asked = command_velocity(actions[rows], sim.headings[rows], self.max_speed)
+            change = float(np.hypot(*(out.velocities[rows] - asked).T).sum())
+        c = self.counts
+        self.counts = SafetyCounts(c.steps + int(active.sum()), c.acted + rows.size, c.change + change)
+        return filtered  # float64: the filtered command is not rounded to float32
+
+
 @dataclass(frozen=True)
 class PolicySpec:
     """How to build a policy in any process: ``kind`` "orca" (with its safety ``margin``, m) or
-    "checkpoint" (with ``path``)."""
+    "checkpoint" (with ``path``); ``safety``: the safety filter's settings (None: no filter)."""
 
     kind: str
     path: str | None = None
     margin: float = ORCA_MARGIN
     folder: str | None = None  # the checkpoint folder ``path`` resolved to once (a run may train on)
+    safety: SafetyConfig | None = None
 
     @property
     def label(self) -> str:
         if self.kind == "orca":
-            return f"orca(margin={self.margin:g})"  # explicit: the default margin may change
-        return f"checkpoint:{self.path}"
+            name = f"orca(margin={self.margin:g})"  # explicit: the default margin may change
+        else:
+            name = f"checkpoint:{self.path}"
+        return name if self.safety is None else f"{name}+safety"
 
     def build(self, env_cfg: EnvConfig) -> Policy:
+        policy: Policy
         if self.kind == "orca":
-            return OrcaPolicy(env_cfg, margin=self.margin)
-        if self.kind == "checkpoint":
+            policy = OrcaPolicy(env_cfg, margin=self.margin)
+        elif self.kind == "checkpoint":
             from rvop_dist.train.checkpoint import load_checkpoint
 
             state, _ = load_checkpoint(Path(str(self.folder or self.path)))
-            return CheckpointPolicy(state)
-        raise ValueError(f"unknown policy kind {self.kind!r} (orca or checkpoint)")
+            policy = CheckpointPolicy(state)
+        else:
+            raise ValueError(f"unknown policy kind {self.kind!r} (orca or checkpoint)")
+        return policy if self.safety is None else SafetyFilteredPolicy(policy, env_cfg, self.safety)
 
 
 def run_config_path(checkpoint: str | Path, *, required: bool = False) -> Path | None:

@@ -137,7 +137,8 @@ def _shapes(contours: Contours) -> _Shapes:
     # straight pieces come first in an entity's row: pad with its first one (same min and max)
     ids = np.where(ids >= 0, ids, ids[:, :1])[:, : int((ids >= 0).sum(axis=1).max(initial=1))]
     s = contours.straight[ids] if len(ids) else np.zeros((0, 1, 6))
-    first_arc = np.argmax(table >= n_straight, axis=1)
+    # (the table of a map without obstacles has no columns: argmax over none is an error)
+    first_arc = np.argmax(table >= n_straight, axis=1) if table.shape[1] else np.zeros(0, np.intp)
     inflate = (
         contours.arcs[table[np.arange(len(table)), first_arc] - n_straight, 2] if len(ids) else np.zeros(0)
     )
