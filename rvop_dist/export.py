@@ -155,7 +155,7 @@ def export_config(
     stand in (the training config). Defaults, even with ``--set`` overrides, could silently
     describe another robot radius, sensing range or control rate than the policy was trained
     with, so they need ``allow_defaults``."""
-    found = export_run_config(checkpoint)
+    found = export_run_config(checkpoint, allow_empty=allow_defaults)
     if found is not None and _is_empty_yaml(found):
         if not allow_defaults:
             raise UserError(
@@ -175,11 +175,11 @@ def export_config(
     return load_config([*([found] if found else []), *paths], overrides)
 
 
-def export_run_config(checkpoint: str | Path) -> Path | None:
+def export_run_config(checkpoint: str | Path, *, allow_empty: bool = False) -> Path | None:
     """``run_config_path`` (rvop_dist/eval/policies.py), trusted two folders up only for a
     checkpoint inside a run's ``checkpoints/``: a checkpoint folder copied away from its run must
     not pick up whatever config.yaml lies two folders above its copy."""
-    found = run_config_path(checkpoint)
+    found = run_config_path(checkpoint, allow_empty=allow_empty)
     path = Path(checkpoint)
     if found is not None and found.parent != path and path.parent.name != "checkpoints":
         return None
@@ -290,6 +290,8 @@ def export_metadata(
             "added_mass": env.robot.added_mass,
         },
         "control": {**to_dict(env.control), "period_s": 1.0 / env.control.hz},
+        # the safety filter's settings (config section safety), for RobotPolicy(safety=True): opt-in
+        "safety": {**to_dict(cfg.safety), "filter": "rvop_dist.safety, off unless RobotPolicy(safety=...)"},
         "onnx": {
             "file": onnx_name,
             "opset": ONNX_OPSET,

@@ -194,11 +194,14 @@ class PolicySpec:
         return policy if self.safety is None else SafetyFilteredPolicy(policy, env_cfg, self.safety)
 
 
-def run_config_path(checkpoint: str | Path, *, required: bool = False) -> Path | None:
+def run_config_path(
+    checkpoint: str | Path, *, required: bool = False, allow_empty: bool = False
+) -> Path | None:
     """The ``config.yaml`` of the run a checkpoint belongs to: ``PATH/config.yaml`` for a run
     directory, ``RUN_DIR/config.yaml`` for ``RUN_DIR/checkpoints/ckpt-*``; None if absent (a
     UserError with ``required``). An empty one is a UserError: it says nothing of the robot,
-    observation and rates the policy was trained with, and the defaults would stand in silently."""
+    observation and rates the policy was trained with, and the defaults would stand in silently
+    (``allow_empty``: the caller asked for the defaults, so it counts as absent)."""
     path = Path(checkpoint)
     candidates = [path / "config.yaml"]
     if path.parent.name == "checkpoints":  # a checkpoint folder copied elsewhere has no run above it
@@ -210,6 +213,8 @@ def run_config_path(checkpoint: str | Path, *, required: bool = False) -> Path |
             except (OSError, yaml.YAMLError):
                 return candidate  # load_config names the problem
             if not data:
+                if allow_empty:
+                    return None
                 raise UserError(
                     f"{candidate} is empty: the settings {checkpoint} was trained with are unknown; "
                     "restore the run's config.yaml"
@@ -255,7 +260,8 @@ def config_changes(base: Config, cfg: Config) -> dict[str, dict[str, Any]]:
 def run_base_config(spec: PolicySpec) -> tuple[Config, str]:
     """What an evaluation's settings are compared with: (the run's config, its path) for a
     checkpoint with one, else (the defaults, "defaults")."""
-    found = run_config_path(str(spec.path)) if spec.kind == "checkpoint" else None
+    # An empty config counts as absent here: eval_config has refused it already unless asked for.
+    found = run_config_path(str(spec.path), allow_empty=True) if spec.kind == "checkpoint" else None
     return (load_config([found], []), str(found)) if found else (load_config([], []), "defaults")
 
 
@@ -274,7 +280,7 @@ def eval_config(
     config needs ``--config`` files or ``allow_defaults`` (``--allow-default-config``): the
     defaults may describe another robot and observation than it was trained with."""
     reset = protocol_overrides(protocol)  # validates the name
-    found = run_config_path(str(spec.path)) if spec.kind == "checkpoint" else None
+    found = run_config_path(str(spec.path), allow_empty=allow_defaults) if spec.kind == "checkpoint" else None
     if found is None and spec.kind == "checkpoint" and not (paths or allow_defaults):
         raise UserError(
             f"--checkpoint {spec.path}: no config.yaml of its run found (in it, or two folders up for "
