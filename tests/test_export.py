@@ -256,3 +256,78 @@ def test_cli_help_is_written_for_users_and_lists_export(capsys):
     assert stop.value.code == 0
     text = capsys.readouterr().out
     assert "collision avoidance" in text and "export" in text and "Thin:" not in text
+
+
+class _StackPolicy:
+    """The training stack's deterministic actor as an evaluation ``Policy``."""
+
+    needs_observation = True
+
+    def __init__(self, stack: InferencePolicy) -> None:
+        self.stack = stack
+
+    def reset(self, env) -> None:
+        pass
+
+    def act(self, env, obs):
+        return self.stack.act(obs, deterministic=True)
+
+
+def test_deploy_safety_filter_matches_the_evaluation_filter_step_by_step(exports):
+    """A MuJoCo episode driven by evaluation's SafetyFilteredPolicy (the filter over the env's
+    state); at every step each moving robot's RobotPolicy filter, fed only what that robot knows
+    (parked neighbours flagged), lets through exactly the same action, and its act() gives the
+    wheel speeds of that action. policy.json records the settings; safety=True uses them."""
+    from rvop_dist.eval.policies import SafetyFilteredPolicy
+    from rvop_dist.safety import SafetyConfig
+
+    cfg, run_dir, out = exports("goal_norm")
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert {k: meta["safety"][k] for k in ("margin", "horizon", "obstacle_horizon")} == {
+        "margin": cfg.safety.margin,
+        "horizon": cfg.safety.horizon,
+        "obstacle_horizon": cfg.safety.obstacle_horizon,
+    }
+    assert RobotPolicy.load(out.with_suffix(".npz"), safety=True).safety == cfg.safety.filter_settings()
+    assert RobotPolicy.load(out.with_suffix(".npz")).safety is None  # opt-in
+    settings = SafetyConfig(margin=0.1, horizon=2.0)  # cautious, so that the filter acts often
+    state, _ = load_checkpoint(run_dir)
+    stack = InferencePolicy(180, 2, [64, 64])
+    stack.set_weights(PolicyWeights(0, {k: v.numpy() for k, v in state["actor"].items()}))
+    robot = RobotPolicy.load(out.with_suffix(".npz"), safety=settings)
+    policy = SafetyFilteredPolicy(_StackPolicy(stack), cfg.env, settings)
+
+    env = MultiRobotEnv(cfg.env)
+    obs = env.reset(seed=11)
+    policy.reset(env)
+    n, checked, changed = env.num_robots, 0, 0
+    for _ in range(40):
+        raw = stack.act(obs, deterministic=True)
+        filtered = policy.act(env, obs)
+        sim = env.sim
+        for i in np.flatnonzero(~env.reached):
+            own = [*sim.positions[i], sim.headings[i], *sim.velocities[i], sim.yaw_rates[i]]
+            others = [j for j in range(n) if j != i]
+            neighbours = [[*sim.positions[j], *sim.velocities[j], *env.goals[j]] for j in others]
+            parked = env.reached[others]
+            command = robot.act(own, env.goals[i], neighbours, env.layout.obstacles, parked=parked)
+            executed, did = robot.safe_action(raw[i], own, neighbours, parked)
+            np.testing.assert_array_equal(executed, filtered[i])  # the same filter, bit for bit
+            changed += did
+            # act() runs the numpy actor (within 1e-6 of torch's), then the same filter and controller
+            np.testing.assert_allclose(command.action, filtered[i], atol=1e-4, rtol=0)
+            same_controller = wheel_speeds(
+                np.clip(command.action.astype(np.float64), -1, 1)[None] * cfg.env.robot.max_speed,
+                robot=cfg.env.robot,
+                control=cfg.env.control,
+            )
+            np.testing.assert_allclose(
+                [command.wheel_left, command.wheel_right], same_controller[0], atol=1e-4
+            )
+            checked += 1
+        result = env.step(filtered)
+        obs = result.obs
+        if result.episode_over:
+            break
+    assert checked >= 6 * 20 and changed > 0
+    assert policy.counts.acted == changed and policy.counts.steps == checked

@@ -6,7 +6,9 @@ Per control step (run it at the rate it was trained at, ``RobotPolicy.control_hz
    contours, RVOp, robot-frame index map) from the robot's own state, its goal, the neighbours'
    states and goals (their communicated intent) and the static obstacles;
 2. the exported actor's deterministic action tanh(mu): a body-frame velocity command / v_max;
-3. the training controller (``rvop_dist.sim.control``) turns it into wheel speeds; ``v`` and
+3. opt-in (``safety=``): the safety filter (``rvop_dist.safety``) changes the command as little
+   as keeps it clear of the sensed neighbours and obstacles, as ``eval --safety-filter`` does;
+4. the training controller (``rvop_dist.sim.control``) turns it into wheel speeds; ``v`` and
    ``omega`` are the body twist those wheel speeds give on a differential drive.
 
 Everything is in one world (map) frame: metres, radians (counter-clockwise, 0 along +x), m/s,
@@ -35,6 +37,7 @@ from rvop_dist.layout import Obstacles
 from rvop_dist.obs.contours import Contours, static_contours
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, assemble_observation
 from rvop_dist.obs.rvop import compute_rvop
+from rvop_dist.safety import Neighbours, SafetyConfig, filter_action
 from rvop_dist.sim.control import differential_wheel_speeds
 
 NEIGHBOUR_FIELDS = ("x", "y", "vx", "vy", "goal_x", "goal_y")
@@ -70,6 +73,7 @@ class Command(NamedTuple):
     wheel_right: float
     action: npt.NDArray[np.float32]  # (2,) the policy output: body-frame command / v_max, in [-1, 1]
     reason: str = ""  # why this is a stop command (on_bad_input="stop"); "" for a policy command
+    filtered: bool = False  # the safety filter changed the policy's command (``action`` is the new one)
 
 
 @dataclass(frozen=True)
@@ -101,14 +105,24 @@ class RobotPolicy:
 
     ``on_bad_input``: "raise" (default) raises ``NonFiniteInputError`` on a nan or inf; "stop"
     makes ``act`` return a stop command (zero wheel speeds) with the reason instead.
+    ``safety``: the safety filter, off by default; True: with the settings the export recorded
+    (``policy.json`` "safety"), or a ``SafetyConfig``. It sees the neighbours and obstacles given to
+    ``act`` at the radius the policy was trained with, the nearest ``max_entities`` within
+    ``sensing_range``.
     """
 
     def __init__(
-        self, network: ActorNetwork, meta: dict[str, Any], *, on_bad_input: Literal["raise", "stop"] = "raise"
+        self,
+        network: ActorNetwork,
+        meta: dict[str, Any],
+        *,
+        on_bad_input: Literal["raise", "stop"] = "raise",
+        safety: SafetyConfig | bool = False,
     ) -> None:
         if on_bad_input not in ON_BAD_INPUT:
             raise ValueError(f"on_bad_input {on_bad_input!r}: expected 'raise' or 'stop'")
         self.on_bad_input = on_bad_input
+        self.safety = _safety_settings(safety, meta)
         obs = meta["observation"]
         if obs["index_map_version"] != INDEX_MAP_VERSION:
             raise ValueError(
@@ -135,9 +149,15 @@ class RobotPolicy:
         self._contours: Contours = static_contours(Obstacles(), self.seen_radius)
 
     @classmethod
-    def load(cls, path: str | Path, *, on_bad_input: Literal["raise", "stop"] = "raise") -> RobotPolicy:
+    def load(
+        cls,
+        path: str | Path,
+        *,
+        on_bad_input: Literal["raise", "stop"] = "raise",
+        safety: SafetyConfig | bool = False,
+    ) -> RobotPolicy:
         """From an export: ``policy.npz`` (or the ``.json`` / ``.onnx`` beside it)."""
-        return cls(*load_exported(path), on_bad_input=on_bad_input)
+        return cls(*load_exported(path), on_bad_input=on_bad_input, safety=safety)
 
     def observe(
         self,
@@ -202,8 +222,48 @@ class RobotPolicy:
             raise BadInputError(f"action: expected shape (2,), got {action.shape}")
         if not np.isfinite(action).all():
             raise NonFiniteInputError(f"action {action.tolist()} is not finite")
+        return self._wheels(action.astype(np.float64), action)
+
+    def safe_action(
+        self,
+        action: npt.ArrayLike,
+        own_state: OwnState | Sequence[float],
+        neighbours: npt.ArrayLike = (),
+        parked: npt.ArrayLike | None = None,
+    ) -> tuple[npt.NDArray[np.float64], bool]:
+        """(the action the safety filter lets through (float64), whether it changed it), for the
+        contours of the obstacles last given to ``observe``; ``parked``: (K,) bool, neighbours at
+        their goal (they take no part in the avoidance). Needs ``safety``."""
+        if self.safety is None:
+            raise ValueError("safe_action needs RobotPolicy(safety=...)")
+        own = _vector(own_state, "own_state", OwnState._fields)
+        others = _table(neighbours, "neighbours", NEIGHBOUR_FIELDS, rows="K")
+        reciprocal = None
+        if parked is not None:
+            flags = np.asarray(parked, dtype=bool)
+            if flags.shape != (len(others),):
+                raise BadInputError(f"parked: expected shape ({len(others)},), got {flags.shape}")
+            reciprocal = ~flags
+        new, result = filter_action(
+            np.asarray(action, dtype=np.float64),
+            float(own[2]),
+            own[:2],
+            own[3:5],
+            radius=self.seen_radius,
+            max_speed=self.robot.max_speed,
+            neighbours=Neighbours(others[:, 0:2], others[:, 2:4], self.seen_radius, reciprocal),
+            contours=self._contours,
+            config=self.safety,
+            max_neighbours=self.max_entities,
+            sensing_range=self.sensing_range,
+        )
+        return np.asarray(new, dtype=np.float64), result.changed
+
+    def _wheels(
+        self, executed: npt.NDArray[np.float64], action: npt.ArrayLike, filtered: bool = False
+    ) -> Command:
         r = self.robot
-        velocity = np.clip(action.astype(np.float64), -1.0, 1.0) * r.max_speed  # as MultiRobotEnv.step
+        velocity = np.clip(executed, -1.0, 1.0) * r.max_speed  # as MultiRobotEnv.step
         left, right = differential_wheel_speeds(
             velocity[None],
             max_speed=r.max_speed,
@@ -216,9 +276,11 @@ class RobotPolicy:
         omega = r.wheel_radius * (right - left) / r.wheel_separation
         if not np.isfinite([v, omega, left, right]).all():  # cannot happen for a finite action: a last guard
             raise NonFiniteInputError(
-                f"the controller gave wheel speeds {left}, {right} for action {action.tolist()}"
+                f"the controller gave wheel speeds {left}, {right} for action {executed.tolist()}"
             )
-        return Command(float(v), float(omega), float(left), float(right), action)
+        return Command(
+            float(v), float(omega), float(left), float(right), np.asarray(action, np.float32), "", filtered
+        )
 
     def act(
         self,
@@ -226,8 +288,11 @@ class RobotPolicy:
         goal: Sequence[float],
         neighbours: npt.ArrayLike = (),
         obstacles: Obstacles | None = None,
+        *,
+        parked: npt.ArrayLike | None = None,
     ) -> Command:
-        """One control step: observation -> tanh(mu) -> wheel speeds (arguments as ``observe``).
+        """One control step: observation -> tanh(mu) -> [safety filter] -> wheel speeds (arguments as
+        ``observe``; ``parked`` as ``safe_action``, used by the filter only).
 
         A nan or inf anywhere raises, or with ``on_bad_input="stop"`` gives ``stop_command(reason)``.
         """
@@ -235,11 +300,29 @@ class RobotPolicy:
             action = self.network(self.observe(own_state, goal, neighbours, obstacles))
             if not np.isfinite(action).all():
                 raise NonFiniteInputError(f"network output {np.asarray(action).tolist()} is not finite")
-            return self.command(action)
+            if self.safety is None:
+                return self.command(action)
+            command = self.command(action)  # checks the action
+            executed, changed = self.safe_action(action, own_state, neighbours, parked)
+            return self._wheels(executed, executed, changed) if changed else command
         except NonFiniteInputError as err:
             if self.on_bad_input == "raise":
                 raise
             return stop_command(str(err))
+
+
+def _safety_settings(safety: SafetyConfig | bool, meta: dict[str, Any]) -> SafetyConfig | None:
+    """The filter's settings: None (off), the export's (True) or the ones given."""
+    if safety is False:
+        return None
+    if safety is True:
+        recorded = meta.get("safety") or {}  # exports before the filter: its defaults
+        return SafetyConfig(
+            **{k: recorded[k] for k in ("margin", "horizon", "obstacle_horizon") if k in recorded}
+        )
+    if not isinstance(safety, SafetyConfig):
+        raise TypeError(f"safety: expected True, False or a SafetyConfig, got {type(safety).__name__}")
+    return safety
 
 
 def stop_command(reason: str) -> Command:
