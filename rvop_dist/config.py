@@ -300,6 +300,17 @@ class SACConfig(_Section):
     bc_pretrain_updates: int = setting(
         0, "behaviour-cloning steps of the actor (critics fitted alongside) before the first RL update", ge=0
     )
+    policy_delay: int = setting(
+        1, "update the actor and alpha on every k-th critic update (TD3's delay); 1: every update", ge=1
+    )
+    critic_ensemble: bool = setting(
+        False,
+        "evaluate the twin critics as one batched matrix product per layer (same maths and "
+        "checkpoint format, rounding differs at ~1e-7)",
+    )
+    adam_impl: Literal["for-loop", "foreach", "fused"] = setting(
+        "for-loop", "torch Adam implementation of all three optimisers (for-loop: torch's CPU default)"
+    )
 
     @property
     def network_sizes(self) -> tuple[int, ...]:

@@ -83,16 +83,27 @@ class SACLearner:
                 self.device
             )
             self.critic = TwinQCritic(
-                obs_dim, act_dim, hidden, layer_norm=cfg.critic_layer_norm, goal_features=cfg.goal_features
+                obs_dim,
+                act_dim,
+                hidden,
+                layer_norm=cfg.critic_layer_norm,
+                goal_features=cfg.goal_features,
+                ensemble=cfg.critic_ensemble,
             ).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), device=self.device, requires_grad=True)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed + 1)
 
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        # sac.adam_impl: "for-loop" passes nothing, so today's optimisers are built exactly as before
+        adam_kwargs: dict[str, Any] = {
+            "for-loop": {},
+            "foreach": {"foreach": True},
+            "fused": {"fused": True},
+        }[cfg.adam_impl]
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **adam_kwargs)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, **adam_kwargs)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, **adam_kwargs)
         self._base_lrs = [(self.actor_opt, cfg.lr), (self.critic_opt, cfg.lr), (self.alpha_opt, cfg.alpha_lr)]
 
         # running observation statistics (cfg.obs_norm "running"): count, mean, sum of squared deviations
@@ -103,6 +114,10 @@ class SACLearner:
         self.version = 0  # applied updates; stamps the weights handed to rollout workers
         self.nonfinite_skipped = 0
         self.nonfinite_in_a_row = 0
+        # sac.policy_delay > 1: the last actor step's (actor loss, alpha loss, entropy, actor grad
+        # norm), reported again on critic-only updates so the loop's per-update averages stay
+        # averages of real values; None before the first actor step (the keys are then left out).
+        self._last_actor_stats: list[float | None] = [None] * 4
 
     # ------------------------------------------------------------------ update
 
@@ -186,7 +201,9 @@ class SACLearner:
         Returns metrics: losses/critic, losses/actor, losses/alpha, alpha, entropy (-mean log pi),
         q/mean, lr_factor, skipped_nonfinite (total so far), version; grad_norm/critic and
         grad_norm/actor (before clipping) with cfg.grad_clip. A skipped update returns only
-        alpha, lr_factor, skipped_nonfinite and version.
+        alpha, lr_factor, skipped_nonfinite and version. With cfg.policy_delay k > 1 only every
+        k-th update steps the actor and alpha; the others step the critics and targets and repeat
+        the last actor step's losses/actor, losses/alpha, entropy and grad_norm/actor.
         """
         if not batches:
             raise ValueError("update() needs at least one batch")
@@ -201,6 +218,11 @@ class SACLearner:
         alpha = self.log_alpha.detach().exp()
 
         critic_loss, q1 = self._critic_loss(t, alpha)
+        # sac.policy_delay = k (TD3): the actor and alpha step only when this update's version is a
+        # multiple of k; otherwise their forward and backward passes are skipped, which is the saving.
+        # k = 1 runs exactly the code below in today's order, so it is bit-identical to before.
+        if (self.version + 1) % cfg.policy_delay != 0:
+            return self._critic_only_step(critic_loss, q1, factor)
 
         self.critic.requires_grad_(False)  # the actor's gradient must not reach the critics
         try:
@@ -238,7 +260,30 @@ class SACLearner:
         self.critic_opt.step()
         self.actor_opt.step()
         self.alpha_opt.step()
+        self._last_actor_stats = [*stats[1:4], stats[6] if len(stats) > 5 else None]
         losses.polyak_update(self.critic_target, self.critic, cfg.tau)
+        self.version += 1
+        self.nonfinite_in_a_row = 0
+        return self._metrics(stats, factor)
+
+    def _critic_only_step(
+        self, critic_loss: torch.Tensor, q1: torch.Tensor, factor: float
+    ) -> dict[str, float]:
+        """The critic half of ``update`` (sac.policy_delay > 1): step the critics and the targets."""
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        grad_norms = []
+        if self.cfg.grad_clip is not None:
+            grad_norms = [nn.utils.clip_grad_norm_(self.critic.parameters(), self.cfg.grad_clip)]
+        raw = torch.stack([critic_loss.detach(), q1.detach().mean(), *grad_norms]).tolist()
+        actor_loss, alpha_loss, entropy, actor_grad_norm = self._last_actor_stats
+        stats: list[float | None] = [raw[0], actor_loss, alpha_loss, entropy, raw[1]]
+        if grad_norms:
+            stats += [raw[2], actor_grad_norm]
+        if not all(math.isfinite(v) for v in raw):
+            return self._skip(stats, factor)
+        self.critic_opt.step()
+        losses.polyak_update(self.critic_target, self.critic, self.cfg.tau)
         self.version += 1
         self.nonfinite_in_a_row = 0
         return self._metrics(stats, factor)
@@ -273,7 +318,7 @@ class SACLearner:
             for module in (self.critic, self.actor)
         ]
 
-    def _metrics(self, stats: list[float] | None, factor: float) -> dict[str, float]:
+    def _metrics(self, stats: list[float | None] | None, factor: float) -> dict[str, float]:
         """Loss statistics (omitted for a skipped update, so averages stay finite) and counters."""
         metrics = {
             "alpha": self.alpha,
@@ -282,14 +327,14 @@ class SACLearner:
             "version": float(self.version),
         }
         if stats is not None:
-            names = ("losses/critic", "losses/actor", "losses/alpha", "entropy", "q/mean")
-            # the grad norms after these are checked for finiteness, not logged
-            metrics.update(zip(names, stats[: len(names)], strict=True))
-            if len(stats) > 5:
-                metrics["grad_norm/critic"], metrics["grad_norm/actor"] = stats[5], stats[6]
+            # the grad norms are there only with cfg.grad_clip; None: an actor statistic before the
+            # first actor step (sac.policy_delay > 1)
+            names: tuple[str, ...] = ("losses/critic", "losses/actor", "losses/alpha", "entropy", "q/mean")
+            names += ("grad_norm/critic", "grad_norm/actor")
+            metrics.update((k, v) for k, v in zip(names, stats, strict=False) if v is not None)
         return metrics
 
-    def _skip(self, stats: list[float], factor: float) -> dict[str, float]:
+    def _skip(self, stats: list[float | None], factor: float) -> dict[str, float]:
         for opt in (self.critic_opt, self.actor_opt, self.alpha_opt):
             opt.zero_grad(set_to_none=True)
         self.nonfinite_skipped += 1

@@ -186,9 +186,12 @@ class TwinQCritic(nn.Module):
         *,
         layer_norm: bool = False,
         goal_features: bool = False,
+        ensemble: bool = False,
     ) -> None:
         super().__init__()
         self.goal_features = bool(goal_features)
+        # ensemble: evaluate both heads together (``_ensemble_forward``); the parameters stay q1.*/q2.*
+        self.ensemble = bool(ensemble)
         self.normalizer = ObsNormalizer(obs_dim)  # the same shift/scale as the actor's (learner sets both)
         in_dim = int(obs_dim) + GOAL_FEATURES * self.goal_features
         self.q1 = QNetwork(in_dim, act_dim, hidden_sizes, layer_norm=layer_norm)
@@ -197,7 +200,41 @@ class TwinQCritic(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (B, obs_dim), action (B, act_dim) -> (q1 (B,), q2 (B,))."""
         x = network_input(obs, self.normalizer, self.goal_features)
+        if self.ensemble:
+            return self._ensemble_forward(x, action)
         return self.q1(x, action), self.q2(x, action)
+
+    def _ensemble_forward(self, x: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both heads with one matrix product per layer, on (2, in, out) weights stacked from q1, q2.
+
+        The weights are stacked on every call rather than stored stacked, so the parameters, the
+        state dict, the optimiser state and Polyak stay exactly today's (checkpoints load either
+        way); the stack is a copy of ~80k floats, small next to the products. Same maths as
+        ``forward``; the rounding differs (bmm against two mm).
+        """
+        h = torch.cat([x, action], dim=-1)  # once, not once per head
+        for m1, m2 in zip(self.q1.trunk, self.q2.trunk, strict=True):
+            if isinstance(m1, nn.Linear) and isinstance(m2, nn.Linear):
+                if h.dim() == 2:
+                    # the first layer's input is the same for both heads: one (B, in) x (in, 2 out) product
+                    out = F.linear(h, torch.cat([m1.weight, m2.weight]), torch.cat([m1.bias, m2.bias]))
+                    h = out.view(len(h), 2, -1).transpose(0, 1)  # (2, B, out)
+                else:
+                    h = _ensemble_linear(h, m1, m2)
+            elif isinstance(m1, nn.LayerNorm) and isinstance(m2, nn.LayerNorm):
+                h = F.layer_norm(h, m1.normalized_shape, eps=m1.eps)
+                weight = torch.stack([m1.weight, m2.weight]).unsqueeze(1)
+                h = torch.addcmul(torch.stack([m1.bias, m2.bias]).unsqueeze(1), h, weight)
+            else:
+                h = torch.relu(h)
+        q = _ensemble_linear(h, self.q1.head, self.q2.head).squeeze(-1)  # (2, B)
+        return q[0], q[1]
+
+
+def _ensemble_linear(h: torch.Tensor, m1: nn.Linear, m2: nn.Linear) -> torch.Tensor:
+    """h (2, B, in) -> (2, B, out): member i through layer m_i, as one baddbmm."""
+    weight = torch.stack([m1.weight, m2.weight]).transpose(1, 2)  # (2, in, out)
+    return torch.baddbmm(torch.stack([m1.bias, m2.bias]).unsqueeze(1), h, weight)
 
 
 def has_goal_features(actor_state: dict[str, Any], obs_dim: int) -> bool:
