@@ -8,6 +8,8 @@ every remaining agent is truncated.
 ``reset()`` without a seed draws the next layout from the generator seeded last (seed 0 at
 construction). ``render_mode="rgb_array"`` makes ``render()`` return the current state as an
 (H, W, 3) uint8 frame drawn by ``rvop_dist/eval/render.py`` (the ``rvop-dist render`` pictures).
+``SafetyFilterWrapper(env)`` passes the actions through the safety filter (``rvop_dist.safety``),
+as ``rvop-dist eval --safety-filter`` does.
 """
 
 from __future__ import annotations
@@ -19,9 +21,11 @@ import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.logger import warn
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from rvop_dist.config import EnvConfig
 from rvop_dist.env import MultiRobotEnv
+from rvop_dist.safety import SafetyConfig
 
 
 class RVOpParallelEnv(ParallelEnv):
@@ -77,7 +81,8 @@ class RVOpParallelEnv(ParallelEnv):
         return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
 
     def step(self, actions: dict):
-        full = np.zeros((self.env.num_robots, self.env.act_dim), dtype=np.float32)
+        # float64: a safety-filtered action (SafetyFilterWrapper) is not rounded to float32
+        full = np.zeros((self.env.num_robots, self.env.act_dim), dtype=np.float64)
         for agent, action in actions.items():
             full[self._index[agent]] = action
         result = self.env.step(full)
@@ -138,3 +143,28 @@ class RVOpParallelEnv(ParallelEnv):
         if collided is not None:
             h["collided"].append(collided.copy())
             h["reached_step"][just_reached] = len(h["positions"]) - 1
+
+
+class SafetyFilterWrapper(BaseParallelWrapper):
+    """``RVOpParallelEnv`` whose actions go through the safety filter before the physics, with what
+    each robot senses (``rvop_dist.eval.policies.filter_env_actions``, the evaluation filter);
+    ``infos[agent]["safety_changed"]`` says whether it changed that agent's action. An agent
+    without an action is asked to stop, and that command is filtered too."""
+
+    def __init__(self, env: RVOpParallelEnv, settings: SafetyConfig | None = None) -> None:
+        super().__init__(env)
+        self.settings = settings or SafetyConfig()
+
+    def step(self, actions: dict):
+        from rvop_dist.eval.policies import filter_env_actions  # lazy: eval pulls in ORCA and YAML
+
+        base = self.env.unwrapped
+        assert isinstance(base, RVOpParallelEnv)
+        full = np.zeros((base.env.num_robots, base.env.act_dim))
+        for agent, action in actions.items():
+            full[base._index[agent]] = action
+        filtered, out = filter_env_actions(base.env, full, self.settings)
+        result = self.env.step({agent: filtered[base._index[agent]] for agent in base.agents})
+        for agent, info in result[4].items():
+            info["safety_changed"] = bool(out.changed[base._index[agent]])
+        return result

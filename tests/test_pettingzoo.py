@@ -92,3 +92,31 @@ def test_supersuit_to_stable_baselines3_ppo_trains():
     action, _ = model.predict(obs["robot_0"], deterministic=True)
     assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
     vec.close()
+
+
+def test_safety_filter_wrapper_passes_the_api_test_and_filters_as_evaluation_does():
+    from pettingzoo.test import parallel_api_test
+
+    from rvop_dist.eval.policies import filter_env_actions
+    from rvop_dist.pettingzoo_env import SafetyFilterWrapper
+    from rvop_dist.safety import SafetyConfig
+
+    parallel_api_test(SafetyFilterWrapper(RVOpParallelEnv(SHORT, scene="circle:N=3,r=2")), num_cycles=30)
+    settings = SafetyConfig(margin=0.1, horizon=2.0)
+    wrapped = SafetyFilterWrapper(RVOpParallelEnv(SHORT, scene="1-2"), settings)
+    plain = RVOpParallelEnv(SHORT, scene="1-2")
+    wrapped.reset(seed=3)
+    plain.reset(seed=3)
+    rng, changed = np.random.default_rng(0), 0
+    while wrapped.agents:
+        actions = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in wrapped.agents}
+        full = np.zeros((plain.env.num_robots, 2))
+        for a, act in actions.items():
+            full[plain._index[a]] = act
+        expected, _ = filter_env_actions(plain.env, full, settings)
+        plain.step({a: expected[plain._index[a]] for a in plain.agents})
+        _, _, _, _, infos = wrapped.step(actions)
+        changed += sum(info["safety_changed"] for info in infos.values())
+        # the same physics as the evaluation filter's actions stepped by hand
+        np.testing.assert_array_equal(wrapped.unwrapped.env.sim.positions, plain.env.sim.positions)
+    assert changed > 0

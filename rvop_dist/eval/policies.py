@@ -30,7 +30,7 @@ from rvop_dist.eval.metrics import SafetyCounts
 from rvop_dist.eval.orca import OrcaPlanner
 from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.protocol import protocol_overrides
-from rvop_dist.safety import SafetyConfig, command_velocity, filter_actions
+from rvop_dist.safety import SafetyBatch, SafetyConfig, command_velocity, filter_actions
 
 ORIGINAL_ORCA_MARGIN = 0.03  # m added to the robot radius: the original's setting (spec §8: 0.20 + 0.03)
 # the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
@@ -117,18 +117,36 @@ class CheckpointPolicy:
         return self.policy.act(obs, deterministic=True)
 
 
+def filter_env_actions(
+    env: MultiRobotEnv, actions: npt.ArrayLike, settings: SafetyConfig
+) -> tuple[npt.NDArray[np.float64], SafetyBatch]:
+    """``filter_actions`` on the env's (N, 2) actions with what each robot senses: the other robots
+    (the nearest O_max within d_max; parked ones as non-reciprocal obstacles) and the contours the
+    observation uses, at the seen radius (robot radius + env.obs.safety_margin)."""
+    sim, obs_cfg = env.sim, env.cfg.obs
+    return filter_actions(
+        actions,
+        sim.headings,
+        sim.positions,
+        sim.velocities,
+        radius=env._seen_radius,
+        max_speed=env.cfg.robot.max_speed,
+        active=~env.reached,
+        contours=env._contours,
+        config=settings,
+        max_neighbours=obs_cfg.max_entities,
+        sensing_range=obs_cfg.sensing_range,
+    )
+
+
 class SafetyFilteredPolicy:
-    """``inner``'s actions through the safety filter (``rvop_dist.safety.filter_actions``), with
-    what the robot itself senses: the other robots (the nearest O_max within d_max; parked ones as
-    non-reciprocal obstacles) and the contours the observation uses, all at the seen radius
-    (robot radius + env.obs.safety_margin). Counts what it did per episode (``counts``)."""
+    """``inner``'s actions through the safety filter (``filter_env_actions``); counts what it did
+    per episode (``counts``)."""
 
     def __init__(self, inner: Policy, env_cfg: EnvConfig, settings: SafetyConfig) -> None:
         self.inner, self.settings = inner, settings
         self.needs_observation = needs_observation(inner)
         self.max_speed = env_cfg.robot.max_speed
-        self.max_neighbours = env_cfg.obs.max_entities
-        self.sensing_range = env_cfg.obs.sensing_range
         self.counts = SafetyCounts(0, 0, 0.0)
 
     def reset(self, env: MultiRobotEnv) -> None:
@@ -138,19 +156,7 @@ class SafetyFilteredPolicy:
     def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
         actions = self.inner.act(env, obs)
         sim, active = env.sim, ~env.reached
-        filtered, out = filter_actions(
-            actions,
-            sim.headings,
-            sim.positions,
-            sim.velocities,
-            radius=env._seen_radius,
-            max_speed=self.max_speed,
-            active=active,
-            contours=env._contours,
-            config=self.settings,
-            max_neighbours=self.max_neighbours,
-            sensing_range=self.sensing_range,
-        )
+        filtered, out = filter_env_actions(env, actions, self.settings)
         rows = np.flatnonzero(out.changed)
         change = 0.0
         if rows.size:
