@@ -27,7 +27,6 @@ from typing import Any, Literal
 
 import yaml
 
-from rvop_dist.safety.filter import SafetyConfig as FilterSettings
 from rvop_dist.strict_yaml import StrictLoader
 from rvop_dist.suggest import did_you_mean
 
@@ -311,6 +310,11 @@ class SACConfig(_Section):
     adam_impl: Literal["for-loop", "foreach", "fused"] = setting(
         "for-loop", "torch Adam implementation of all three optimisers (for-loop: torch's CPU default)"
     )
+    critic_obs_reuse: bool = setting(
+        False,
+        "with critic_ensemble: the actor step reuses the observations' share of the critics' first "
+        "layer from the critic loss instead of computing it again (same maths)",
+    )
 
     @property
     def network_sizes(self) -> tuple[int, ...]:
@@ -319,6 +323,8 @@ class SACConfig(_Section):
     def _check(self) -> None:
         if self.preset == "custom" and not self.hidden_sizes:
             raise _FieldError(self, "hidden_sizes", "must be set when sac.preset is 'custom'")
+        if self.critic_obs_reuse and not self.critic_ensemble:
+            raise _FieldError(self, "critic_obs_reuse", "needs sac.critic_ensemble: true")
 
 
 @dataclass(frozen=True, slots=True)
@@ -464,27 +470,16 @@ class RunConfig(_Section):
             raise _FieldError(self, "run_dir", "must name a folder")
 
 
-_FILTER_DEFAULTS = FilterSettings()  # the filter's own defaults: one source of the numbers
-
-
 @dataclass(frozen=True, slots=True)
 class SafetyFilterConfig(_Section):
     """The safety filter (issue 25, ``rvop_dist.safety``) that ``eval``/``render --safety-filter``
-    and an exported policy's ``RobotPolicy(safety=...)`` put between the policy and the wheels."""
+    and an exported policy's ``RobotPolicy(safety=...)`` put between the policy and the wheels.
+    ``rvop_dist.safety.SafetyConfig.of(section)`` turns it into the filter's settings; the
+    defaults are the filter's own (tests/test_config.py keeps them equal)."""
 
-    margin: float = setting(
-        _FILTER_DEFAULTS.margin, "gap (m) kept to other robots and obstacles beyond the seen radius", ge=0
-    )
-    horizon: float = setting(
-        _FILTER_DEFAULTS.horizon, "tau (s): no robot contact within this time at constant velocities", gt=0
-    )
-    obstacle_horizon: float | None = setting(
-        _FILTER_DEFAULTS.obstacle_horizon, "tau (s) against static obstacles; null: horizon", gt=0
-    )
-
-    def filter_settings(self) -> FilterSettings:
-        """The ``rvop_dist.safety.SafetyConfig`` these settings describe."""
-        return FilterSettings(self.margin, self.horizon, self.obstacle_horizon)
+    margin: float = setting(0.03, "gap (m) kept to other robots and obstacles beyond the seen radius", ge=0)
+    horizon: float = setting(1.0, "tau (s): no robot contact within this time at constant velocities", gt=0)
+    obstacle_horizon: float | None = setting(None, "tau (s) against static obstacles; null: horizon", gt=0)
 
 
 @dataclass(frozen=True, slots=True)

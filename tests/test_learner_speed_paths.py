@@ -143,3 +143,23 @@ def test_adam_fused_matches_today_to_rounding():
         assert mine == pytest.approx(ref, rel=1e-5, abs=1e-6)
     for a, b in zip(tensors(other), tensors(today), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_critic_obs_reuse_matches_the_ensemble_and_today():
+    ensemble_cfg = dataclasses.replace(TINY, critic_ensemble=True, goal_features=True, obs_norm="running")
+    ensemble, ensemble_metrics = run(ensemble_cfg, 6)
+    reuse, reuse_metrics = run(dataclasses.replace(ensemble_cfg, critic_obs_reuse=True), 6)
+    today, today_metrics = run(dataclasses.replace(ensemble_cfg, critic_ensemble=False), 6)
+    for mine, ens, ref in zip(reuse_metrics, ensemble_metrics, today_metrics, strict=True):
+        for key in ref:
+            assert mine[key] == pytest.approx(ens[key], rel=1e-5, abs=1e-6), key
+            assert mine[key] == pytest.approx(ref[key], rel=1e-5, abs=1e-6), key
+    for a, b in zip(tensors(reuse), tensors(today), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    # the split first layer (obs share + action share) is the same function as the joint one
+    obs, action = torch.randn(64, OBS), torch.rand(64, ACT) * 2 - 1
+    split = reuse.critic.from_obs_features(reuse.critic.obs_features(obs), action)
+    for a, b in zip(split, reuse.critic(obs, action), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="critic_ensemble"):
+        SACConfig(critic_obs_reuse=True)

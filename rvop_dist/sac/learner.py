@@ -187,7 +187,12 @@ class SACLearner:
             target = losses.critic_target(
                 t["reward"], t["done"], next_q1, next_q2, next_log_prob, alpha, self.cfg.gamma
             )
-        q1, q2 = self.critic(t["obs"], t["action"])
+        if self.cfg.critic_obs_reuse:
+            # kept in t for the actor step, which evaluates the critics on the same observations
+            t["obs_features"] = self.critic.obs_features(t["obs"])
+            q1, q2 = self.critic.from_obs_features(t["obs_features"], t["action"])
+        else:
+            q1, q2 = self.critic(t["obs"], t["action"])
         return losses.critic_loss(q1, q2, target), q1
 
     def update(self, *batches: Batch) -> dict[str, float]:
@@ -227,7 +232,10 @@ class SACLearner:
         self.critic.requires_grad_(False)  # the actor's gradient must not reach the critics
         try:
             new_action, log_prob = self.actor(t["obs"], generator=self.generator)
-            q1_pi, q2_pi = self.critic(t["obs"], new_action)
+            if "obs_features" in t:  # sac.critic_obs_reuse; detached: a constant for the actor's gradient
+                q1_pi, q2_pi = self.critic.from_obs_features(t["obs_features"].detach(), new_action)
+            else:
+                q1_pi, q2_pi = self.critic(t["obs"], new_action)
             actor_loss = losses.actor_loss(log_prob, q1_pi, q2_pi, alpha)
             if cfg.bc_weight > 0:
                 actor_loss = actor_loss + cfg.bc_weight * self._bc_loss(

@@ -190,7 +190,7 @@ class TwinQCritic(nn.Module):
     ) -> None:
         super().__init__()
         self.goal_features = bool(goal_features)
-        # ensemble: evaluate both heads together (``_ensemble_forward``); the parameters stay q1.*/q2.*
+        # ensemble: evaluate both heads together (``_ensemble_rest``); the parameters stay q1.*/q2.*
         self.ensemble = bool(ensemble)
         self.normalizer = ObsNormalizer(obs_dim)  # the same shift/scale as the actor's (learner sets both)
         in_dim = int(obs_dim) + GOAL_FEATURES * self.goal_features
@@ -200,27 +200,50 @@ class TwinQCritic(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (B, obs_dim), action (B, act_dim) -> (q1 (B,), q2 (B,))."""
         x = network_input(obs, self.normalizer, self.goal_features)
-        if self.ensemble:
-            return self._ensemble_forward(x, action)
-        return self.q1(x, action), self.q2(x, action)
+        if not self.ensemble:
+            return self.q1(x, action), self.q2(x, action)
+        # the first layer's input is the same for both heads: one (B, in) x (in, 2 width) product,
+        # and the [x, action] concatenation once, not once per head
+        weight, bias = self._first_layer()
+        return self._ensemble_rest(F.linear(torch.cat([x, action], dim=-1), weight, bias))
 
-    def _ensemble_forward(self, x: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Both heads with one matrix product per layer, on (2, in, out) weights stacked from q1, q2.
+    def obs_features(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B, 2 width): the observation's share of both heads' first layer (ensemble only).
+
+        The first layer is linear in [x, action], so this share can be computed once per batch and
+        reused for another action (``from_obs_features``): the learner's actor step evaluates the
+        critics on the batch's observations again, with the policy's actions.
+        """
+        x = network_input(obs, self.normalizer, self.goal_features)
+        weight, _ = self._first_layer()
+        return F.linear(x, weight[:, : x.shape[1]])
+
+    def from_obs_features(
+        self, features: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(q1, q2) from ``obs_features`` and the action; the same maths as ``forward``."""
+        weight, bias = self._first_layer()
+        return self._ensemble_rest(features + F.linear(action, weight[:, -action.shape[1] :], bias))
+
+    def _first_layer(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both heads' first Linear stacked along the output: (2 width, in), (2 width,)."""
+        first1, first2 = self.q1.trunk[0], self.q2.trunk[0]
+        assert isinstance(first1, nn.Linear) and isinstance(first2, nn.Linear)
+        return torch.cat([first1.weight, first2.weight]), torch.cat([first1.bias, first2.bias])
+
+    def _ensemble_rest(self, first: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both heads after the first Linear, one batched product per layer on (2, in, out) weights
+        stacked from q1, q2. ``first``: (B, 2 width), the first Linear's output.
 
         The weights are stacked on every call rather than stored stacked, so the parameters, the
         state dict, the optimiser state and Polyak stay exactly today's (checkpoints load either
-        way); the stack is a copy of ~80k floats, small next to the products. Same maths as
-        ``forward``; the rounding differs (bmm against two mm).
+        way); the stack is a copy of ~80k floats, small next to the products. Same maths as the
+        per-head path; the rounding differs (bmm against two mm).
         """
-        h = torch.cat([x, action], dim=-1)  # once, not once per head
-        for m1, m2 in zip(self.q1.trunk, self.q2.trunk, strict=True):
+        h = first.view(len(first), 2, -1).transpose(0, 1)  # (2, B, width)
+        for m1, m2 in zip(list(self.q1.trunk)[1:], list(self.q2.trunk)[1:], strict=True):
             if isinstance(m1, nn.Linear) and isinstance(m2, nn.Linear):
-                if h.dim() == 2:
-                    # the first layer's input is the same for both heads: one (B, in) x (in, 2 out) product
-                    out = F.linear(h, torch.cat([m1.weight, m2.weight]), torch.cat([m1.bias, m2.bias]))
-                    h = out.view(len(h), 2, -1).transpose(0, 1)  # (2, B, out)
-                else:
-                    h = _ensemble_linear(h, m1, m2)
+                h = _ensemble_linear(h, m1, m2)
             elif isinstance(m1, nn.LayerNorm) and isinstance(m2, nn.LayerNorm):
                 h = F.layer_norm(h, m1.normalized_shape, eps=m1.eps)
                 weight = torch.stack([m1.weight, m2.weight]).unsqueeze(1)
