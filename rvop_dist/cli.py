@@ -45,7 +45,8 @@ Train a policy: in one process (--local), or with N Ray rollout actors (--worker
 embedded local Ray or on a cluster (--address auto|HOST:PORT).
 
 Every setting lives in one config tree with the sections env, sac, replay, train, rollout,
-resources and run. See every key with its help and range, resolved with your files and overrides:
+resources, run and safety (the filter of eval/render --safety-filter). See every key with its
+help and range, resolved with your files and overrides:
   rvop-dist config show [--config FILE ...] [--set KEY=VALUE ...]
 Change them with --config FILE (YAML, repeatable, applied in order) and --set KEY=VALUE
 (e.g. --set sac.lr=3e-4)."""

@@ -1,7 +1,8 @@
 """Where eval, render and scene show may write: never into a run or model folder, and a picture
 only to a path with its own extension, replaced atomically.
 
-Kept free of torch (``train/run_dir.py`` imports it), so the markers of a run are listed here.
+Kept free of torch and of the config (``train/run_dir.py`` and ``scenes/draw.py`` import it), so
+the markers of a run are listed here; its errors are ``OutputPathError``, a user error.
 """
 
 from __future__ import annotations
@@ -10,8 +11,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from rvop_dist.config import UserError
-from rvop_dist.io import atomic_write, check_output_folder
+from rvop_dist.io import OutputPathError, atomic_write, check_output_folder
 
 # ``train.run_dir.RUN_FILES`` (a test keeps them the same) and a checkpoint folder's own files.
 RUN_FILES = ("config.yaml", "metrics.csv", "checkpoints", "tb")
@@ -28,12 +28,12 @@ def _holds_run(folder: Path) -> bool:
 
 
 def refuse_run_folder(folder: Path, what: str) -> None:
-    """UserError if ``folder`` or one of its two parents (``RUN/eval``, ``RUN/checkpoints/ckpt-X``)
+    """OutputPathError if ``folder`` or one of its two parents (``RUN/eval``, ``RUN/checkpoints/ckpt-X``)
     holds a run: eval's config.yaml once replaced a run's, so that it could not be resumed."""
     folder = Path(folder).absolute()
     for candidate in (folder, *list(folder.parents)[:2]):
         if candidate.is_dir() and _holds_run(candidate):
-            raise UserError(
+            raise OutputPathError(
                 f"{what}: {candidate} holds a run or a model (config.yaml, checkpoints, metrics.csv); "
                 "write results elsewhere"
             )
@@ -45,9 +45,9 @@ def check_picture_path(path: Path, suffixes: tuple[str, ...], what: str = "--out
     path = Path(path)
     if path.suffix.lower() not in suffixes:
         names = f"{', '.join(suffixes[:-1])} or {suffixes[-1]}" if len(suffixes) > 1 else suffixes[0]
-        raise UserError(f"{what} {path}: use a {names} file name")
+        raise OutputPathError(f"{what} {path}: use a {names} file name")
     if path.is_dir():
-        raise UserError(f"{what} {path}: is a folder, expected a file name")
+        raise OutputPathError(f"{what} {path}: is a folder, expected a file name")
     check_output_folder(path.parent, f"{what} {path}:")  # an existing picture there is replaced
     refuse_run_folder(path.parent, f"{what} {path}")
 

@@ -225,20 +225,20 @@ def test_a_scene_picture_drawn_again_to_its_path_is_replaced(
 
 
 def test_show_scene_replaces_its_own_picture_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from rvop_dist.config import UserError
+    from rvop_dist.io import OutputPathError
     from rvop_dist.scenes.draw import show_scene
 
     monkeypatch.chdir(tmp_path)
     _existing_picture(tmp_path)
     assert show_scene(TINY, 0, Path("img/s.png")) == Path("img/s.png")
     assert (tmp_path / "img" / "s.png").read_bytes().startswith(b"\x89PNG")
-    with pytest.raises(UserError, match="use a .png file name"):
+    with pytest.raises(OutputPathError, match="use a .png file name"):
         show_scene(TINY, 0, Path("img/s"))
     assert [p.name for p in (tmp_path / "img").iterdir()] == ["s.png"]
 
 
 def test_the_run_markers_are_the_training_side_ones() -> None:
-    from rvop_dist.eval.outputs import RUN_FILES
+    from rvop_dist.outputs import RUN_FILES
     from rvop_dist.train import run_dir
 
     assert RUN_FILES == run_dir.RUN_FILES

@@ -192,8 +192,8 @@ def test_safety_section_defaults_are_the_filters_and_set_overrides_them():
     from rvop_dist.config import ConfigError, load_config
     from rvop_dist.safety import SafetyConfig
 
-    assert load_config([], []).safety.filter_settings() == SafetyConfig()
+    assert SafetyConfig.of(load_config([], []).safety) == SafetyConfig()
     cfg = load_config([], ["safety.margin=0.05", "safety.obstacle_horizon=0.5"])
-    assert cfg.safety.filter_settings() == SafetyConfig(margin=0.05, horizon=1.0, obstacle_horizon=0.5)
+    assert SafetyConfig.of(cfg.safety) == SafetyConfig(margin=0.05, horizon=1.0, obstacle_horizon=0.5)
     with pytest.raises(ConfigError, match="safety.horizon"):
         load_config([], ["safety.horizon=0"])

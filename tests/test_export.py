@@ -288,7 +288,7 @@ def test_deploy_safety_filter_matches_the_evaluation_filter_step_by_step(exports
         "horizon": cfg.safety.horizon,
         "obstacle_horizon": cfg.safety.obstacle_horizon,
     }
-    assert RobotPolicy.load(out.with_suffix(".npz"), safety=True).safety == cfg.safety.filter_settings()
+    assert RobotPolicy.load(out.with_suffix(".npz"), safety=True).safety == SafetyConfig.of(cfg.safety)
     assert RobotPolicy.load(out.with_suffix(".npz")).safety is None  # opt-in
     settings = SafetyConfig(margin=0.1, horizon=2.0)  # cautious, so that the filter acts often
     state, _ = load_checkpoint(run_dir)

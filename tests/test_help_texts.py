@@ -25,9 +25,7 @@ def test_launch_help_points_to_config_show_and_lists_the_sections(capsys):
     assert "rvop-dist config show" in text
     sections = [f.name for f in dataclasses.fields(Config)]
     assert sections == ["env", "sac", "replay", "train", "rollout", "resources", "run", "safety"]
-    # safety (issue 25) is an eval/deploy section; LAUNCH_DESCRIPTION in cli.py is to name it too,
-    # then drop this exemption (cli.py was being edited elsewhere when the section was added)
-    for name in [s for s in sections if s != "safety"]:
+    for name in sections:
         assert re.search(rf"\b{name}\b", text), name
 
 

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 from rvop_dist.config import UserError, control_steps
-from rvop_dist.eval.outputs import check_picture_path, refuse_run_folder
 from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, resumed_scenes, set_aside
 from rvop_dist.eval.policies import (
     ORCA_MARGIN,
@@ -35,6 +34,7 @@ from rvop_dist.eval.policies import (
     run_base_config,
 )
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_folder
+from rvop_dist.outputs import check_picture_path, refuse_run_folder
 from rvop_dist.protocol import protocol_fields, protocol_header
 from rvop_dist.safety import SafetyConfig
 from rvop_dist.train.backend import Backend, LocalBackend
@@ -169,7 +169,7 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
     if args.control_hz is not None:
         overrides.append(f"env.control.hz={args.control_hz}")
     if args.safety_filter:  # a bad --set safety.* fails here, before any file is written
-        spec = dataclasses.replace(spec, safety=_config(args, spec, overrides).safety.filter_settings())
+        spec = dataclasses.replace(spec, safety=SafetyConfig.of(_config(args, spec, overrides).safety))
     if args.command == "render":
         return _render(args, spec, overrides)
     from rvop_dist.eval.episodes import check_episode_memory

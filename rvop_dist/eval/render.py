@@ -29,7 +29,7 @@ from matplotlib.patches import Circle  # noqa: E402
 
 from rvop_dist.eval.episodes import Trajectory  # noqa: E402
 from rvop_dist.eval.metrics import episode_metrics  # noqa: E402
-from rvop_dist.eval.outputs import write_picture  # noqa: E402
+from rvop_dist.outputs import write_picture  # noqa: E402
 from rvop_dist.scenes.draw import GOAL_COLOR, draw_obstacles  # noqa: E402
 
 TRAIL_SECONDS = 3.0  # length of the trail behind each robot in the animation

@@ -56,6 +56,12 @@ class SafetyConfig:
     horizon: float = 1.0
     obstacle_horizon: float | None = None
 
+    @classmethod
+    def of(cls, section: object) -> SafetyConfig:
+        """From anything with these three fields, e.g. the config tree's ``safety`` section (which
+        this numpy-only package does not import: the config imports the simulator's package)."""
+        return cls(section.margin, section.horizon, section.obstacle_horizon)  # type: ignore[attr-defined]
+
     def __post_init__(self) -> None:
         if not (math.isfinite(self.margin) and self.margin >= 0.0):
             raise ValueError(f"safety margin must be finite and >= 0, got {self.margin}")

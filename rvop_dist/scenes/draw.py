@@ -96,8 +96,8 @@ def draw_layout(
     title: str | None = None,
 ) -> None:
     """Write a top-down PNG of ``layout`` to ``path`` (parent folders are created; an existing
-    picture there is replaced atomically). UserError for another extension or a run folder."""
-    from rvop_dist.eval.outputs import check_picture_path, write_picture
+    picture there is replaced atomically). OutputPathError for another extension or a run folder."""
+    from rvop_dist.outputs import check_picture_path, write_picture
 
     check_picture_path(Path(path), (".png",))
     w, h = layout.view
@@ -122,13 +122,12 @@ def draw_layout(
 def show_scene(name: str, seed: int, out: Path | None) -> Path:
     """``rvop-dist scene show``: every check (seed, the picture path, the scene's size) before the
     layout is built, then the PNG. Returns the path written."""
-    from rvop_dist.config import UserError
-    from rvop_dist.eval.outputs import check_picture_path
+    from rvop_dist.outputs import check_picture_path
     from rvop_dist.scenes.generators import make_layout
     from rvop_dist.scenes.validation import SceneError
 
     if seed < 0:
-        raise UserError(f"--seed {seed}: must be >= 0")
+        raise SceneError(f"--seed {seed}: must be >= 0")
     out = out or Path(f"scene-{Path(name).stem.replace(':', '_')}-{seed}.png")
     check_picture_path(out, (".png",))
     try:
@@ -136,6 +135,6 @@ def show_scene(name: str, seed: int, out: Path | None) -> Path:
     except SceneError:
         raise
     except ValueError as err:  # an unknown scene or family parameter
-        raise UserError(f"scene {name!r}: {err}") from None
+        raise SceneError(f"scene {name!r}: {err}") from None
     draw_layout(layout, out, title=f"{name} (seed {seed})")
     return out
