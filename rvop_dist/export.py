@@ -280,7 +280,7 @@ def export_metadata(
             "sensing_range": env.obs.sensing_range,
             "apex": env.obs.apex,
             "safety_margin": env.obs.safety_margin,
-            "index_map": "README 'Observation index map'",
+            "index_map": "docs/method.md#observation-index-map",
         },
         "robot": {
             "radius": env.robot.radius,

@@ -1,4 +1,4 @@
-"""Dense, velocity-centric reward (thesis eqs. 3-3…3-9; README "Reward"), as named per-robot terms.
+"""Dense, velocity-centric reward (thesis eqs. 3-3…3-9; docs/method.md "Reward"), as named per-robot terms.
 
 All vectors are world frame. ``v`` is the robot's *measured* velocity after the step. With one
 robot radius R everywhere, |v_n| is the physical clearance: the gap between the shell and an

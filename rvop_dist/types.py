@@ -20,7 +20,7 @@ ACTION_DIM = 2
 class Batch:
     """A flat batch of robot-transitions (one row per robot per control step).
 
-    obs, next_obs: (B, obs_dim) float32, robot frame (see README "Observation index map").
+    obs, next_obs: (B, obs_dim) float32, robot frame (see docs/method.md "Observation index map").
     action:        (B, ACTION_DIM) float32, body-frame velocity command in [-1, 1] (times v_max).
     reward:        (B,) float32.
     done:          (B,) float32, 1.0 only on the step the robot reached its goal; time-outs are 0

@@ -1,4 +1,4 @@
-"""Side-by-side table of ``rvop-dist eval`` results: the README's results table.
+"""Side-by-side table of ``rvop-dist eval`` results: the results tables of README.md and docs/results.md.
 
     python tools/compare_results.py \\
         "RVOp-SAC (models/rvop-sac-cpu)=eval_results/ship/results.json" \\

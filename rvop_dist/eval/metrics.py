@@ -1,4 +1,4 @@
-"""Evaluation metrics: pure functions over a recorded episode (README "Metric definitions").
+"""Evaluation metrics: pure functions over a recorded episode (docs/evaluation.md "Metric definitions").
 
 Recording convention (``EpisodeRecord``): state 0 is the start; state t (1 <= t <= T) is the
 state after t control steps of ``dt`` seconds. ``collided[t - 1, i]`` says robot i was in

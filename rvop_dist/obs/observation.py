@@ -1,4 +1,4 @@
-"""The policy's observation: robot-frame self state + the nearest entities' RVOp (README "Observation
+"""The policy's observation: robot-frame self state + the nearest entities' RVOp (docs/method.md "Observation
 index map").
 
 Every vector is rotated into the observing robot's body frame L (x along its heading):

@@ -2,7 +2,7 @@
 
 Groups (thesis Tables 5-1…5-3): ``training`` = 2-0…2-4, ``control`` = 5-0…5-4, ``difference`` = 6-0…6-4,
 ``all`` = those 15 evaluation scenes, ``curriculum`` = the 22 training-curriculum scenes
-0-0…3-6 (README "Scenes").
+0-0…3-6 (docs/scenes.md).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Body-frame velocity command -> wheel servo targets (README "Control"). Pure numpy, no MuJoCo.
+"""Body-frame velocity command -> wheel servo targets (docs/method.md "Control"). Pure numpy, no MuJoCo.
 
 For each robot, with command a = (a_x, a_y) in its body frame (x forward), m/s:
 
