@@ -5,9 +5,15 @@ For each network preset, batch size and torch thread count, time the learner's l
 repeats (and the best repeat, which is robust to other load on a shared machine).
 Observations are 180-D (RVOp), actions 2-D.
 
+``--variants`` times switchable update paths (issue 26) side by side with today's ("today"): the
+repeats are interleaved (today, variant, today, variant, ...) so that load drifting over the run
+hits every variant alike, and each row gives its median's ratio to today's.
+
     .venv/bin/python tools/bench_learner.py                 # table
     .venv/bin/python tools/bench_learner.py --json out.json # also write the rows as JSON ("-": stdout)
     .venv/bin/python tools/bench_learner.py --device cuda --threads 1
+    .venv/bin/python tools/bench_learner.py --presets 2x128 2x256 --batches 128 256 512 --threads 1 \
+        --variants today ensemble ensemble+reuse foreach fused ensemble+reuse+fused --repeats 9 --updates 10
 """
 
 from __future__ import annotations
@@ -35,6 +41,19 @@ PRESETS = {
     "3x256": (256, 256, 256),
     "2x512": (512, 512),
     "paper 4x1024": (1024,) * 4,
+}
+# sac.* settings of each variant; all but delay2 are today's maths (delay2 steps the actor half as often)
+_ENSEMBLE: dict[str, object] = {"critic_ensemble": True, "critic_obs_reuse": True}
+VARIANTS: dict[str, dict[str, object]] = {
+    "today": {},
+    "ensemble": {"critic_ensemble": True},
+    "ensemble+reuse": _ENSEMBLE,
+    "foreach": {"adam_impl": "foreach"},
+    "fused": {"adam_impl": "fused"},
+    "ensemble+reuse+foreach": {**_ENSEMBLE, "adam_impl": "foreach"},
+    "ensemble+reuse+fused": {**_ENSEMBLE, "adam_impl": "fused"},
+    "delay2": {"policy_delay": 2},
+    "delay2+ensemble+reuse+fused": {"policy_delay": 2, **_ENSEMBLE, "adam_impl": "fused"},
 }
 
 
@@ -89,29 +108,45 @@ def bench_one(
     warmup: int,
     replay: ReplayBuffer,
     device: str,
-) -> dict:
-    """One table row: medians (and best, robust to a shared machine) over ``repeats``."""
+    variants: tuple[str, ...] = ("today",),
+) -> list[dict]:
+    """One table row per variant: medians (and best, robust to a shared machine) over ``repeats``."""
     torch.set_num_threads(threads)
-    cfg = SACConfig(preset="custom", hidden_sizes=hidden, batch_size=batch)
-    learner = SACLearner(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device=device, seed=0)
-    time_updates(learner, replay, batch, warmup, device)  # allocator and Adam state
-    loop = [time_updates(learner, replay, batch, updates, device) for _ in range(repeats)]
+    learners = {}
+    for variant in variants:
+        cfg = SACConfig(preset="custom", hidden_sizes=hidden, batch_size=batch, **VARIANTS[variant])  # type: ignore[arg-type]
+        learners[variant] = SACLearner(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device=device, seed=0)
+        # allocator and Adam state; an even count keeps policy_delay 2 in phase
+        time_updates(learners[variant], replay, batch, 2 * warmup, device)
+    loops: dict[str, list[float]] = {v: [] for v in variants}
+    for _ in range(repeats):
+        for variant in variants:  # interleaved: slow drift of the machine's load hits all alike
+            loops[variant].append(time_updates(learners[variant], replay, batch, updates, device))
     sample_s = statistics.median(time_sample(replay, batch) for _ in range(repeats))
-    per_step = statistics.median(loop)
-    return {
-        "preset": name,
-        "hidden": list(hidden),
-        "batch": batch,
-        "threads": threads,
-        "device": device,
-        "updates_per_s": 1.0 / per_step,  # sample + update, the learner's real loop
-        "transitions_per_s": batch / per_step,
-        "best_updates_per_s": 1.0 / min(loop),
-        "update_ms": 1e3 * (per_step - sample_s),
-        "sample_ms": 1e3 * sample_s,
-        "repeats": repeats,
-        "updates_per_repeat": updates,
-    }
+    reference = statistics.median(loops[variants[0]])
+    rows = []
+    for variant in variants:
+        per_step = statistics.median(loops[variant])
+        rows.append(
+            {
+                "preset": name,
+                "variant": variant,
+                "settings": VARIANTS[variant],
+                "hidden": list(hidden),
+                "batch": batch,
+                "threads": threads,
+                "device": device,
+                "updates_per_s": 1.0 / per_step,  # sample + update, the learner's real loop
+                "ratio": reference / per_step,  # updates/s over the first variant's (today's)
+                "transitions_per_s": batch / per_step,
+                "best_updates_per_s": 1.0 / min(loops[variant]),
+                "update_ms": 1e3 * (per_step - sample_s),
+                "sample_ms": 1e3 * sample_s,
+                "repeats": repeats,
+                "updates_per_repeat": updates,
+            }
+        )
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,6 +161,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--replay-rows", type=int, default=50_000)
     parser.add_argument("--device", default="cpu")
     parser.add_argument(
+        "--variants",
+        nargs="+",
+        default=["today"],
+        choices=list(VARIANTS),
+        help="update paths to time side by side; ratios are to the first (put today first)",
+    )
+    parser.add_argument(
         "--json", nargs="?", const="-", default=None, help="also write the rows as JSON to PATH ('-': stdout)"
     )
     args = parser.parse_args(argv)
@@ -136,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         paper = name.startswith("paper")
         for threads in args.threads:
             for batch in args.batches:
-                row = bench_one(
+                batch_rows = bench_one(
                     name,
                     PRESETS[name],
                     batch,
@@ -146,15 +188,18 @@ def main(argv: list[str] | None = None) -> int:
                     warmup=1 if paper else 2,
                     replay=replay,
                     device=args.device,
+                    variants=tuple(args.variants),
                 )
-                rows.append(row)
-                print(
-                    f"{name:>13} | threads {threads} | batch {batch:5d} | {row['updates_per_s']:7.2f} upd/s "
-                    f"(best {row['best_updates_per_s']:7.2f}) | {row['transitions_per_s']:8.0f} trans/s "
-                    f"| update {row['update_ms']:8.1f} ms | sample {row['sample_ms']:5.2f} ms",
-                    file=sys.stderr if args.json == "-" else sys.stdout,
-                    flush=True,
-                )
+                rows += batch_rows
+                for row in batch_rows:
+                    print(
+                        f"{name:>13} | {row['variant']:>27} | threads {threads} | batch {batch:5d} "
+                        f"| {row['updates_per_s']:7.2f} upd/s (best {row['best_updates_per_s']:7.2f}) "
+                        f"| x{row['ratio']:.3f} | {row['transitions_per_s']:8.0f} trans/s "
+                        f"| update {row['update_ms']:8.1f} ms | sample {row['sample_ms']:5.2f} ms",
+                        file=sys.stderr if args.json == "-" else sys.stdout,
+                        flush=True,
+                    )
     if args.json == "-":
         json.dump(rows, sys.stdout, indent=1)
     elif args.json:
