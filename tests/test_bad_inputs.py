@@ -61,6 +61,11 @@ def make_run(run_dir: Path, *overrides: str, checkpoints: int = 1, snapshot: boo
     return folders
 
 
+def _state(**marks: int) -> dict:
+    """A learner state with the keys every reader needs, and ``marks`` to tell checkpoints apart."""
+    return {"format": "test", "obs_dim": 1, "act_dim": 2, "hidden_sizes": [], "actor": {}, **marks}
+
+
 def tree(root: Path) -> dict[str, tuple[int, int]]:
     """Every path under ``root`` with its size and modification time: a fingerprint of what is written."""
     return {
@@ -313,25 +318,25 @@ def test_clean_up_never_deletes_the_checkpoint_just_written(tmp_path: Path) -> N
     run_dir = tmp_path / "run"
     for updates in (500, 600):  # another run's, with larger counters
         save_checkpoint(
-            run_dir, learner_state={"w": updates}, counters={"updates": updates, "env_steps": 10 * updates}
+            run_dir, learner_state=_state(w=updates), counters={"updates": updates, "env_steps": 10 * updates}
         )
-    new = save_checkpoint(run_dir, learner_state={"w": 1}, counters={"updates": 1, "env_steps": 10})
+    new = save_checkpoint(run_dir, learner_state=_state(w=1), counters={"updates": 1, "env_steps": 10})
     root = run_dir / "checkpoints"
     assert new.is_dir() and (root / "LATEST").read_text() == new.name
-    assert latest_checkpoint(run_dir) == new and load_checkpoint(run_dir)[0] == {"w": 1}
+    assert latest_checkpoint(run_dir) == new and load_checkpoint(run_dir)[0]["w"] == 1
     assert sorted(p.name for p in root.glob("ckpt-*")) == [new.name, "ckpt-0000000600-0000006000"]
 
 
 def test_latest_never_points_at_a_missing_folder(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     for k in range(1, 6):
-        save_checkpoint(run_dir, learner_state={"k": k}, counters={"updates": k, "env_steps": k})
+        save_checkpoint(run_dir, learner_state=_state(k=k), counters={"updates": k, "env_steps": k})
         latest = (run_dir / "checkpoints" / "LATEST").read_text()
         assert (run_dir / "checkpoints" / latest / "learner.pt").is_file()
     assert len(list((run_dir / "checkpoints").glob("ckpt-*"))) == 2
     # Same counters again (a resume stopped at once): the checkpoint is replaced, not lost.
-    save_checkpoint(run_dir, learner_state={"k": 6}, counters={"updates": 5, "env_steps": 5})
-    assert load_checkpoint(run_dir)[0] == {"k": 6}
+    save_checkpoint(run_dir, learner_state=_state(k=6), counters={"updates": 5, "env_steps": 5})
+    assert load_checkpoint(run_dir)[0]["k"] == 6
 
 
 @pytest.mark.parametrize("damage", [damage_truncate, damage_random, damage_counters])
