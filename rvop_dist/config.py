@@ -189,6 +189,18 @@ class RewardConfig(_Section):
         "the collision terms",
         ge=0,
     )
+    per_second: bool = setting(
+        False,
+        "rate-invariant units: every per-step term is scaled by the control period / 0.1 s, so a "
+        "second of driving earns the same at any control rate (the constants keep their 10 Hz "
+        "meaning); false: per control step, the original's",
+    )
+    contact_penalty: float | None = setting(
+        None,
+        "a contact as a one-off event: this penalty once, on the step a robot's physical contact "
+        "begins, instead of the per-step collision terms (b, c, d, f); null: the original's terms",
+        ge=0,
+    )
     mixing: bool = setting(False, "mix neighbours' rewards in (spec §4.3, fixed and normalised form only)")
     mixing_self_weight: float = setting(15.0, "weight of the robot's own reward in the mix", ge=0)
     mixing_max_neighbours: int = setting(5, "neighbours mixed in at most", ge=1)
@@ -205,6 +217,11 @@ class EnvConfig(_Section):
     episode_seconds: float = setting(30.0, "episode time limit (s)", gt=0)
     gate_ratio: float | None = setting(
         None, "barrier length / corridor width; null: the scene's own", gt=0, lt=1
+    )
+    contact_ends_robot: bool = setting(
+        False,
+        "training objective: a physical contact ends the robot as evaluation counts it (done, no "
+        "reach bonus, its last transition terminal; it stays in the scene as an obstacle)",
     )
     robot: RobotConfig = setting(factory=RobotConfig)
     physics: PhysicsConfig = setting(factory=PhysicsConfig)

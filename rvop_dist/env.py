@@ -4,7 +4,8 @@ Every robot is an "agent row": ``reset`` returns obs of shape (num_robots, obs_d
 takes actions of shape (num_robots, 2). No torch, no Ray.
 
 Episode rules: a robot is done on the step it comes within ``reward.reach_distance``
-of its goal; it then gets zero commands and stays in the scene as an obstacle. The episode ends
+of its goal (or, with ``env.contact_ends_robot``, on the step it touches anything: then without
+the reach bonus); it then gets zero commands and stays in the scene as an obstacle. The episode ends
 when every robot is done (``terminated``) or at the time limit (``truncated``). Collisions are
 physical contacts reported by MuJoCo (shell-shell, shell-obstacle), never a reward threshold.
 """
@@ -35,19 +36,25 @@ class StepInfo:
     just_reached: np.ndarray  # bool: reached on this step
     was_done: np.ndarray  # bool: already done before this step (its transition is not stored)
     min_clearance: np.ndarray  # nearest observed surface gap in metres (inf when nothing in range)
+    crashed: np.ndarray | None = None  # bool, sticky: ended by a contact (env.contact_ends_robot)
+
+    @property
+    def done(self) -> np.ndarray:
+        """Robots out of the episode: at their goal, or ended by a contact."""
+        return self.reached if self.crashed is None else self.reached | self.crashed
 
 
 @dataclass
 class StepResult:
     obs: np.ndarray  # (N, obs_dim) float32
     reward: np.ndarray  # (N,) float32
-    terminated: np.ndarray  # (N,) bool: reached the goal on this step
+    terminated: np.ndarray  # (N,) bool: reached the goal (or ended by a contact) on this step
     truncated: np.ndarray  # (N,) bool: time limit hit on this step (robots not yet done)
     info: StepInfo
 
     @property
     def episode_over(self) -> bool:
-        return bool(np.all(self.info.reached) or np.any(self.truncated))
+        return bool(np.all(self.info.done) or np.any(self.truncated))
 
 
 class MultiRobotEnv:
@@ -102,6 +109,8 @@ class MultiRobotEnv:
         self.goals = np.asarray(layout.goals, dtype=np.float64)
         n = layout.num_robots
         self.reached = np.zeros(n, dtype=bool)
+        self.crashed = np.zeros(n, dtype=bool)  # ended by a contact (env.contact_ends_robot)
+        self._touching = np.zeros(n, dtype=bool)  # in contact at the end of the last step
         self.steps = 0
         if not self.observe:
             return np.zeros((n, 0), dtype=np.float32)
@@ -118,6 +127,8 @@ class MultiRobotEnv:
             "seed": int(self._layout_seed),
             "steps": self.steps,
             "reached": self.reached.copy(),
+            "crashed": self.crashed.copy(),
+            "touching": self._touching.copy(),
             "sim": self.sim.get_state(),
         }
 
@@ -127,6 +138,8 @@ class MultiRobotEnv:
         self.sim.set_state(state["sim"])
         self.steps = int(state["steps"])
         self.reached = np.array(state["reached"], dtype=bool)
+        self.crashed = np.array(state["crashed"], dtype=bool)
+        self._touching = np.array(state["touching"], dtype=bool)
         if self.observe:
             self._rvop = self._observe_geometry()
 
@@ -136,15 +149,22 @@ class MultiRobotEnv:
         n = self.num_robots
         if actions.shape != (n, 2):
             raise ValueError(f"actions must have shape ({n}, 2), got {actions.shape}")
-        was_done = self.reached.copy()
+        was_done = self.reached | self.crashed
         commands = np.clip(actions, -1.0, 1.0) * self.cfg.robot.max_speed
         self.sim.step(commands, ~was_done)
         self.steps += 1
 
+        robot_robot, robot_obstacle = self.sim.contacts()
+        collided = robot_robot.any(axis=1) | robot_obstacle
+        contact_started = collided & ~self._touching
+        self._touching = collided
+        just_crashed = ~was_done & collided if self.cfg.contact_ends_robot else np.zeros(n, bool)
         positions = self.sim.positions
         distance_to_goal = np.linalg.norm(self.goals - positions, axis=1)
-        just_reached = ~was_done & (distance_to_goal < self.cfg.reward.reach_distance)
+        # A contact on the arrival step ends the robot without the bonus, as evaluation fails it.
+        just_reached = ~was_done & ~just_crashed & (distance_to_goal < self.cfg.reward.reach_distance)
         self.reached |= just_reached
+        self.crashed |= just_crashed
 
         if self.observe:
             self._rvop = self._observe_geometry()
@@ -164,10 +184,10 @@ class MultiRobotEnv:
                 robot_radius=self._seen_radius,
                 max_speed=self.cfg.robot.max_speed,
                 sensing_range=self.cfg.obs.sensing_range,
+                contact_started=contact_started,
+                control_period=1.0 / self.cfg.control.hz,
             )
         )
-        robot_robot, robot_obstacle = self.sim.contacts()
-        collided = robot_robot.any(axis=1) | robot_obstacle
         time_up = self.steps >= self.cfg.max_steps
         info = StepInfo(
             reward_terms=terms,
@@ -181,12 +201,13 @@ class MultiRobotEnv:
                 if self.observe
                 else np.full(n, np.nan)
             ),
+            crashed=self.crashed.copy(),
         )
         return StepResult(
             obs=self._observation() if self.observe else np.zeros((n, 0), dtype=np.float32),
             reward=reward.astype(np.float32),
-            terminated=just_reached,
-            truncated=np.full(n, time_up) & ~self.reached,
+            terminated=just_reached | just_crashed,
+            truncated=np.full(n, time_up) & ~(self.reached | self.crashed),
             info=info,
         )
 

@@ -3,7 +3,8 @@
 ``evaluation`` (the default of ``rvop-dist eval`` / ``render``): the settings the results are
 compared at, fixed here rather than inherited from a checkpoint's run: 25 Hz control, 30 s
 episodes, each scene's own evaluation gate ratio (1/4 for 2-x, 5-x, 6-x), the default MuJoCo
-physics, arrival within the spec's 0.075 m, no added mass and no action delay. A checkpoint from
+physics, arrival within the spec's 0.075 m, no added mass, no action delay, and robots that drive
+on after a contact (``env.contact_ends_robot`` is a training objective). A checkpoint from
 ``configs/quickstart.yaml`` (10 Hz, 8 s, fixed casters, 0.15 m arrival) is therefore evaluated like
 any other policy. The robot, observation and reward settings still come from the run (the actor's
 input must match what it was trained on).
@@ -58,6 +59,7 @@ def protocol_overrides(name: str) -> list[str]:
         f"env.reward.reach_distance={_DEFAULT.reward.reach_distance}",
         f"env.robot.added_mass={_DEFAULT.robot.added_mass}",
         f"env.control.action_delay_steps={_DEFAULT.control.action_delay_steps}",
+        "env.contact_ends_robot=false",  # evaluation counts a contact, and the robot drives on
     ]
 
 
@@ -70,6 +72,7 @@ def evaluation_env(env: EnvConfig) -> EnvConfig:
         env,
         episode_seconds=d.episode_seconds,
         gate_ratio=None,
+        contact_ends_robot=False,
         control=replace(env.control, hz=d.control.hz, action_delay_steps=d.control.action_delay_steps),
         physics=replace(
             env.physics,

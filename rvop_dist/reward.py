@@ -15,6 +15,11 @@ Terms (thesis symbols in brackets), summed over every observed entity, not only 
 
 plus ``reach`` (+r_reach once, on the step the robot reaches its goal, added after mixing).
 Robots that were already done before the step get zero reward.
+
+Two objective options (issue 28, off by default): ``contact_penalty`` replaces the per-step
+collision terms by ``contact``, one penalty on the step a physical contact begins; ``per_second``
+scales every per-step term by control period / ``REFERENCE_PERIOD`` so that a second costs and
+earns the same at any control rate (reach and contact are events, not scaled).
 """
 
 from __future__ import annotations
@@ -30,8 +35,11 @@ TERMS = (
     "obstacle_proximity",
     "robot_collision",
     "robot_proximity",
+    "contact",
     "reach",
 )
+PER_STEP = TERMS[:6]  # the terms a control period accrues (scaled with ``per_second``)
+REFERENCE_PERIOD = 0.1  # s: the original's 10 Hz, where ``per_second`` changes nothing
 
 
 def compute_reward(
@@ -48,6 +56,8 @@ def compute_reward(
     robot_radius: float,
     max_speed: float,
     sensing_range: float,
+    contact_started: np.ndarray | None = None,
+    control_period: float = REFERENCE_PERIOD,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Per-robot reward and its terms.
 
@@ -55,6 +65,8 @@ def compute_reward(
     nearest:  (N, E, 2) v_n, the nearest-point vector (world frame).
     is_robot: (E,) bool; robot entities are the last N entries (entity num_static + j is robot j).
     positions, velocities, goals: (N, 2). was_done, just_reached: (N,) bool.
+    contact_started: (N,) bool, a physical contact began this step (for ``cfg.contact_penalty``).
+    control_period: s, for ``cfg.per_second``.
     Returns (total (N,), {term: (N,)}) as float64.
     """
     n = len(positions)
@@ -111,6 +123,18 @@ def compute_reward(
         * np.exp(-robot_dist / (cfg.robot_proximity_decay * robot_radius)),
         0.0,
     ).sum(1)
+
+    if cfg.contact_penalty is not None:  # the event replaces the per-step collision terms
+        started = np.zeros(n, bool) if contact_started is None else np.asarray(contact_started, bool)
+        terms["obstacle_collision"] = np.zeros(n)
+        terms["robot_collision"] = np.zeros(n)
+        terms["contact"] = np.where(started, -cfg.contact_penalty, 0.0)
+    else:
+        terms["contact"] = np.zeros(n)
+    if cfg.per_second:
+        scale = control_period / REFERENCE_PERIOD
+        for name in PER_STEP:
+            terms[name] = terms[name] * scale
 
     active = ~was_done
     for name in TERMS[:-1]:
