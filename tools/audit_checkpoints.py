@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -80,11 +81,21 @@ def main() -> int:
     if args.workers > 0:
         from rvop_dist.distributed.ray_backend import RayBackend
 
-        backend = RayBackend(cfg.resources, num_workers=args.workers, num_shards=args.shards)
+        class Recording(RayBackend):
+            """Keeps the rollout handles, so the clock can kill actor 0."""
+
+            workers: list = []
+
+            def rollout_worker(self, *a, **k):  # type: ignore[no-untyped-def]
+                handle = super().rollout_worker(*a, **k)
+                self.workers.append(handle)
+                return handle
+
+        backend: Any = Recording(cfg.resources, num_workers=args.workers, num_shards=args.shards)
     else:
         from rvop_dist.train.backend import LocalBackend
 
-        backend = LocalBackend()  # type: ignore[assignment]
+        backend = LocalBackend()
     started = time.monotonic()
 
     def clock() -> None:
@@ -92,22 +103,12 @@ def main() -> int:
         while not stop.wait(1.0):
             elapsed = time.monotonic() - started
             if args.kill_worker and not killed and elapsed > args.seconds / 2 and args.workers > 0:
-                workers = getattr(backend, "last_workers", None)
-                if workers:
-                    backend.kill(workers[0].actor)  # type: ignore[union-attr]
-                    killed = True
-                    print("killed rollout actor 0", flush=True)
+                backend.kill(backend.workers[0].actor)
+                killed = True
+                print("killed rollout actor 0", flush=True)
             if elapsed > args.seconds:
                 stop.set()
 
-    components_start = driver.Components.start
-
-    def remember(cls, cfg, backend_, run_dir):
-        parts = components_start(cfg, backend_, run_dir)
-        backend_.last_workers = parts.workers  # type: ignore[attr-defined]
-        return parts
-
-    driver.Components.start = classmethod(remember)  # type: ignore[method-assign, assignment]
     threading.Thread(target=clock, daemon=True).start()
     try:
         driver.run(cfg, backend, stop=stop)

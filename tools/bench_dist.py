@@ -304,6 +304,7 @@ def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
         run_dir.mkdir(parents=True, exist_ok=True)
         parts = Components.start(cfg, backend, run_dir)
         book = Bookkeeping(cfg, run_dir, parts, failures=backend.failures)
+        book.open_sinks()
         loop = TrainingLoop(cfg, backend, parts, book, stop=stop)
 
         def target() -> None:

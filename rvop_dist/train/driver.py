@@ -33,7 +33,7 @@ from rvop_dist.train.checkpoint import (
     save_checkpoint,
 )
 from rvop_dist.train.idle_eval import SLICE_STEPS, EvalRounds, EvalSlice, round_tasks
-from rvop_dist.train.rollout import WORKER_STATE_FORMAT, EpisodeStats, RolloutStats
+from rvop_dist.train.rollout import EpisodeStats, RolloutStats, fresh_stream_state
 from rvop_dist.train.run_dir import start_run_dir
 from rvop_dist.train.schedule import curriculum_phase, gate_passed, updates_due
 from rvop_dist.train.shard import RateLimiter
@@ -138,6 +138,7 @@ def run(
         loop = TrainingLoop(cfg, backend, parts, book, stop=stop)
         if resume:
             loop.restore(book.restore())
+        book.open_sinks()
         finished = False
         with _StopOnSignals(stop, book):
             try:
@@ -514,9 +515,11 @@ class Bookkeeping:
         }
         self.pace["time/idle_eval_s"] = 0.0  # rollout-worker compute spent on idle evaluation
         self.eval_rounds = EvalRounds(round_tasks(idle_eval_scenes(cfg.train), cfg.train.idle_eval_layouts))
-        self.csv = CsvWriter(run_dir / "metrics.csv")
-        self.writer = Fanout(self.csv, TensorBoardWriter(run_dir / "tb"))
-        self.bar = self._open_bar() if cfg.run.progress else None
+        # The sinks open once the counters are known (``open_sinks``, after a resume's restore).
+        self.csv: CsvWriter
+        self.writer: Fanout
+        self.bar: Any = None
+        self._purge_step: int | None = None  # a resumed run: TensorBoard hides events from here on
         self._segment_start = time.monotonic()
         self._last_checkpoint = time.monotonic()
         self._last_log = 0.0
@@ -656,7 +659,9 @@ class Bookkeeping:
         if states is None:
             # Never replay: the old checkpoint's workers started from their seeds at every resume.
             for i, worker in enumerate(workers):
-                worker.load_state_dict(_fresh_stream(self.cfg.run.seed, i, self.counters.env_steps)).result()
+                worker.load_state_dict(
+                    fresh_stream_state(self.cfg.run.seed, i, self.counters.env_steps)
+                ).result()
             return ["the rollout workers' random streams and episodes in progress (they start new ones)"]
         for i, worker in enumerate(workers):
             if i < len(states):
@@ -698,13 +703,16 @@ class Bookkeeping:
     def _trim_metrics(self, driver: dict[str, Any] | None) -> None:
         """Drop the metrics the stopped (or crashed) process wrote after its checkpoint."""
         size = None if driver is None else driver.get("metrics_bytes")
-        self.writer.close()
         removed = trim_csv(self.run_dir / "metrics.csv", int(size)) if size is not None else 0
         if removed:
             log.info("metrics.csv: removed %d rows written after the checkpoint", removed)
+        self._purge_step = self.counters.env_steps + 1
+
+    def open_sinks(self) -> None:
+        """metrics.csv, TensorBoard and the progress bar, from where the counters stand."""
         self.csv = CsvWriter(self.run_dir / "metrics.csv")
-        tb = TensorBoardWriter(self.run_dir / "tb", purge_step=self.counters.env_steps + 1)
-        self.writer = Fanout(self.csv, tb)
+        self.writer = Fanout(self.csv, TensorBoardWriter(self.run_dir / "tb", purge_step=self._purge_step))
+        self.bar = self._open_bar() if self.cfg.run.progress else None
 
     def _driver_state(self, loop: dict[str, Any]) -> dict[str, Any]:
         """What this bookkeeping needs to go on as if never stopped (JSON)."""
@@ -834,20 +842,6 @@ class Bookkeeping:
             log.warning(
                 "stopped without a final checkpoint; --resume %s continues from %s", self.run_dir, folder
             )
-
-
-def _fresh_stream(seed: int, worker_id: int, env_steps: int) -> dict[str, Any]:
-    """A worker state for a resume from a checkpoint without worker states: no episode, and a
-    stream of its own for this point of the run (not the one every earlier segment began with)."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id, env_steps]))
-    return {
-        "format": WORKER_STATE_FORMAT,
-        "worker_id": worker_id,
-        "rng": rng.bit_generator.state,
-        "episode": None,
-        "nstep": None,
-        "idle_eval": None,
-    }
 
 
 def _git_sha() -> str:

@@ -257,6 +257,20 @@ class RolloutWorker:
         )
 
 
+def fresh_stream_state(seed: int, worker_id: int, env_steps: int) -> dict:
+    """A worker state for a resume from a checkpoint without worker states: no episode, and a
+    stream of its own for this point of the run (not the one every earlier segment began with)."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id, env_steps]))
+    return {
+        "format": WORKER_STATE_FORMAT,
+        "worker_id": worker_id,
+        "rng": rng.bit_generator.state,
+        "episode": None,
+        "nstep": None,
+        "idle_eval": None,
+    }
+
+
 def _empty_batch(obs_dim: int) -> Batch:
     f32 = np.float32
     return Batch(

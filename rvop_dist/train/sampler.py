@@ -15,6 +15,7 @@ Plain Python: the backend passes the sources and how to wait on their futures.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
@@ -46,11 +47,9 @@ class LocalSource:
     """A shard in this process; ``lock`` (optional) guards it against another thread's inserts."""
 
     def __init__(self, shard: ReplayShard, lock: Any = None) -> None:
-        self.shard, self.lock = shard, lock
+        self.shard, self.lock = shard, lock if lock is not None else contextlib.nullcontext()
 
     def sample(self, rows: int) -> Answer:
-        if self.lock is None:
-            return _Answered(self.shard.sample(rows))
         with self.lock:
             return _Answered(self.shard.sample(rows))
 
