@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-from compare_results import load_column, table  # noqa: E402
+from compare_results import load_column, metric_names, table  # noqa: E402
 
 
 def write(path: Path, scenes: dict[str, float], hz: float = 25.0) -> str:
@@ -58,3 +58,26 @@ def test_bad_column_names_the_problem(tmp_path):
         load_column("no-equals-sign")
     with pytest.raises(SystemExit, match="not a readable results.json"):
         load_column(f"x={tmp_path / 'missing.json'}")
+
+
+def test_chosen_metrics_without_intervals_and_a_dash_for_what_a_run_did_not_record(tmp_path):
+    rows = {"2-0": {"robot_collision_rate": 0.04, "time_to_goal": 12.5, "safety_acted_rate": 0.25}}
+    (tmp_path / "f.json").write_text(json.dumps(rows))
+    filtered = load_column(f"filter={tmp_path / 'f.json'}")
+    raw = load_column("raw=" + write(tmp_path / "r.json", {"2-0": 0.9}))
+    text = table(
+        [raw, filtered],
+        thesis=False,
+        metrics=("robot_success", "collisions", "filter_acted"),
+        intervals=False,
+    ).splitlines()
+    assert text[0] == (
+        "| scene | raw: robot success | raw: collisions | raw: filter acted | filter: robot success | "
+        "filter: collisions | filter: filter acted |"
+    )
+    assert text[2] == "| 2-0 | 0.900 | - | - | - | 0.040 | 0.250 |"
+
+
+def test_unknown_metric_names_the_known_ones():
+    with pytest.raises(SystemExit, match="unknown collision; known: robot_success"):
+        metric_names("robot_success,collision")

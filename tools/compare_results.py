@@ -6,10 +6,12 @@
         "ORCA 0.03 m (original)=docs/orca_baseline/results.json" --thesis [--out docs/results.md]
 
 Each ``LABEL=PATH`` is a ``results.json`` written by ``rvop-dist eval`` (one entry per scene).
-Per scene, robot success and episode success with their 95 % intervals; ``--thesis`` adds the
-original's published success (spec §7.3, 100 trials at 25 Hz, its own collision rule). A last row
-gives the mean over the scenes every column has. Scenes a column lacks show "-". Runs whose
-evaluation protocols differ are refused: a table compares like with like.
+Per scene, robot success and episode success with their 95 % intervals (``--metrics`` picks
+others, e.g. ``--metrics robot_success,collisions,arrival,timeouts,time_to_goal``; ``--no-intervals``
+keeps a wide table narrow); ``--thesis`` adds the original's published success (spec §7.3, 100
+trials at 25 Hz, its own collision rule). A last row gives the mean over the scenes every column
+has. Scenes a column lacks, and metrics a run did not record (the filter's on a raw run), show "-".
+Runs whose evaluation protocols differ are refused: a table compares like with like.
 """
 
 from __future__ import annotations
@@ -25,6 +27,19 @@ THESIS_SUCCESS = {
     "5-0": 0.9899, "5-1": 0.9893, "5-2": 0.9764, "5-3": 0.9979, "5-4": 0.9879,
     "6-0": 1.0, "6-1": 0.9915, "6-2": 0.9950, "6-3": 0.9995, "6-4": 0.9903,
 }  # fmt: skip
+# Short metric names (the table's headings) -> the key in results.json.
+METRICS = {
+    "robot_success": "robot_success_rate",
+    "episode_success": "episode_success_rate",
+    "arrival": "arrival_rate",
+    "collisions": "robot_collision_rate",
+    "timeouts": "timeout_rate",
+    "time_to_goal": "time_to_goal",
+    "min_separation": "min_separation",
+    "filter_acted": "safety_acted_rate",
+    "filter_change": "safety_mean_change",
+}
+HEADINGS = {"time_to_goal": "time to goal (s)", "filter_change": "filter change"}
 PROTOCOL_KEYS = (
     "protocol", "control_hz", "episode_seconds", "physics", "reach_distance", "action_delay_steps"
 )  # fmt: skip
@@ -50,15 +65,36 @@ def protocol_of(row: dict, keys: list[str]) -> tuple:
     return tuple(json.dumps(row.get(key), sort_keys=True) for key in keys)
 
 
-def cell(row: dict | None, key: str) -> str:
+def metric_names(text: str) -> list[str]:
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    unknown = [name for name in names if name not in METRICS]
+    if unknown or not names:
+        raise SystemExit(
+            f"--metrics: unknown {', '.join(unknown) or '(none given)'}; known: {', '.join(METRICS)}"
+        )
+    return names
+
+
+def cell(row: dict | None, key: str, *, intervals: bool = True) -> str:
     if row is None or row.get(key) is None:
         return "-"
     lo, hi = row.get(f"{key}_lo"), row.get(f"{key}_hi")
-    interval = f" [{lo:.2f}, {hi:.2f}]" if lo is not None and hi is not None else ""
+    interval = f" [{lo:.2f}, {hi:.2f}]" if intervals and lo is not None and hi is not None else ""
     return f"{row[key]:.3f}{interval}"
 
 
-def table(columns: list[tuple[str, dict[str, dict]]], *, thesis: bool) -> str:
+def mean(results: dict[str, dict], scenes: list[str], key: str) -> str:
+    values = [results[s].get(key) for s in scenes]
+    return "-" if any(v is None for v in values) else f"{sum(values) / len(values):.3f}"
+
+
+def table(
+    columns: list[tuple[str, dict[str, dict]]],
+    *,
+    thesis: bool,
+    metrics: tuple[str, ...] = ("robot_success", "episode_success"),
+    intervals: bool = True,
+) -> str:
     rows = [row for _, results in columns for row in results.values()]
     shared = [key for key in PROTOCOL_KEYS if all(key in row for row in rows)]  # older runs store fewer
     protocols = {protocol_of(row, shared) for row in rows}
@@ -70,7 +106,7 @@ def table(columns: list[tuple[str, dict[str, dict]]], *, thesis: bool) -> str:
     scenes = sorted({scene for _, results in columns for scene in results})
     head = ["scene"]
     for label, _ in columns:
-        head += [f"{label}: robot success", f"{label}: episode success"]
+        head += [f"{label}: {HEADINGS.get(name, name.replace('_', ' '))}" for name in metrics]
     if thesis:
         head.append("thesis: success")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -78,7 +114,7 @@ def table(columns: list[tuple[str, dict[str, dict]]], *, thesis: bool) -> str:
         row = [scene]
         for _, results in columns:
             found = results.get(scene)
-            row += [cell(found, "robot_success_rate"), cell(found, "episode_success_rate")]
+            row += [cell(found, METRICS[name], intervals=intervals) for name in metrics]
         if thesis:
             row.append(f"{THESIS_SUCCESS[scene]:.3f}" if scene in THESIS_SUCCESS else "-")
         lines.append("| " + " | ".join(row) + " |")
@@ -86,8 +122,7 @@ def table(columns: list[tuple[str, dict[str, dict]]], *, thesis: bool) -> str:
     if len(common) > 1:
         row = [f"mean of {len(common)}"]
         for _, results in columns:
-            for key in ("robot_success_rate", "episode_success_rate"):
-                row.append(f"{sum(results[s][key] for s in common) / len(common):.3f}")
+            row += [mean(results, common, METRICS[name]) for name in metrics]
         if thesis:
             known = [THESIS_SUCCESS[s] for s in common if s in THESIS_SUCCESS]
             row.append(f"{sum(known) / len(known):.3f}" if len(known) == len(common) else "-")
@@ -101,9 +136,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("columns", nargs="+", metavar="LABEL=PATH", help="results.json of one eval run")
     parser.add_argument("--thesis", action="store_true", help="add the original's success (spec §7.3)")
+    parser.add_argument(
+        "--metrics",
+        type=metric_names,
+        default=["robot_success", "episode_success"],
+        help=f"comma-separated, from: {', '.join(METRICS)} (default: robot_success,episode_success)",
+    )
+    parser.add_argument("--no-intervals", action="store_true", help="leave out the 95 %% intervals")
     parser.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
     args = parser.parse_args(argv)
-    text = table([load_column(spec) for spec in args.columns], thesis=args.thesis)
+    columns = [load_column(spec) for spec in args.columns]
+    text = table(columns, thesis=args.thesis, metrics=tuple(args.metrics), intervals=not args.no_intervals)
     print(text)
     if args.out is not None:
         from rvop_dist.io import atomic_write_text
