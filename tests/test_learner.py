@@ -237,17 +237,19 @@ def test_learns_point_mass_reach():
     assert version == 400  # evaluated with the weights of exactly the 400th update
 
 
-def _train_reach(updates: int, seed: int = 0) -> tuple[float, float, float, int]:
+REACH_CFG = SACConfig(
+    preset="custom",
+    hidden_sizes=(64, 64),
+    lr=3e-3,
+    alpha_lr=3e-3,
+    gamma=0.9,
+    batch_size=256,
+    initial_alpha=0.1,
+)
+
+
+def _train_reach(updates: int, seed: int = 0, cfg: SACConfig = REACH_CFG) -> tuple[float, float, float, int]:
     """(success, mean return, oracle return, version of the evaluated policy)."""
-    cfg = SACConfig(
-        preset="custom",
-        hidden_sizes=(64, 64),
-        lr=3e-3,
-        alpha_lr=3e-3,
-        gamma=0.9,
-        batch_size=256,
-        initial_alpha=0.1,
-    )
     learner = SACLearner(cfg, obs_dim=2, act_dim=2, seed=seed)
     policy = InferencePolicy(2, 2, cfg.network_sizes)
     policy.set_weights(learner.get_weights())

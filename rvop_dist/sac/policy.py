@@ -15,6 +15,7 @@ import torch
 
 from rvop_dist.sac.networks import (
     TanhGaussianActor,
+    has_batch_renorm,
     has_goal_features,
     squash_sample,
     with_identity_normalizer,
@@ -43,10 +44,18 @@ class InferencePolicy:
     def set_weights(self, weights: PolicyWeights) -> None:
         """Load actor weights from ``SACLearner.get_weights()``; names and shapes must match exactly."""
         state = {name: torch.from_numpy(np.asarray(value)) for name, value in weights.actor_state.items()}
-        goal_features = has_goal_features(state, self.obs_dim)
-        if goal_features != self.actor.goal_features:  # the input layer is read from the weights
+        goal_features, batch_renorm = has_goal_features(state, self.obs_dim), has_batch_renorm(state)
+        if (goal_features, batch_renorm) != (self.actor.goal_features, self.actor.batch_renorm):
+            # the input layer and the BatchRenorm layers (sac.crossq) are read from the weights;
+            # eval mode: BatchRenorm applies the learner's running statistics
             self.actor = (
-                TanhGaussianActor(self.obs_dim, self.act_dim, self.hidden_sizes, goal_features=goal_features)
+                TanhGaussianActor(
+                    self.obs_dim,
+                    self.act_dim,
+                    self.hidden_sizes,
+                    goal_features=goal_features,
+                    batch_renorm=batch_renorm,
+                )
                 .eval()
                 .requires_grad_(False)
             )
