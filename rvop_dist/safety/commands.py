@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.safety.filter import SafetyBatch, SafetyResult, finite, safe_velocities, safe_velocity
+from rvop_dist.safety.halfplanes import pair
 from rvop_dist.sim.control import clip_norm, differential_wheel_speeds
 
 FloatArray = npt.NDArray[np.float64]
@@ -23,7 +24,7 @@ FloatArray = npt.NDArray[np.float64]
 def _rotate(vectors: FloatArray, angle: FloatArray) -> FloatArray:
     c, s = np.cos(angle), np.sin(angle)
     x, y = vectors[..., 0], vectors[..., 1]
-    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+    return pair(c * x - s * y, s * x + c * y)
 
 
 def command_velocity(actions: npt.ArrayLike, headings: npt.ArrayLike, max_speed: float) -> FloatArray:

@@ -36,7 +36,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.obs.contours import Contours
-from rvop_dist.safety.halfplanes import agent_lines, contour_lines, det, dot, overlap_lines
+from rvop_dist.safety.halfplanes import agent_lines, contour_lines, det, dot, overlap_lines, take_rows
 from rvop_dist.safety.lp import linear_program2, linear_program3
 
 FloatArray = npt.NDArray[np.float64]
@@ -112,7 +112,7 @@ def finite(name: str, value: npt.ArrayLike, shape: tuple[int, ...] | None = None
             a = a.reshape(shape)
         except ValueError:
             raise ValueError(f"{name} must have shape {shape}, got {np.shape(value)}") from None
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         bad = np.argwhere(~np.isfinite(a))[0]
         raise ValueError(f"{name} must be finite, got {a[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
     return a
@@ -256,6 +256,8 @@ def safe_velocities(
         config,
     )
     out = solve(*lines, cmd[rows], max_speed)
+    if len(rows) == n:  # every robot filtered (the common case): the rows are the scene's
+        return out
     velocities_out = cmd.copy()
     velocities_out[rows] = out.velocities
     changed, feasible, violation = np.zeros(n, bool), np.ones(n, bool), np.zeros(n)
@@ -269,7 +271,7 @@ def _nearest(dsq: FloatArray, max_neighbours: int, sensing_range: float) -> tupl
         raise ValueError(f"max_neighbours must be >= 0, got {max_neighbours}")
     m = min(max_neighbours, dsq.shape[1])
     order = np.argsort(dsq, axis=1, kind="stable")[:, :m]
-    in_range = np.take_along_axis(dsq, order, axis=1) < sensing_range**2
+    in_range = take_rows(dsq, order) < sensing_range**2
     m = int(in_range.sum(axis=1).max(initial=0))  # nearest first: the slots after are out of range
     return order[:, :m], in_range[:, :m]
 
@@ -297,9 +299,7 @@ def _lines(
     # and move the remaining lines to the front so the LP loops over fewer slots.
     valid = rows.in_range & (det(direction, point) > -max_speed)
     keep = np.argsort(~valid, axis=1, kind="stable")[:, : int(valid.sum(axis=1).max(initial=0))]
-    point = np.take_along_axis(point, keep[..., None], axis=1)
-    direction = np.take_along_axis(direction, keep[..., None], axis=1)
-    valid = np.take_along_axis(valid, keep, axis=1)
+    point, direction, valid = take_rows(point, keep), take_rows(direction, keep), take_rows(valid, keep)
     b = len(rows.pos)
     if contours is None:
         obst = np.zeros((b, 0, 2)), np.zeros((b, 0, 2)), np.zeros((b, 0), bool)
@@ -336,17 +336,21 @@ def solve(
     if rows.size:
         p, d, ok = points[rows], dirs[rows], valid[rows]
         result, fail = linear_program2(p, d, ok, max_speed, commands[rows], False, eps=LP_EPSILON)
-        for hard, group in ((n_hard, fail >= n_hard), (0, fail < n_hard)):  # obstacles hard, then none
-            g = np.flatnonzero(group & (fail < ok.shape[1]))
-            if g.size:
-                result[g] = linear_program3(p[g], d[g], ok[g], hard, fail[g], max_speed, result[g])
+        infeasible = fail < ok.shape[1]
+        if infeasible.any():  # rare: skip the grouping when every row is feasible
+            for hard, group in ((n_hard, fail >= n_hard), (0, fail < n_hard)):  # obstacles hard, then none
+                g = np.flatnonzero(group & infeasible)
+                if g.size:
+                    result[g] = linear_program3(p[g], d[g], ok[g], hard, fail[g], max_speed, result[g])
         # the disc's edge in floating point may lie an ulp outside: pull those just inside
         s = np.hypot(result[:, 0], result[:, 1])
         over = s > max_speed
-        result[over] *= (max_speed / s[over] * (1.0 - 4.0 * np.finfo(float).eps))[:, None]
+        if over.any():
+            result[over] *= (max_speed / s[over] * (1.0 - 4.0 * np.finfo(float).eps))[:, None]
         out[rows] = result
-        feasible[rows] = fail == ok.shape[1]
+        feasible[rows] = ~infeasible
     violation = np.zeros(len(commands))
     bad = np.flatnonzero(~feasible)
-    violation[bad] = violations(points[bad], dirs[bad], valid[bad], out[bad])
+    if bad.size:
+        violation[bad] = violations(points[bad], dirs[bad], valid[bad], out[bad])
     return SafetyBatch(out, ~passes, feasible, violation)

@@ -19,7 +19,7 @@ and a unit direction d (arrays (..., 2)); the allowed velocities are on its left
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -52,6 +52,15 @@ def pair(x: FloatArray, y: FloatArray) -> FloatArray:
     out = np.empty(np.broadcast_shapes(np.shape(x), np.shape(y)) + (2,))
     out[..., 0], out[..., 1] = x, y
     return out
+
+
+_Scalar = TypeVar("_Scalar", bound=np.generic)
+
+
+def take_rows(a: npt.NDArray[_Scalar], index: npt.NDArray[np.intp]) -> npt.NDArray[_Scalar]:
+    """``a[b, index[b, j]]`` for (B, K) ``index``: ``take_along_axis`` along axis 1 as plain fancy
+    indexing, which keeps any trailing axes of ``a`` and costs a third as much on small arrays."""
+    return a[np.arange(len(index))[:, None], index]
 
 
 def normalize(a: FloatArray) -> FloatArray:
@@ -101,8 +110,14 @@ def agent_lines(
     disc_dir = -perp(unit_w)  # (w_y, -w_x)
     disc_u = (r * np.where(apart, inv_tau, inv_dt) - w_len)[..., None] * unit_w
 
-    left = det(rel_pos, w) > 0.0  # legs are only used when apart, so dsq > r_sq > 0 there
-    leg_dir = np.where(left[..., None], left_leg(rel_pos, r), -right_leg(rel_pos, r))
+    # The left leg where det(rel_pos, w) > 0, else minus the right one, as one formula with the
+    # sign s = +-1 on the terms with the leg length: the values of ``left_leg`` and ``-right_leg``
+    # (a sign flip is exact; at most an exact zero may differ in sign), at half the cost. Legs are
+    # only used when apart, so dsq > r_sq > 0 there.
+    sign = np.where(det(rel_pos, w) > 0.0, 1.0, -1.0)
+    leg = np.sqrt(np.maximum(dsq - r_sq, 0.0))
+    x, y = rel_pos[..., 0], rel_pos[..., 1]
+    leg_dir = pair((sign * x) * leg - y * r, x * r + (sign * y) * leg) / dsq[..., None]
     leg_u = dot(rel_vel, leg_dir)[..., None] * leg_dir - rel_vel
 
     direction = np.where(on_disc[..., None], disc_dir, leg_dir)
@@ -219,9 +234,8 @@ def contour_lines(
     near = gap < reach
     k = int(near.sum(axis=1).max(initial=0))
     order = np.argsort(np.where(near, gap, np.inf), axis=1, kind="stable")[:, :k]
-    n = np.take_along_axis(normal, order[..., None], axis=1)
-    valid = np.take_along_axis(near, order, axis=1)
-    gap = np.where(valid, np.take_along_axis(gap, order, axis=1), 0.0)  # padding: inf -> a harmless 0
+    n, valid = take_rows(normal, order), take_rows(near, order)
+    gap = np.where(valid, take_rows(gap, order), 0.0)  # padding: inf -> a harmless 0
     return n * (gap * inv_tau)[..., None], perp(n), valid
 
 
