@@ -252,7 +252,8 @@ def test_crossq_off_is_bit_identical_to_today():
 def test_learns_point_mass_reach():
     """The reach task of tests/test_learner.py (obs = goal offset, action = velocity, gamma 0.9)
     with CrossQ at the paper's settings (lr 1e-3, Adam beta1 0.5, policy delay 3): >= 95 % success
-    within 600 critic updates (200 actor steps). alpha starts at 0.1 as in the SAC case."""
+    within 600 critic updates (200 actor steps). alpha starts at 0.1 as in the SAC case. Seeds 0-2
+    all reach 100 % (mean return 2.7-3.0, the oracle's 3.70) at 600 updates, 13-61 % at 300."""
     cfg = dataclasses.replace(REACH_CFG, crossq=True, lr=5e-4, alpha_lr=5e-4)  # lr: crossq_lr is used
     success, _, _, version = _train_reach(updates=600, cfg=cfg)
     assert success >= 0.95, f"success {success:.2f}"

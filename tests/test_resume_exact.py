@@ -138,6 +138,7 @@ def test_stopped_twice_ends_bit_identical(tmp_path):
     [
         pytest.param(["replay.num_shards=2"], id="two-shards"),
         pytest.param(["train.n_step=2"], id="n-step"),
+        pytest.param(["safety.in_training=true"], id="safety-in-training"),
         pytest.param(
             [f"train.idle_eval_scenes={SCENE}", "train.idle_eval_local=true", "train.idle_eval_layouts=2"]
             + ["train.updates_per_transition=2.0", "train.total_env_steps=200"],

@@ -32,6 +32,7 @@ from rvop_dist.distributed.actors import (
 )
 from rvop_dist.distributed.placement import Placement
 from rvop_dist.distributed.wire import decode_batch, encode_batch
+from rvop_dist.safety import SafetyConfig
 from rvop_dist.train.backend import MAX_UPDATES_PER_TRAIN_CALL, Future, ShardHandle, TaskRunner
 from rvop_dist.train.idle_eval import EvalSlice
 from rvop_dist.train.rollout import RolloutStats
@@ -286,6 +287,7 @@ class RayBackend:
         seed: int,
         gamma: float,
         worker_id: int,
+        safety: SafetyConfig | None = None,
     ) -> RayRollout:
         actor = self.start_actor(
             "rollout",
@@ -297,6 +299,7 @@ class RayBackend:
             seed=seed,
             gamma=gamma,
             worker_id=worker_id,
+            safety=safety,
         )
         return RayRollout(actor, worker_id)
 

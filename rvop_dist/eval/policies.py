@@ -139,6 +139,26 @@ def filter_env_actions(
     )
 
 
+def filter_and_count(
+    env: MultiRobotEnv, actions: npt.ArrayLike, settings: SafetyConfig
+) -> tuple[npt.NDArray[np.float64], SafetyBatch, SafetyCounts]:
+    """``filter_env_actions`` and what it did this step: the active robots, the rows it changed and
+    their summed |v_filtered - v_command| (m/s). Evaluation and training
+    (``safety.in_training``) both filter through here."""
+    acts = np.asarray(actions)
+    filtered, out = filter_env_actions(env, acts, settings)
+    rows = np.flatnonzero(out.changed)
+    change = 0.0
+    if rows.size:
+        asked = command_velocity(acts[rows], env.sim.headings[rows], env.cfg.robot.max_speed)
+        change = float(np.hypot(*(out.velocities[rows] - asked).T).sum())
+    return filtered, out, SafetyCounts(int((~env.reached).sum()), int(rows.size), change)
+
+
+def add_counts(a: SafetyCounts, b: SafetyCounts) -> SafetyCounts:
+    return SafetyCounts(a.steps + b.steps, a.acted + b.acted, a.change + b.change)
+
+
 class SafetyFilteredPolicy:
     """``inner``'s actions through the safety filter (``filter_env_actions``); counts what it did
     per episode (``counts``)."""
@@ -154,16 +174,8 @@ class SafetyFilteredPolicy:
         self.counts = SafetyCounts(0, 0, 0.0)
 
     def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
-        actions = self.inner.act(env, obs)
-        sim, active = env.sim, ~env.reached
-        filtered, out = filter_env_actions(env, actions, self.settings)
-        rows = np.flatnonzero(out.changed)
-        change = 0.0
-        if rows.size:
-            asked = command_velocity(actions[rows], sim.headings[rows], self.max_speed)
-            change = float(np.hypot(*(out.velocities[rows] - asked).T).sum())
-        c = self.counts
-        self.counts = SafetyCounts(c.steps + int(active.sum()), c.acted + rows.size, c.change + change)
+        filtered, _, step = filter_and_count(env, self.inner.act(env, obs), self.settings)
+        self.counts = add_counts(self.counts, step)
         return filtered  # float64: the filtered command is not rounded to float32
 
 

@@ -73,6 +73,14 @@ class BatchRenorm(nn.Module):
         self.running_var: torch.Tensor
         self.steps: torch.Tensor
 
+    @torch.no_grad()
+    def reset_identity(self) -> None:
+        """Running statistics (0, 1 - eps), weight 1, bias 0: eval mode is then the identity."""
+        self.running_mean.zero_()
+        self.running_var.fill_(1.0 - BRN_EPS)
+        self.weight.fill_(1.0)
+        self.bias.zero_()
+
     def eval_affine(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(scale, shift) with eval-mode output = x * scale + shift, per feature."""
         scale = self.weight / (self.running_var + BRN_EPS).sqrt()

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 if TYPE_CHECKING:  # the components import torch and MuJoCo; evaluation with ORCA needs neither
     from rvop_dist.config import EnvConfig, RolloutConfig, SACConfig, TrainConfig
+    from rvop_dist.safety import SafetyConfig
     from rvop_dist.train.idle_eval import EvalSlice
     from rvop_dist.train.learner_loop import LearnerLoop
     from rvop_dist.train.rollout import RolloutStats, RolloutWorker
@@ -110,6 +111,7 @@ class Backend(Protocol):
         seed: int,
         gamma: float,
         worker_id: int,
+        safety: SafetyConfig | None = None,
     ) -> RolloutHandle: ...
     def replay_shard(
         self,
@@ -286,10 +288,13 @@ class LocalBackend:
         seed: int,
         gamma: float,
         worker_id: int,
+        safety: SafetyConfig | None = None,
     ) -> RolloutHandle:
         from rvop_dist.train.rollout import RolloutWorker
 
-        worker = RolloutWorker(env_cfg, train_cfg, hidden_sizes, seed=seed, gamma=gamma, worker_id=worker_id)
+        worker = RolloutWorker(
+            env_cfg, train_cfg, hidden_sizes, seed=seed, gamma=gamma, worker_id=worker_id, safety=safety
+        )
         return _LocalRollout(worker)
 
     def replay_shard(

@@ -23,7 +23,10 @@ from typing import Any
 import numpy as np
 
 from rvop_dist.config import Config, idle_eval_scenes
+from rvop_dist.eval.metrics import SafetyCounts
+from rvop_dist.eval.policies import add_counts
 from rvop_dist.sac.learner import NonFiniteLossError
+from rvop_dist.safety import SafetyConfig
 from rvop_dist.train.backend import Backend, Future, LearnerHandle, RolloutHandle, ShardHandle
 from rvop_dist.train.checkpoint import (
     CheckpointError,
@@ -210,9 +213,16 @@ class Components:
         obs_dim = cfg.env.obs.obs_dim
         num_workers = max(1, cfg.rollout.num_workers)
         num_shards = cfg.replay.num_shards
+        safety = SafetyConfig.of(cfg.safety) if cfg.safety.in_training else None
         workers = [
             backend.rollout_worker(
-                cfg.env, cfg.train, cfg.sac.network_sizes, seed=cfg.run.seed, gamma=cfg.sac.gamma, worker_id=i
+                cfg.env,
+                cfg.train,
+                cfg.sac.network_sizes,
+                seed=cfg.run.seed,
+                gamma=cfg.sac.gamma,
+                worker_id=i,
+                safety=safety,
             )
             for i in range(num_workers)
         ]
@@ -502,6 +512,8 @@ class Bookkeeping:
         self.train_metrics: dict[str, float] = {}
         self.worker_robot_steps_per_s = 0.0  # of the last chunk
         self.window = _EpisodeWindow()
+        # safety.in_training: what the filter did in the chunks since the last metrics row
+        self.safety_counts = SafetyCounts(0, 0, 0.0)
         # The success gate's episodes of the phase it watches.
         self._gate_phase, self._phase_successes = -1, list[float]()
         self.worker_chunks = [0] * len(parts.workers)
@@ -543,6 +555,8 @@ class Bookkeeping:
         c.robot_transitions += stats.robot_transitions
         c.episodes += len(stats.episodes)
         self.window.add(stats.episodes)
+        if stats.safety is not None:
+            self.safety_counts = add_counts(self.safety_counts, stats.safety)
         self._gate_curriculum(stats.episodes)
         self.worker_robot_steps_per_s = stats.robot_transitions / max(stats.seconds, 1e-9)
         if self.bar is not None:
@@ -791,6 +805,8 @@ class Bookkeeping:
                 **self.pace,
             }
         )
+        if self.cfg.safety.in_training:
+            metrics.update(self._safety_metrics())
         self.writer.write(c.env_steps, metrics)
         self.last_metrics = metrics
         if self.bar is not None:
@@ -801,6 +817,17 @@ class Bookkeeping:
                 rsps=f"{metrics['time/robot_steps_per_s']:.0f}",
                 refresh=False,
             )
+
+    def _safety_metrics(self) -> dict[str, float]:
+        """As evaluation's ``safety_acted_rate`` / ``safety_mean_change``, over the chunks since
+        the last row: the fraction of active robot-steps whose command the filter changed, and
+        the mean |v_filtered - v_command| (m/s) of those."""
+        steps, acted, change = self.safety_counts
+        self.safety_counts = SafetyCounts(0, 0, 0.0)
+        return {
+            "safety/acted_rate": acted / steps if steps else 0.0,
+            "safety/mean_change": change / acted if acted else 0.0,
+        }
 
     def _open_bar(self) -> Any:
         from tqdm import tqdm

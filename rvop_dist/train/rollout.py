@@ -12,15 +12,21 @@ import numpy as np
 
 from rvop_dist.config import EnvConfig, TrainConfig, idle_eval_scenes
 from rvop_dist.env import MultiRobotEnv
+from rvop_dist.eval.metrics import SafetyCounts
+from rvop_dist.eval.policies import add_counts, filter_and_count
 from rvop_dist.outcomes import outcome_rates, robot_outcomes
 from rvop_dist.reward import TERMS
 from rvop_dist.sac.policy import InferencePolicy
+from rvop_dist.safety import SafetyConfig
 from rvop_dist.train.idle_eval import EvalSlice, IdleEvaluator, round_tasks
 from rvop_dist.train.nstep import NStepAccumulator
 from rvop_dist.train.schedule import curriculum_scene, use_random_actions
 from rvop_dist.types import ACTION_DIM, Batch, PolicyWeights
 
 WORKER_STATE_FORMAT = "rvop-rollout-worker-v1"
+# The largest float32 below 1: a filtered action is stored inside the open interval (-1, 1) that
+# the tanh-squashed policy can sample, so its atanh (and log-probability) stays finite.
+OPEN_ACTION_LIMIT = float(np.nextafter(np.float32(1.0), np.float32(0.0)))
 
 
 @dataclass
@@ -44,6 +50,7 @@ class RolloutStats:
     seconds: float
     policy_version: int
     episodes: list[EpisodeStats] = field(default_factory=list)
+    safety: SafetyCounts | None = None  # with safety.in_training: what the filter did in this chunk
 
 
 class RolloutWorker:
@@ -56,8 +63,10 @@ class RolloutWorker:
         seed: int,
         gamma: float,
         worker_id: int = 0,
+        safety: SafetyConfig | None = None,
     ) -> None:
         self.env = MultiRobotEnv(env_cfg)
+        self.safety = safety  # None: the policy's actions go to the env as sampled
         self.train_cfg = train_cfg
         self.worker_id = worker_id
         self.seed = seed
@@ -161,6 +170,7 @@ class RolloutWorker:
         start = time.perf_counter()
         rows: list[tuple[np.ndarray, ...]] = []
         finished: list[EpisodeStats] = []
+        counts = SafetyCounts(0, 0, 0.0)
         for step in range(num_steps):
             global_step = env_steps_so_far + step
             if self._obs is None:
@@ -173,6 +183,9 @@ class RolloutWorker:
             else:
                 actions = self.policy.act(obs, deterministic=False, rng=self.rng)
                 version = self.policy.version
+            if self.safety is not None:  # replay gets the action the env executes
+                actions, step_counts = self._filter(actions)
+                counts = add_counts(counts, step_counts)
             result = self.env.step(actions)
             active = ~result.info.was_done
             if self._nstep is None:
@@ -203,8 +216,20 @@ class RolloutWorker:
             seconds=time.perf_counter() - start,
             policy_version=self.policy.version,
             episodes=finished,
+            safety=counts if self.safety is not None else None,
         )
         return batch, stats
+
+    def _filter(self, actions: np.ndarray) -> tuple[np.ndarray, SafetyCounts]:
+        """The evaluation's filter (``eval.policies.filter_and_count``) on sampled ``actions``: rows
+        it leaves alone stay the sampled float32 values bit for bit; changed rows become float32
+        inside (-1, 1). The env executes exactly what is returned, so replay stores it."""
+        assert self.safety is not None
+        filtered, out, counts = filter_and_count(self.env, actions, self.safety)
+        rows = np.flatnonzero(out.changed)
+        executed = actions.copy()
+        executed[rows] = np.clip(filtered[rows], -OPEN_ACTION_LIMIT, OPEN_ACTION_LIMIT)
+        return executed, counts
 
     def _nstep_rows(self, obs, actions, result, active, version) -> list[tuple[np.ndarray, ...]]:
         assert self._nstep is not None
