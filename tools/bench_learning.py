@@ -6,6 +6,9 @@
     python tools/bench_learning.py --ladder L1 --config configs/recipe_cpu.yaml --tag recipe
     python tools/bench_learning.py --ladder L2 --seeds 1 --set sac.critic_layer_norm=true
     python tools/bench_learning.py --ladder L3 --checkpoints runs/ship_cpu_kept/* --tag ship
+    python tools/bench_learning.py --ladder L4 --make-start       # once: runs/l4_start/seed0, ~1.5 h
+    python tools/bench_learning.py --ladder L4 --tag recipe       # an arm: 45 min, then evaluation
+    python tools/bench_learning.py --ladder L4 --tag contact_ends --config configs/objective_contact_ends.yaml
 
 Protocol (issue 10), per seed:
 1. ``python -m rvop_dist.cli launch --workers 1`` with the ladder's configs, a wall-clock budget
@@ -24,6 +27,17 @@ Protocol (issue 10), per seed:
    0.5 / 0.8 / 0.9 / 0.95: its wall seconds (training loop time from the run's counters),
    robot transitions and updates.
 
+L4 (issue 28, crossing traffic; docs/research-contact-trade.md): every arm starts from one shared
+start point, a run of today's shipped recipe (``L4_START``: the ship configs at 25 Hz) trained by
+``--make-start`` until the curriculum is past phase 1 (the success gate or the step count moves it
+to 2-0...2-4) and ``--start-extra-s`` more, its final checkpoint with its replay snapshot kept
+under ``--start-dir`` (runs/l4_start/seedS). An arm forks it (``run_dir.fork_run``: config,
+counters, learner, workers and replay) and continues with ``launch --resume`` plus
+configs/ladder_L4.yaml (crossing scenes only) and the arm's ``--config``/``--set``; seed S is the
+start point seedS (three seeds need three start points). The start checkpoint is the first point
+of every arm's curve, and wall times, transitions and updates count from it. Each point is scored on
+robot collisions (``collision_rate``, per scene) as well as robot success.
+
 ``--checkpoints PATH ...`` skips training and evaluates checkpoints of a longer run instead (each
 PATH a checkpoint folder or a run folder; e.g. the copies kept of the shipped policy's training):
 the same protocol, one curve, wall times from that run's counters.
@@ -36,6 +50,7 @@ the machine-wide per-core load next to the run's own utilisation.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import shutil
@@ -45,6 +60,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -69,6 +85,26 @@ class Ladder:
     checkpoint_s: float
     episodes: int  # evaluation episodes per scene and checkpoint
     overrides: tuple[str, ...] = ()
+    forks_start: bool = False  # every seed continues from a shared start point (L4, ``--make-start``)
+
+
+# L4's start point: today's shipped recipe (models/rvop-sac-cpu/TRAINING.md: the ship configs, then
+# 25 Hz, each scene's own gate ratio and lr 2e-4) from step 0, with replay snapshots, no idle
+# evaluation. ``--make-start`` stops it once the curriculum is past phase 1.
+L4_START_CONFIGS = (
+    "configs/curriculum.yaml",
+    "configs/train_cpu.yaml",
+    "configs/recipe_cpu.yaml",
+    "configs/ship_cpu.yaml",
+)
+L4_START_SETS = (
+    "env.control.hz=25",
+    "env.gate_ratio=null",
+    "sac.lr=0.0002",
+    "replay.snapshot=true",
+    'train.idle_eval_scenes=""',
+)
+L4_START_PHASE = 2  # past phase 1: the curriculum has moved on to 2-0...2-4
 
 
 LADDERS = {
@@ -96,6 +132,17 @@ LADDERS = {
         budget_s=7200,
         checkpoint_s=600,
         episodes=20,
+    ),
+    # Crossing traffic (issue 28): 2-3 and 2-4 (and the 1-3/1-4 crossings) from the shared start;
+    # held-out layouts of 2-3, 2-4 and of 5-3 (the crossing with a central cylinder, not trained on).
+    "L4": Ladder(
+        ("configs/ladder_L4.yaml",),
+        ("2-3", "2-4", "5-3"),
+        seeds=1,
+        budget_s=2700,
+        checkpoint_s=450,
+        episodes=20,
+        forks_start=True,
     ),
 }
 
@@ -126,7 +173,7 @@ def role_of(proc: psutil.Process, root_pid: int) -> str:
 class Monitor(threading.Thread):
     """Copies new checkpoints aside and samples the run's process tree once a second."""
 
-    def __init__(self, pid: int, run_dir: Path, keep_dir: Path) -> None:
+    def __init__(self, pid: int, run_dir: Path, keep_dir: Path | None) -> None:
         super().__init__(daemon=True)
         self.root, self.run_dir, self.keep_dir = psutil.Process(pid), run_dir, keep_dir
         self.stop = threading.Event()
@@ -165,6 +212,8 @@ class Monitor(threading.Thread):
         self.core_busy.append(psutil.cpu_percent(percpu=True))
 
     def copy_checkpoint(self) -> None:
+        if self.keep_dir is None:
+            return
         marker = self.run_dir / "checkpoints" / "LATEST"
         try:
             name = marker.read_text().strip()
@@ -203,56 +252,220 @@ class Monitor(threading.Thread):
         return {"roles": by_role, "machine_core_busy_percent": [round(b, 1) for b in busy]}
 
 
-def train_seed(
-    ladder: Ladder, seed: int, out: Path, extra_configs: list[str], extra_sets: list[str], budget_s: float
-) -> dict:
-    run_dir, keep = out / f"seed{seed}" / "run", out / f"seed{seed}" / "checkpoints"
-    shutil.rmtree(out / f"seed{seed}", ignore_errors=True)
-    keep.mkdir(parents=True)
+def launch_command(configs: list[str], sets: list[str], resume: Path | None = None) -> list[str]:
     cmd = [sys.executable, "-m", "rvop_dist.cli", "launch", "--workers", "1"]
-    for path in (*ladder.configs, *extra_configs):
+    if resume is not None:
+        cmd += ["--resume", str(resume)]
+    for path in configs:
         cmd += ["--config", str(ROOT / path) if not Path(path).is_absolute() else path]
-    sets = [
-        *ladder.overrides,
-        f"run.seed={seed}",
-        f"run.run_dir={run_dir}",
+    for item in sets:
+        cmd += ["--set", item]
+    return cmd
+
+
+def supervise(
+    cmd: list[str],
+    run_dir: Path,
+    keep: Path | None,
+    log_path: Path,
+    budget_s: float,
+    *,
+    started: Callable[[], bool],
+    enough: Callable[[], bool] | None = None,
+) -> tuple[subprocess.Popen, Monitor, float]:
+    """Run ``cmd``; once ``started()`` (the loop's clock runs), give it ``budget_s`` wall seconds (or
+    stop it earlier once ``enough()``), then SIGTERM: like Ctrl-C, a final checkpoint, then exit."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    start = time.monotonic()
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+        monitor = Monitor(proc.pid, run_dir, keep)
+        monitor.start()
+        try:
+            while not started() and proc.poll() is None:
+                time.sleep(0.2)
+            deadline = time.monotonic() + budget_s
+            while proc.poll() is None and time.monotonic() < deadline and not (enough and enough()):
+                time.sleep(1.0)
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(timeout=300)  # the final checkpoint may write a replay snapshot
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        finally:
+            monitor.stop.set()
+            monitor.join()
+    return proc, monitor, round(time.monotonic() - start, 1)
+
+
+def train_seed(
+    ladder: Ladder,
+    seed: int,
+    out: Path,
+    extra_configs: list[str],
+    extra_sets: list[str],
+    budget_s: float,
+    start_dir: Path | None = None,
+) -> dict:
+    seed_dir = out / f"seed{seed}"
+    run_dir, keep = seed_dir / "run", seed_dir / "checkpoints"
+    shutil.rmtree(seed_dir, ignore_errors=True)
+    keep.mkdir(parents=True)
+    sets = [*ladder.overrides]
+    if not ladder.forks_start:  # a fork keeps its start's seed and streams, and --resume names the folder
+        sets += [f"run.seed={seed}", f"run.run_dir={run_dir}"]
+    sets += [
         "run.progress=false",
         f"run.checkpoint_minutes={ladder.checkpoint_s / 60}",
         "replay.snapshot=false",
         *extra_sets,
     ]
-    for item in sets:
-        cmd += ["--set", item]
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    start = time.monotonic()
-    with open(out / f"seed{seed}" / "launch.log", "w") as log:
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-        monitor = Monitor(proc.pid, run_dir, keep)
-        monitor.start()
-        try:
-            # metrics.csv opens once the actors are up, when the loop's clock (counters.wall_seconds)
-            # starts: the budget counts training time, not Ray's start-up
-            while not (run_dir / "metrics.csv").is_file() and proc.poll() is None:
-                time.sleep(0.2)
-            proc.wait(timeout=budget_s)
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGTERM)  # like Ctrl-C: final checkpoint, then exit
-            try:
-                proc.wait(timeout=120)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        finally:
-            monitor.stop.set()
-            monitor.join()
-    shutil.copy2(run_dir / "config.yaml", out / f"seed{seed}" / "config.yaml")
+    configs = [*ladder.configs, *extra_configs]
+    start: dict | None = None
+    if ladder.forks_start:
+        start = fork_start(start_for(start_dir, seed), run_dir, keep)
+        cmd = launch_command(configs, sets, resume=run_dir)
+        log_path = seed_dir / "launch.log"
+        # the driver logs "resumed from" as it restores the start, just before the loop's clock runs
+        proc, monitor, wall = supervise(
+            cmd, run_dir, keep, log_path, budget_s, started=lambda: "resumed from" in log_path.read_text()
+        )
+    else:
+        cmd = launch_command(configs, sets)
+        # metrics.csv opens once the actors are up, when the loop's clock (counters.wall_seconds)
+        # starts: the budget counts training time, not Ray's start-up
+        proc, monitor, wall = supervise(
+            cmd,
+            run_dir,
+            keep,
+            seed_dir / "launch.log",
+            budget_s,
+            started=lambda: (run_dir / "metrics.csv").is_file(),
+        )
+    shutil.copy2(run_dir / "config.yaml", seed_dir / "config.yaml")
     return {
         "seed": seed,
         "returncode": proc.returncode,
-        "process_wall_s": round(time.monotonic() - start, 1),
+        "process_wall_s": wall,
         "command": cmd,
         "cpu": monitor.summary(),
+        **({"start": start} if start is not None else {}),
     }
+
+
+# --------------------------------------------------------------------------- L4's shared start point
+
+
+def start_for(start_dir: Path | None, seed: int) -> Path:
+    return (start_dir or ROOT / "runs" / "l4_start") / f"seed{seed}"
+
+
+def read_phase(run_dir: Path) -> int:
+    """The last ``curriculum/phase`` the run logged (-1: none yet)."""
+    try:
+        lines = (run_dir / "metrics.csv").read_text().splitlines()
+    except OSError:
+        return -1
+    for line in reversed(lines):
+        parts = line.split(",")
+        if len(parts) == 4 and parts[2] == "curriculum/phase":
+            return int(float(parts[3]))
+    return -1
+
+
+def make_start(
+    seed: int,
+    start_dir: Path | None,
+    extra_configs: list[str],
+    extra_sets: list[str],
+    budget_s: float,
+    extra_s: float,
+) -> dict:
+    """Train L4's start point: the shipped recipe until the curriculum is past phase 1, then
+    ``extra_s`` more (or ``budget_s`` in all); its final checkpoint keeps the replay snapshot."""
+    run_dir = start_for(start_dir, seed)
+    if run_dir.exists():
+        raise SystemExit(f"--make-start: {run_dir} exists; delete it or name another --start-dir")
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    sets = [
+        *L4_START_SETS,
+        f"run.seed={seed}",
+        f"run.run_dir={run_dir}",
+        "run.progress=false",
+        "run.checkpoint_minutes=30",  # each checkpoint writes the replay snapshot: seldom
+        *extra_sets,
+    ]
+    cmd = launch_command([*L4_START_CONFIGS, *extra_configs], sets)
+    reached: list[float] = []
+
+    def enough() -> bool:
+        if not reached and read_phase(run_dir) >= L4_START_PHASE:
+            reached.append(time.monotonic())
+            print(f"start seed {seed}: curriculum phase {L4_START_PHASE} reached", flush=True)
+        return bool(reached) and time.monotonic() - reached[0] >= extra_s
+
+    log_path = run_dir.parent / f"seed{seed}-launch.log"
+    proc, monitor, wall = supervise(
+        cmd,
+        run_dir,
+        None,
+        log_path,
+        budget_s,
+        started=lambda: (run_dir / "metrics.csv").is_file(),
+        enough=enough,
+    )
+    from rvop_dist.train.checkpoint import latest_checkpoint
+
+    final = latest_checkpoint(run_dir)
+    counters = json.loads((final / "counters.json").read_text())["counters"] if final else {}
+    record = {
+        "seed": seed,
+        "run_dir": str(run_dir),
+        "returncode": proc.returncode,
+        "process_wall_s": wall,
+        "command": cmd,
+        "checkpoint": str(final),
+        "curriculum_phase": read_phase(run_dir),
+        "past_phase_1": read_phase(run_dir) >= L4_START_PHASE,
+        "replay_snapshot": bool(final and list(final.glob("replay-*.arrow"))),
+        "counters": counters,
+        "cpu": monitor.summary(),
+    }
+    (run_dir.parent / f"seed{seed}-start.json").write_text(json.dumps(record, indent=1))
+    return record
+
+
+def fork_start(start: Path, run_dir: Path, keep: Path) -> dict:
+    """A new run folder from the start point (``run_dir.fork_run``), its checkpoint copied aside as
+    the curve's first point; returns the start's counters (the origin of the arm's times)."""
+    from rvop_dist.train.run_dir import fork_run
+
+    if not (start / "config.yaml").is_file():
+        raise SystemExit(f"no L4 start point at {start}: make it first with --ladder L4 --make-start")
+    ckpt = fork_run(start, run_dir)
+    (keep / ckpt.name).mkdir()
+    for file in ("learner.pt", "counters.json"):
+        shutil.copy2(ckpt / file, keep / ckpt.name / file)
+    counters = json.loads((ckpt / "counters.json").read_text())["counters"]
+    return {"path": str(start), "checkpoint": ckpt.name, "counters": counters}
+
+
+def from_start(points: list[dict], start: dict | None) -> list[dict]:
+    """Wall seconds, transitions and updates counted from the start point (L4), not the run's step 0."""
+    if start is None:
+        return points
+    origin = start["counters"]
+    return [
+        {
+            **p,
+            "wall_s": round(p["wall_s"] - origin["wall_seconds"], 1) + 0.0,  # never -0.0
+            "robot_transitions": p["robot_transitions"] - origin["robot_transitions"],
+            "updates": p["updates"] - origin["updates"],
+        }
+        for p in points
+    ]
 
 
 def evaluate_seed(ladder: Ladder, seed_dir: Path, workers: int) -> list[dict]:
@@ -291,6 +504,7 @@ def evaluate_checkpoints(ladder: Ladder, checkpoints: list[Path], workers: int) 
         )
         robots = sum(r["num_robots"] for r in rows)
         success = sum(r["robot_success_rate"] * r["num_robots"] for r in rows) / robots
+        collisions = sum(r["robot_collision_rate"] * r["num_robots"] for r in rows) / robots
         counters = json.loads((ckpt / "counters.json").read_text())["counters"]
         points.append(
             {
@@ -300,10 +514,17 @@ def evaluate_checkpoints(ladder: Ladder, checkpoints: list[Path], workers: int) 
                 "updates": counters["updates"],
                 "env_steps": counters["env_steps"],
                 "robot_success": round(success, 4),
+                "collision_rate": round(collisions, 4),
+                "time_to_goal": round(sum(r["time_to_goal"] for r in rows) / len(rows), 3),
                 "per_scene": {r["scene"]: round(r["robot_success_rate"], 4) for r in rows},
+                "per_scene_collision": {r["scene"]: round(r["robot_collision_rate"], 4) for r in rows},
             }
         )
-        print(f"  {ckpt}: robot success {success:.3f} at {counters['wall_seconds']:.0f} s", flush=True)
+        print(
+            f"  {ckpt}: robot success {success:.3f}, collisions {collisions:.3f} "
+            f"at {counters['wall_seconds']:.0f} s",
+            flush=True,
+        )
     return points
 
 
@@ -350,7 +571,10 @@ def summarise(seeds: list[dict]) -> dict:
     out = {
         "final_robot_success": spread(
             [s["points"][-1]["robot_success"] if s["points"] else None for s in seeds]
-        )
+        ),
+        "final_collision_rate": spread(
+            [s["points"][-1].get("collision_rate") if s["points"] else None for s in seeds]
+        ),
     }
     for target in map(str, TARGETS):
         for key in ("wall_s", "robot_transitions", "updates"):
@@ -365,7 +589,7 @@ def summarise(seeds: list[dict]) -> dict:
 def print_table(name: str, seeds: list[dict], summary: dict) -> None:
     print(f"\n{name}: robot success of the deterministic policy on held-out seeds")
     head = (
-        "seed  final  "
+        "seed  final  coll.  "
         + "  ".join(f"t>={t:<4}" for t in TARGETS)
         + "   transitions>=0.9  updates>=0.9  rollout/learner CPU"
     )
@@ -382,13 +606,18 @@ def print_table(name: str, seeds: list[dict], summary: dict) -> None:
             for r in ("rollout", "learner")
         )
         final = s["points"][-1]["robot_success"] if s["points"] else float("nan")
+        collided = s["points"][-1].get("collision_rate", float("nan")) if s["points"] else float("nan")
         print(
-            f"{s['seed']:4d}  {final:5.2f}  {cells}   {hit['robot_transitions'] if hit else '-':>16}  "
+            f"{s['seed']:4d}  {final:5.2f}  {collided:5.3f}  {cells}   "
+            f"{hit['robot_transitions'] if hit else '-':>16}  "
             f"{hit['updates'] if hit else '-':>12}  {util}"
         )
     f = summary["final_robot_success"]
     if f:
         print(f"final success median {f['median']}, range {f['min']}-{f['max']}")
+    c = summary["final_collision_rate"]
+    if c:
+        print(f"final collision rate median {c['median']}, range {c['min']}-{c['max']}")
     for t in TARGETS:
         w = summary[f"wall_s_to_{t}"]
         print(
@@ -447,11 +676,33 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="no training: evaluate these checkpoints (or run folders) of another run",
     )
+    p.add_argument(
+        "--episodes", type=int, default=None, help="evaluation episodes per scene (default: the ladder's)"
+    )
+    p.add_argument("--make-start", action="store_true", help="L4: train the shared start point(s), then stop")
+    p.add_argument("--start-dir", type=Path, default=None, help="L4 start points (default: runs/l4_start)")
+    p.add_argument(
+        "--start-extra-s", type=float, default=600, help="--make-start: training seconds past phase 1"
+    )
     args = p.parse_args(argv)
     if args.checkpoints and (args.train_only or args.eval_only):
         p.error("--checkpoints evaluates another run's checkpoints: drop --train-only/--eval-only")
 
     ladder = LADDERS[args.ladder]
+    if args.episodes is not None:
+        ladder = dataclasses.replace(ladder, episodes=args.episodes)
+    if args.make_start:
+        if not ladder.forks_start:
+            p.error(f"--make-start: {args.ladder} has no start point (L4 has)")
+        for seed in range(args.first_seed, args.first_seed + (args.seeds or ladder.seeds)):
+            made = make_start(
+                seed, args.start_dir, args.config, args.sets, args.budget_s or 3 * 3600, args.start_extra_s
+            )
+            print(
+                f"start seed {seed}: {made['checkpoint']} (phase {made['curriculum_phase']}, "
+                f"replay snapshot {made['replay_snapshot']}, return code {made['returncode']})"
+            )
+        return 0
     out = args.out or ROOT / "runs" / "bench_learning" / f"{args.ladder}-{args.tag}"
     out.mkdir(parents=True, exist_ok=True)
     budget = args.budget_s or ladder.budget_s
@@ -465,7 +716,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.eval_only:
             trained = json.loads((out / f"seed{seed}" / "train.json").read_text())
         else:
-            trained = train_seed(ladder, seed, out, args.config, args.sets, budget)
+            trained = train_seed(ladder, seed, out, args.config, args.sets, budget, args.start_dir)
             (out / f"seed{seed}" / "train.json").write_text(json.dumps(trained, indent=1))
             print(
                 f"seed {seed}: trained ({trained['process_wall_s']} s, return code {trained['returncode']})",
@@ -473,7 +724,9 @@ def main(argv: list[str] | None = None) -> int:
             )
         if args.train_only:
             continue
-        points = evaluate_seed(ladder, out / f"seed{seed}", args.eval_workers)
+        points = from_start(
+            evaluate_seed(ladder, out / f"seed{seed}", args.eval_workers), trained.get("start")
+        )
         (out / f"seed{seed}" / "points.json").write_text(json.dumps(points, indent=1))
         results.append({**trained, "points": points, "time_to_target": time_to_targets(points)})
     if args.train_only:

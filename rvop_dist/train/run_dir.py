@@ -286,3 +286,31 @@ def _check_snapshots(cfg: Config, folder: Path) -> None:
             ", ".join(missing),
             "those shards" if len(missing) > 1 else "that shard",
         )
+
+
+# --------------------------------------------------------------------------- a new run from another's state
+
+
+def fork_run(source: Path, run_dir: Path) -> Path:
+    """Start a new run folder ``run_dir`` from ``source``'s latest checkpoint: its ``config.yaml``,
+    scene hashes, ``metrics.csv`` and that one checkpoint (learner, counters, workers, replay
+    snapshots), so that ``launch --resume RUN_DIR`` (with any ``--config``/``--set`` on top)
+    continues from exactly that state, counters included, while ``source`` stays as it was. Many
+    runs (the arms of a comparison) can share one start this way. Returns the copied checkpoint."""
+    import shutil
+
+    source, run_dir = Path(source), Path(run_dir)
+    if holds_run(run_dir):
+        raise RunDirError(f"{run_dir} already holds a run: fork into a fresh folder")
+    if not (source / "config.yaml").is_file():
+        raise RunDirError(f"{source}: no run there (no config.yaml) to fork from")
+    folder = latest_checkpoint(source)
+    if folder is None:
+        raise RunDirError(f"{source}: no checkpoint to fork from")
+    target = run_dir / "checkpoints" / folder.name
+    shutil.copytree(folder, target)
+    for name in ("config.yaml", SCENE_HASHES, "metrics.csv"):
+        if (source / name).is_file():
+            shutil.copy2(source / name, run_dir / name)
+    atomic_write_text(run_dir / "checkpoints" / "LATEST", folder.name)
+    return target

@@ -1,0 +1,82 @@
+"""The L4 rung's pieces (issue 28) without real training time: a run forked from another run's
+checkpoint and replay continues it (``run_dir.fork_run``), the fork's times count from the start
+point, and the start point's stopping rule reads the curriculum phase."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from rvop_dist.config import load_config
+from rvop_dist.train.backend import LocalBackend
+from rvop_dist.train.checkpoint import latest_checkpoint
+from rvop_dist.train.driver import run
+from rvop_dist.train.run_dir import RunDirError, fork_run
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+import bench_learning  # noqa: E402
+
+DEBUG = ROOT / "configs" / "debug.yaml"
+
+
+def test_a_fork_continues_its_start_with_the_start_replay_and_leaves_it_as_it_was(tmp_path):
+    start = tmp_path / "start"
+    first = run(load_config([DEBUG], [f"run.run_dir={start}", "replay.snapshot=true"]), LocalBackend())
+    before = sorted(p.name for p in (start / "checkpoints").iterdir())
+    source_ckpt = latest_checkpoint(start)
+    assert source_ckpt is not None and list(source_ckpt.glob("replay-*.arrow"))
+
+    arm, keep = tmp_path / "arm", tmp_path / "keep"
+    keep.mkdir()
+    origin = bench_learning.fork_start(start, arm, keep)
+    assert origin["counters"]["env_steps"] == first.counters.env_steps
+    assert (keep / source_ckpt.name / "learner.pt").is_file()  # the curve's first point
+    # As `launch --resume ARM --config configs/ladder_L4.yaml` does: the run's config, then the rung's.
+    cfg = load_config(
+        [arm / "config.yaml", ROOT / "configs" / "ladder_L4.yaml"],
+        [f"run.run_dir={arm}", "train.total_env_steps=260", "replay.snapshot=false"],
+    )
+    assert set(cfg.train.curriculum[0].scenes) == {"2-3", "2-4", "1-3", "1-4"}
+    more = run(cfg, LocalBackend(), resume=True)
+    assert more.counters.env_steps > first.counters.env_steps  # continued, not restarted
+    assert more.counters.updates > first.counters.updates
+    assert sorted(p.name for p in (start / "checkpoints").iterdir()) == before  # the start is untouched
+    assert f"run_dir: {start}" in (start / "config.yaml").read_text()
+
+    points = [{"wall_s": 100.0, "robot_transitions": 500, "updates": 70, "robot_success": 0.5}]
+    start_counters = {"wall_seconds": 40.0, "robot_transitions": 200, "updates": 20}
+    shifted = bench_learning.from_start(points, {"counters": start_counters})
+    assert shifted[0] == {"wall_s": 60.0, "robot_transitions": 300, "updates": 50, "robot_success": 0.5}
+    assert bench_learning.from_start(points, None) is points
+
+
+def test_fork_refuses_a_used_folder_and_a_start_without_checkpoint(tmp_path):
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "config.yaml").write_text("run: {}\n")
+    with pytest.raises(RunDirError, match="no checkpoint"):
+        fork_run(tmp_path / "empty", tmp_path / "new")
+    with pytest.raises(RunDirError, match="already holds a run"):
+        fork_run(tmp_path / "empty", tmp_path / "empty")
+    with pytest.raises(SystemExit, match="make-start"):
+        bench_learning.fork_start(tmp_path / "missing", tmp_path / "arm", tmp_path)
+
+
+def test_the_start_point_stops_on_the_logged_curriculum_phase(tmp_path):
+    assert bench_learning.read_phase(tmp_path) == -1
+    (tmp_path / "metrics.csv").write_text(
+        "step,wall_time,name,value\n10,1.0,curriculum/phase,1\n20,2.0,charts/success_rate,0.5\n"
+        "30,3.0,curriculum/phase,2\n40,4.0,time/updates,9\n"
+    )
+    assert bench_learning.read_phase(tmp_path) == bench_learning.L4_START_PHASE == 2
+
+
+def test_l4_is_a_forking_rung_on_the_crossings():
+    ladder = bench_learning.LADDERS["L4"]
+    assert ladder.forks_start and ladder.budget_s == 45 * 60
+    assert {"2-3", "2-4"} <= set(ladder.scenes)
+    cfg = load_config([ROOT / p for p in bench_learning.L4_START_CONFIGS], list(bench_learning.L4_START_SETS))
+    assert cfg.env.control.hz == 25 and cfg.replay.snapshot and cfg.train.curriculum_gate > 0
+    assert len(cfg.train.curriculum) > bench_learning.L4_START_PHASE
