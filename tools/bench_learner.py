@@ -14,6 +14,8 @@ hits every variant alike, and each row gives its median's ratio to today's.
     .venv/bin/python tools/bench_learner.py --device cuda --threads 1
     .venv/bin/python tools/bench_learner.py --presets 2x128 2x256 --batches 128 256 512 --threads 1 \
         --variants today ensemble ensemble+reuse foreach fused ensemble+reuse+fused --repeats 9 --updates 10
+    .venv/bin/python tools/bench_learner.py --presets 2x128 --batches 256 --threads 1 \
+        --variants today crossq --repeats 9 --updates 12      # 12: a whole number of CrossQ's 3-update cycles
 """
 
 from __future__ import annotations
@@ -42,7 +44,9 @@ PRESETS = {
     "2x512": (512, 512),
     "paper 4x1024": (1024,) * 4,
 }
-# sac.* settings of each variant; all but delay2 are today's maths (delay2 steps the actor half as often)
+# sac.* settings of each variant; all but delay2 and crossq are today's maths (delay2 steps the actor
+# half as often; crossq, issue 26 item 3, is CrossQ with its paper's settings: batch renormalisation,
+# no target critics, one critic pass over 2 x batch rows, the actor on every 3rd update)
 _ENSEMBLE: dict[str, object] = {"critic_ensemble": True, "critic_obs_reuse": True}
 VARIANTS: dict[str, dict[str, object]] = {
     "today": {},
@@ -54,6 +58,7 @@ VARIANTS: dict[str, dict[str, object]] = {
     "ensemble+reuse+fused": {**_ENSEMBLE, "adam_impl": "fused"},
     "delay2": {"policy_delay": 2},
     "delay2+ensemble+reuse+fused": {"policy_delay": 2, **_ENSEMBLE, "adam_impl": "fused"},
+    "crossq": {"crossq": True},
 }
 
 

@@ -90,19 +90,20 @@ class BatchRenorm(nn.Module):
         if not self.training:
             scale, shift = self.eval_affine()
             return x * scale + shift
-        batch_mean = x.mean(0)
-        batch_var = x.var(0, unbiased=False)
-        batch_std = (batch_var + BRN_EPS).sqrt()
         with torch.no_grad():
+            batch_var, batch_mean = torch.var_mean(x, 0, correction=0)
             r_max, d_max = renorm_limits(int(self.steps))
             running_std = (self.running_var + BRN_EPS).sqrt()
-            r = (batch_std / running_std).clamp(1.0 / r_max, r_max)
+            r = ((batch_var + BRN_EPS).sqrt() / running_std).clamp(1.0 / r_max, r_max)
             d = ((batch_mean - self.running_mean) / running_std).clamp(-d_max, d_max)
             self.running_mean.lerp_(batch_mean, self.momentum)
             self.running_var.lerp_(batch_var, self.momentum)
             self.steps += 1
-        x_hat = (x - batch_mean) / batch_std * r + d
-        return x_hat * self.weight + self.bias
+        # weight ((x - m_B) / sigma_B r + d) + bias as one fused batch norm with scale weight r and
+        # shift weight d + bias (r, d constants): the gradient through m_B and sigma_B is batch norm's
+        return F.batch_norm(
+            x, None, None, self.weight * r, torch.addcmul(self.bias, self.weight, d), True, 0.0, BRN_EPS
+        )
 
 
 def mlp_trunk(
