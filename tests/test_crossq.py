@@ -36,12 +36,16 @@ def crossq_cfg(**kw) -> SACConfig:
 
 
 def test_renorm_limits_follow_ioffes_schedule():
-    assert renorm_limits(0) == (1.0, 0.0)  # plain batch norm first
-    assert renorm_limits(5_000) == (1.0, 0.0)
-    r, d = renorm_limits(15_000)  # 10k of the 35k (r) and 20k (d) ramps
+    def limits(step: int) -> tuple[float, float]:
+        r_max, d_max = renorm_limits(step)
+        return float(r_max), float(d_max)
+
+    assert limits(0) == (1.0, 0.0)  # plain batch norm first
+    assert limits(5_000) == (1.0, 0.0)
+    r, d = limits(15_000)  # 10k of the 35k (r) and 20k (d) ramps
     assert r == pytest.approx(1.0 + 2.0 * 10 / 35) and d == pytest.approx(5.0 * 10 / 20)
-    assert renorm_limits(25_000)[1] == 5.0 and renorm_limits(40_000) == (3.0, 5.0)
-    assert renorm_limits(10**7) == (3.0, 5.0)
+    assert limits(25_000)[1] == 5.0 and limits(40_000) == (3.0, 5.0)
+    assert limits(10**7) == (3.0, 5.0)
 
 
 def test_batch_renorm_step_by_hand():

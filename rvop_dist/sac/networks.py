@@ -33,15 +33,15 @@ BRN_R_MAX, BRN_D_MAX = 3.0, 5.0  # Ioffe 2017 (section 4) and the CrossQ referen
 BRN_RELAX_START, BRN_R_MAX_END, BRN_D_MAX_END = 5_000, 40_000, 25_000
 
 
-def renorm_limits(step: int) -> tuple[float, float]:
-    """(r_max, d_max) after ``step`` training steps of a BatchRenorm layer (Ioffe 2017's schedule)."""
-
-    def ramp(end: int, final: float, start_value: float) -> float:
-        span = max(end - BRN_RELAX_START, 1)
-        fraction = min(max((step - BRN_RELAX_START) / span, 0.0), 1.0)
-        return start_value + (final - start_value) * fraction
-
-    return ramp(BRN_R_MAX_END, BRN_R_MAX, 1.0), ramp(BRN_D_MAX_END, BRN_D_MAX, 0.0)
+def renorm_limits(
+    step: torch.Tensor | int, dtype: torch.dtype = torch.float64
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(r_max, d_max) after ``step`` training steps of a BatchRenorm layer (Ioffe 2017's schedule),
+    as tensors on the step's device: no host sync on a GPU learner."""
+    s = torch.as_tensor(step).to(dtype)
+    r_fraction = ((s - BRN_RELAX_START) / (BRN_R_MAX_END - BRN_RELAX_START)).clamp(0.0, 1.0)
+    d_fraction = ((s - BRN_RELAX_START) / (BRN_D_MAX_END - BRN_RELAX_START)).clamp(0.0, 1.0)
+    return 1.0 + (BRN_R_MAX - 1.0) * r_fraction, BRN_D_MAX * d_fraction
 
 
 class BatchRenorm(nn.Module):
@@ -92,10 +92,10 @@ class BatchRenorm(nn.Module):
             return x * scale + shift
         with torch.no_grad():
             batch_var, batch_mean = torch.var_mean(x, 0, correction=0)
-            r_max, d_max = renorm_limits(int(self.steps))
+            r_max, d_max = renorm_limits(self.steps, x.dtype)
             running_std = (self.running_var + BRN_EPS).sqrt()
-            r = ((batch_var + BRN_EPS).sqrt() / running_std).clamp(1.0 / r_max, r_max)
-            d = ((batch_mean - self.running_mean) / running_std).clamp(-d_max, d_max)
+            r = torch.clamp((batch_var + BRN_EPS).sqrt() / running_std, 1.0 / r_max, r_max)
+            d = torch.clamp((batch_mean - self.running_mean) / running_std, -d_max, d_max)
             self.running_mean.lerp_(batch_mean, self.momentum)
             self.running_var.lerp_(batch_var, self.momentum)
             self.steps += 1
