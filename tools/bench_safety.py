@@ -18,7 +18,18 @@ control step, interleaved so that machine noise hits all alike:
 Prints medians over the steps (microseconds per robot-step), the ratios to the observation, and
 how often the filter acted.
 
+Then the evaluation-time ratio filtered / raw on the same scene: ``--eval-episodes`` episodes of
+the shipped policy (``--checkpoint``, default models/rvop-sac-cpu, under the evaluation protocol,
+as ``rvop-dist eval``) run by the workers ``evaluate`` uses (``EpisodeWorker``, in this process),
+raw and with the filter, interleaved episode by episode on the same seeds (episode k of
+``rvop-dist eval --seed 0``). It prints the compute seconds summed over the episodes, their ratio,
+and the median over episodes of the per-control-step ratio (a filtered episode may take another
+number of steps than the raw one: the first ratio counts that, the second only the filter's cost).
+``--eval-episodes 0`` skips it. Both figures are ratios of runs side by side, so a loaded machine
+shifts them less than the absolute times.
+
     .venv/bin/python tools/bench_safety.py [--scene 6-2] [--steps 400] [--noise 0.5] [--seed 0]
+        [--eval-episodes 4] [--checkpoint models/rvop-sac-cpu]
 """
 
 from __future__ import annotations
@@ -167,6 +178,40 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
     }
 
 
+def bench_eval(scene: str, episodes: int, checkpoint: str) -> dict:
+    """Raw and filtered evaluation episodes of ``scene``, interleaved: compute seconds and steps."""
+    from rvop_dist.eval.episodes import EpisodeWorker
+    from rvop_dist.eval.policies import PolicySpec, eval_config
+    from rvop_dist.protocol import episode_seed
+
+    raw = PolicySpec("checkpoint", checkpoint)
+    cfg = eval_config(raw, [], [])
+    filtered = PolicySpec("checkpoint", checkpoint, safety=SafetyConfig.of(cfg.safety))
+    workers = {"raw": EpisodeWorker(cfg.env, raw), "filtered": EpisodeWorker(cfg.env, filtered)}
+    seconds: dict[str, list[float]] = {"raw": [], "filtered": []}
+    steps: dict[str, list[int]] = {"raw": [], "filtered": []}
+    for k in range(episodes):
+        order = ("raw", "filtered") if k % 2 == 0 else ("filtered", "raw")  # alternate who goes first
+        for name in order:
+            _, _, record, sec = workers[name].run((scene, k, episode_seed(0, scene, k)))
+            seconds[name].append(sec)
+            steps[name].append(len(record.collided))
+    per_step = [
+        (fs / fn) / (rs / rn)
+        for fs, fn, rs, rn in zip(
+            seconds["filtered"], steps["filtered"], seconds["raw"], steps["raw"], strict=True
+        )
+    ]
+    return {
+        "episodes": episodes,
+        "raw_s": sum(seconds["raw"]),
+        "filtered_s": sum(seconds["filtered"]),
+        "raw_steps": sum(steps["raw"]),
+        "filtered_steps": sum(steps["filtered"]),
+        "per_step": statistics.median(per_step),
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -178,6 +223,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--deploy-robots", type=int, default=5, help="one-robot observations timed per step")
     parser.add_argument("--margin", type=float, default=SafetyConfig.margin)
     parser.add_argument("--horizon", type=float, default=SafetyConfig.horizon)
+    parser.add_argument(
+        "--eval-episodes", type=int, default=4, help="raw + filtered episodes timed (0: none)"
+    )
+    parser.add_argument(
+        "--checkpoint", default="models/rvop-sac-cpu", help="the policy of the timed evaluation"
+    )
     args = parser.parse_args(argv)
     config = SafetyConfig(margin=args.margin, horizon=args.horizon)
     r = bench(args.scene, args.steps, args.noise, args.seed, config, args.deploy_robots)
@@ -196,6 +247,14 @@ def main(argv: list[str] | None = None) -> None:
     for title, key in rows:
         print(f"| {title} | {r[key]:.1f} | {r[key] / r['obs']:.2f} |")
     print(f"\ndeploy, per call: filter / observation = {r['single'] / r['one_obs']:.2f}")
+    if args.eval_episodes > 0:
+        e = bench_eval(args.scene, args.eval_episodes, args.checkpoint)
+        print(
+            f"\nevaluation of {args.checkpoint} on {args.scene}, {e['episodes']} episodes each, interleaved: "
+            f"raw {e['raw_s']:.1f} s ({e['raw_steps']} steps), filtered {e['filtered_s']:.1f} s "
+            f"({e['filtered_steps']} steps); filtered / raw = {e['filtered_s'] / e['raw_s']:.2f} in time, "
+            f"{e['per_step']:.2f} per control step (median over episodes)"
+        )
 
 
 if __name__ == "__main__":
