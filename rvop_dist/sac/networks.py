@@ -90,20 +90,19 @@ class BatchRenorm(nn.Module):
         if not self.training:
             scale, shift = self.eval_affine()
             return x * scale + shift
+        # x_hat = (x - m_B) / sigma_B as one fused batch norm (its backward is batch norm's), which
+        # also returns m_B and 1 / sigma_B; then y = x_hat (weight r) + (weight d + bias), r, d constant
+        x_hat, batch_mean, inv_std = torch.native_batch_norm(x, None, None, None, None, True, 0.0, BRN_EPS)
         with torch.no_grad():
-            batch_var, batch_mean = torch.var_mean(x, 0, correction=0)
+            batch_std = 1.0 / inv_std
             r_max, d_max = renorm_limits(self.steps, x.dtype)
             running_std = (self.running_var + BRN_EPS).sqrt()
-            r = torch.clamp((batch_var + BRN_EPS).sqrt() / running_std, 1.0 / r_max, r_max)
+            r = torch.clamp(batch_std / running_std, 1.0 / r_max, r_max)
             d = torch.clamp((batch_mean - self.running_mean) / running_std, -d_max, d_max)
             self.running_mean.lerp_(batch_mean, self.momentum)
-            self.running_var.lerp_(batch_var, self.momentum)
+            self.running_var.lerp_(batch_std.square() - BRN_EPS, self.momentum)  # the biased v_B
             self.steps += 1
-        # weight ((x - m_B) / sigma_B r + d) + bias as one fused batch norm with scale weight r and
-        # shift weight d + bias (r, d constants): the gradient through m_B and sigma_B is batch norm's
-        return F.batch_norm(
-            x, None, None, self.weight * r, torch.addcmul(self.bias, self.weight, d), True, 0.0, BRN_EPS
-        )
+        return torch.addcmul(torch.addcmul(self.bias, self.weight, d), x_hat, self.weight * r)
 
 
 def mlp_trunk(
