@@ -224,6 +224,14 @@ def test_update_steps_actor_every_third_and_statistics_travel_with_the_weights()
     np.testing.assert_array_equal(policy.act(obs, deterministic=True), policy.act(obs, deterministic=True))
 
 
+def test_behaviour_cloning_pretrain_step_runs_the_crossq_passes():
+    learner = SACLearner(crossq_cfg(), obs_dim=6, act_dim=2, seed=0)
+    metrics = learner.pretrain_step(random_batch(16, 6))
+    assert np.isfinite(metrics["losses/bc"]) and np.isfinite(metrics["losses/critic"])
+    assert int(learner.actor.trunk[0].steps) == 1 and int(learner.critic.q2.trunk[0].steps) == 1
+    assert not learner.actor.training and not learner.critic.training
+
+
 def test_state_dict_round_trip_gives_identical_updates(tmp_path):
     a = SACLearner(crossq_cfg(), obs_dim=6, act_dim=2, seed=0)
     for k in range(4):

@@ -218,7 +218,8 @@ class SACLearner:
         """CrossQ's critic loss (sac.crossq): a' from the actor in eval mode, then one train-mode
         pass of the critics over the concatenated (s, a) and (s', a') batches, so the batch
         statistics of every BatchRenorm layer are those of both halves; the target comes from the
-        (s', a') half of the same critics, detached (no target networks)."""
+        (s', a') half of the same critics, detached (no target networks). The running statistics
+        move in this pass, so an update skipped for a non-finite loss has still moved them."""
         with torch.no_grad():
             next_action, next_log_prob = self.actor(t["next_obs"], generator=self.generator)
         n = len(t["obs"])
