@@ -9,11 +9,19 @@ Observations are 180-D (RVOp), actions 2-D.
 repeats are interleaved (today, variant, today, variant, ...) so that load drifting over the run
 hits every variant alike, and each row gives its median's ratio to today's.
 
+``plain`` is the reference of issue 26: a plain single-file SAC update of the same sizes, written
+the way a textbook implementation is (``PlainSAC`` below: twin Q networks, a tanh-Gaussian actor,
+automatic alpha, Polyak targets, three default Adams, the actor's loss backpropagated through the
+critics), the same maths as today's ``SACLearner`` with none of its fast paths. With ``plain``
+among the variants every row also gives its ratio to it (``x plain``).
+
     .venv/bin/python tools/bench_learner.py                 # table
     .venv/bin/python tools/bench_learner.py --json out.json # also write the rows as JSON ("-": stdout)
     .venv/bin/python tools/bench_learner.py --device cuda --threads 1
     .venv/bin/python tools/bench_learner.py --presets 2x128 2x256 --batches 128 256 512 --threads 1 \
         --variants today ensemble ensemble+reuse foreach fused ensemble+reuse+fused --repeats 9 --updates 10
+    .venv/bin/python tools/bench_learner.py --presets 2x128 2x256 --batches 128 256 512 --threads 1 \
+        --variants today plain ensemble+reuse+fused --repeats 9 --updates 10   # against the plain reference
     .venv/bin/python tools/bench_learner.py --presets 2x128 --batches 256 --threads 1 \
         --variants today crossq --repeats 9 --updates 12      # 12: a whole number of CrossQ's 3-update cycles
 """
@@ -29,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac.learner import SACLearner
@@ -59,7 +68,82 @@ VARIANTS: dict[str, dict[str, object]] = {
     "delay2": {"policy_delay": 2},
     "delay2+ensemble+reuse+fused": {"policy_delay": 2, **_ENSEMBLE, "adam_impl": "fused"},
     "crossq": {"crossq": True},
+    "plain": {},  # PlainSAC, not SACLearner
 }
+
+
+def _mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+        layers += [nn.Linear(a, b), nn.ReLU()]
+    return nn.Sequential(*layers[:-1])  # no activation after the output layer
+
+
+class PlainSAC:
+    """The reference row: SAC as a single file would write it (Haarnoja et al. 2018, with twin
+    critics and automatic alpha), for timing only. Hyper-parameters as ``SACConfig``'s defaults."""
+
+    def __init__(self, cfg: SACConfig, obs_dim: int, act_dim: int, seed: int = 0) -> None:
+        torch.manual_seed(seed)
+        hidden = list(cfg.hidden_sizes)
+        self.actor_trunk = nn.Sequential(_mlp([obs_dim, *hidden]), nn.ReLU())
+        self.mu = nn.Linear(hidden[-1], act_dim)
+        self.log_std = nn.Linear(hidden[-1], act_dim)
+        self.q1, self.q2 = (_mlp([obs_dim + act_dim, *hidden, 1]) for _ in range(2))
+        self.q1_target, self.q2_target = (_mlp([obs_dim + act_dim, *hidden, 1]) for _ in range(2))
+        self.q1_target.load_state_dict(self.q1.state_dict())
+        self.q2_target.load_state_dict(self.q2.state_dict())
+        self.log_alpha = torch.tensor(float(np.log(cfg.initial_alpha)), requires_grad=True)
+        actor_params = [*self.actor_trunk.parameters(), *self.mu.parameters(), *self.log_std.parameters()]
+        self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.lr)
+        self.critic_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=cfg.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        self.gamma, self.tau, self.target_entropy = cfg.gamma, cfg.tau, -float(act_dim)
+
+    def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.actor_trunk(obs)
+        mu, log_std = self.mu(h), self.log_std(h).clamp(-20.0, 2.0)
+        normal = torch.distributions.Normal(mu, log_std.exp())
+        u = normal.rsample()
+        action = torch.tanh(u)
+        log_prob = normal.log_prob(u).sum(-1) - torch.log(1 - action.pow(2) + 1e-6).sum(-1)
+        return action, log_prob
+
+    def update(self, batch: Batch) -> None:
+        obs, next_obs = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
+        action = torch.from_numpy(batch.action)
+        reward, done = torch.from_numpy(batch.reward), torch.from_numpy(batch.done)
+        alpha = self.log_alpha.exp().detach()
+        with torch.no_grad():
+            next_action, next_log_prob = self._sample(next_obs)
+            next_sa = torch.cat([next_obs, next_action], -1)
+            next_q = torch.min(self.q1_target(next_sa), self.q2_target(next_sa)).squeeze(-1)
+            target = reward + self.gamma * (1 - done) * (next_q - alpha * next_log_prob)
+        sa = torch.cat([obs, action], -1)
+        critic_loss = (self.q1(sa).squeeze(-1) - target).pow(2).mean() + (
+            self.q2(sa).squeeze(-1) - target
+        ).pow(2).mean()
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        new_action, log_prob = self._sample(obs)
+        new_sa = torch.cat([obs, new_action], -1)
+        q = torch.min(self.q1(new_sa), self.q2(new_sa)).squeeze(-1)
+        actor_loss = (alpha * log_prob - q).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()  # also fills the critics' grads; the next critic step zeroes them
+        self.actor_opt.step()
+
+        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
+        self.alpha_opt.zero_grad()
+        alpha_loss.backward()
+        self.alpha_opt.step()
+
+        with torch.no_grad():
+            for net, target_net in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
+                for param, target_param in zip(net.parameters(), target_net.parameters(), strict=True):
+                    target_param.mul_(1 - self.tau).add_(self.tau * param)
 
 
 def filled_replay(rows: int, seed: int = 0) -> ReplayBuffer:
@@ -84,7 +168,9 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def time_updates(learner: SACLearner, replay: ReplayBuffer, batch: int, updates: int, device: str) -> float:
+def time_updates(
+    learner: SACLearner | PlainSAC, replay: ReplayBuffer, batch: int, updates: int, device: str
+) -> float:
     """Seconds per iteration of the learner loop (replay sample + update), over ``updates`` iterations."""
     _sync(device)
     start = time.perf_counter()
@@ -117,10 +203,15 @@ def bench_one(
 ) -> list[dict]:
     """One table row per variant: medians (and best, robust to a shared machine) over ``repeats``."""
     torch.set_num_threads(threads)
-    learners = {}
+    learners: dict[str, SACLearner | PlainSAC] = {}
     for variant in variants:
         cfg = SACConfig(preset="custom", hidden_sizes=hidden, batch_size=batch, **VARIANTS[variant])  # type: ignore[arg-type]
-        learners[variant] = SACLearner(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device=device, seed=0)
+        if variant == "plain":
+            if device != "cpu":
+                raise SystemExit("--variants plain: the plain reference runs on the CPU only")
+            learners[variant] = PlainSAC(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, seed=0)
+        else:
+            learners[variant] = SACLearner(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device=device, seed=0)
         # allocator and Adam state; an even count keeps policy_delay 2 in phase
         time_updates(learners[variant], replay, batch, 2 * warmup, device)
     loops: dict[str, list[float]] = {v: [] for v in variants}
@@ -129,6 +220,7 @@ def bench_one(
             loops[variant].append(time_updates(learners[variant], replay, batch, updates, device))
     sample_s = statistics.median(time_sample(replay, batch) for _ in range(repeats))
     reference = statistics.median(loops[variants[0]])
+    plain = statistics.median(loops["plain"]) if "plain" in loops else None
     rows = []
     for variant in variants:
         per_step = statistics.median(loops[variant])
@@ -143,6 +235,7 @@ def bench_one(
                 "device": device,
                 "updates_per_s": 1.0 / per_step,  # sample + update, the learner's real loop
                 "ratio": reference / per_step,  # updates/s over the first variant's (today's)
+                "vs_plain": None if plain is None else plain / per_step,  # over the plain reference's
                 "transitions_per_s": batch / per_step,
                 "best_updates_per_s": 1.0 / min(loops[variant]),
                 "update_ms": 1e3 * (per_step - sample_s),
@@ -200,7 +293,9 @@ def main(argv: list[str] | None = None) -> int:
                     print(
                         f"{name:>13} | {row['variant']:>27} | threads {threads} | batch {batch:5d} "
                         f"| {row['updates_per_s']:7.2f} upd/s (best {row['best_updates_per_s']:7.2f}) "
-                        f"| x{row['ratio']:.3f} | {row['transitions_per_s']:8.0f} trans/s "
+                        f"| x{row['ratio']:.3f}"
+                        + ("" if row["vs_plain"] is None else f" (x{row['vs_plain']:.2f} plain)")
+                        + f" | {row['transitions_per_s']:8.0f} trans/s "
                         f"| update {row['update_ms']:8.1f} ms | sample {row['sample_ms']:5.2f} ms",
                         file=sys.stderr if args.json == "-" else sys.stdout,
                         flush=True,
