@@ -26,6 +26,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from rvop_dist.config import EnvConfig
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.safety import SafetyConfig
+from rvop_dist.safety_env import filter_env_actions
 
 
 class RVOpParallelEnv(ParallelEnv):
@@ -147,7 +148,7 @@ class RVOpParallelEnv(ParallelEnv):
 
 class SafetyFilterWrapper(BaseParallelWrapper):
     """``RVOpParallelEnv`` whose actions go through the safety filter before the physics, with what
-    each robot senses (``rvop_dist.eval.policies.filter_env_actions``, the evaluation filter);
+    each robot senses (``rvop_dist.safety_env.filter_env_actions``, the evaluation filter);
     ``infos[agent]["safety_changed"]`` says whether it changed that agent's action. An agent
     without an action is asked to stop, and that command is filtered too."""
 
@@ -156,8 +157,6 @@ class SafetyFilterWrapper(BaseParallelWrapper):
         self.settings = settings or SafetyConfig()
 
     def step(self, actions: dict):
-        from rvop_dist.eval.policies import filter_env_actions  # lazy: eval pulls in ORCA and YAML
-
         base = self.env.unwrapped
         assert isinstance(base, RVOpParallelEnv)
         full = np.zeros((base.env.num_robots, base.env.act_dim))

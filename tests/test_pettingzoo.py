@@ -97,9 +97,9 @@ def test_supersuit_to_stable_baselines3_ppo_trains():
 def test_safety_filter_wrapper_passes_the_api_test_and_filters_as_evaluation_does():
     from pettingzoo.test import parallel_api_test
 
-    from rvop_dist.eval.policies import filter_env_actions
     from rvop_dist.pettingzoo_env import SafetyFilterWrapper
     from rvop_dist.safety import SafetyConfig
+    from rvop_dist.safety_env import filter_env_actions
 
     parallel_api_test(SafetyFilterWrapper(RVOpParallelEnv(SHORT, scene="circle:N=3,r=2")), num_cycles=30)
     settings = SafetyConfig(margin=0.1, horizon=2.0)

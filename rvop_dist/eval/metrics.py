@@ -47,7 +47,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -55,16 +54,9 @@ import numpy.typing as npt
 from rvop_dist.eval.intervals import bootstrap_interval, wilson_interval
 from rvop_dist.layout import Obstacles
 from rvop_dist.outcomes import OUTCOME_RATES, outcome_rates, robot_outcomes
+from rvop_dist.safety_env import SafetyCounts
 
 FloatArray = npt.NDArray[np.float64]
-
-
-class SafetyCounts(NamedTuple):
-    """What the safety filter did in one episode: robot-steps seen, changed, summed change (m/s)."""
-
-    steps: int
-    acted: int
-    change: float
 
 
 @dataclass(frozen=True)

@@ -26,11 +26,11 @@ import yaml
 
 from rvop_dist.config import Config, EnvConfig, UserError, dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.eval.metrics import SafetyCounts
 from rvop_dist.eval.orca import OrcaPlanner
 from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.protocol import protocol_overrides
-from rvop_dist.safety import SafetyBatch, SafetyConfig, command_velocity, filter_actions
+from rvop_dist.safety import SafetyConfig
+from rvop_dist.safety_env import SafetyCounts, add_counts, filter_and_count
 
 ORIGINAL_ORCA_MARGIN = 0.03  # m added to the robot radius: the original's setting (spec §8: 0.20 + 0.03)
 # the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
@@ -115,48 +115,6 @@ class CheckpointPolicy:
 
     def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         return self.policy.act(obs, deterministic=True)
-
-
-def filter_env_actions(
-    env: MultiRobotEnv, actions: npt.ArrayLike, settings: SafetyConfig
-) -> tuple[npt.NDArray[np.float64], SafetyBatch]:
-    """``filter_actions`` on the env's (N, 2) actions with what each robot senses: the other robots
-    (the nearest O_max within d_max; parked ones as non-reciprocal obstacles) and the contours the
-    observation uses, at the seen radius (robot radius + env.obs.safety_margin)."""
-    sim, obs_cfg = env.sim, env.cfg.obs
-    return filter_actions(
-        actions,
-        sim.headings,
-        sim.positions,
-        sim.velocities,
-        radius=env._seen_radius,
-        max_speed=env.cfg.robot.max_speed,
-        active=~env.reached,
-        contours=env._contours,
-        config=settings,
-        max_neighbours=obs_cfg.max_entities,
-        sensing_range=obs_cfg.sensing_range,
-    )
-
-
-def filter_and_count(
-    env: MultiRobotEnv, actions: npt.ArrayLike, settings: SafetyConfig
-) -> tuple[npt.NDArray[np.float64], SafetyBatch, SafetyCounts]:
-    """``filter_env_actions`` and what it did this step: the active robots, the rows it changed and
-    their summed |v_filtered - v_command| (m/s). Evaluation and training
-    (``safety.in_training``) both filter through here."""
-    acts = np.asarray(actions)
-    filtered, out = filter_env_actions(env, acts, settings)
-    rows = np.flatnonzero(out.changed)
-    change = 0.0
-    if rows.size:
-        asked = command_velocity(acts[rows], env.sim.headings[rows], env.cfg.robot.max_speed)
-        change = float(np.hypot(*(out.velocities[rows] - asked).T).sum())
-    return filtered, out, SafetyCounts(int((~env.reached).sum()), int(rows.size), change)
-
-
-def add_counts(a: SafetyCounts, b: SafetyCounts) -> SafetyCounts:
-    return SafetyCounts(a.steps + b.steps, a.acted + b.acted, a.change + b.change)
 
 
 class SafetyFilteredPolicy:

@@ -23,10 +23,9 @@ from typing import Any
 import numpy as np
 
 from rvop_dist.config import Config, idle_eval_scenes
-from rvop_dist.eval.metrics import SafetyCounts
-from rvop_dist.eval.policies import add_counts
 from rvop_dist.sac.learner import NonFiniteLossError
 from rvop_dist.safety import SafetyConfig
+from rvop_dist.safety_env import SafetyCounts, add_counts
 from rvop_dist.train.backend import Backend, Future, LearnerHandle, RolloutHandle, ShardHandle
 from rvop_dist.train.checkpoint import (
     CheckpointError,

@@ -12,12 +12,11 @@ import numpy as np
 
 from rvop_dist.config import EnvConfig, TrainConfig, idle_eval_scenes
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.eval.metrics import SafetyCounts
-from rvop_dist.eval.policies import add_counts, filter_and_count
 from rvop_dist.outcomes import outcome_rates, robot_outcomes
 from rvop_dist.reward import TERMS
 from rvop_dist.sac.policy import InferencePolicy
 from rvop_dist.safety import SafetyConfig
+from rvop_dist.safety_env import SafetyCounts, add_counts, filter_and_count
 from rvop_dist.train.idle_eval import EvalSlice, IdleEvaluator, round_tasks
 from rvop_dist.train.nstep import NStepAccumulator
 from rvop_dist.train.schedule import curriculum_scene, use_random_actions
@@ -221,7 +220,7 @@ class RolloutWorker:
         return batch, stats
 
     def _filter(self, actions: np.ndarray) -> tuple[np.ndarray, SafetyCounts]:
-        """The evaluation's filter (``eval.policies.filter_and_count``) on sampled ``actions``: rows
+        """The evaluation's filter (``safety_env.filter_and_count``) on sampled ``actions``: rows
         it leaves alone stay the sampled float32 values bit for bit; changed rows become float32
         inside (-1, 1). The env executes exactly what is returned, so replay stores it."""
         assert self.safety is not None
