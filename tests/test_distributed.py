@@ -4,6 +4,8 @@ The Ray import boundary is tested in test_boundaries.py."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -157,8 +159,24 @@ def test_local_and_ray_learners_given_the_same_rows_compute_the_same_losses(
 def test_two_workers_two_shards_train_with_lag_metrics(tmp_path, ray_local, tiny_config):
     from rvop_dist.distributed.ray_backend import RayBackend
 
+    class HandleKeepingBackend(RayBackend):  # holds every actor handle past the run, as a cycle can
+        kept: list = []
+
+        def start_actor(self, role, index, cls, /, *args, **kwargs):
+            actor = super().start_actor(role, index, cls, *args, **kwargs)
+            self.kept.append(actor)
+            return actor
+
     cfg = tiny_config(tmp_path, "rollout.num_workers=2", "replay.num_shards=2", "train.total_env_steps=600")
-    summary = run(cfg, RayBackend(cfg.resources))
+    summary = run(cfg, HandleKeepingBackend(cfg.resources))
+    # The run ended its 5 actors although handles to them live on: their CPUs are free (ray.kill
+    # is asynchronous, so within seconds, not at a garbage collection).
+    assert len(HandleKeepingBackend.kept) == 5
+    total = ray_local.cluster_resources()["CPU"]
+    deadline = time.monotonic() + 20
+    while ray_local.available_resources().get("CPU", 0) < total and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert ray_local.available_resources().get("CPU", 0) == total
     assert summary.counters.env_steps == 600
     assert all(n > 0 for n in summary.worker_chunks)
     metrics = logged_metrics(tmp_path)

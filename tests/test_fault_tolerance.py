@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import json
 import signal
 import subprocess
@@ -22,9 +21,11 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 class RecordingBackend:
-    """A RayBackend that remembers the rollout handles it started, so a test can kill them."""
+    """A RayBackend that remembers the rollout handles it started, so a test can kill them.
+    ``keep_actors``: the end of ``run()`` leaves the actors alive for the test to question; the
+    test then calls ``release_kept()``."""
 
-    def __new__(cls, *args, **kwargs):
+    def __new__(cls, *args, keep_actors: bool = False, **kwargs):
         from rvop_dist.distributed.ray_backend import RayBackend
 
         class _Recording(RayBackend):
@@ -36,6 +37,13 @@ class RecordingBackend:
                 handle = super().rollout_worker(*a, **kw)
                 self.rollouts.append(handle)
                 return handle
+
+            def release_actors(self):
+                if not keep_actors:
+                    super().release_actors()
+
+            def release_kept(self):
+                super().release_actors()
 
         return _Recording(*args, **kwargs)
 
@@ -96,10 +104,7 @@ def test_killed_rollout_actor_restarts_and_gets_the_weights_again(tmp_path, ray_
         wait_for(lambda: env_steps_logged(tmp_path) >= killed_at + 200, 120, "more chunks")
         assert thread.is_alive()
     finally:
-        stop_thread(thread, result)
-        # the recorded handles would keep both actors (and their CPUs) alive for the next test
-        for rollout in backend.rollouts:
-            backend.kill(rollout.actor, restart=False)
+        stop_thread(thread, result)  # run() ends its actors, recorded handles or not
     assert "error" not in result, result.get("error")
     summary = result["summary"]
     assert summary.counters.updates == 0 and summary.worker_restarts >= 1  # a fresh actor starts at -1
@@ -139,7 +144,7 @@ def test_dead_replay_shard_restarts_from_its_last_snapshot(tmp_path, ray_local):
         # ray.kill is async: wait for the restarted shard
         wait_for(lambda: _restored_stats(ray_local, shard, seen), 180, "the shard to restart")
     finally:
-        backend.kill(shard.actor, restart=False)  # the module's Ray is shared: leave nothing behind
+        backend.shutdown()  # the module's Ray is shared: ends the shard, leaves Ray running
     assert seen[-1]["size"] == 40 and seen[-1]["restored_from"].endswith("replay-1.arrow")
 
 
@@ -175,11 +180,9 @@ def test_driver_killed_then_resumed_continues_the_counters(tmp_path, ray_local, 
         str(run_dir),
     ]
 
-    # Earlier tests' actors die asynchronously (ray.kill), and an actor lives while a handle does
-    # (one in a reference cycle until the collector runs): wait until the module's cluster is free
+    # Earlier tests' actors die asynchronously (ray.kill): wait until the module's cluster is free
     # again, or the driver's placement would time out on CPUs still held.
     def cpus_free() -> bool:
-        gc.collect()
         return ray_local.available_resources().get("CPU", 0) >= 3
 
     wait_for(cpus_free, 60, "the cluster's CPUs")
@@ -305,7 +308,7 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
             "train.updates_per_transition=0.05",
             "replay.samples_per_insert=3.2",
         )
-        backend = RecordingBackend(cfg.resources)
+        backend = RecordingBackend(cfg.resources, keep_actors=True)  # the restarted one is asked below
         thread, result = run_in_thread(cfg, backend)
         wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
         workers = backend.rollouts
@@ -322,6 +325,7 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
         summary = result["summary"]
         assert summary.counters.env_steps == 1200 and summary.worker_restarts >= 1
         assert ray.get(remote[0].actor.version.remote(), timeout=60) >= 0  # restarted, has weights
+        backend.release_kept()
     finally:
         if thread is not None:
             stop_thread(thread, result)

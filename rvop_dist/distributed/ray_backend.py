@@ -247,6 +247,9 @@ class RayBackend:
     ) -> None:
         self.resources = resources_cfg
         self.placement: Placement | None = None
+        # Every actor started here, so that release_actors() can end them: an actor lives while
+        # any handle to it does, and on a shared cluster that can outlast the run by a GC cycle.
+        self.actors: list[Any] = []
         # The driver mostly waits, so locally: the machine's cores plus one CPU for the learner.
         self._started = connect_ray(address, num_cpus=num_cpus or (os.cpu_count() or 1) + 1)
         self.home_node = ray.get_runtime_context().get_node_id()
@@ -276,7 +279,9 @@ class RayBackend:
         # that has threads of its own names them in ``concurrency_groups``.
         groups = getattr(cls, "concurrency_groups", None)
         remote = ray.remote(concurrency_groups=groups) if groups else ray.remote  # type: ignore[call-overload]
-        return remote(cls).options(**self.actor_options(role, index)).remote(*args, **kwargs)
+        actor: Any = remote(cls).options(**self.actor_options(role, index)).remote(*args, **kwargs)
+        self.actors.append(actor)
+        return actor
 
     def rollout_worker(
         self,
@@ -372,7 +377,9 @@ class RayBackend:
     def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> RayTask[TaskIn, TaskOut]:
         # Tasks are deterministic functions of their input: one lost with its actor is retried.
         options = {"num_cpus": 1, "max_restarts": -1, "max_task_retries": -1}
-        return RayTask(ray.remote(TaskActor).options(**options).remote(make))
+        actor = ray.remote(TaskActor).options(**options).remote(make)
+        self.actors.append(actor)
+        return RayTask(actor)
 
     def task_parallelism(self) -> int:
         return max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -396,7 +403,20 @@ class RayBackend:
         if its options allow."""
         ray.kill(actor, no_restart=not restart)
 
+    def release_actors(self) -> None:
+        """End every actor this backend started (a killed one is skipped): their CPUs are free on
+        return to the next run on the same cluster, whoever still holds a handle."""
+        actors, self.actors = self.actors, []
+        if not ray.is_initialized():
+            return
+        for actor in actors:
+            try:
+                ray.kill(actor, no_restart=True)
+            except ValueError:  # not an actor handle any more (Ray raises ValueError for those)
+                pass
+
     def shutdown(self) -> None:
+        self.release_actors()
         if self.placement is not None and ray.is_initialized():
             self.placement.remove()
             self.placement = None

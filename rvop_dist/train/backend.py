@@ -139,6 +139,7 @@ class Backend(Protocol):
     def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> TaskHandle[TaskIn, TaskOut]: ...
     def task_parallelism(self) -> int: ...
     def wait(self, futures: Sequence[Future[Any]], *, timeout: float | None) -> list[Future[Any]]: ...
+    def release_actors(self) -> None: ...  # end what this backend started (run() calls it at its end)
     def shutdown(self) -> None: ...
 
 
@@ -364,6 +365,9 @@ class LocalBackend:
             return ready
         done, _ = cf.wait([f.future for f in pooled], timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return [f for f in pooled if f.future in done]
+
+    def release_actors(self) -> None:
+        pass  # everything here is a Python object of the caller's: it goes with its last reference
 
     def shutdown(self) -> None:
         pass

@@ -149,6 +149,9 @@ def run(
             finally:
                 book.close(loop.state() if finished else None)
     finally:
+        # The run started its actors, so it ends them: on a shared cluster they would otherwise
+        # hold their CPUs until the last handle is collected (the next run's placement waits).
+        backend.release_actors()
         plan.release()
     if loop.nonfinite:
         c = book.counters
