@@ -45,3 +45,12 @@ def test_checkpoints_of_another_run_are_evaluated_in_order(tmp_path, monkeypatch
 def test_checkpoints_must_name_one(tmp_path):
     with pytest.raises(SystemExit, match="no checkpoint"):
         bench_learning.find_checkpoints([tmp_path])
+
+
+def test_machine_pace_times_real_updates_on_one_thread():
+    import torch
+
+    threads = torch.get_num_threads()
+    pace = bench_learning.machine_pace(seconds=0.3)
+    assert pace["seconds"] >= 0.3 and pace["updates_per_s"] > 0
+    assert torch.get_num_threads() == threads  # the caller's setting is put back

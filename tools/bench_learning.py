@@ -302,6 +302,46 @@ def supervise(
     return proc, monitor, round(time.monotonic() - start, 1)
 
 
+def machine_pace(seconds: float = 10.0) -> dict:
+    """How fast this machine runs the learner just now: SAC updates/s of one fixed update (2x128
+    networks, batch 256, the default SAC settings, one thread, one random batch) in this process.
+
+    Why: the same code and recipe logged 69 to 126 learner updates/s on different days here, so
+    wall-clock times to target from different days mix the arm with the machine. Each seed records
+    this pace just before it trains; a reader compares arms by it, or by transitions to target."""
+    import numpy as np
+    import torch
+
+    from rvop_dist.config import SACConfig
+    from rvop_dist.sac.learner import SACLearner
+    from rvop_dist.types import Batch
+
+    obs_dim, act_dim, rows = 180, 2, 256
+    rng = np.random.default_rng(0)
+    batch = Batch(
+        obs=rng.standard_normal((rows, obs_dim), dtype=np.float32),
+        action=rng.uniform(-1, 1, (rows, act_dim)).astype(np.float32),
+        reward=rng.standard_normal(rows, dtype=np.float32),
+        next_obs=rng.standard_normal((rows, obs_dim), dtype=np.float32),
+        done=np.zeros(rows, np.float32),
+        policy_version=np.zeros(rows, np.int64),
+    )
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        cfg = SACConfig(preset="custom", hidden_sizes=(128, 128), batch_size=rows)
+        learner = SACLearner(cfg, obs_dim=obs_dim, act_dim=act_dim, device="cpu", seed=0)
+        for _ in range(10):  # allocator and Adam state
+            learner.update(batch)
+        updates, start = 0, time.perf_counter()
+        while (elapsed := time.perf_counter() - start) < seconds:
+            learner.update(batch)
+            updates += 1
+    finally:
+        torch.set_num_threads(threads)
+    return {"updates_per_s": round(updates / elapsed, 1), "seconds": round(elapsed, 1)}
+
+
 def train_seed(
     ladder: Ladder,
     seed: int,
@@ -315,6 +355,8 @@ def train_seed(
     run_dir, keep = seed_dir / "run", seed_dir / "checkpoints"
     shutil.rmtree(seed_dir, ignore_errors=True)
     keep.mkdir(parents=True)
+    pace = machine_pace()
+    print(f"seed {seed}: machine pace {pace['updates_per_s']} updates/s (1 thread, 2x128)", flush=True)
     sets = [*ladder.overrides]
     if not ladder.forks_start:  # a fork keeps its start's seed and streams, and --resume names the folder
         sets += [f"run.seed={seed}", f"run.run_dir={run_dir}"]
@@ -353,6 +395,7 @@ def train_seed(
         "process_wall_s": wall,
         "command": cmd,
         "cpu": monitor.summary(),
+        "machine_pace": pace,
         **({"start": start} if start is not None else {}),
     }
 
