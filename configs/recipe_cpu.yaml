@@ -12,6 +12,9 @@ sac:
                              # final 0.955 (0.910-0.960) against 0.935; to 0.95 no better (1,801 against
                              # 1,690; each arm misses it on one seed). Delay 3, LayerNorm critics and
                              # batch 128 x2 were still being screened; n-step 2 and CrossQ-128 lost.
+                             # Per sample it is level with the control (success at 400 k transitions
+                             # 0.870 / 0.860; this recipe's 3 seeds 0.865, two of them never at 0.9 on
+                             # a slow day): it stays for the cheaper updates below, not for learning more.
   # The same maths, cheaper (tests/test_learner_speed_paths.py: equal to rounding, also with the delay);
   # with the delay, 1.53x the old recipe's learner updates/s in the training loop (bench_dist --loop
   # --variant, docs/research-learner.md):

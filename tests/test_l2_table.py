@@ -14,13 +14,16 @@ import l2_table  # noqa: E402
 
 
 def result(tag: str, seed: int, hits: dict, final: float = 0.9, updates: int = 1800) -> dict:
-    point = {"wall_s": 1800.0, "robot_success": final, "updates": updates}
+    point = {"wall_s": 1800.0, "robot_success": final, "updates": updates, "robot_transitions": 900_000}
     return {
         "tag": tag,
         "seeds": [
             {
                 "seed": seed,
-                "points": [{"wall_s": 120.0, "robot_success": 0.1, "updates": 10}, point],
+                "points": [
+                    {"wall_s": 120.0, "robot_success": 0.1, "updates": 10, "robot_transitions": 100_000},
+                    point,
+                ],
                 "time_to_target": {
                     t: ({"wall_s": v, "robot_transitions": 1000 * v} if v is not None else None)
                     for t, v in hits.items()
@@ -56,7 +59,14 @@ def test_arms_group_their_seeds_and_missing_files_are_left_out(tmp_path):
     assert rows[1]["updates_per_s"] == pytest.approx(2.0) and rows[0]["cores_busy"] == pytest.approx(0.8)
     table = l2_table.markdown(arms)
     row = "| arm A | 1,2 | 0.900 | 300 (200-400) | never (900-never) | never | never (900-never) "
-    assert row + "| 2 (1-2) | 80% |" in table
+    assert row + "| 0.100 | 2 (1-2) | 80% |" in table  # at 400 k transitions: the 100 k checkpoint
+
+
+def test_success_at_a_sample_budget_is_the_last_checkpoint_before_it():
+    points = [{"robot_transitions": k * 100_000, "robot_success": k / 10} for k in (1, 2, 5)]
+    assert l2_table.success_at(points, 400_000) == 0.2
+    assert l2_table.success_at(points, 500_000) == 0.5  # at the budget counts
+    assert math.isnan(l2_table.success_at(points, 50_000))
 
 
 def test_a_file_with_several_seeds_is_refused(tmp_path):

@@ -25,6 +25,8 @@ REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "docs" / "learning"
 TARGETS = ("0.8", "0.9", "0.95")
 BUDGET_S = 1800
+# Robot transitions at which every run is compared (the slowest-paced run collected 497 k in 1,800 s)
+SAMPLE_BUDGET = 400_000
 
 # Arm name -> result files (names in RESULTS, without "-1800s.json"). The control is the recipe's
 # three "shard in the learner" runs of 2026-12-15 (commit 10d0433).
@@ -68,7 +70,16 @@ def seed_row(result: dict) -> dict:
     # the machine's pace moves between sessions; robot transitions to a target do not depend on it
     hit = seed["time_to_target"].get("0.9")
     row["transitions_to_0.9"] = hit["robot_transitions"] / 1e3 if hit else math.inf
+    # success at one sample budget every run reached, also independent of the machine's pace
+    row["success_at_budget"] = success_at(seed["points"], SAMPLE_BUDGET)
     return row
+
+
+def success_at(points: list[dict], transitions: int) -> float:
+    """Held-out success of the last checkpoint at or before ``transitions`` robot transitions
+    (NaN when the run's first checkpoint is already past it)."""
+    before = [p for p in points if p["robot_transitions"] <= transitions]
+    return before[-1]["robot_success"] if before else math.nan
 
 
 def _utilisation(roles: dict, role: str) -> float:
@@ -107,8 +118,9 @@ def _cell(values: list[float], fmt=_time) -> str:
 
 def markdown(arms: dict[str, list[dict]]) -> str:
     head = (
-        "| arm | seeds | final success | s to 0.8 | s to 0.9 | s to 0.95 | k transitions to 0.9 | updates/s "
-        "| cores busy | rollout / learner CPU |\n|---|---|---|---|---|---|---|---|---|---|"
+        "| arm | seeds | final success | s to 0.8 | s to 0.9 | s to 0.95 | k transitions to 0.9 "
+        f"| success at {SAMPLE_BUDGET // 1000} k transitions | updates/s | cores busy "
+        "| rollout / learner CPU |\n|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for arm, rows in arms.items():
@@ -118,6 +130,7 @@ def markdown(arms: dict[str, list[dict]]) -> str:
             f"| {arm} | {seeds} | {_cell(col['final'], lambda v: f'{v:.3f}')} | "
             + " | ".join(_cell(col[f"to_{t}"]) for t in TARGETS)
             + f" | {_cell(col['transitions_to_0.9'])}"
+            + f" | {_cell(col['success_at_budget'], lambda v: f'{v:.3f}')}"
             + f" | {_cell(col['updates_per_s'], lambda v: f'{v:.0f}')}"
             + f" | {_cell(col['cores_busy'], lambda v: f'{v:.0%}')}"
             + f" | {statistics.median(col['rollout_cpu']):.2f}"
@@ -125,7 +138,9 @@ def markdown(arms: dict[str, list[dict]]) -> str:
         )
     lines.append(
         '\nMedian (range) over the seeds listed; "never": not within the 1,800 s budget, and it sorts '
-        "after every time reached. Made by `python tools/l2_table.py`."
+        "after every time reached. Wall times and the final success depend on the machine's pace on "
+        "the day (delay 2 logged 95-126 updates/s on three days); transitions to 0.9 and success at "
+        f"{SAMPLE_BUDGET // 1000} k transitions do not. Made by `python tools/l2_table.py`."
     )
     return "\n".join(lines)
 
