@@ -148,9 +148,9 @@ def markdown(arms: dict[str, list[dict]]) -> str:
 README_MARKERS = ("<!-- l2-table -->\n", "\n<!-- /l2-table -->")
 
 
-def replace_block(text: str, table: str) -> str:
-    """``text`` with the part between the README's l2-table markers replaced by ``table``."""
-    start, end = README_MARKERS
+def replace_block(text: str, table: str, markers: tuple[str, str] = README_MARKERS) -> str:
+    """``text`` with the part between the README's table markers replaced by ``table``."""
+    start, end = markers
     if start not in text or end not in text:
         raise ValueError(f"no {start.strip()} ... {end.strip()} markers to replace")
     head, rest = text.split(start, 1)

@@ -1,0 +1,73 @@
+"""tools/l4_table.py: the L4 screen's arms scored on success and collisions, per scene."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+import l4_table  # noqa: E402
+
+
+def point(success: float, collisions: float, transitions: int, per_scene: dict) -> dict:
+    return {
+        "wall_s": 0.0,
+        "robot_success": success,
+        "collision_rate": collisions,
+        "robot_transitions": transitions,
+        "per_scene": {s: v[0] for s, v in per_scene.items()},
+        "per_scene_collision": {s: v[1] for s, v in per_scene.items()},
+    }
+
+
+def result(tag: str, seed: int, points: list[dict]) -> dict:
+    return {"tag": tag, "seeds": [{"seed": seed, "points": points}]}
+
+
+def write(folder: Path, name: str, data: dict) -> None:
+    (folder / f"{name}-2700s.json").write_text(json.dumps(data))
+
+
+def test_an_arm_is_scored_at_its_last_checkpoint_with_its_lowest_collisions(tmp_path):
+    scenes = {"2-3": (0.9, 0.05), "2-4": (0.8, 0.10), "5-3": (0.7, 0.20)}
+    early = point(0.80, 0.02, 100_000, scenes)  # fewer collisions early, less success
+    last = point(0.85, 0.12, 700_000, scenes)
+    write(tmp_path, "L4-a", result("a", 1, [early, last]))
+    write(tmp_path, "L4-a-seed2", result("a-seed2", 2, [point(0.95, 0.04, 650_000, scenes)]))
+    arms = l4_table.load_arms(tmp_path, {"arm A": ["L4-a", "L4-a-seed2", "L4-a-seed3"], "B": ["L4-b"]})
+    assert list(arms) == ["arm A"]
+    first, second = arms["arm A"]
+    assert (first["success"], first["collisions"], first["best_collisions"]) == (0.85, 0.12, 0.02)
+    assert first["trained_k"] == 700 and first["collisions_2-4"] == 0.10
+    table = l4_table.markdown(arms)
+    row = (
+        "| arm A | 1,2 | 0.900 (0.850-0.950) | 0.080 (0.040-0.120) | 0.900 / 0.050 | 0.800 / 0.100 "
+        "| 0.700 / 0.200 | 0.030 (0.020-0.040) | 675 (650-700) |"
+    )
+    assert row in table
+
+
+def test_a_scene_the_arm_was_not_scored_on_shows_a_dash(tmp_path):
+    write(tmp_path, "L4-a", result("a", 1, [point(0.9, 0.0, 0, {"2-3": (0.9, 0.0)})]))
+    row = l4_table.load_arms(tmp_path, {"A": ["L4-a"]})["A"][0]
+    assert math.isnan(row["success_5-3"])
+    assert "| - / - |" in l4_table.markdown({"A": [row]})
+
+
+def test_a_file_with_several_seeds_is_refused(tmp_path):
+    data = result("a", 1, [point(0.9, 0.0, 0, {})])
+    data["seeds"] *= 2
+    write(tmp_path, "L4-a", data)
+    with pytest.raises(ValueError, match="one seed per file"):
+        l4_table.load_arms(tmp_path, {"A": ["L4-a"]})
+
+
+def test_the_readme_block_is_replaced_between_the_l4_markers():
+    text = "x\n<!-- l4-table -->\nold\n<!-- /l4-table -->\ny"
+    assert l4_table.replace_block(text, "new", l4_table.README_MARKERS) == (
+        "x\n<!-- l4-table -->\nnew\n<!-- /l4-table -->\ny"
+    )

@@ -1,0 +1,125 @@
+"""The L4 objective screen (issue 28) as one table, from the per-arm result files.
+
+Every arm of the screen is one ``tools/bench_learning.py --ladder L4`` run (``tools/l4_screen.sh``),
+continuing the shared start point for 45 min on the gate crossings. Its result is copied from
+``runs/bench_learning/L4-<tag>/result.json`` to ``docs/learning/L4-<tag>-2700s.json`` when it is
+reported (a further seed: ``L4-<tag>-seed<S>-2700s.json``). Evaluation fails a robot on any contact,
+so an arm is scored on both: held-out robot success and collisions per robot on 2-3, 2-4 and 5-3
+(5-3 is not trained on), at the arm's last checkpoint; the median and range over its seeds.
+
+    python tools/l4_table.py                     # the markdown table
+    python tools/l4_table.py --readme README.md  # rewrite the table between the README's markers
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from l2_table import RESULTS, _cell, replace_block
+
+BUDGET_S = 2700
+SCENES = ("2-3", "2-4", "5-3")
+
+# Arm name -> result files (names in RESULTS, without "-2700s.json"); tags as in tools/l4_screen.sh
+ARMS: dict[str, list[str]] = {
+    "shipped model (no training)": ["L4-shipped"],
+    "recipe (original objective)": ["L4-recipe", "L4-recipe-seed2", "L4-recipe-seed3"],
+    "(a) contact ends the robot": ["L4-contact_ends", "L4-contact_ends-seed2", "L4-contact_ends-seed3"],
+    "(b) rate-invariant units": ["L4-per_second", "L4-per_second-seed2", "L4-per_second-seed3"],
+    "(c) contact as one event": ["L4-contact_event", "L4-contact_event-seed2", "L4-contact_event-seed3"],
+    "(c) one event, penalty 300": [
+        "L4-contact_event300",
+        "L4-contact_event300-seed2",
+        "L4-contact_event300-seed3",
+    ],
+    "(d) margin from step 0": ["L4-margin", "L4-margin-seed2", "L4-margin-seed3"],
+}
+README_MARKERS = ("<!-- l4-table -->\n", "\n<!-- /l4-table -->")
+
+
+def seed_row(result: dict) -> dict:
+    """One seed's figures at its last checkpoint, from a result file holding that one seed."""
+    if len(result["seeds"]) != 1:
+        raise ValueError(f"{result['tag']}: expected one seed per file, found {len(result['seeds'])}")
+    seed = result["seeds"][0]
+    last = seed["points"][-1]
+    row = {
+        "seed": seed["seed"],
+        "success": last["robot_success"],
+        "collisions": last["collision_rate"],
+        # the lowest collision rate any checkpoint had, and that checkpoint's success: what the
+        # arm could ship if one picked its checkpoint on collisions
+        "best_collisions": min(p["collision_rate"] for p in seed["points"]),
+        "trained_k": last["robot_transitions"] / 1e3,  # from the start point (0: no training)
+    }
+    for scene in SCENES:
+        row[f"success_{scene}"] = last["per_scene"].get(scene, math.nan)
+        row[f"collisions_{scene}"] = last["per_scene_collision"].get(scene, math.nan)
+    return row
+
+
+def load_arms(folder: Path = RESULTS, arms: dict[str, list[str]] = ARMS) -> dict[str, list[dict]]:
+    """Arm -> its seeds' rows, for the result files that exist (an arm with none is left out)."""
+    out: dict[str, list[dict]] = {}
+    for arm, names in arms.items():
+        rows = [
+            seed_row(json.loads(path.read_text()))
+            for name in names
+            if (path := folder / f"{name}-{BUDGET_S}s.json").is_file()
+        ]
+        if rows:
+            out[arm] = sorted(rows, key=lambda r: r["seed"])
+    return out
+
+
+def _rate(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:.3f}"
+
+
+def markdown(arms: dict[str, list[dict]]) -> str:
+    scenes = " | ".join(f"{s} success / coll." for s in SCENES)
+    head = (
+        f"| arm | seeds | robot success | collisions per robot | {scenes} | lowest collisions of any "
+        "checkpoint | k transitions trained |\n|---|---|---|---|" + "---|" * len(SCENES) + "---|---|"
+    )
+    lines = [head]
+    for arm, rows in arms.items():
+        col = {key: [r[key] for r in rows] for key in rows[0]}
+        per_scene = " | ".join(
+            f"{_cell(col[f'success_{s}'], _rate)} / {_cell(col[f'collisions_{s}'], _rate)}" for s in SCENES
+        )
+        lines.append(
+            f"| {arm} | {','.join(str(s) for s in col['seed'])} | {_cell(col['success'], _rate)} | "
+            f"{_cell(col['collisions'], _rate)} | {per_scene} | {_cell(col['best_collisions'], _rate)} | "
+            f"{_cell(col['trained_k'], lambda v: f'{v:,.0f}')} |"
+        )
+    lines.append(
+        "\nAt each arm's last checkpoint (45 min from the shared start point); median (range) over the "
+        "seeds listed; held-out layouts, 20 episodes per scene. Made by `python tools/l4_table.py`."
+    )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--results", type=Path, default=RESULTS, help="folder of L4-<tag>-2700s.json files")
+    p.add_argument("--readme", type=Path, default=None, help="rewrite the table between its markers")
+    args = p.parse_args(argv)
+    arms = load_arms(args.results)
+    if not arms:
+        raise SystemExit(f"no L4 screen results in {args.results} (expected L4-<tag>-{BUDGET_S}s.json)")
+    table = markdown(arms)
+    print(table)
+    if args.readme:
+        text = replace_block(args.readme.read_text(), table, README_MARKERS)
+        tmp = args.readme.with_suffix(".tmp")
+        tmp.write_text(text)
+        tmp.replace(args.readme)
+        print(f"table written into {args.readme}")
+
+
+if __name__ == "__main__":
+    main()
