@@ -19,6 +19,7 @@ import argparse
 import json
 import math
 import statistics
+from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -87,14 +88,22 @@ def _utilisation(roles: dict, role: str) -> float:
     return statistics.fmean(values) if values else math.nan
 
 
-def load_arms(folder: Path = RESULTS, arms: dict[str, list[str]] = ARMS) -> dict[str, list[dict]]:
-    """Arm -> its seeds' rows, for the result files that exist (an arm with none is left out)."""
+def load_arms(
+    folder: Path = RESULTS,
+    arms: dict[str, list[str]] = ARMS,
+    *,
+    budget_s: int = BUDGET_S,
+    row: Callable[[dict], dict] | None = None,
+) -> dict[str, list[dict]]:
+    """Arm -> its seeds' rows (``row``, default ``seed_row``, of each file ``NAME-<budget_s>s.json``),
+    for the result files that exist (an arm with none is left out). l4_table.py shares it."""
+    row = row or seed_row
     out: dict[str, list[dict]] = {}
     for arm, names in arms.items():
         rows = [
-            seed_row(json.loads(path.read_text()))
+            row(json.loads(path.read_text()))
             for name in names
-            if (path := folder / f"{name}-{BUDGET_S}s.json").is_file()
+            if (path := folder / f"{name}-{budget_s}s.json").is_file()
         ]
         if rows:
             out[arm] = sorted(rows, key=lambda r: r["seed"])

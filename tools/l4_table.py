@@ -14,10 +14,10 @@ so an arm is scored on both: held-out robot success and collisions per robot on 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
+import l2_table
 from l2_table import RESULTS, _cell, replace_block
 
 BUDGET_S = 2700
@@ -63,16 +63,7 @@ def seed_row(result: dict) -> dict:
 
 def load_arms(folder: Path = RESULTS, arms: dict[str, list[str]] = ARMS) -> dict[str, list[dict]]:
     """Arm -> its seeds' rows, for the result files that exist (an arm with none is left out)."""
-    out: dict[str, list[dict]] = {}
-    for arm, names in arms.items():
-        rows = [
-            seed_row(json.loads(path.read_text()))
-            for name in names
-            if (path := folder / f"{name}-{BUDGET_S}s.json").is_file()
-        ]
-        if rows:
-            out[arm] = sorted(rows, key=lambda r: r["seed"])
-    return out
+    return l2_table.load_arms(folder, arms, budget_s=BUDGET_S, row=seed_row)
 
 
 def _rate(value: float) -> str:
