@@ -21,11 +21,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 class RecordingBackend:
-    """A RayBackend that remembers the rollout handles it started, so a test can kill them.
-    ``keep_actors``: the end of ``run()`` leaves the actors alive for the test to question; the
-    test then calls ``release_kept()``."""
+    """A RayBackend that remembers the rollout handles it started, so a test can kill them."""
 
-    def __new__(cls, *args, keep_actors: bool = False, **kwargs):
+    def __new__(cls, *args, **kwargs):
         from rvop_dist.distributed.ray_backend import RayBackend
 
         class _Recording(RayBackend):
@@ -37,13 +35,6 @@ class RecordingBackend:
                 handle = super().rollout_worker(*a, **kw)
                 self.rollouts.append(handle)
                 return handle
-
-            def release_actors(self):
-                if not keep_actors:
-                    super().release_actors()
-
-            def release_kept(self):
-                super().release_actors()
 
         return _Recording(*args, **kwargs)
 
@@ -303,12 +294,12 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
         cfg = tiny_config(
             tmp_path,
             "rollout.num_workers=2",
-            "train.total_env_steps=1200",
+            "train.total_env_steps=1000000",  # the test stops it once the restarted actor has weights
             "resources.learner_resources={learner: 1}",
             "train.updates_per_transition=0.05",
             "replay.samples_per_insert=3.2",
         )
-        backend = RecordingBackend(cfg.resources, keep_actors=True)  # the restarted one is asked below
+        backend = RecordingBackend(cfg.resources)
         thread, result = run_in_thread(cfg, backend)
         wait_for(lambda: env_steps_logged(tmp_path) >= 100, 120, "the first chunks")
         workers = backend.rollouts
@@ -320,12 +311,20 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
         wait_for(lambda: env_steps_logged(tmp_path) >= lost_at + 150, 180, "progress with fewer actors")
         assert thread.is_alive()
         cluster.add_node(num_cpus=1)
-        thread.join(180)
+        # The lost actor restarts on the new node and gets the weights while the run goes on (asked
+        # before the run ends: at its end the run ends its actors).
+        versions: list[int] = []
+
+        def restarted_with_weights() -> bool:
+            version = _version(ray, remote[0], versions)
+            return version is not None and version >= 0
+
+        wait_for(restarted_with_weights, 180, "the restarted actor to get weights")
+        assert thread.is_alive()
+        stop_thread(thread, result, timeout=120)
         assert "error" not in result, result.get("error")
         summary = result["summary"]
-        assert summary.counters.env_steps == 1200 and summary.worker_restarts >= 1
-        assert ray.get(remote[0].actor.version.remote(), timeout=60) >= 0  # restarted, has weights
-        backend.release_kept()
+        assert summary.counters.env_steps > lost_at and summary.worker_restarts >= 1
     finally:
         if thread is not None:
             stop_thread(thread, result)
