@@ -68,6 +68,6 @@ def test_a_file_with_several_seeds_is_refused(tmp_path):
 
 def test_the_readme_block_is_replaced_between_the_l4_markers():
     text = "x\n<!-- l4-table -->\nold\n<!-- /l4-table -->\ny"
-    assert l4_table.replace_block(text, "new", l4_table.README_MARKERS) == (
+    assert l4_table.l2_table.replace_block(text, "new", l4_table.README_MARKERS) == (
         "x\n<!-- l4-table -->\nnew\n<!-- /l4-table -->\ny"
     )

@@ -309,28 +309,19 @@ def machine_pace(seconds: float = 10.0) -> dict:
     Why: the same code and recipe logged 69 to 126 learner updates/s on different days here, so
     wall-clock times to target from different days mix the arm with the machine. Each seed records
     this pace just before it trains; a reader compares arms by it, or by transitions to target."""
-    import numpy as np
     import torch
+    from bench_learner import ACT_DIM, OBS_DIM, filled_replay  # the learner benchmark's random data
 
     from rvop_dist.config import SACConfig
     from rvop_dist.sac.learner import SACLearner
-    from rvop_dist.types import Batch
 
-    obs_dim, act_dim, rows = 180, 2, 256
-    rng = np.random.default_rng(0)
-    batch = Batch(
-        obs=rng.standard_normal((rows, obs_dim), dtype=np.float32),
-        action=rng.uniform(-1, 1, (rows, act_dim)).astype(np.float32),
-        reward=rng.standard_normal(rows, dtype=np.float32),
-        next_obs=rng.standard_normal((rows, obs_dim), dtype=np.float32),
-        done=np.zeros(rows, np.float32),
-        policy_version=np.zeros(rows, np.int64),
-    )
+    rows = 256
+    batch = filled_replay(rows).sample(rows)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         cfg = SACConfig(preset="custom", hidden_sizes=(128, 128), batch_size=rows)
-        learner = SACLearner(cfg, obs_dim=obs_dim, act_dim=act_dim, device="cpu", seed=0)
+        learner = SACLearner(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device="cpu", seed=0)
         for _ in range(10):  # allocator and Adam state
             learner.update(batch)
         updates, start = 0, time.perf_counter()

@@ -48,11 +48,16 @@ ARMS: dict[str, list[str]] = {
 }
 
 
-def seed_row(result: dict) -> dict:
-    """One seed's figures from a bench_learning result file holding that one seed."""
+def only_seed(result: dict) -> dict:
+    """The one seed of a bench_learning result file (the screens keep one seed per file)."""
     if len(result["seeds"]) != 1:
         raise ValueError(f"{result['tag']}: expected one seed per file, found {len(result['seeds'])}")
-    seed = result["seeds"][0]
+    return result["seeds"][0]
+
+
+def seed_row(result: dict) -> dict:
+    """One seed's figures from a bench_learning result file holding that one seed."""
+    seed = only_seed(result)
     last = seed["points"][-1]
     roles = seed["cpu"]["roles"]
     busy = seed["cpu"].get("machine_core_busy_percent") or []
@@ -167,6 +172,15 @@ def replace_block(text: str, table: str, markers: tuple[str, str] = README_MARKE
     return f"{head}{start}{table}{end}{tail}"
 
 
+def write_into_readme(readme: Path, table: str, markers: tuple[str, str] = README_MARKERS) -> None:
+    """Rewrite ``readme``'s block between ``markers`` with ``table`` (temporary file, then rename)."""
+    text = replace_block(readme.read_text(), table, markers)
+    tmp = readme.with_suffix(".tmp")
+    tmp.write_text(text)
+    tmp.replace(readme)
+    print(f"table written into {readme}")
+
+
 def plot(arms: dict[str, list[dict]], path: Path) -> None:
     import matplotlib
 
@@ -215,11 +229,7 @@ def main(argv: list[str] | None = None) -> None:
     table = markdown(arms)
     print(table)
     if args.readme:
-        text = replace_block(args.readme.read_text(), table)
-        tmp = args.readme.with_suffix(".tmp")
-        tmp.write_text(text)
-        tmp.replace(args.readme)
-        print(f"table written into {args.readme}")
+        write_into_readme(args.readme, table)
     if args.png:
         plot(arms, args.png)
         print(f"plot: {args.png}")

@@ -18,7 +18,7 @@ import math
 from pathlib import Path
 
 import l2_table
-from l2_table import RESULTS, _cell, replace_block
+from l2_table import RESULTS, _cell
 
 BUDGET_S = 2700
 SCENES = ("2-3", "2-4", "5-3")
@@ -42,16 +42,14 @@ README_MARKERS = ("<!-- l4-table -->\n", "\n<!-- /l4-table -->")
 
 def seed_row(result: dict) -> dict:
     """One seed's figures at its last checkpoint, from a result file holding that one seed."""
-    if len(result["seeds"]) != 1:
-        raise ValueError(f"{result['tag']}: expected one seed per file, found {len(result['seeds'])}")
-    seed = result["seeds"][0]
+    seed = l2_table.only_seed(result)
     last = seed["points"][-1]
     row = {
         "seed": seed["seed"],
         "success": last["robot_success"],
         "collisions": last["collision_rate"],
-        # the lowest collision rate any checkpoint had, and that checkpoint's success: what the
-        # arm could ship if one picked its checkpoint on collisions
+        # the lowest collision rate any checkpoint had: what the arm could reach if one picked its
+        # checkpoint on collisions
         "best_collisions": min(p["collision_rate"] for p in seed["points"]),
         "trained_k": last["robot_transitions"] / 1e3,  # from the start point (0: no training)
     }
@@ -105,11 +103,7 @@ def main(argv: list[str] | None = None) -> None:
     table = markdown(arms)
     print(table)
     if args.readme:
-        text = replace_block(args.readme.read_text(), table, README_MARKERS)
-        tmp = args.readme.with_suffix(".tmp")
-        tmp.write_text(text)
-        tmp.replace(args.readme)
-        print(f"table written into {args.readme}")
+        l2_table.write_into_readme(args.readme, table, README_MARKERS)
 
 
 if __name__ == "__main__":
