@@ -97,6 +97,23 @@ def test_make_start_keeps_a_finished_start_and_refuses_a_folder_it_cannot_resume
         bench_learning.make_start(2, tmp_path, [], [], 60, 0)
 
 
+def test_a_start_cut_short_writes_no_record_so_the_same_command_resumes_it(tmp_path, monkeypatch, capsys):
+    from types import SimpleNamespace
+
+    def stopped(cmd, run_dir, keep, log_path, budget_s, **kwargs):  # a SIGINT before phase 2
+        run_dir.mkdir(parents=True)
+        (run_dir / "metrics.csv").write_text(
+            "step,wall_time,name,value\n9,0,time/wall_seconds,300\n9,0,curriculum/phase,0\n"
+        )
+        return SimpleNamespace(returncode=130), None, 300.0
+
+    monkeypatch.setattr(bench_learning, "supervise", stopped)
+    with pytest.raises(SystemExit):
+        bench_learning.make_start(1, tmp_path, [], [], 3600, 0)
+    assert not (tmp_path / "seed1-start.json").exists()  # else the queue would skip the start
+    assert "run the same command again" in capsys.readouterr().out
+
+
 def test_l4_is_a_forking_rung_on_the_crossings():
     ladder = bench_learning.LADDERS["L4"]
     assert ladder.forks_start and ladder.budget_s == 45 * 60

@@ -491,7 +491,16 @@ def make_start(
             )
         return reached_at is not None and wall - reached_at >= extra_s
 
+    total_budget_s = budget_s + (done_s if resume is not None else 0.0)
     proc, monitor, wall = supervise(cmd, run_dir, None, log_path, budget_s, started=started, enough=enough)
+    _, trained_s = training_past_phase(run_dir, L4_START_PHASE)
+    if not (enough() or trained_s >= total_budget_s):  # a stop or a crash cut it short: no record
+        print(
+            f"start seed {seed}: cut short at {trained_s:.0f} s of training (return code "
+            f"{proc.returncode}); run the same command again to resume it",
+            flush=True,
+        )
+        raise SystemExit(1)
     final = latest_checkpoint(run_dir)
     counters = json.loads((final / "counters.json").read_text())["counters"] if final else {}
     record = {
