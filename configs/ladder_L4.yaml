@@ -10,3 +10,11 @@ train:
     - until_env_steps: 100000000
       scenes: {"2-3": 0.35, "2-4": 0.35, "1-3": 0.15, "1-4": 0.15}
   idle_eval_scenes: ""
+# What the shipped run switched to after phase 2 (models/rvop-sac-cpu/TRAINING.md, segments 6-7),
+# from the start's 10 Hz / gate ratio 1/3 / lr 5e-4: the evaluation protocol's rate and gates.
+env:
+  gate_ratio: null
+  control:
+    hz: 25.0
+sac:
+  lr: 0.0002

@@ -119,5 +119,13 @@ def test_l4_is_a_forking_rung_on_the_crossings():
     assert ladder.forks_start and ladder.budget_s == 45 * 60
     assert {"2-3", "2-4"} <= set(ladder.scenes)
     cfg = load_config([ROOT / p for p in bench_learning.L4_START_CONFIGS], list(bench_learning.L4_START_SETS))
-    assert cfg.env.control.hz == 25 and cfg.replay.snapshot and cfg.train.curriculum_gate > 0
+    # the start begins as the shipped run began (10 Hz, gate ratio 1/3, lr 5e-4) ...
+    assert cfg.env.control.hz == 10 and cfg.env.gate_ratio is not None and cfg.sac.lr == 5e-4
+    assert cfg.replay.snapshot and cfg.train.curriculum_gate > 0
     assert len(cfg.train.curriculum) > bench_learning.L4_START_PHASE
+    # ... and its arms switch to what the shipped run switched to later (25 Hz, own gates, lr 2e-4)
+    arm = load_config(
+        [*(ROOT / p for p in bench_learning.L4_START_CONFIGS), ROOT / "configs" / "ladder_L4.yaml"],
+        list(bench_learning.L4_START_SETS),
+    )
+    assert arm.env.control.hz == 25 and arm.env.gate_ratio is None and arm.sac.lr == 2e-4

@@ -28,15 +28,15 @@ Protocol (issue 10), per seed:
    robot transitions and updates.
 
 L4 (issue 28, crossing traffic; docs/research-contact-trade.md): every arm starts from one shared
-start point, a run of today's shipped recipe (``L4_START``: the ship configs at 25 Hz) trained by
-``--make-start`` until the curriculum is past phase 1 (the success gate or the step count moves it
-to 2-0...2-4) and ``--start-extra-s`` more, its final checkpoint with its replay snapshot kept
-under ``--start-dir`` (runs/l4_start/seedS). An arm forks it (``run_dir.fork_run``: config,
-counters, learner, workers and replay) and continues with ``launch --resume`` plus
-configs/ladder_L4.yaml (crossing scenes only) and the arm's ``--config``/``--set``; seed S is the
-start point seedS (three seeds need three start points). The start checkpoint is the first point
-of every arm's curve, and wall times, transitions and updates count from it. Each point is scored on
-robot collisions (``collision_rate``, per scene) as well as robot success.
+start point, a run of today's shipped recipe (``L4_START``: the ship configs at 10 Hz, as the
+shipped run began) trained by ``--make-start`` until the curriculum is past phase 1 (the success
+gate or the step count moves it to 2-0...2-4) and ``--start-extra-s`` more, its final checkpoint
+with its replay snapshot kept under ``--start-dir`` (runs/l4_start/seedS). An arm forks it
+(``run_dir.fork_run``: config, counters, learner, workers and replay) and continues with ``launch
+--resume`` plus configs/ladder_L4.yaml (crossing scenes only) and the arm's ``--config``/``--set``;
+seed S is the start point seedS (three seeds need three start points). The start checkpoint is the
+first point of every arm's curve, and wall times, transitions and updates count from it. Each point
+is scored on robot collisions (``collision_rate``, per scene) as well as robot success.
 
 ``--checkpoints PATH ...`` skips training and evaluates checkpoints of a longer run instead (each
 PATH a checkpoint folder or a run folder; e.g. the copies kept of the shipped policy's training):
@@ -88,9 +88,12 @@ class Ladder:
     forks_start: bool = False  # every seed continues from a shared start point (L4, ``--make-start``)
 
 
-# L4's start point: today's shipped recipe (models/rvop-sac-cpu/TRAINING.md: the ship configs, then
-# 25 Hz, each scene's own gate ratio and lr 2e-4) from step 0, with replay snapshots, no idle
-# evaluation. ``--make-start`` stops it once the curriculum is past phase 1.
+# L4's start point: today's shipped run as it began (models/rvop-sac-cpu/TRAINING.md, segments 1-2:
+# the ship configs at the curriculum's 10 Hz and gate ratio 1/3, lr 5e-4) from step 0, with replay
+# snapshots, no idle evaluation. ``--make-start`` stops it once the curriculum is past phase 1. The
+# arms then switch to what the shipped run switched to later (25 Hz, each scene's own gate ratio,
+# lr 2e-4: configs/ladder_L4.yaml). A 25 Hz start was tried first: 2.5x the steps per second of
+# driving, still in phase 0 after 40 min of training, where the shipped run had passed it at 25 min.
 L4_START_CONFIGS = (
     "configs/curriculum.yaml",
     "configs/train_cpu.yaml",
@@ -98,9 +101,6 @@ L4_START_CONFIGS = (
     "configs/ship_cpu.yaml",
 )
 L4_START_SETS = (
-    "env.control.hz=25",
-    "env.gate_ratio=null",
-    "sac.lr=0.0002",
     "replay.snapshot=true",
     'train.idle_eval_scenes=""',
 )
