@@ -143,6 +143,38 @@ def test_snapshot_round_trip(tmp_path, n):
     assert stored_ids(restored) == stored_ids(buffer)
 
 
+@pytest.mark.parametrize("filled", [7, 23])  # a ring not yet full, a wrapped one
+@pytest.mark.parametrize("n", [0, 4, 30])
+def test_keep_newest_keeps_the_latest_rows_in_order_and_goes_on_filling(filled, n):
+    buffer = ReplayBuffer(10, OBS, ACT, seed=3)
+    buffer.add(rows(0, filled))
+    rng_before = buffer.rng_state()
+    newest = list(range(filled))[-10:][-n:] if n else []  # what the ring held, oldest first
+    buffer.keep_newest(n)
+    assert stored_ids(buffer) == newest and buffer.inserted_total == filled
+    assert buffer.rng_state() == rng_before
+    for name in Batch.FIELDS:  # every field moved with its row
+        np.testing.assert_array_equal(
+            buffer._data[name][: len(buffer)], getattr(rows(0, filled), name)[newest]
+        )
+    buffer.add(rows(100, 3))  # the next rows follow the kept ones (a full ring overwrites the oldest)
+    expected = (newest + [100, 101, 102])[-10:]
+    assert sorted(stored_ids(buffer)) == sorted(expected) and len(buffer) == len(expected)
+
+
+def test_compressed_snapshot_is_smaller_and_reads_back_the_same(tmp_path):
+    buffer = ReplayBuffer(4000, OBS, ACT, seed=1)
+    buffer.add(rows(0, 3000))
+    plain, packed = tmp_path / "plain.arrow", tmp_path / "zstd.arrow"
+    buffer.save_snapshot(plain)
+    buffer.save_snapshot(packed, compression="zstd")
+    assert packed.stat().st_size < plain.stat().st_size / 2  # row numbers repeated across columns
+    a, b = ReplayBuffer.from_snapshot(plain), ReplayBuffer.from_snapshot(packed)
+    for name in Batch.FIELDS:
+        np.testing.assert_array_equal(a._data[name][: len(a)], b._data[name][: len(b)])
+    np.testing.assert_array_equal(a.sample(20).reward, b.sample(20).reward)
+
+
 def test_snapshot_overwrite_is_atomic_and_leaves_no_temp_files(tmp_path):
     path = tmp_path / "replay.arrow"
     buffer = ReplayBuffer(10, OBS, ACT)

@@ -83,17 +83,29 @@ def save_checkpoint(
     return final
 
 
+def rewrite_manifest(folder: Path) -> None:
+    """Describe ``folder``'s files anew, keeping its write-order ``sequence``: for a checkpoint
+    whose replay snapshot was deliberately replaced (a trimmed copy, ``tools/keep_run.py``)."""
+    sequence = _written(Path(folder))[0]
+    atomic_write_text(
+        Path(folder) / MANIFEST, json.dumps({"sequence": sequence, **_manifest(Path(folder))}, indent=2)
+    )
+
+
 def _manifest(folder: Path) -> dict[str, Any]:
     files = {}
-    for path in sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")):
+    for path in sorted(
+        p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".") and p.name != MANIFEST
+    ):
         entry: dict[str, Any] = {"bytes": path.stat().st_size}
         if path.name in _HASHED:
-            entry["sha256"] = _sha256(path)
+            entry["sha256"] = sha256(path)
         files[path.name] = entry
     return {"files": files}
 
 
-def _sha256(path: Path) -> str:
+def sha256(path: Path) -> str:
+    """A file's SHA-256, read in 1 MiB pieces (replay snapshots are large)."""
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
         while chunk := fh.read(1 << 20):
@@ -171,7 +183,7 @@ def checkpoint_problem(folder: Path) -> str | None:
                 return (
                     f"{path} is damaged (truncated or grown: {size} bytes, written with {entry.get('bytes')})"
                 )
-            if "sha256" in entry and _sha256(path) != entry["sha256"]:
+            if "sha256" in entry and sha256(path) != entry["sha256"]:
                 return f"{path} is damaged (its contents changed after it was written)"
     try:
         _read_counters(folder / "counters.json")

@@ -144,6 +144,23 @@ class ReplayBuffer:
         self.inserted_total = int(meta["inserted_total"])
         self._rng.bit_generator.state = meta["rng_state"]
 
+    def keep_newest(self, n: int) -> None:
+        """Drop all but the ``n`` most recent rows, kept oldest first from row 0 (a ring not yet
+        full), so the buffer goes on filling after them. ``inserted_total`` and the sampling RNG
+        stay: a trimmed copy of a run's replay (``tools/keep_run.py``) continues the same counts."""
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
+        n = min(int(n), self._size)
+        # storage order of the newest n rows, oldest first: the ring's write position is the oldest
+        # row once full, row 0 before that
+        oldest = self._pos if self._size == self.capacity else 0
+        order = (oldest + np.arange(self._size - n, self._size)) % self.capacity
+        for array in self._data.values():
+            kept = array[order]  # fancy indexing copies, so the write below cannot alias
+            array[:n] = kept
+        self._size = n
+        self._pos = n % self.capacity
+
     def state_dict(self) -> dict[str, Any]:
         """Counters, RNG state and copies of the filled rows (storage order)."""
         state = self._meta()
@@ -170,13 +187,21 @@ class ReplayBuffer:
         meta = self._meta() | {"crc32": checksums} | ({"extra": extra} if extra else {})
         return pa.Table.from_arrays(arrays, names=list(Batch.FIELDS), metadata={_META_KEY: json.dumps(meta)})
 
-    def save_snapshot(self, path: str | Path, *, extra: dict[str, Any] | None = None) -> None:
+    def save_snapshot(
+        self, path: str | Path, *, extra: dict[str, Any] | None = None, compression: str | None = None
+    ) -> None:
         """Write the buffer to an Arrow IPC file at ``path`` atomically (old file kept on failure).
-        ``extra``: JSON-able state of the owner, kept in the metadata (``load_snapshot`` returns it)."""
+        ``extra``: JSON-able state of the owner, kept in the metadata (``load_snapshot`` returns it).
+        ``compression``: ``"zstd"`` or ``"lz4"`` compresses each record batch (smaller files to keep
+        or ship, slower to write); ``load_snapshot`` reads either kind."""
         table = self._arrow_table(extra)
+        options = pa.ipc.IpcWriteOptions(compression=compression)
 
         def write(tmp: Path) -> None:
-            with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, table.schema) as writer:
+            with (
+                pa.OSFile(str(tmp), "wb") as sink,
+                pa.ipc.new_file(sink, table.schema, options=options) as writer,
+            ):
                 writer.write_table(table, max_chunksize=_SNAPSHOT_CHUNK_ROWS)
 
         atomic_write(Path(path), write)
