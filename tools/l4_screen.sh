@@ -18,11 +18,32 @@ bench() {  # log name, then bench_learning arguments
   (cd "$TREE" && PYTHONPATH=$TREE "$PY" tools/bench_learning.py --ladder L4 "$@") > "$OUT/logs/L4-$name.log" 2>&1
   echo "$(date +%T) $name: exit $?"
 }
+# runs/ does not outlive a session, so a start point is kept in the repository (tools/keep_run.py:
+# its final checkpoint, the replay trimmed to its newest KEPT_ROWS rows, zstd, in small parts) as
+# models/<start name>/seed1, and every arm, in this session or a later one, forks that kept copy.
+KEPT_ROWS=200000
+kept_of() { echo "$HERE/models/$(basename "$1" | tr _ -)"; }
 start() {  # start folder, then extra arguments
   local dir=$1; shift
+  local kept; kept=$(kept_of "$dir")
   hold
-  if [ -e "$HERE/$dir/seed1-start.json" ]; then echo "start $dir: made before, kept"; return; fi
-  bench "start-$(basename "$dir")" --make-start --first-seed 1 --seeds 1 --start-dir "$HERE/$dir" "$@"
+  if [ ! -e "$HERE/$dir/seed1" ] && [ -e "$kept/seed1/KEPT.json" ]; then  # a later session: put it back
+    (cd "$HERE" && "$PY" tools/keep_run.py --restore "$kept/seed1" "$dir/seed1") || return
+    if [ -e "$kept/seed1-start.json" ]; then cp "$kept/seed1-start.json" "$HERE/$dir/"; fi
+  fi
+  if [ ! -e "$HERE/$dir/seed1-start.json" ]; then
+    bench "start-$(basename "$dir")" --make-start --first-seed 1 --seeds 1 --start-dir "$HERE/$dir" "$@"
+    [ -e "$HERE/$dir/seed1-start.json" ] || return  # cut short: the same command resumes it
+  fi
+  if [ ! -e "$kept/seed1-start.json" ]; then  # a start just made: keep it, then fork the kept copy
+    rm -rf "$kept/seed1"
+    (cd "$HERE" && "$PY" tools/keep_run.py "$dir/seed1" --out "$kept/seed1" --replay-rows $KEPT_ROWS) || return
+    mv "$HERE/$dir/seed1" "$HERE/$dir/seed1-untrimmed"
+    (cd "$HERE" && "$PY" tools/keep_run.py --restore "$kept/seed1" "$dir/seed1") || return
+    cp "$HERE/$dir/seed1-start.json" "$kept/"
+    rm -rf "$HERE/$dir/seed1-untrimmed"
+  fi
+  echo "start $dir: ready (kept in $kept)"
 }
 arm() {  # tag, then bench_learning arguments
   local tag=$1; shift
