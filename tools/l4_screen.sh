@@ -48,7 +48,10 @@ start() {  # start folder, then extra arguments
 arm() {  # tag, then bench_learning arguments
   local tag=$1; shift
   hold
-  if [ -e "$OUT/L4-$tag/result.json" ]; then echo "$tag: done before, skipped"; return; fi
+  # done before: in this session's runs/, or reported (copied to docs/learning) by an earlier one
+  if [ -e "$OUT/L4-$tag/result.json" ] || [ -e "$HERE/docs/learning/L4-$tag-2700s.json" ]; then
+    echo "$tag: done before, skipped"; return
+  fi
   bench "$tag" --first-seed 1 --seeds 1 --tag "$tag" --out "$OUT/L4-$tag" "$@"
 }
 start runs/l4_start
