@@ -20,6 +20,7 @@ over, the oldest rows do not. Compare only runs that continue the same kept copy
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import shutil
 import sys
@@ -76,17 +77,14 @@ def keep(run_dir: Path, out: Path, replay_rows: int | None, part_mb: float) -> d
             {"file": snapshot.name, "rows": rows, "kept_rows": len(buffer), "bytes": kept.stat().st_size}
         )
         del buffer
-    rewrite_manifest(target)  # the manifest describes the restored folder: the kept snapshots
-    parts = []
+    rewrite_manifest(target)  # the copied manifest's sequence, describing the kept snapshots
     for entry in replays:
         pieces = split(target / entry["file"], int(part_mb * 2**20))
         entry["parts"] = {p.name: sha256(p) for p in pieces}
-        parts += pieces
     atomic_write_text(tmp / "checkpoints" / "LATEST", folder.name)
     record = {
         "source": str(run_dir),
         "checkpoint": folder.name,
-        "counters": json.loads((folder / "counters.json").read_text()),
         "replay": replays,
         "trimmed": replay_rows is not None and any(e["kept_rows"] < e["rows"] for e in replays),
         "restore": f"python tools/keep_run.py --restore {out} RUN_DIR",
@@ -111,17 +109,17 @@ def restore(kept: Path, run_dir: Path) -> Path:
         with open(target / entry["file"], "wb") as joined:
             for name, digest in entry["parts"].items():
                 part = kept / "checkpoints" / record["checkpoint"] / name
-                if not part.is_file() or sha256(part) != digest:
+                data = part.read_bytes() if part.is_file() else b""
+                if hashlib.sha256(data).hexdigest() != digest:
                     shutil.rmtree(tmp)
                     raise SystemExit(
                         f"{part} is missing or damaged (its SHA-256 is not the one in {record_path})"
                     )
-                joined.write(part.read_bytes())
+                joined.write(data)
     problem = checkpoint_problem(target)
     if problem is not None:
         shutil.rmtree(tmp)
         raise SystemExit(f"restored checkpoint is not intact: {problem}")
-    tmp.parent.mkdir(parents=True, exist_ok=True)
     tmp.rename(run_dir)
     return run_dir / "checkpoints" / record["checkpoint"]
 
