@@ -1,6 +1,7 @@
 #!/bin/bash
 # The L2 lever screen of issue 26 as a queue: one arm and seed at a time (each ~30 min of training
-# plus ~8 min of evaluation), skipping those whose result.json exists, so it can be restarted.
+# plus ~8 min of evaluation), skipping those whose result.json exists here or which an earlier
+# session reported in docs/learning (L2-TAG-1800s.json), so it can be restarted in a new checkout.
 #   bash tools/l2_screen.sh [TREE]      # TREE: a git worktree to run from (default: this checkout)
 # Running from a separate worktree keeps code edits in this checkout out of a run in progress:
 #   git worktree add /work/evaltree HEAD && ln -s "$PWD/runs" /work/evaltree/runs
@@ -16,7 +17,10 @@ mkdir -p "$OUT/logs"
 arm() {  # tag, config, then bench_learning arguments
   local tag=$1 config=$2; shift 2
   while [ -e "$OUT/HOLD" ]; do sleep 10; done
-  if [ -e "$OUT/L2-$tag/result.json" ]; then echo "$tag: done before, skipped"; return; fi
+  # done before: in this session's runs/, or reported (copied to docs/learning) by an earlier one
+  if [ -e "$OUT/L2-$tag/result.json" ] || [ -e "$HERE/docs/learning/L2-$tag-1800s.json" ]; then
+    echo "$tag: done before, skipped"; return
+  fi
   echo "$(date +%T) $tag: $*"
   (cd "$TREE" && PYTHONPATH=$TREE "$PY" tools/bench_learning.py --ladder L2 --config "$config" \
       --tag "$tag" --out "$OUT/L2-$tag" "$@") > "$OUT/logs/$tag.log" 2>&1
