@@ -3,6 +3,7 @@
 (a) ``env.contact_ends_robot``: a contact ends the robot, without the reach bonus, terminal.
 (b) ``env.reward.per_second``: a second of driving earns the same at every control rate.
 (c) ``env.reward.contact_penalty``: one penalty when a contact begins, not one per step in it.
+(a) and (c) together: the contact is terminal and costs that one penalty.
 Defaults stay the original's: without the options nothing changes (the other reward tests).
 """
 
@@ -115,6 +116,24 @@ def test_a_contact_is_one_penalty_when_it_begins_not_one_per_step():
         np.array(contact), np.where(np.arange(11)[:, None] == 0, -5.0, 0.0) * [1, 1]
     )
     assert all((t == 0).all() for t in robot_terms)  # the per-step collision terms are off
+
+
+def test_a_priced_contact_ends_the_robot_with_one_penalty_and_nothing_after():
+    # (a) with (c): the contact step is terminal and pays exactly -P in its contact term (no
+    # per-step collision terms), so a crash costs more than the continuation it cuts off.
+    cfg = EnvConfig(contact_ends_robot=True, reward=RewardConfig(contact_penalty=300.0))
+    env = MultiRobotEnv(cfg)
+    env.reset(layout=layout())
+    _, hit = steps_until_contact(env)
+    assert hit.terminated[:2].all() and hit.info.crashed[:2].all()
+    np.testing.assert_array_equal(hit.info.reward_terms["contact"][:2], [-300.0, -300.0])
+    assert (hit.info.reward_terms["robot_collision"] == 0).all() and hit.info.reward_terms["contact"][2] == 0
+    others = sum(
+        hit.info.reward_terms[t][:2] for t in ("time", "goal", "robot_proximity", "obstacle_proximity")
+    )
+    np.testing.assert_allclose(hit.reward[:2], others - 300.0)  # the step's total: its terms plus -P
+    after = env.step(AT_EACH_OTHER)
+    assert (after.reward[:2] == 0).all() and not after.terminated[:2].any()
 
 
 def test_the_evaluation_protocol_turns_the_contact_ending_off():

@@ -60,6 +60,9 @@ arm recipe
 arm shipped --checkpoints "$HERE/models/rvop-sac-cpu"
 arm contact_ends --config configs/objective_contact_ends.yaml
 arm per_second --config configs/objective_per_second.yaml
+# (a) alone taught the policy to crash (collisions 0.11 -> 0.80 in 45 min): a crash priced above the
+# continuation it cuts off, (a) with (c) at 300
+arm contact_ends_priced --config configs/objective_contact_ends_priced.yaml
 arm contact_event --config configs/objective_contact_event.yaml
 arm contact_event300 --config configs/objective_contact_event.yaml --set env.reward.contact_penalty=300
 # (d) changes the observation from step 1: its own start point, trained with the margin from step 0

@@ -28,6 +28,11 @@ ARMS: dict[str, list[str]] = {
     "shipped model (no training)": ["L4-shipped"],
     "recipe (original objective)": ["L4-recipe", "L4-recipe-seed2", "L4-recipe-seed3"],
     "(a) contact ends the robot": ["L4-contact_ends", "L4-contact_ends-seed2", "L4-contact_ends-seed3"],
+    "(a+c) contact ends, penalty 300": [
+        "L4-contact_ends_priced",
+        "L4-contact_ends_priced-seed2",
+        "L4-contact_ends_priced-seed3",
+    ],
     "(b) rate-invariant units": ["L4-per_second", "L4-per_second-seed2", "L4-per_second-seed3"],
     "(c) contact as one event": ["L4-contact_event", "L4-contact_event-seed2", "L4-contact_event-seed3"],
     "(c) one event, penalty 300": [
