@@ -23,24 +23,22 @@ from l2_table import RESULTS, _cell
 BUDGET_S = 2700
 SCENES = ("2-3", "2-4", "5-3")
 
+
+def three_seeds(tag: str) -> list[str]:
+    """An arm's result files: seed 1 as ``L4-<tag>``, further seeds as ``L4-<tag>-seed<S>``."""
+    return [f"L4-{tag}", f"L4-{tag}-seed2", f"L4-{tag}-seed3"]
+
+
 # Arm name -> result files (names in RESULTS, without "-2700s.json"); tags as in tools/l4_screen.sh
 ARMS: dict[str, list[str]] = {
     "shipped model (no training)": ["L4-shipped"],
-    "recipe (original objective)": ["L4-recipe", "L4-recipe-seed2", "L4-recipe-seed3"],
-    "(a) contact ends the robot": ["L4-contact_ends", "L4-contact_ends-seed2", "L4-contact_ends-seed3"],
-    "(a+c) contact ends, penalty 300": [
-        "L4-contact_ends_priced",
-        "L4-contact_ends_priced-seed2",
-        "L4-contact_ends_priced-seed3",
-    ],
-    "(b) rate-invariant units": ["L4-per_second", "L4-per_second-seed2", "L4-per_second-seed3"],
-    "(c) contact as one event": ["L4-contact_event", "L4-contact_event-seed2", "L4-contact_event-seed3"],
-    "(c) one event, penalty 300": [
-        "L4-contact_event300",
-        "L4-contact_event300-seed2",
-        "L4-contact_event300-seed3",
-    ],
-    "(d) margin from step 0": ["L4-margin", "L4-margin-seed2", "L4-margin-seed3"],
+    "recipe (original objective)": three_seeds("recipe"),
+    "(a) contact ends the robot": three_seeds("contact_ends"),
+    "(a+c) contact ends, penalty 300": three_seeds("contact_ends_priced"),
+    "(b) rate-invariant units": three_seeds("per_second"),
+    "(c) contact as one event": three_seeds("contact_event"),
+    "(c) one event, penalty 300": three_seeds("contact_event300"),
+    "(d) margin from step 0": three_seeds("margin"),
 }
 README_MARKERS = ("<!-- l4-table -->\n", "\n<!-- /l4-table -->")
 
