@@ -10,7 +10,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-from bench_learner import OBS_DIM, PlainSAC, filled_replay, main  # noqa: E402
+from bench_learner import OBS_DIM, VARIANTS, PlainSAC, filled_replay, main  # noqa: E402
 
 from rvop_dist.config import SACConfig  # noqa: E402
 
@@ -38,3 +38,14 @@ def test_plain_sac_steps_all_three_losses_and_moves_its_targets_by_tau():
         torch.testing.assert_close(new, (1 - cfg.tau) * old + cfg.tau * online)
     assert any(not torch.equal(a, b) for a, b in zip(actor_before, sac.actor_trunk.parameters(), strict=True))
     assert sac.log_alpha.item() != alpha_before
+
+
+def test_every_variant_times_real_updates(tmp_path):
+    # each row of the table must build its learner and run; a variant whose settings the config
+    # rejects (e.g. LayerNorm with crossq) would fail here, not in a benchmark run hours later
+    out = tmp_path / "rows.json"
+    argv = ["--presets", "2x64", "--batches", "32", "--threads", "1", "--variants", *VARIANTS]
+    main([*argv, "--repeats", "1", "--updates", "2", "--replay-rows", "256", "--json", str(out)])
+    rows = json.loads(out.read_text())
+    assert [row["variant"] for row in rows] == list(VARIANTS)
+    assert all(row["updates_per_s"] > 0 for row in rows)

@@ -53,9 +53,10 @@ PRESETS = {
     "2x512": (512, 512),
     "paper 4x1024": (1024,) * 4,
 }
-# sac.* settings of each variant; all but delay2 and crossq are today's maths (delay2 steps the actor
-# half as often; crossq, issue 26 item 3, is CrossQ with its paper's settings: batch renormalisation,
-# no target critics, one critic pass over 2 x batch rows, the actor on every 3rd update)
+# sac.* settings of each variant; all but delay2, crossq and layernorm are today's maths (delay2 steps
+# the actor half as often; crossq, issue 26 item 3, is CrossQ with its paper's settings: batch
+# renormalisation, no target critics, one critic pass over 2 x batch rows, the actor on every 3rd
+# update; layernorm adds a LayerNorm after each critic Linear)
 _ENSEMBLE: dict[str, object] = {"critic_ensemble": True, "critic_obs_reuse": True}
 VARIANTS: dict[str, dict[str, object]] = {
     "today": {},
@@ -68,6 +69,15 @@ VARIANTS: dict[str, dict[str, object]] = {
     "delay2": {"policy_delay": 2},
     "delay2+ensemble+reuse+fused": {"policy_delay": 2, **_ENSEMBLE, "adam_impl": "fused"},
     "crossq": {"crossq": True},
+    # the L2 screen's LayerNorm arm (today's path) and LayerNorm on the recipe's path: what the
+    # normalisation costs per update, which the screen's wall clock folds in with the machine's pace
+    "layernorm": {"critic_layer_norm": True},
+    "layernorm+delay2+ensemble+reuse+fused": {
+        "critic_layer_norm": True,
+        "policy_delay": 2,
+        **_ENSEMBLE,
+        "adam_impl": "fused",
+    },
     "plain": {},  # PlainSAC, not SACLearner
 }
 
