@@ -70,3 +70,9 @@ def test_a_damaged_part_or_a_used_folder_is_refused(source, tmp_path):
     with pytest.raises(SystemExit, match="damaged"):
         keep_run.restore(kept, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_the_restore_hint_names_a_kept_copy_in_the_repository_relative_to_it(tmp_path):
+    inside = keep_run.REPO / "models" / "l4-start" / "seed1"
+    assert keep_run._shown(inside) == "models/l4-start/seed1"
+    assert keep_run._shown(tmp_path / "kept") == str((tmp_path / "kept").resolve())  # outside: absolute

@@ -33,6 +33,14 @@ from rvop_dist.train.replay import ReplayBuffer, read_snapshot_meta
 RUN_FILES = ("config.yaml", "scene_files.json", "metrics.csv")
 CHECKPOINT_FILES = ("learner.pt", "workers.pt", "counters.json")
 RECORD = "KEPT.json"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _shown(path: Path) -> str:
+    """``path`` as the record shows it: relative to the repository when inside it, so that the
+    committed hint works in any checkout (an absolute /work/... path names one machine's)."""
+    resolved = path.resolve()
+    return str(resolved.relative_to(REPO)) if resolved.is_relative_to(REPO) else str(resolved)
 
 
 def split(path: Path, part_bytes: int) -> list[Path]:
@@ -83,11 +91,11 @@ def keep(run_dir: Path, out: Path, replay_rows: int | None, part_mb: float) -> d
         entry["parts"] = {p.name: sha256(p) for p in pieces}
     atomic_write_text(tmp / "checkpoints" / "LATEST", folder.name)
     record = {
-        "source": str(run_dir),
+        "source": _shown(run_dir),
         "checkpoint": folder.name,
         "replay": replays,
         "trimmed": replay_rows is not None and any(e["kept_rows"] < e["rows"] for e in replays),
-        "restore": f"python tools/keep_run.py --restore {out} RUN_DIR",
+        "restore": f"python tools/keep_run.py --restore {_shown(out)} RUN_DIR",
     }
     atomic_write_text(tmp / RECORD, json.dumps(record, indent=1))
     tmp.rename(out)
