@@ -10,8 +10,9 @@ sac:
   # configs/l2_control.yaml, this recipe before 2026-12-17):
   policy_delay: 2            # L2: median s to 0.9 723 (604-965) against the control's 966 (965-1,568),
                              # final 0.955 (0.910-0.960) against 0.935; to 0.95 no better (1,801 against
-                             # 1,690; each arm misses it on one seed). Delay 3, LayerNorm critics and
-                             # batch 128 x2 were still being screened; n-step 2 and CrossQ-128 lost.
+                             # 1,690; each arm misses it on one seed). n-step 2, CrossQ-128 and batch
+                             # 128 x2 lost on their first seed; LayerNorm critics below; delay 3 is level
+                             # on seed 1 (0.9 at 1,206 s; 0.855 at 400 k), its seeds 2-3 pending.
                              # Per sample it is level with the control (success at 400 k transitions
                              # 0.870 / 0.860; this recipe's 3 seeds 0.865, two of them never at 0.9 on
                              # a slow day): it stays for the cheaper updates below, not for learning more.
@@ -21,7 +22,10 @@ sac:
   critic_ensemble: true      # the twin critics as one batched product per layer
   critic_obs_reuse: true     # the actor step reuses the critic loss's observation features
   adam_impl: fused           # one fused Adam kernel per optimiser
-  critic_layer_norm: false   # L1 at UTD 0.5: worse (0.20 / 0.125 vs 0.625 / 0.70, seeds 0-1)
+  critic_layer_norm: false   # L1 at UTD 0.5: worse (0.20 / 0.125 vs 0.625 / 0.70, seeds 0-1). L2, 3 seeds:
+                             # level per sample (0.895 at 400 k transitions against the control's 0.860),
+                             # behind on wall clock (0.9 at 1,452 s against 966 s): an update costs 0.87x
+                             # alone and ran at 60-84/s in the loop
   obs_norm: none             # built, not measured (runs cut for CPU time)
   # ORCA demonstrations (rvop_dist/demos.py, margin 0.1 m), BC-pretrained actor, 50/50 batches
   # and the BC term: on L1 0.85 / 0.90 (seeds 0-1) against 0.70 / 0.95 for goal features alone, i.e.
