@@ -11,8 +11,8 @@ sac:
   policy_delay: 2            # L2: median s to 0.9 723 (604-965) against the control's 966 (965-1,568),
                              # final 0.955 (0.910-0.960) against 0.935; to 0.95 no better (1,801 against
                              # 1,690; each arm misses it on one seed). n-step 2, CrossQ-128 and batch
-                             # 128 x2 lost on their first seed; LayerNorm critics below; delay 3 is level
-                             # on seed 1 (0.9 at 1,206 s; 0.855 at 400 k), its seeds 2-3 pending.
+                             # 128 x2 lost on their first seed; LayerNorm critics below; delay 3 (3 seeds):
+                             # best final 0.965, 0.95 on all seeds, but 0.9 later (1,085 s): level.
                              # Per sample it is level with the control (success at 400 k transitions
                              # 0.870 / 0.860; this recipe's 3 seeds 0.865, two of them never at 0.9 on
                              # a slow day): it stays for the cheaper updates below, not for learning more.
