@@ -40,10 +40,10 @@ arm recipe2-seed2 configs/recipe_cpu.yaml --first-seed 2 --seeds 1
 arm recipe2-seed3 configs/recipe_cpu.yaml --first-seed 3 --seeds 1
 arm layernorm-seed1 configs/l2_control.yaml --first-seed 1 --seeds 1 --set sac.critic_layer_norm=true
 arm batch128x2-seed1 configs/l2_control.yaml --first-seed 1 --seeds 1 --set sac.batch_size=128 --set train.updates_per_transition=0.5
-# LayerNorm critics won per sample on seed 1 (0.925 at 400 k transitions; 0.9 after 376 k) but lost
-# on wall time at 60 updates/s: seeds 2-3 decide whether the per-sample lead holds
+# LayerNorm critics led per sample on seed 1 (0.925 at 400 k transitions) but not on seeds 2-3
+# (0.895, 0.715) and lost on wall time at 60-84 updates/s: not adopted
 arm layernorm-seed2 configs/l2_control.yaml --first-seed 2 --seeds 1 --set sac.critic_layer_norm=true
 arm layernorm-seed3 configs/l2_control.yaml --first-seed 3 --seeds 1 --set sac.critic_layer_norm=true
-# delay 3 was not ahead per sample on seed 1 (0.855 at 400 k transitions): its seeds run after LayerNorm's
+# delay 3: best final (0.965) and 0.95 on all three seeds, level per sample, 0.9 later than delay 2
 arm delay3-seed2 configs/l2_control.yaml --first-seed 2 --seeds 1 --set sac.policy_delay=3
 arm delay3-seed3 configs/l2_control.yaml --first-seed 3 --seeds 1 --set sac.policy_delay=3
