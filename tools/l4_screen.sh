@@ -63,8 +63,10 @@ arm per_second --config configs/objective_per_second.yaml
 # (a) alone taught the policy to crash (collisions 0.11 -> 0.80 in 45 min): a crash priced above the
 # continuation it cuts off, (a) with (c) at 300
 arm contact_ends_priced --config configs/objective_contact_ends_priced.yaml
-arm contact_event --config configs/objective_contact_event.yaml
-arm contact_event300 --config configs/objective_contact_event.yaml --set env.reward.contact_penalty=300
-# (d) changes the observation from step 1: its own start point, trained with the margin from step 0
+# (d) changes the observation from step 1: its own start point, trained with the margin from step 0.
+# It runs before (c) because the measured trade points at it (docs/research-contact-trade.md, section
+# 1), and because a start point is resumable mid-way, so it can fill the end of a session.
 start runs/l4_start_margin --config configs/objective_margin.yaml
 arm margin --config configs/objective_margin.yaml --start-dir "$HERE/runs/l4_start_margin"
+arm contact_event --config configs/objective_contact_event.yaml
+arm contact_event300 --config configs/objective_contact_event.yaml --set env.reward.contact_penalty=300
