@@ -71,3 +71,32 @@ def test_the_readme_block_is_replaced_between_the_l4_markers():
     assert l4_table.l2_table.replace_block(text, "new", l4_table.README_MARKERS) == (
         "x\n<!-- l4-table -->\nnew\n<!-- /l4-table -->\ny"
     )
+
+
+def test_a_curve_lists_every_checkpoint_of_one_seed():
+    points = [point(0.5, 0.1, 0, {}), point(0.75, 0.05, 1000, {})]
+    points[1]["wall_s"] = 450.4
+    for p, t in zip(points, (21.13, 18.47), strict=True):
+        p["time_to_goal"] = t
+    table = l4_table.curve(result("a", 1, points)).splitlines()
+    assert table[0] == "| checkpoint (s from the start) | 0 | 450 |"
+    assert table[2:] == [
+        "| robot success | 0.500 | 0.750 |",
+        "| collisions per robot | 0.100 | 0.050 |",
+        "| mean time to goal, s | 21.1 | 18.5 |",
+    ]
+
+
+def test_the_plot_draws_every_arm_with_a_result_and_replaces_the_file_whole(tmp_path):
+    write(tmp_path, "L4-a", result("a", 1, [point(0.5, 0.1, 0, {}), point(0.8, 0.05, 10, {})]))
+    write(tmp_path, "L4-s", result("s", 0, [point(0.9, 0.1, 0, {})]))  # one point: a level
+    out = tmp_path / "screen.png"
+    drawn = l4_table.plot(tmp_path, out, {"A": ["L4-a"], "shipped": ["L4-s"], "none yet": ["L4-x"]})
+    assert drawn == ["A", "shipped"]
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [f.name for f in tmp_path.iterdir() if "tmp" in f.name] == []
+
+
+def test_curve_names_a_missing_result_file(tmp_path, capsys):
+    with pytest.raises(SystemExit, match="no result file .*L4-nope-2700s.json"):
+        l4_table.main(["--results", str(tmp_path), "--curve", "L4-nope"])

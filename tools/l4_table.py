@@ -9,11 +9,14 @@ so an arm is scored on both: held-out robot success and collisions per robot on 
 
     python tools/l4_table.py                     # the markdown table
     python tools/l4_table.py --readme README.md  # rewrite the table between the README's markers
+    python tools/l4_table.py --png docs/learning/L4-screen.png  # every arm's curves in one plot
+    python tools/l4_table.py --curve L4-per_second  # one result file, checkpoint by checkpoint
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from pathlib import Path
 
@@ -95,11 +98,71 @@ def markdown(arms: dict[str, list[dict]]) -> str:
     return "\n".join(lines)
 
 
+def curve(result: dict) -> str:
+    """One seed's checkpoints as a markdown table: how an arm got where the screen's table shows it."""
+    points = l2_table.only_seed(result)["points"]
+    head = "| checkpoint (s from the start) | " + " | ".join(f"{p['wall_s']:,.0f}" for p in points) + " |"
+    rows = [
+        ("robot success", lambda p: f"{p['robot_success']:.3f}"),
+        ("collisions per robot", lambda p: f"{p['collision_rate']:.3f}"),
+        ("mean time to goal, s", lambda p: f"{p['time_to_goal']:.1f}"),
+    ]
+    lines = [head, "|---|" + "---|" * len(points)]
+    lines += [f"| {name} | " + " | ".join(fmt(p) for p in points) + " |" for name, fmt in rows]
+    return "\n".join(lines)
+
+
+def plot(folder: Path, path: Path, arms: dict[str, list[str]] = ARMS) -> list[str]:
+    """Success and collisions per checkpoint for every arm with a result (each seed a line; an arm
+    with one point, the shipped model, a dashed level), written atomically. Returns the arms drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    drawn = []
+    for i, (arm, names) in enumerate(arms.items()):
+        files = [f for name in names if (f := folder / f"{name}-{BUDGET_S}s.json").is_file()]
+        drawn += [arm] if files else []
+        for j, file in enumerate(files):
+            points = l2_table.only_seed(json.loads(file.read_text()))["points"]
+            label = arm if j == 0 else None
+            style = {"color": f"C{i}", "lw": 1.8 if j == 0 else 0.9, "label": label}
+            for ax, key in ((top, "robot_success"), (bottom, "collision_rate")):
+                if len(points) == 1:
+                    ax.axhline(points[0][key], ls="--", **style)
+                else:
+                    wall = [p["wall_s"] for p in points]
+                    ax.plot(wall, [p[key] for p in points], marker="o", ms=3, **style)
+    top.set_ylabel("held-out robot success")
+    bottom.set_ylabel("collisions per robot")
+    bottom.set_xlabel("training seconds from the shared start point")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+    top.legend(fontsize=7, loc="best")
+    fig.suptitle("L4 screen: 2-3, 2-4 and 5-3, 20 held-out episodes each per checkpoint", fontsize=9)
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return drawn
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", type=Path, default=RESULTS, help="folder of L4-<tag>-2700s.json files")
     p.add_argument("--readme", type=Path, default=None, help="rewrite the table between its markers")
+    p.add_argument("--png", type=Path, default=None, help="also plot every arm's checkpoints here")
+    p.add_argument("--curve", metavar="NAME", help="print one result file's checkpoints (NAME: L4-<tag>)")
     args = p.parse_args(argv)
+    if args.curve:
+        file = args.results / f"{args.curve}-{BUDGET_S}s.json"
+        if not file.is_file():
+            raise SystemExit(f"--curve: no result file {file}")
+        print(curve(json.loads(file.read_text())))
+        return
     arms = load_arms(args.results)
     if not arms:
         raise SystemExit(f"no L4 screen results in {args.results} (expected L4-<tag>-{BUDGET_S}s.json)")
@@ -107,6 +170,9 @@ def main(argv: list[str] | None = None) -> None:
     print(table)
     if args.readme:
         l2_table.write_into_readme(args.readme, table, README_MARKERS)
+    if args.png:
+        plot(args.results, args.png)
+        print(f"plot: {args.png}")
 
 
 if __name__ == "__main__":
