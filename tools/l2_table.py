@@ -210,6 +210,13 @@ def plot(arms: dict[str, list[dict]], path: Path) -> None:
     axes[0].set_yticks(range(len(names)), names, fontsize=8)
     axes[0].invert_yaxis()
     fig.suptitle("L2 lever screen: each dot a seed, bar the median, dotted the control's median", fontsize=9)
+    save_figure(fig, path)
+
+
+def save_figure(fig, path: Path) -> None:
+    """Write ``fig`` to ``path`` (temporary file, then rename) and close it. l4_table.py shares it."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     tmp = path.with_suffix(".tmp.png")
     fig.savefig(tmp, dpi=110)

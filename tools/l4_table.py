@@ -142,11 +142,7 @@ def plot(folder: Path, path: Path, arms: dict[str, list[str]] = ARMS) -> list[st
         ax.grid(alpha=0.3)
     top.legend(fontsize=7, loc="best")
     fig.suptitle("L4 screen: 2-3, 2-4 and 5-3, 20 held-out episodes each per checkpoint", fontsize=9)
-    fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    l2_table.save_figure(fig, path)
     return drawn
 
 
