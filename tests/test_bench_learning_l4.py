@@ -14,7 +14,7 @@ from rvop_dist.config import load_config
 from rvop_dist.train.backend import LocalBackend
 from rvop_dist.train.checkpoint import latest_checkpoint
 from rvop_dist.train.driver import run
-from rvop_dist.train.run_dir import RunDirError, fork_run
+from rvop_dist.train.run_dir import RunDirError, fork_new_streams, fork_run
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
@@ -52,6 +52,53 @@ def test_a_fork_continues_its_start_with_the_start_replay_and_leaves_it_as_it_wa
     shifted = bench_learning.from_start(points, {"counters": start_counters})
     assert shifted[0] == {"wall_s": 60.0, "robot_transitions": 300, "updates": 50, "robot_success": 0.5}
     assert bench_learning.from_start(points, None) is points
+
+
+def _arm_after_resume(start: Path, arm: Path, new_streams: int | None) -> dict:
+    """Fork ``start`` into ``arm`` (new streams or not), resume 60 env steps on, and return the
+    state of the arm's last checkpoint: the actor's weights and the workers' lanes."""
+    import torch
+
+    fork_run(start, arm, new_streams=new_streams)
+    cfg = load_config([arm / "config.yaml"], [f"run.run_dir={arm}", "train.total_env_steps=260"])
+    run(cfg, LocalBackend(), resume=True)
+    last = latest_checkpoint(arm)
+    assert last is not None
+    learner = torch.load(last / "learner.pt", weights_only=True)
+    workers = torch.load(last / "workers.pt", weights_only=True)
+    return {"checkpoint": last, "actor": learner["actor"], "workers": workers}
+
+
+def _same(a, b) -> bool:
+    import torch
+
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, torch.Tensor):
+        return a.shape == b.shape and bool(torch.equal(a, b))
+    return a == b
+
+
+def test_forks_with_new_streams_are_repeats_of_their_own_and_each_repeat_is_reproducible(tmp_path):
+    start = tmp_path / "start"
+    run(load_config([DEBUG], [f"run.run_dir={start}", "replay.snapshot=true"]), LocalBackend())
+    plain = _arm_after_resume(start, tmp_path / "plain", None)
+    two = _arm_after_resume(start, tmp_path / "two", 2)
+    two_again = _arm_after_resume(start, tmp_path / "two-again", 2)
+    three = _arm_after_resume(start, tmp_path / "three", 3)
+    # the same integer: the same run, bit for bit; another integer (or none): another run
+    assert _same(two["actor"], two_again["actor"]) and _same(two["workers"], two_again["workers"])
+    assert not _same(two["actor"], plain["actor"]) and not _same(two["actor"], three["actor"])
+    assert not _same(two["workers"], three["workers"])
+    # applied once, at the forked checkpoint: a later resume of the arm continues its own streams
+    forked = json.loads((tmp_path / "two" / "fork.json").read_text())
+    assert forked["new_streams"] == 2 and forked["checkpoint"] != two["checkpoint"].name
+    assert fork_new_streams(tmp_path / "two", tmp_path / "two" / "checkpoints" / forked["checkpoint"]) == 2
+    assert fork_new_streams(tmp_path / "two", two["checkpoint"]) is None
+    assert fork_new_streams(tmp_path / "plain", two["checkpoint"]) is None
+    assert fork_new_streams(tmp_path / "not-a-fork", two["checkpoint"]) is None
 
 
 def test_fork_refuses_a_used_folder_and_a_start_without_checkpoint(tmp_path):

@@ -9,6 +9,7 @@
     python tools/bench_learning.py --ladder L4 --make-start       # once: runs/l4_start/seed0, ~1.5 h
     python tools/bench_learning.py --ladder L4 --tag recipe       # an arm: 45 min, then evaluation
     python tools/bench_learning.py --ladder L4 --tag contact_ends --config configs/objective_contact_ends.yaml
+    python tools/bench_learning.py --ladder L4 --tag recipe-seed2 --first-seed 2 --seeds 1 --start-seed 1
 
 Protocol (issue 10), per seed:
 1. ``python -m rvop_dist.cli launch --workers 1`` with the ladder's configs, a wall-clock budget
@@ -34,7 +35,9 @@ gate or the step count moves it to 2-0...2-4) and ``--start-extra-s`` more, its 
 with its replay snapshot kept under ``--start-dir`` (runs/l4_start/seedS). An arm forks it
 (``run_dir.fork_run``: config, counters, learner, workers and replay) and continues with ``launch
 --resume`` plus configs/ladder_L4.yaml (crossing scenes only) and the arm's ``--config``/``--set``;
-seed S is the start point seedS (three seeds need three start points). The start checkpoint is the
+seed S is the start point seedS, or with ``--start-seed N`` start point N on random streams of
+its own drawn from S (``fork_run(new_streams=S)``: repeats of an arm from one start, which
+measure the arm's own spread and need no further start point). The start checkpoint is the
 first point of every arm's curve, and wall times, transitions and updates count from it. Each point
 is scored on robot collisions (``collision_rate``, per scene) as well as robot success.
 
@@ -341,6 +344,7 @@ def train_seed(
     extra_sets: list[str],
     budget_s: float,
     start_dir: Path | None = None,
+    start_seed: int | None = None,
 ) -> dict:
     seed_dir = out / f"seed{seed}"
     run_dir, keep = seed_dir / "run", seed_dir / "checkpoints"
@@ -360,7 +364,10 @@ def train_seed(
     configs = [*ladder.configs, *extra_configs]
     start: dict | None = None
     if ladder.forks_start:
-        start = fork_start(start_for(start_dir, seed), run_dir, keep)
+        # seed S forks start point S, or (--start-seed N) start point N with streams of its own from S
+        from_seed = seed if start_seed is None else start_seed
+        new_streams = None if from_seed == seed else seed
+        start = fork_start(start_for(start_dir, from_seed), run_dir, keep, new_streams=new_streams)
         cmd = launch_command(configs, sets, resume=run_dir)
         log_path = seed_dir / "launch.log"
         # the driver logs "resumed from" as it restores the start, just before the loop's clock runs
@@ -523,19 +530,20 @@ def make_start(
     return record
 
 
-def fork_start(start: Path, run_dir: Path, keep: Path) -> dict:
-    """A new run folder from the start point (``run_dir.fork_run``), its checkpoint copied aside as
-    the curve's first point; returns the start's counters (the origin of the arm's times)."""
+def fork_start(start: Path, run_dir: Path, keep: Path, new_streams: int | None = None) -> dict:
+    """A new run folder from the start point (``run_dir.fork_run``, with ``new_streams`` if given),
+    its checkpoint copied aside as the curve's first point; returns the start's counters (the
+    origin of the arm's times)."""
     from rvop_dist.train.run_dir import fork_run
 
     if not (start / "config.yaml").is_file():
         raise SystemExit(f"no L4 start point at {start}: make it first with --ladder L4 --make-start")
-    ckpt = fork_run(start, run_dir)
+    ckpt = fork_run(start, run_dir, new_streams=new_streams)
     (keep / ckpt.name).mkdir()
     for file in ("learner.pt", "counters.json"):
         shutil.copy2(ckpt / file, keep / ckpt.name / file)
     counters = json.loads((ckpt / "counters.json").read_text())["counters"]
-    return {"path": str(start), "checkpoint": ckpt.name, "counters": counters}
+    return {"path": str(start), "checkpoint": ckpt.name, "counters": counters, "new_streams": new_streams}
 
 
 def from_start(points: list[dict], start: dict | None) -> list[dict]:
@@ -770,7 +778,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--start-extra-s", type=float, default=600, help="--make-start: training seconds past phase 1"
     )
+    p.add_argument(
+        "--start-seed",
+        type=int,
+        default=None,
+        help="L4: every seed forks this start point, with random streams of its own (default: seed S "
+        "forks start point S)",
+    )
     args = p.parse_args(argv)
+    if args.start_seed is not None and not LADDERS[args.ladder].forks_start:
+        p.error(f"--start-seed: {args.ladder} has no start point (L4 has)")
     if args.checkpoints and (args.train_only or args.eval_only):
         p.error("--checkpoints evaluates another run's checkpoints: drop --train-only/--eval-only")
 
@@ -802,7 +819,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.eval_only:
             trained = json.loads((out / f"seed{seed}" / "train.json").read_text())
         else:
-            trained = train_seed(ladder, seed, out, args.config, args.sets, budget, args.start_dir)
+            trained = train_seed(
+                ladder, seed, out, args.config, args.sets, budget, args.start_dir, args.start_seed
+            )
             (out / f"seed{seed}" / "train.json").write_text(json.dumps(trained, indent=1))
             print(
                 f"seed {seed}: trained ({trained['process_wall_s']} s, return code {trained['returncode']})",

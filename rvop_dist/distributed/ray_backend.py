@@ -134,8 +134,8 @@ class RayShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return RayFuture(self.actor.save_snapshot.remote(path))
 
-    def load_snapshot(self, path: str) -> Future[bool]:
-        return RayFuture(self.actor.load_snapshot.remote(path))
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[bool]:
+        return RayFuture(self.actor.load_snapshot.remote(path, new_stream))
 
     def __repr__(self) -> str:
         return f"RayShard({self.index})"
@@ -160,8 +160,8 @@ class HostedShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return RayFuture(self._host().shard_save_snapshot.remote(self.index, path))
 
-    def load_snapshot(self, path: str) -> Future[bool]:
-        return RayFuture(self._host().shard_load_snapshot.remote(self.index, path))
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[bool]:
+        return RayFuture(self._host().shard_load_snapshot.remote(self.index, path, new_stream))
 
     def __repr__(self) -> str:
         return f"HostedShard({self.index})"

@@ -72,7 +72,8 @@ class RolloutHandle(Protocol):
 class ShardHandle(Protocol):
     def add(self, batch: Future[Batch]) -> Future[None]: ...
     def save_snapshot(self, path: str) -> Future[str]: ...
-    def load_snapshot(self, path: str) -> Future[bool]: ...  # False: no saved limiter state
+    # False: no saved limiter state; new_stream: sample from a new stream seeded with it (a fork)
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[bool]: ...
 
 
 class LearnerHandle(Protocol):
@@ -184,8 +185,8 @@ class _LocalShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return Done(self.shard.save_snapshot(path))
 
-    def load_snapshot(self, path: str) -> Future[bool]:
-        return Done(self.shard.load_snapshot(path))
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[bool]:
+        return Done(self.shard.load_snapshot(path, new_stream))
 
 
 class _LocalLearner:

@@ -36,7 +36,7 @@ from rvop_dist.train.checkpoint import (
 )
 from rvop_dist.train.idle_eval import SLICE_STEPS, EvalRounds, EvalSlice, round_tasks
 from rvop_dist.train.rollout import EpisodeStats, RolloutStats, fresh_stream_state
-from rvop_dist.train.run_dir import start_run_dir
+from rvop_dist.train.run_dir import fork_new_streams, start_run_dir
 from rvop_dist.train.schedule import curriculum_phase, gate_passed, updates_due
 from rvop_dist.train.shard import RateLimiter
 from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter, read_metrics_csv, trim_csv
@@ -631,8 +631,13 @@ class Bookkeeping:
             log.warning("--resume: no checkpoint in %s yet, starting fresh", self.run_dir)
             return None
         state, counters = load_checkpoint(folder)
-        self.parts.learner.load_state_dict(state).result()
         self.counters = Counters(**counters["counters"])
+        # a fork asking for streams of its own (run_dir.fork_run): every stream restored below is
+        # replaced by one drawn from this integer, once, at the checkpoint it was forked from
+        new_streams = fork_new_streams(self.run_dir, folder)
+        if new_streams is not None and "loop" in state:
+            state["loop"]["new_streams"] = new_streams
+        self.parts.learner.load_state_dict(state).result()
         ratio, before = self.cfg.train.updates_per_transition, self.counters.updates_per_transition
         if self.counters.adopt_ratio(ratio):
             log.info(
@@ -647,11 +652,18 @@ class Bookkeeping:
         limiter_saved = True
         for j, shard in enumerate(self.parts.shards):
             snapshot = folder / f"replay-{j}.arrow"
+            stream = None if new_streams is None else [new_streams, self.counters.env_steps, j]
             if snapshot.is_file():
-                limiter_saved &= shard.load_snapshot(str(snapshot)).result()
+                limiter_saved &= shard.load_snapshot(str(snapshot), stream).result()
         if not limiter_saved:
             lost.append("the replay rate limiters (they restart balanced)")
-        lost += self._restore_workers(folder)
+        lost += self._restore_workers(folder, new_streams)
+        if new_streams is not None:
+            log.info(
+                "forked with new_streams=%d: the workers, the learner's policy noise and the replay "
+                "sampling continue on streams of their own (the workers' episodes in progress end)",
+                new_streams,
+            )
         driver = counters.get("driver")
         if driver is None:
             lost.append(
@@ -671,9 +683,14 @@ class Bookkeeping:
         log.info("resumed from %s at %s", folder, self.counters)
         return None if driver is None else driver.get("loop")
 
-    def _restore_workers(self, folder: Path) -> list[str]:
+    def _restore_workers(self, folder: Path, new_streams: int | None = None) -> list[str]:
         states = load_workers(folder)
         workers = self.parts.workers
+        if new_streams is not None:  # a fork of its own: new streams, whatever was saved
+            for i, worker in enumerate(workers):
+                state = fresh_stream_state(self.cfg.run.seed, i, self.counters.env_steps, new_streams)
+                worker.load_state_dict(state).result()
+            return []
         if states is None:
             # Never replay: the old checkpoint's workers started from their seeds at every resume.
             for i, worker in enumerate(workers):

@@ -23,6 +23,8 @@ from rvop_dist.train.sampler import ShardSampler
 from rvop_dist.train.tensor_tree import to_numpy, to_tensors
 from rvop_dist.types import Batch, PolicyWeights
 
+_LEARNER_STREAM = 1  # a fork's new streams: the learner's apart from the workers' and shards'
+
 
 class LearnerLoop:
     def __init__(
@@ -150,3 +152,8 @@ class LearnerLoop:
             self.sampler.load_state_dict(to_numpy(loop["sampler"]))
         if self.demos is not None and "demo_rng" in loop:
             self.demos.set_rng_state(loop["demo_rng"])
+        if loop.get("new_streams") is not None:  # a fork's own streams (run_dir.fork_run), set by the driver
+            entropy = np.random.SeedSequence([int(loop["new_streams"]), _LEARNER_STREAM])
+            self.learner.generator.manual_seed(int(entropy.generate_state(1)[0]))
+            if self.demos is not None:
+                self.demos.set_rng_state(dict(np.random.default_rng(entropy.spawn(1)[0]).bit_generator.state))

@@ -376,13 +376,15 @@ class RolloutWorker:
         )
 
 
-def fresh_stream_state(seed: int, worker_id: int, env_steps: int) -> dict:
+def fresh_stream_state(seed: int, worker_id: int, env_steps: int, new_streams: int | None = None) -> dict:
     """A worker state for a resume from a checkpoint without worker states: no episode, and a
-    stream of its own for this point of the run (not the one every earlier segment began with)."""
+    stream of its own for this point of the run (not the one every earlier segment began with).
+    ``new_streams``: a fork's request for streams of its own (``run_dir.fork_run``)."""
+    extra = [] if new_streams is None else [new_streams]
     return {
         "format": WORKER_STATE_FORMAT,
         "worker_id": worker_id,
-        "entropy": [seed, worker_id, env_steps],  # seeds lane_streams
+        "entropy": [seed, worker_id, env_steps, *extra],  # seeds lane_streams
         "lanes": None,  # none saved: every lane starts a new episode
         "idle_eval": None,
     }

@@ -291,12 +291,22 @@ def _check_snapshots(cfg: Config, folder: Path) -> None:
 # --------------------------------------------------------------------------- a new run from another's state
 
 
-def fork_run(source: Path, run_dir: Path) -> Path:
+FORK = "fork.json"  # what a forked run came from, and whether it asked for new random streams
+
+
+def fork_run(source: Path, run_dir: Path, *, new_streams: int | None = None) -> Path:
     """Start a new run folder ``run_dir`` from ``source``'s latest checkpoint: its ``config.yaml``,
     scene hashes, ``metrics.csv`` and that one checkpoint (learner, counters, workers, replay
     snapshots), so that ``launch --resume RUN_DIR`` (with any ``--config``/``--set`` on top)
     continues from exactly that state, counters included, while ``source`` stays as it was. Many
-    runs (the arms of a comparison) can share one start this way. Returns the copied checkpoint."""
+    runs (the arms of a comparison) can share one start this way. Returns the copied checkpoint.
+
+    ``new_streams`` (an integer): the first resume from the copied checkpoint replaces every random
+    stream it restores (the rollout workers', the learner's policy noise, each replay shard's
+    sampling) with streams drawn from that integer, so forks of one start with different
+    integers are independent repeats of the same experiment (seeds of an arm without a start point
+    each). Later checkpoints of the fork hold its own streams: resuming from them continues
+    exactly, as any resume does. Recorded in ``fork.json``."""
     import shutil
 
     source, run_dir = Path(source), Path(run_dir)
@@ -312,5 +322,19 @@ def fork_run(source: Path, run_dir: Path) -> Path:
     for name in ("config.yaml", SCENE_HASHES, "metrics.csv"):
         if (source / name).is_file():
             shutil.copy2(source / name, run_dir / name)
+    record = {"source": str(source), "checkpoint": folder.name, "new_streams": new_streams}
+    atomic_write_text(run_dir / FORK, json.dumps(record, indent=1))
     atomic_write_text(run_dir / "checkpoints" / "LATEST", folder.name)
     return target
+
+
+def fork_new_streams(run_dir: Path, checkpoint: Path) -> int | None:
+    """The ``new_streams`` integer to apply when resuming ``run_dir`` from ``checkpoint``: set only
+    for a fork asking for new streams, resuming from the checkpoint it was forked from."""
+    try:
+        record = json.loads((Path(run_dir) / FORK).read_text())
+    except FileNotFoundError:
+        return None
+    if record.get("new_streams") is None or record.get("checkpoint") != Path(checkpoint).name:
+        return None
+    return int(record["new_streams"])
