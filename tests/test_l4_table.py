@@ -45,9 +45,9 @@ def test_an_arm_is_scored_at_its_last_checkpoint_with_its_lowest_collisions(tmp_
     assert first["trained_k"] == 700 and first["collisions_2-4"] == 0.10
     table = l4_table.markdown(arms)
     row = (
-        "| arm A | 1,2 | 0.900 (0.850-0.950) | 0.080 (0.040-0.120) | 0.900 / 0.050 | 0.800 / 0.100 "
+        "| arm A | 1,2 | 0.900 (0.850-0.950) | 0.080 (0.040-0.120) | - / - | 0.900 / 0.050 | 0.800 / 0.100 "
         "| 0.700 / 0.200 | 0.030 (0.020-0.040) | 675 (650-700) |"
-    )
+    )  # neither seed trained to the 900 k sample budget
     assert row in table
 
 
@@ -100,3 +100,17 @@ def test_the_plot_draws_every_arm_with_a_result_and_replaces_the_file_whole(tmp_
 def test_curve_names_a_missing_result_file(tmp_path, capsys):
     with pytest.raises(SystemExit, match="no result file .*L4-nope-2700s.json"):
         l4_table.main(["--results", str(tmp_path), "--curve", "L4-nope"])
+
+
+def test_the_sample_budget_column_interpolates_between_the_checkpoints_around_it(tmp_path):
+    points = [point(0.5, 0.2, 0, {}), point(0.7, 0.1, 600_000, {}), point(0.9, 0.3, 1_200_000, {})]
+    assert l4_table.at_transitions(points, "robot_success", 900_000) == pytest.approx(0.8)
+    assert l4_table.at_transitions(points, "collision_rate", 900_000) == pytest.approx(0.2)
+    assert l4_table.at_transitions(points, "robot_success", 600_000) == pytest.approx(0.7)
+    assert math.isnan(l4_table.at_transitions(points, "robot_success", 1_300_000))
+    write(tmp_path, "L4-a", result("a", 1, points))
+    table = l4_table.markdown(l4_table.load_arms(tmp_path, {"A": ["L4-a"]}))
+    assert "| A | 1 | 0.900 | 0.300 | 0.800 / 0.200 |" in table
+    write(tmp_path, "L4-a-seed2", result("a", 2, points[:2]))  # stopped short of the budget
+    table = l4_table.markdown(l4_table.load_arms(tmp_path, {"A": ["L4-a", "L4-a-seed2"]}))
+    assert "| 0.800 (1 of 2 seeds) / 0.200 (1 of 2 seeds) |" in table

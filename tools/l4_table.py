@@ -7,6 +7,12 @@ reported (a further seed: ``L4-<tag>-seed<S>-2700s.json``). Evaluation fails a r
 so an arm is scored on both: held-out robot success and collisions per robot on 2-3, 2-4 and 5-3
 (5-3 is not trained on), at the arm's last checkpoint; the median and range over its seeds.
 
+The last checkpoint comes after 45 min of wall time, and how much an arm trains in 45 min depends on
+the machine's pace that day (the recipe arm's learner ran 84 updates/s, the (b) arm's 141): so the
+table also gives both figures at one sample budget, ``SAMPLE_BUDGET`` robot transitions from the
+start, interpolated between the two checkpoints around it. That column compares objectives; the
+last checkpoint's compares what 45 min bought.
+
     python tools/l4_table.py                     # the markdown table
     python tools/l4_table.py --readme README.md  # rewrite the table between the README's markers
     python tools/l4_table.py --png docs/learning/L4-screen.png  # every arm's curves in one plot
@@ -24,6 +30,7 @@ import l2_table
 from l2_table import RESULTS, _cell
 
 BUDGET_S = 2700
+SAMPLE_BUDGET = 900_000  # robot transitions from the start: every arm so far trained at least 905 k
 SCENES = ("2-3", "2-4", "5-3")
 
 
@@ -59,10 +66,23 @@ def seed_row(result: dict) -> dict:
         "best_collisions": min(p["collision_rate"] for p in seed["points"]),
         "trained_k": last["robot_transitions"] / 1e3,  # from the start point (0: no training)
     }
+    row["success_at_budget"] = at_transitions(seed["points"], "robot_success", SAMPLE_BUDGET)
+    row["collisions_at_budget"] = at_transitions(seed["points"], "collision_rate", SAMPLE_BUDGET)
     for scene in SCENES:
         row[f"success_{scene}"] = last["per_scene"].get(scene, math.nan)
         row[f"collisions_{scene}"] = last["per_scene_collision"].get(scene, math.nan)
     return row
+
+
+def at_transitions(points: list[dict], key: str, transitions: int) -> float:
+    """``key`` at ``transitions`` robot transitions from the start, linear between the checkpoints
+    either side (NaN if the arm did not train that far)."""
+    for before, after in zip(points, points[1:], strict=False):
+        a, b = before["robot_transitions"], after["robot_transitions"]
+        if a <= transitions <= b:
+            w = (transitions - a) / (b - a) if b > a else 1.0
+            return before[key] + w * (after[key] - before[key])
+    return math.nan
 
 
 def load_arms(folder: Path = RESULTS, arms: dict[str, list[str]] = ARMS) -> dict[str, list[dict]]:
@@ -74,11 +94,21 @@ def _rate(value: float) -> str:
     return "-" if math.isnan(value) else f"{value:.3f}"
 
 
+def _budget_cell(values: list[float]) -> str:
+    """Median (range) over the seeds that trained to the sample budget; "-" if none did."""
+    reached = [v for v in values if not math.isnan(v)]
+    if not reached:
+        return "-"
+    short = "" if len(reached) == len(values) else f" ({len(reached)} of {len(values)} seeds)"
+    return _cell(reached, _rate) + short
+
+
 def markdown(arms: dict[str, list[dict]]) -> str:
     scenes = " | ".join(f"{s} success / coll." for s in SCENES)
     head = (
-        f"| arm | seeds | robot success | collisions per robot | {scenes} | lowest collisions of any "
-        "checkpoint | k transitions trained |\n|---|---|---|---|" + "---|" * len(SCENES) + "---|---|"
+        f"| arm | seeds | robot success | collisions per robot | at {SAMPLE_BUDGET // 1000:,} k transitions: "
+        f"success / coll. | {scenes} | lowest collisions of any checkpoint | k transitions trained |"
+        "\n|---|---|---|---|---|" + "---|" * len(SCENES) + "---|---|"
     )
     lines = [head]
     for arm, rows in arms.items():
@@ -88,12 +118,15 @@ def markdown(arms: dict[str, list[dict]]) -> str:
         )
         lines.append(
             f"| {arm} | {','.join(str(s) for s in col['seed'])} | {_cell(col['success'], _rate)} | "
-            f"{_cell(col['collisions'], _rate)} | {per_scene} | {_cell(col['best_collisions'], _rate)} | "
+            f"{_cell(col['collisions'], _rate)} | {_budget_cell(col['success_at_budget'])} / "
+            f"{_budget_cell(col['collisions_at_budget'])} | {per_scene} | "
+            f"{_cell(col['best_collisions'], _rate)} | "
             f"{_cell(col['trained_k'], lambda v: f'{v:,.0f}')} |"
         )
     lines.append(
-        "\nAt each arm's last checkpoint (45 min from the shared start point); median (range) over the "
-        "seeds listed; held-out layouts, 20 episodes per scene. Made by `python tools/l4_table.py`."
+        "\nAt each arm's last checkpoint (45 min from the shared start point), and at one sample budget "
+        '(interpolated between the checkpoints around it; "-": not trained that far); median (range) '
+        "over the seeds listed; held-out layouts, 20 episodes per scene. Made by `python tools/l4_table.py`."
     )
     return "\n".join(lines)
 
@@ -113,8 +146,9 @@ def curve(result: dict) -> str:
 
 
 def plot(folder: Path, path: Path, arms: dict[str, list[str]] = ARMS) -> list[str]:
-    """Success and collisions per checkpoint for every arm with a result (each seed a line; an arm
-    with one point, the shipped model, a dashed level), written atomically. Returns the arms drawn."""
+    """Success and collisions per checkpoint against the transitions trained, for every arm with a
+    result (each seed a line; an arm with one point, the shipped model, a dashed level), written
+    atomically. Returns the arms drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -133,13 +167,14 @@ def plot(folder: Path, path: Path, arms: dict[str, list[str]] = ARMS) -> list[st
                 if len(points) == 1:
                     ax.axhline(points[0][key], ls="--", **style)
                 else:
-                    wall = [p["wall_s"] for p in points]
-                    ax.plot(wall, [p[key] for p in points], marker="o", ms=3, **style)
+                    trained = [p["robot_transitions"] / 1e3 for p in points]
+                    ax.plot(trained, [p[key] for p in points], marker="o", ms=3, **style)
     top.set_ylabel("held-out robot success")
     bottom.set_ylabel("collisions per robot")
-    bottom.set_xlabel("training seconds from the shared start point")
+    bottom.set_xlabel("k robot transitions trained from the shared start point (45 min each)")
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
+        ax.axvline(SAMPLE_BUDGET / 1e3, color="grey", ls=":", lw=1)  # the table's sample budget
     top.legend(fontsize=7, loc="best")
     fig.suptitle("L4 screen: 2-3, 2-4 and 5-3, 20 held-out episodes each per checkpoint", fontsize=9)
     l2_table.save_figure(fig, path)
