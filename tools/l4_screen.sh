@@ -54,7 +54,7 @@ arm() {  # tag, then bench_learning arguments
   fi
   bench "$tag" --first-seed 1 --seeds 1 --tag "$tag" --out "$OUT/L4-$tag" "$@"
 }
-start runs/l4_start
+start runs/l4_start || exit 1  # an arm must not fork a start cut short
 arm recipe
 # does L4 rank like the long run: the shipped model's own collision rate on the same layouts
 arm shipped --checkpoints "$HERE/models/rvop-sac-cpu"
@@ -66,7 +66,7 @@ arm contact_ends_priced --config configs/objective_contact_ends_priced.yaml
 # (d) changes the observation from step 1: its own start point, trained with the margin from step 0.
 # It runs before (c) because the measured trade points at it (docs/research-contact-trade.md, section
 # 1), and because a start point is resumable mid-way, so it can fill the end of a session.
-start runs/l4_start_margin --config configs/objective_margin.yaml
+start runs/l4_start_margin --config configs/objective_margin.yaml || exit 1
 arm margin --config configs/objective_margin.yaml --start-dir "$HERE/runs/l4_start_margin"
 arm contact_event --config configs/objective_contact_event.yaml
 arm contact_event300 --config configs/objective_contact_event.yaml --set env.reward.contact_penalty=300
