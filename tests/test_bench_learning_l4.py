@@ -101,6 +101,27 @@ def test_forks_with_new_streams_are_repeats_of_their_own_and_each_repeat_is_repr
     assert fork_new_streams(tmp_path / "not-a-fork", two["checkpoint"]) is None
 
 
+def test_a_fork_without_the_replay_refills_it_from_empty_and_keeps_the_learner(tmp_path, caplog):
+    import torch
+
+    start = tmp_path / "start"
+    first = run(load_config([DEBUG], [f"run.run_dir={start}", "replay.snapshot=true"]), LocalBackend())
+    arm, keep = tmp_path / "arm", tmp_path / "keep"
+    keep.mkdir()
+    origin = bench_learning.fork_start(start, arm, keep, replay=False)
+    forked = arm / "checkpoints" / origin["checkpoint"]
+    assert origin["replay"] is False and not list(forked.glob("replay-*.arrow"))
+    assert list((start / "checkpoints" / origin["checkpoint"]).glob("replay-*.arrow"))  # the start keeps it
+    saved = torch.load(forked / "learner.pt", weights_only=True)
+    source = torch.load(start / "checkpoints" / origin["checkpoint"] / "learner.pt", weights_only=True)
+    assert _same(saved["actor"], source["actor"])  # the learner is the start's
+    cfg = load_config([arm / "config.yaml"], [f"run.run_dir={arm}", "train.total_env_steps=300"])
+    with caplog.at_level("WARNING"):
+        more = run(cfg, LocalBackend(), resume=True)
+    assert "EMPTY replay buffer" in caplog.text  # said, not silent
+    assert more.counters.updates > first.counters.updates  # it trains on the rows it refilled
+
+
 def test_fork_refuses_a_used_folder_and_a_start_without_checkpoint(tmp_path):
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "config.yaml").write_text("run: {}\n")

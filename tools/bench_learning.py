@@ -10,6 +10,7 @@
     python tools/bench_learning.py --ladder L4 --tag recipe       # an arm: 45 min, then evaluation
     python tools/bench_learning.py --ladder L4 --tag contact_ends --config configs/objective_contact_ends.yaml
     python tools/bench_learning.py --ladder L4 --tag recipe-seed2 --first-seed 2 --seeds 1 --start-seed 1
+    python tools/bench_learning.py --ladder L4 --tag recipe_fresh --first-seed 1 --seeds 1 --fresh-replay
 
 Protocol (issue 10), per seed:
 1. ``python -m rvop_dist.cli launch --workers 1`` with the ladder's configs, a wall-clock budget
@@ -345,6 +346,7 @@ def train_seed(
     budget_s: float,
     start_dir: Path | None = None,
     start_seed: int | None = None,
+    fresh_replay: bool = False,
 ) -> dict:
     seed_dir = out / f"seed{seed}"
     run_dir, keep = seed_dir / "run", seed_dir / "checkpoints"
@@ -367,7 +369,9 @@ def train_seed(
         # seed S forks start point S, or (--start-seed N) start point N with streams of its own from S
         from_seed = seed if start_seed is None else start_seed
         new_streams = None if from_seed == seed else seed
-        start = fork_start(start_for(start_dir, from_seed), run_dir, keep, new_streams=new_streams)
+        start = fork_start(
+            start_for(start_dir, from_seed), run_dir, keep, new_streams=new_streams, replay=not fresh_replay
+        )
         cmd = launch_command(configs, sets, resume=run_dir)
         log_path = seed_dir / "launch.log"
         # the driver logs "resumed from" as it restores the start, just before the loop's clock runs
@@ -530,20 +534,29 @@ def make_start(
     return record
 
 
-def fork_start(start: Path, run_dir: Path, keep: Path, new_streams: int | None = None) -> dict:
-    """A new run folder from the start point (``run_dir.fork_run``, with ``new_streams`` if given),
+def fork_start(
+    start: Path, run_dir: Path, keep: Path, new_streams: int | None = None, replay: bool = True
+) -> dict:
+    """A new run folder from the start point (``run_dir.fork_run``, with ``new_streams`` and without
+    the replay if asked),
     its checkpoint copied aside as the curve's first point; returns the start's counters (the
     origin of the arm's times)."""
     from rvop_dist.train.run_dir import fork_run
 
     if not (start / "config.yaml").is_file():
         raise SystemExit(f"no L4 start point at {start}: make it first with --ladder L4 --make-start")
-    ckpt = fork_run(start, run_dir, new_streams=new_streams)
+    ckpt = fork_run(start, run_dir, new_streams=new_streams, replay=replay)
     (keep / ckpt.name).mkdir()
     for file in ("learner.pt", "counters.json"):
         shutil.copy2(ckpt / file, keep / ckpt.name / file)
     counters = json.loads((ckpt / "counters.json").read_text())["counters"]
-    return {"path": str(start), "checkpoint": ckpt.name, "counters": counters, "new_streams": new_streams}
+    return {
+        "path": str(start),
+        "checkpoint": ckpt.name,
+        "counters": counters,
+        "new_streams": new_streams,
+        "replay": replay,
+    }
 
 
 def from_start(points: list[dict], start: dict | None) -> list[dict]:
@@ -785,9 +798,14 @@ def main(argv: list[str] | None = None) -> int:
         help="L4: every seed forks this start point, with random streams of its own (default: seed S "
         "forks start point S)",
     )
+    p.add_argument(
+        "--fresh-replay",
+        action="store_true",
+        help="L4: the arm forks the start without its replay and refills it under its own objective",
+    )
     args = p.parse_args(argv)
-    if args.start_seed is not None and not LADDERS[args.ladder].forks_start:
-        p.error(f"--start-seed: {args.ladder} has no start point (L4 has)")
+    if (args.start_seed is not None or args.fresh_replay) and not LADDERS[args.ladder].forks_start:
+        p.error(f"--start-seed/--fresh-replay: {args.ladder} has no start point (L4 has)")
     if args.checkpoints and (args.train_only or args.eval_only):
         p.error("--checkpoints evaluates another run's checkpoints: drop --train-only/--eval-only")
 
@@ -820,7 +838,15 @@ def main(argv: list[str] | None = None) -> int:
             trained = json.loads((out / f"seed{seed}" / "train.json").read_text())
         else:
             trained = train_seed(
-                ladder, seed, out, args.config, args.sets, budget, args.start_dir, args.start_seed
+                ladder,
+                seed,
+                out,
+                args.config,
+                args.sets,
+                budget,
+                args.start_dir,
+                args.start_seed,
+                args.fresh_replay,
             )
             (out / f"seed{seed}" / "train.json").write_text(json.dumps(trained, indent=1))
             print(

@@ -29,7 +29,12 @@ from pathlib import Path
 
 from rvop_dist.config import Config, UserError, dump_config, idle_eval_scenes
 from rvop_dist.io import atomic_write_text, check_output_folder
-from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, recover_checkpoints
+from rvop_dist.train.checkpoint import (
+    latest_checkpoint,
+    load_checkpoint,
+    recover_checkpoints,
+    rewrite_manifest,
+)
 from rvop_dist.train.replay import read_snapshot_meta
 from rvop_dist.train.schedule import updates_due
 
@@ -294,7 +299,7 @@ def _check_snapshots(cfg: Config, folder: Path) -> None:
 FORK = "fork.json"  # what a forked run came from, and whether it asked for new random streams
 
 
-def fork_run(source: Path, run_dir: Path, *, new_streams: int | None = None) -> Path:
+def fork_run(source: Path, run_dir: Path, *, new_streams: int | None = None, replay: bool = True) -> Path:
     """Start a new run folder ``run_dir`` from ``source``'s latest checkpoint: its ``config.yaml``,
     scene hashes, ``metrics.csv`` and that one checkpoint (learner, counters, workers, replay
     snapshots), so that ``launch --resume RUN_DIR`` (with any ``--config``/``--set`` on top)
@@ -306,7 +311,11 @@ def fork_run(source: Path, run_dir: Path, *, new_streams: int | None = None) -> 
     sampling) with streams drawn from that integer, so forks of one start with different
     integers are independent repeats of the same experiment (seeds of an arm without a start point
     each). Later checkpoints of the fork hold its own streams: resuming from them continues
-    exactly, as any resume does. Recorded in ``fork.json``."""
+    exactly, as any resume does. Recorded in ``fork.json``.
+
+    ``replay=False`` leaves the replay snapshots behind: the fork refills its buffer from empty, so
+    a run that changes the reward learns only from rows rewarded its own way (the learner, its
+    critic included, is still the source's)."""
     import shutil
 
     source, run_dir = Path(source), Path(run_dir)
@@ -318,11 +327,13 @@ def fork_run(source: Path, run_dir: Path, *, new_streams: int | None = None) -> 
     if folder is None:
         raise RunDirError(f"{source}: no checkpoint to fork from")
     target = run_dir / "checkpoints" / folder.name
-    shutil.copytree(folder, target)
+    shutil.copytree(folder, target, ignore=None if replay else shutil.ignore_patterns("replay-*.arrow"))
+    if not replay:
+        rewrite_manifest(target)  # the copy holds fewer files than the manifest it came with listed
     for name in ("config.yaml", SCENE_HASHES, "metrics.csv"):
         if (source / name).is_file():
             shutil.copy2(source / name, run_dir / name)
-    record = {"source": str(source), "checkpoint": folder.name, "new_streams": new_streams}
+    record = {"source": str(source), "checkpoint": folder.name, "new_streams": new_streams, "replay": replay}
     atomic_write_text(run_dir / FORK, json.dumps(record, indent=1))
     atomic_write_text(run_dir / "checkpoints" / "LATEST", folder.name)
     return target
