@@ -68,5 +68,9 @@ arm contact_ends_priced --config configs/objective_contact_ends_priced.yaml
 # 1), and because a start point is resumable mid-way, so it can fill the end of a session.
 start runs/l4_start_margin --config configs/objective_margin.yaml || exit 1
 arm margin --config configs/objective_margin.yaml --start-dir "$HERE/runs/l4_start_margin"
-arm contact_event --config configs/objective_contact_event.yaml
+# Every arm but (d) fine-tunes on the start's replay, rewarded under the original objective. The
+# control (docs/research-contact-trade.md, (a+c)): the same arm refilling its replay from empty.
+arm recipe_fresh --fresh-replay
+arm contact_ends_priced_fresh --fresh-replay --config configs/objective_contact_ends_priced.yaml
 arm contact_event300 --config configs/objective_contact_event.yaml --set env.reward.contact_penalty=300
+arm contact_event --config configs/objective_contact_event.yaml

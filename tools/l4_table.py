@@ -49,6 +49,9 @@ ARMS: dict[str, list[str]] = {
     "(c) contact as one event": three_seeds("contact_event"),
     "(c) one event, penalty 300": three_seeds("contact_event300"),
     "(d) margin from step 0": three_seeds("margin"),
+    # the control for the start's replay (rewarded under the original objective): refilled from empty
+    "recipe, replay refilled": three_seeds("recipe_fresh"),
+    "(a+c), replay refilled": three_seeds("contact_ends_priced_fresh"),
 }
 README_MARKERS = ("<!-- l4-table -->\n", "\n<!-- /l4-table -->")
 
