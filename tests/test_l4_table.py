@@ -91,7 +91,8 @@ def test_the_plot_draws_every_arm_with_a_result_and_replaces_the_file_whole(tmp_
     write(tmp_path, "L4-a", result("a", 1, [point(0.5, 0.1, 0, {}), point(0.8, 0.05, 10, {})]))
     write(tmp_path, "L4-s", result("s", 0, [point(0.9, 0.1, 0, {})]))  # one point: a level
     out = tmp_path / "screen.png"
-    drawn = l4_table.plot(tmp_path, out, {"A": ["L4-a"], "shipped": ["L4-s"], "none yet": ["L4-x"]})
+    arms = l4_table.load_arms(tmp_path, {"A": ["L4-a"], "shipped": ["L4-s"], "none yet": ["L4-x"]})
+    drawn = l4_table.plot(arms, out)
     assert drawn == ["A", "shipped"]
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert [f.name for f in tmp_path.iterdir() if "tmp" in f.name] == []

@@ -538,9 +538,8 @@ def fork_start(
     start: Path, run_dir: Path, keep: Path, new_streams: int | None = None, replay: bool = True
 ) -> dict:
     """A new run folder from the start point (``run_dir.fork_run``, with ``new_streams`` and without
-    the replay if asked),
-    its checkpoint copied aside as the curve's first point; returns the start's counters (the
-    origin of the arm's times)."""
+    the replay if asked), its checkpoint copied aside as the curve's first point; returns the
+    start's counters (the origin of the arm's times)."""
     from rvop_dist.train.run_dir import fork_run
 
     if not (start / "config.yaml").is_file():

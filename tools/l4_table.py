@@ -68,6 +68,7 @@ def seed_row(result: dict) -> dict:
         # checkpoint on collisions
         "best_collisions": min(p["collision_rate"] for p in seed["points"]),
         "trained_k": last["robot_transitions"] / 1e3,  # from the start point (0: no training)
+        "points": seed["points"],  # for the plot
     }
     row["success_at_budget"] = at_transitions(seed["points"], "robot_success", SAMPLE_BUDGET)
     row["collisions_at_budget"] = at_transitions(seed["points"], "collision_rate", SAMPLE_BUDGET)
@@ -148,24 +149,21 @@ def curve(result: dict) -> str:
     return "\n".join(lines)
 
 
-def plot(folder: Path, path: Path, arms: dict[str, list[str]] = ARMS) -> list[str]:
-    """Success and collisions per checkpoint against the transitions trained, for every arm with a
-    result (each seed a line; an arm with one point, the shipped model, a dashed level), written
-    atomically. Returns the arms drawn."""
+def plot(arms: dict[str, list[dict]], path: Path) -> list[str]:
+    """Success and collisions per checkpoint against the transitions trained, for every arm of
+    ``load_arms`` (each seed a line; an arm with one point, the shipped model, a dashed level),
+    written atomically. Returns the arms drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    drawn = []
-    for i, (arm, names) in enumerate(arms.items()):
-        files = [f for name in names if (f := folder / f"{name}-{BUDGET_S}s.json").is_file()]
-        drawn += [arm] if files else []
-        for j, file in enumerate(files):
-            points = l2_table.only_seed(json.loads(file.read_text()))["points"]
+    colour = {arm: f"C{i}" for i, arm in enumerate(ARMS)}  # an arm keeps its colour as arms are added
+    for arm, rows in arms.items():
+        for j, points in enumerate(r["points"] for r in rows):
             label = arm if j == 0 else None
-            style = {"color": f"C{i}", "lw": 1.8 if j == 0 else 0.9, "label": label}
+            style = {"color": colour.get(arm, "k"), "lw": 1.8 if j == 0 else 0.9, "label": label}
             for ax, key in ((top, "robot_success"), (bottom, "collision_rate")):
                 if len(points) == 1:
                     ax.axhline(points[0][key], ls="--", **style)
@@ -181,7 +179,7 @@ def plot(folder: Path, path: Path, arms: dict[str, list[str]] = ARMS) -> list[st
     top.legend(fontsize=7, loc="best")
     fig.suptitle("L4 screen: 2-3, 2-4 and 5-3, 20 held-out episodes each per checkpoint", fontsize=9)
     l2_table.save_figure(fig, path)
-    return drawn
+    return list(arms)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -205,7 +203,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.readme:
         l2_table.write_into_readme(args.readme, table, README_MARKERS)
     if args.png:
-        plot(args.results, args.png)
+        plot(arms, args.png)
         print(f"plot: {args.png}")
 
 
