@@ -413,6 +413,13 @@ class TrainConfig(_Section):
     """The training budget and schedule: warm-up, update-to-data ratio, curriculum."""
 
     total_env_steps: int = setting(200_000, "control steps of one scene, summed over workers", ge=1)
+    max_training_hours: float | None = setting(
+        None,
+        "also stop, with a final checkpoint, once the training loop has run this long (hours, summed "
+        "over resumed segments: `time/wall_seconds`), so a budget holds across stops; null: by "
+        "total_env_steps only",
+        gt=0,
+    )
     warmup_env_steps: int = setting(3_000, "uniform random actions before this many env steps", ge=0)
     update_after_env_steps: int = setting(600, "no gradient steps before this many env steps", ge=0)
     updates_per_transition: float = setting(0.25, "gradient steps per stored robot-transition (UTD)", ge=0)

@@ -96,6 +96,25 @@ def test_resume_continues_counters_alpha_and_optimisers(tmp_path):
     assert float(state2["log_alpha"]) != float(state1["log_alpha"])
 
 
+def test_a_training_time_budget_stops_the_run_and_holds_across_a_resume(tmp_path):
+    """train.max_training_hours ends the run like a stop (final checkpoint, not interrupted) long
+    before total_env_steps; a resume within it is refused by name, and a larger budget trains on."""
+    from rvop_dist.train.run_dir import RunDirError
+
+    run_dir, hours = tmp_path / "r", 1.5 / 3600
+    steps = "train.total_env_steps=1000000"
+    first = run(debug_config(run_dir, steps, f"train.max_training_hours={hours}"), LocalBackend())
+    _, counters = load_checkpoint(run_dir)
+    assert not first.interrupted
+    assert 0 < counters["env_steps"] < 1_000_000
+    assert counters["wall_seconds"] >= 1.5
+    with pytest.raises(RunDirError, match="max_training_hours"):
+        run(debug_config(run_dir, steps, f"train.max_training_hours={hours}"), LocalBackend(), resume=True)
+    run(debug_config(run_dir, steps, f"train.max_training_hours={2 * hours}"), LocalBackend(), resume=True)
+    _, resumed = load_checkpoint(run_dir)
+    assert resumed["env_steps"] > counters["env_steps"] and resumed["wall_seconds"] >= 3.0
+
+
 def _adam_steps(state) -> int:
     opt = state["actor_opt"]["state"]
     return int(next(iter(opt.values()))["step"])

@@ -366,7 +366,7 @@ class TrainingLoop:
             if self.book.checkpoint_due():
                 self._drain()
                 self.book.checkpoint(self.state())
-            if self.stop.is_set():
+            if self.stop.is_set() or self.book.out_of_time():
                 break
             self._queue_train_calls(data_coming=bool(self.chunks) or self.submitted < total)
             learner_is_the_brake = self._owed() > 0 and not self.learner_starved
@@ -539,6 +539,7 @@ class Bookkeeping:
         self._segment_start = time.monotonic()
         self._last_checkpoint = time.monotonic()
         self._last_log = 0.0
+        self._out_of_time_logged = False
 
     def summary(self) -> RunSummary:
         return RunSummary(
@@ -620,6 +621,16 @@ class Bookkeeping:
     def elapsed(self) -> float:
         """Seconds of training, summed over the segments of a resumed run."""
         return self.counters.wall_seconds + (time.monotonic() - self._segment_start)
+
+    def out_of_time(self) -> bool:
+        """``train.max_training_hours`` has passed (the loop then ends like a stop, but finished)."""
+        hours = self.cfg.train.max_training_hours
+        if hours is None or self.elapsed() < hours * 3600:
+            return False
+        if not self._out_of_time_logged:
+            self._out_of_time_logged = True
+            log.info("train.max_training_hours=%g reached: final checkpoint, then stop", hours)
+        return True
 
     # ------------------------------------------------------------------ resume / checkpoint
 

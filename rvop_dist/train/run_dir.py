@@ -93,6 +93,14 @@ def check_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = Fa
     state, counters = load_checkpoint(folder)
     if not isinstance(counters.get("counters"), dict):
         raise RunDirError(f"--resume: {folder / 'counters.json'} has no 'counters' mapping to continue from")
+    hours = cfg.train.max_training_hours
+    trained_s = float(counters["counters"].get("wall_seconds", 0.0))
+    if hours is not None and trained_s >= hours * 3600:
+        raise RunDirError(
+            f"--resume {run_dir}: the run is finished ({trained_s / 3600:.2f} h of training, "
+            f"train.max_training_hours is {hours:g}); to train on, resume with a larger budget, e.g. "
+            f"--set train.max_training_hours={2 * hours:g}"
+        )
     if _finished(cfg, counters["counters"]):
         done = int(counters["counters"]["env_steps"])
         raise RunDirError(
