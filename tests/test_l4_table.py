@@ -115,3 +115,15 @@ def test_the_sample_budget_column_interpolates_between_the_checkpoints_around_it
     write(tmp_path, "L4-a-seed2", result("a", 2, points[:2]))  # stopped short of the budget
     table = l4_table.markdown(l4_table.load_arms(tmp_path, {"A": ["L4-a", "L4-a-seed2"]}))
     assert "| 0.800 (1 of 2 seeds) / 0.200 (1 of 2 seeds) |" in table
+
+
+def test_every_arm_the_queue_runs_has_a_row_in_the_table():
+    """An arm in tools/l4_screen.sh that l4_table.ARMS lacks would run for an hour and never reach
+    the README's table."""
+    import re
+
+    queue = (Path(__file__).resolve().parents[1] / "tools" / "l4_screen.sh").read_text()
+    queued = {re.sub(r"-seed(\d+|\$\w+)$", "", tag) for tag in re.findall(r"^\s*arm (\S+)", queue, re.M)}
+    tabled = {name.removeprefix("L4-") for names in l4_table.ARMS.values() for name in names}
+    assert queued and "margin" in queued
+    assert queued <= tabled, sorted(queued - tabled)

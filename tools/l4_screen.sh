@@ -80,3 +80,6 @@ done
 arm contact_ends_priced_fresh --fresh-replay --config configs/objective_contact_ends_priced.yaml
 arm contact_event300 --config configs/objective_contact_event.yaml --set env.reward.contact_penalty=300
 arm contact_event --config configs/objective_contact_event.yaml
+# (b) scales the per-step terms but not the discount: gamma 0.99 per 25 Hz step is a 4 s horizon,
+# the original's was 10 s (0.99 per 10 Hz step). The other half of rate invariance: 0.99^(0.04/0.1)
+arm per_second_gamma --config configs/objective_per_second.yaml --set sac.gamma=0.996

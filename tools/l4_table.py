@@ -46,6 +46,7 @@ ARMS: dict[str, list[str]] = {
     "(a) contact ends the robot": three_seeds("contact_ends"),
     "(a+c) contact ends, penalty 300": three_seeds("contact_ends_priced"),
     "(b) rate-invariant units": three_seeds("per_second"),
+    "(b), discount per second too": three_seeds("per_second_gamma"),
     "(c) contact as one event": three_seeds("contact_event"),
     "(c) one event, penalty 300": three_seeds("contact_event300"),
     "(d) margin from step 0": three_seeds("margin"),
