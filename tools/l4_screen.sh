@@ -71,11 +71,13 @@ arm margin --config configs/objective_margin.yaml --start-dir "$HERE/runs/l4_sta
 # Every arm but (d) fine-tunes on the start's replay, rewarded under the original objective. The
 # control (docs/research-contact-trade.md, (a+c)): the same arm refilling its replay from empty.
 arm recipe_fresh --fresh-replay
-# (d) halved the collisions per sample on seed 1 (docs/research-contact-trade.md): its seeds 2 and 3
-# fork the same start with streams of their own (--start-seed 1)
+# (d) halved the collisions per sample on seed 1, but the refilled recipe did nearly as well
+# (docs/research-contact-trade.md): seeds 2 and 3 of (d) and of the recipe, each forking its start
+# with streams of their own (--start-seed 1), so that one run's spread is measured
 for seed in 2 3; do
   arm margin-seed$seed --first-seed $seed --start-seed 1 --config configs/objective_margin.yaml \
     --start-dir "$HERE/runs/l4_start_margin"
+  arm recipe-seed$seed --first-seed $seed --start-seed 1
 done
 arm contact_ends_priced_fresh --fresh-replay --config configs/objective_contact_ends_priced.yaml
 arm contact_event300 --config configs/objective_contact_event.yaml --set env.reward.contact_penalty=300
