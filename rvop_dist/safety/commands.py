@@ -34,7 +34,10 @@ def command_velocity(actions: npt.ArrayLike, headings: npt.ArrayLike, max_speed:
     v = _rotate(body, np.asarray(headings, dtype=np.float64))
     # the rotation may round the norm an ulp above v_max; the filter would count that as a change
     speed = np.hypot(v[..., 0], v[..., 1])[..., None]
-    return np.where(speed > max_speed, v * (max_speed / speed * (1.0 - 4.0 * np.finfo(float).eps)), v)
+    over = speed > max_speed
+    # divide only where it is used: a robot at rest (speed 0) would warn of a division by zero
+    scale = np.divide(max_speed, speed, out=np.ones_like(speed), where=over)
+    return np.where(over, v * (scale * (1.0 - 4.0 * np.finfo(float).eps)), v)
 
 
 def velocity_to_action(velocities: npt.ArrayLike, headings: npt.ArrayLike, max_speed: float) -> FloatArray:
