@@ -518,6 +518,11 @@ class RunConfig(_Section):
     seed: int = setting(0, "seeds networks, replay sampling and every worker's scenes", ge=0)
     run_dir: str = setting("runs/default", "run folder: config.yaml, metrics.csv, tb/, checkpoints/")
     checkpoint_minutes: float = setting(10.0, "wall-clock minutes between checkpoints", gt=0)
+    keep_weights: bool = setting(
+        False,
+        "also keep every checkpoint's learner state and counters (~2 MB each, no replay) in "
+        "RUN_DIR/kept/, which clean-up never deletes: a learning curve evaluated after the run",
+    )
     log_every_seconds: float = setting(10.0, "seconds between metric rows; 0: after every chunk", ge=0)
     progress: bool = setting(True, "show a progress bar")
 

@@ -26,7 +26,8 @@ DEBUG = ROOT / "configs" / "debug.yaml"
 @pytest.fixture(scope="module")
 def source(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("src") / "run"
-    run(load_config([DEBUG], [f"run.run_dir={run_dir}", "replay.snapshot=true"]), LocalBackend())
+    extra = ["replay.snapshot=true", "run.keep_weights=true", "run.checkpoint_minutes=0.00001"]
+    run(load_config([DEBUG], [f"run.run_dir={run_dir}", *extra]), LocalBackend())
     return run_dir
 
 
@@ -47,6 +48,10 @@ def test_kept_and_restored_run_resumes_with_the_newest_rows_and_the_same_counter
     assert checkpoint_problem(restored) is None
     for name in ("learner.pt", "workers.pt", "counters.json"):  # byte for byte
         assert (restored / name).read_bytes() == (original / name).read_bytes()
+    learners = sorted((source / "kept").glob("ckpt-*/learner.pt"))  # the learning curve travels too
+    assert len(learners) > 2 and record["kept_weights"] == [p.parent.name for p in learners]
+    for file in learners:
+        assert (tmp_path / "run" / "kept" / file.parent.name / file.name).read_bytes() == file.read_bytes()
     trimmed = rows_of(restored)
     newest = np.arange(len(full) - 100, len(full))  # the ring has not wrapped in a debug run
     np.testing.assert_array_equal(trimmed._data["obs"][:100], full._data["obs"][newest])

@@ -64,10 +64,11 @@ def test_render_frames_follow_the_robots_and_reject_unknown_modes():
         RVOpParallelEnv(SHORT, scene="circle:N=2,r=1.5", render_mode="human")
 
 
-def test_supersuit_to_stable_baselines3_ppo_trains():
+def test_supersuit_to_stable_baselines3_ppo_trains(tmp_path):
     import supersuit as ss
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
     from stable_baselines3.common.utils import set_random_seed
 
     torch.set_num_threads(1)
@@ -84,6 +85,7 @@ def test_supersuit_to_stable_baselines3_ppo_trains():
         device="cpu",
         policy_kwargs={"net_arch": [32, 32]},
     )
+    model.set_logger(configure(str(tmp_path), []))  # SB3's default logger leaves a /tmp/SB3-* folder
     before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(total_timesteps=256)
     assert model.num_timesteps >= 256

@@ -115,6 +115,24 @@ def test_a_training_time_budget_stops_the_run_and_holds_across_a_resume(tmp_path
     assert resumed["env_steps"] > counters["env_steps"] and resumed["wall_seconds"] >= 3.0
 
 
+def test_keep_weights_keeps_every_checkpoints_learner_past_clean_up(tmp_path):
+    """run.keep_weights: clean-up leaves two checkpoints, kept/ holds one learner state per
+    checkpoint written, each loadable, the newest byte for byte the run's last."""
+    run_dir = tmp_path / "r"
+    run(debug_config(run_dir, "run.checkpoint_minutes=0.00001", "run.keep_weights=true"), LocalBackend())
+    checkpoints = sorted((run_dir / "checkpoints").glob("ckpt-*"))
+    kept = sorted((run_dir / "kept").glob("ckpt-*"))
+    assert len(checkpoints) == 2 and len(kept) > 2
+    counters = [load_checkpoint(folder)[1] for folder in kept]
+    pairs = [(c["updates"], c["env_steps"]) for c in counters]  # one per checkpoint, in order
+    assert pairs == sorted(set(pairs)) and pairs[-1][1] == 200
+    assert sorted(p.name for p in kept[0].iterdir()) == ["counters.json", "learner.pt", "manifest.json"]
+    last = latest_checkpoint(run_dir)
+    assert (kept[-1] / "learner.pt").read_bytes() == (last / "learner.pt").read_bytes()
+    run(debug_config(tmp_path / "plain", "run.checkpoint_minutes=0.00001"), LocalBackend())
+    assert not (tmp_path / "plain" / "kept").exists()  # off by default
+
+
 def _adam_steps(state) -> int:
     opt = state["actor_opt"]["state"]
     return int(next(iter(opt.values()))["step"])

@@ -7,7 +7,8 @@ shared start point of L4, a long training run) is committed as a kept copy and r
     python tools/keep_run.py --restore models/l4-start/seed1 runs/l4_start/seed1
 
 The kept copy is a run folder (``config.yaml``, ``scene_files.json``, ``metrics.csv``, one
-checkpoint with ``learner.pt``, ``workers.pt`` and ``counters.json`` byte for byte) whose replay
+checkpoint with ``learner.pt``, ``workers.pt`` and ``counters.json`` byte for byte, and the
+run's ``kept/`` learner states when ``run.keep_weights`` wrote them) whose replay
 snapshots are rewritten zstd-compressed, trimmed to their newest ``--replay-rows`` rows when given
 (a full 1 M-row replay of 164-wide observations is 1.3 GB), and cut into parts of at most
 ``--part-mb`` so that no file in git is large. ``KEPT.json`` records the source, what was trimmed
@@ -90,9 +91,12 @@ def keep(run_dir: Path, out: Path, replay_rows: int | None, part_mb: float) -> d
         pieces = split(target / entry["file"], int(part_mb * 2**20))
         entry["parts"] = {p.name: sha256(p) for p in pieces}
     atomic_write_text(tmp / "checkpoints" / "LATEST", folder.name)
+    if (run_dir / "kept").is_dir():  # run.keep_weights: every checkpoint's learner state, ~2 MB each
+        shutil.copytree(run_dir / "kept", tmp / "kept", ignore=shutil.ignore_patterns(".*"))
     record = {
         "source": _shown(run_dir),
         "checkpoint": folder.name,
+        "kept_weights": sorted(p.name for p in (tmp / "kept").glob("ckpt-*")),
         "replay": replays,
         "trimmed": replay_rows is not None and any(e["kept_rows"] < e["rows"] for e in replays),
         "restore": f"python tools/keep_run.py --restore {_shown(out)} RUN_DIR",

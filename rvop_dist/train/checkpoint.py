@@ -10,9 +10,11 @@ atomically, so a crash mid-write leaves the previous one usable. The manifest's 
 numbers checkpoints in write order (names sort by counters, which another run in the same
 folder would not continue; copies keep the number, unlike file times). Clean-up keeps the
 checkpoint just written and the newest intact one before it, so ``LATEST`` always names a
-folder that exists. A write that a crash interrupted leaves a hidden ``.ckpt-*.tmp`` (removed
-by ``recover_checkpoints``) and, when it was replacing a checkpoint of the same name, possibly
-that one as ``.ckpt-*.old``: it counts as a checkpoint and is put back.
+folder that exists (with ``keep_weights``, each checkpoint's ``learner.pt`` and ``counters.json``
+also stay in ``RUN_DIR/kept/<name>/``, hard links where the file system allows). A write that a
+crash interrupted leaves a hidden ``.ckpt-*.tmp`` (removed by ``recover_checkpoints``) and,
+when it was replacing a checkpoint of the same name, possibly that one as ``.ckpt-*.old``: it
+counts as a checkpoint and is put back.
 
 ``latest_checkpoint`` returns the newest intact checkpoint (normally ``LATEST``'s); when the newest
 is missing or damaged it warns and returns the one written before it. A damaged file raises
@@ -24,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 import pickle
 import shutil
 from collections.abc import Callable
@@ -54,9 +57,11 @@ def save_checkpoint(
     counters: dict[str, Any],
     workers: list[dict[str, Any]] | None = None,
     write_replay: Callable[[Path], None] | None = None,
+    keep_weights: bool = False,
 ) -> Path:
     """Write a complete checkpoint; ``write_replay(folder)`` writes the shard snapshots there.
-    ``workers``: each rollout worker's ``state_dict()`` (numpy arrays and plain values)."""
+    ``workers``: each rollout worker's ``state_dict()`` (numpy arrays and plain values).
+    ``keep_weights``: also keep its learner state and counters in ``RUN_DIR/kept/`` for good."""
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     name = f"ckpt-{int(counters.get('updates', 0)):010d}-{int(counters.get('env_steps', 0)):010d}"
@@ -79,8 +84,30 @@ def save_checkpoint(
     tmp.rename(final)
     atomic_write_text(root / "LATEST", name)
     shutil.rmtree(aside, ignore_errors=True)
+    if keep_weights:
+        _keep_weights(final, Path(run_dir) / "kept")
     _clean_up(root, final)
     return final
+
+
+def _keep_weights(checkpoint: Path, kept: Path) -> None:
+    """Put ``checkpoint``'s learner state and counters in ``kept/<name>/``, a folder that
+    ``load_checkpoint`` and ``tools/bench_learning.py --checkpoints`` read. Hard links cost no
+    space (the checkpoint's own folder is deleted by clean-up later, the kept names stay); a
+    file system without them gets copies. Built aside and renamed, like a checkpoint."""
+    tmp = kept / f".{checkpoint.name}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for name in ("learner.pt", "counters.json"):
+        try:
+            os.link(checkpoint / name, tmp / name)
+        except OSError:
+            shutil.copy2(checkpoint / name, tmp / name)
+    sequence = _written(checkpoint)[0]
+    atomic_write_text(tmp / MANIFEST, json.dumps({"sequence": sequence, **_manifest(tmp)}, indent=2))
+    final = kept / checkpoint.name
+    shutil.rmtree(final, ignore_errors=True)  # the same counters again (a resume stopped at once)
+    tmp.rename(final)
 
 
 def rewrite_manifest(folder: Path) -> None:

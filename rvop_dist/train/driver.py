@@ -806,6 +806,7 @@ class Bookkeeping:
             counters={"counters": counters, **counters, "driver": self._driver_state(loop)},
             workers=workers,
             write_replay=write_replay,
+            keep_weights=self.cfg.run.keep_weights,
         )
         self._last_checkpoint = time.monotonic()
         log.info("checkpoint %s", path)
