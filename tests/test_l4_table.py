@@ -127,3 +127,40 @@ def test_every_arm_the_queue_runs_has_a_row_in_the_table():
     tabled = {name.removeprefix("L4-") for names in l4_table.ARMS.values() for name in names}
     assert queued and "margin" in queued
     assert queued <= tabled, sorted(queued - tabled)
+
+
+def _three_seeds(folder: Path, tag: str, collisions: list[float], success: float) -> list[str]:
+    names = []
+    for seed, c in enumerate(collisions, start=1):
+        name = f"L4-{tag}" if seed == 1 else f"L4-{tag}-seed{seed}"
+        points = [point(0.5, 0.2, 0, {}), point(success, c, 500_000, {}), point(success, c, 1_000_000, {})]
+        write(folder, name, result(tag, seed, points))
+        names.append(name)
+    return names
+
+
+def test_the_rule_picks_d_only_when_both_collision_medians_are_lower_and_success_holds(tmp_path):
+    d, recipe = l4_table.RULE_ARMS
+    arms = {d: _three_seeds(tmp_path, "d", [0.05, 0.09, 0.06], 0.80)}
+    arms[recipe] = _three_seeds(tmp_path, "r", [0.08, 0.12, 0.10], 0.82)
+    text, winner = l4_table.rule(l4_table.load_arms(tmp_path, arms))
+    assert winner == d, text
+    assert "| collisions at 900 k | 0.060 (0.050-0.090) | 0.100 (0.080-0.120) |" in text
+    assert "overlap on: collisions at budget, collisions, mean past 400 k" in text  # 0.09 > 0.08
+    # (d)'s success more than 0.03 below the recipe's median: the recipe, though (d) collides less
+    arms[recipe] = _three_seeds(tmp_path, "r2", [0.08, 0.12, 0.10], 0.84)
+    assert l4_table.rule(l4_table.load_arms(tmp_path, arms))[1] == recipe
+    # not lower on the medians: the recipe
+    arms[recipe] = _three_seeds(tmp_path, "r3", [0.06, 0.05, 0.20], 0.80)
+    assert l4_table.rule(l4_table.load_arms(tmp_path, arms))[1] == recipe
+    # two seeds of one arm: no decision yet
+    arms[d] = arms[d][:2]
+    text, winner = l4_table.rule(l4_table.load_arms(tmp_path, arms))
+    assert winner is None and "Not decided" in text
+
+
+def test_the_checkpoint_mean_counts_only_checkpoints_past_400k():
+    points = [point(0.5, 0.9, 0, {}), point(0.5, 0.9, 400_000, {}), point(0.5, 0.1, 400_001, {})]
+    points.append(point(0.5, 0.2, 900_000, {}))
+    assert l4_table.mean_after(points, "collision_rate") == pytest.approx(0.15)
+    assert math.isnan(l4_table.mean_after(points[:2], "collision_rate"))

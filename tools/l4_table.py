@@ -17,6 +17,7 @@ last checkpoint's compares what 45 min bought.
     python tools/l4_table.py --readme README.md  # rewrite the table between the README's markers
     python tools/l4_table.py --png docs/learning/L4-screen.png  # every arm's curves in one plot
     python tools/l4_table.py --curve L4-per_second  # one result file, checkpoint by checkpoint
+    python tools/l4_table.py --rule               # (d) against the recipe, by the rule fixed beforehand
 """
 
 from __future__ import annotations
@@ -183,13 +184,81 @@ def plot(arms: dict[str, list[dict]], path: Path) -> list[str]:
     return list(arms)
 
 
+# The rule that picks the retrain's objective (docs/research-contact-trade.md, section 3), written
+# down before the seeds it decides on had finished: (d) against the recipe, three seeds each.
+RULE_ARMS = ("(d) margin from step 0", "recipe (original objective)")
+RULE_AFTER = 400_000  # the checkpoint mean counts checkpoints past this many transitions
+RULE_SUCCESS_SLACK = 0.03  # (d)'s success at the budget may be this far below the recipe's median
+
+
+def mean_after(points: list[dict], key: str, transitions: int = RULE_AFTER) -> float:
+    """Mean of ``key`` over the checkpoints past ``transitions`` (NaN if there are none): it
+    averages out the ±0.03 that one checkpoint swings by."""
+    values = [p[key] for p in points if p["robot_transitions"] > transitions]
+    return sum(values) / len(values) if values else math.nan
+
+
+def rule(arms: dict[str, list[dict]]) -> tuple[str, str | None]:
+    """The rule's figures per seed and their medians, as markdown, and the arm it picks (None
+    while either arm lacks three seeds that reached the budget)."""
+    candidate, control = RULE_ARMS
+    figures = {}
+    for arm in RULE_ARMS:
+        rows = arms.get(arm, [])
+        figures[arm] = {
+            "seeds": [r["seed"] for r in rows],
+            "collisions at budget": [r["collisions_at_budget"] for r in rows],
+            "collisions, mean past 400 k": [mean_after(r["points"], "collision_rate") for r in rows],
+            "success at budget": [r["success_at_budget"] for r in rows],
+        }
+    names = ("collisions at budget", "collisions, mean past 400 k", "success at budget")
+    lines = ["| figure | " + " | ".join(f"{arm}, seeds {figures[arm]['seeds']}" for arm in RULE_ARMS) + " |"]
+    lines.append("|---|---|---|")
+    for name in names:
+        label = name.replace("budget", f"{SAMPLE_BUDGET // 1000:,} k")
+        cells = [_budget_cell(figures[arm][name]) for arm in RULE_ARMS]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+
+    def median(arm: str, name: str) -> float:
+        return l2_table.median_range(figures[arm][name])[0]
+
+    complete = all(
+        len(figures[arm]["seeds"]) == 3 and not any(math.isnan(v) for n in names for v in figures[arm][n])
+        for arm in RULE_ARMS
+    )
+    if not complete:
+        return "\n".join(
+            [*lines, "\nNot decided: the rule needs three seeds of each, trained to the budget."]
+        ), None
+    lower = all(median(candidate, n) < median(control, n) for n in names[:2])
+    close = median(candidate, names[2]) >= median(control, names[2]) - RULE_SUCCESS_SLACK
+    winner = candidate if lower and close else control
+    overlap = [
+        n
+        for n in names[:2]
+        if max(figures[candidate][n]) >= min(figures[control][n])
+        and min(figures[candidate][n]) <= max(figures[control][n])
+    ]
+    verdict = (
+        f"\nThe rule picks **{winner}**: (d)'s medians are "
+        f"{'lower' if lower else 'not lower'} on both collision figures, and its success at the budget is "
+        f"{'within' if close else 'more than'} {RULE_SUCCESS_SLACK} of the recipe's median."
+        + (f" The seed ranges overlap on: {', '.join(overlap)} (decided on the medians)." if overlap else "")
+    )
+    return "\n".join([*lines, verdict]), winner
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", type=Path, default=RESULTS, help="folder of L4-<tag>-2700s.json files")
     p.add_argument("--readme", type=Path, default=None, help="rewrite the table between its markers")
     p.add_argument("--png", type=Path, default=None, help="also plot every arm's checkpoints here")
     p.add_argument("--curve", metavar="NAME", help="print one result file's checkpoints (NAME: L4-<tag>)")
+    p.add_argument("--rule", action="store_true", help="apply the retrain's rule: (d) against the recipe")
     args = p.parse_args(argv)
+    if args.rule:
+        print(rule(load_arms(args.results))[0])
+        return
     if args.curve:
         file = args.results / f"{args.curve}-{BUDGET_S}s.json"
         if not file.is_file():
