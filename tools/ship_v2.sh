@@ -1,0 +1,50 @@
+#!/bin/bash
+# The retrain of issue 28, item 5 (configs/ship_v2.yaml): started once, continued segment by segment
+# over sessions, and kept in the repository between them, since runs/ does not outlive a session.
+#   bash tools/ship_v2.sh start margin|recipe  # fork that objective's L4 start point, train a segment
+#   bash tools/ship_v2.sh resume               # train the next segment of runs/ship_v2
+#   bash tools/ship_v2.sh keep                 # after a stop: its latest checkpoint into models/
+# A segment trains until SIGTERM (pkill -TERM -f 'rvop_dist.cli launch': a final checkpoint is
+# written, so nothing is lost) or until the 4 h budget (train.max_training_hours) is spent.
+# "keep" copies the latest checkpoint and every kept learner state (run.keep_weights) with the
+# replay trimmed to its newest KEPT_ROWS rows (tools/keep_run.py); "resume" restores that copy only
+# when runs/ship_v2 is gone. A resume from the kept copy continues the counters, streams and
+# learner exactly, with the oldest replay rows missing: TRAINING.md says which segments did.
+set -eu
+HERE=$(cd "$(dirname "$0")/.." && pwd)
+cd "$HERE"
+PY=${PY:-$HERE/.venv/bin/python}
+RUN=runs/ship_v2
+KEPT=models/ship-v2-kept
+KEPT_ROWS=200000
+launch() { "$PY" -m rvop_dist.cli launch --workers 1 --resume "$RUN" "$@"; }
+
+case "${1:-}" in
+  start)
+    case "${2:-}" in
+      margin) start=l4_start_margin; objective=(--config configs/objective_margin.yaml) ;;
+      recipe) start=l4_start; objective=() ;;
+      *) echo "usage: $0 start margin|recipe (the objective the L4 rule picked)" >&2; exit 2 ;;
+    esac
+    if [ -e "$RUN" ]; then echo "$RUN exists: continue it with '$0 resume'" >&2; exit 2; fi
+    if [ ! -e "runs/$start/seed1" ]; then  # the start point is kept in the repository
+      "$PY" tools/keep_run.py --restore "models/$(echo $start | tr _ -)/seed1" "runs/$start/seed1"
+    fi
+    "$PY" -c "from rvop_dist.train.run_dir import fork_run; fork_run('runs/$start/seed1', '$RUN')"
+    launch --config configs/ship_v2.yaml "${objective[@]}"
+    ;;
+  resume)
+    if [ ! -e "$RUN" ]; then
+      [ -e "$KEPT/KEPT.json" ] || { echo "no $RUN and no kept copy $KEPT: '$0 start ...' first" >&2; exit 2; }
+      "$PY" tools/keep_run.py --restore "$KEPT" "$RUN"
+    fi
+    launch
+    ;;
+  keep)
+    rm -rf "$KEPT.new"
+    "$PY" tools/keep_run.py "$RUN" --out "$KEPT.new" --replay-rows $KEPT_ROWS
+    rm -rf "$KEPT"
+    mv "$KEPT.new" "$KEPT"  # the previous copy stays until the new one is complete
+    ;;
+  *) echo "usage: $0 start margin|recipe | resume | keep" >&2; exit 2 ;;
+esac
