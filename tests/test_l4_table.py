@@ -146,7 +146,7 @@ def test_the_rule_picks_d_only_when_both_collision_medians_are_lower_and_success
     text, winner = l4_table.rule(l4_table.load_arms(tmp_path, arms))
     assert winner == d, text
     assert "| collisions at 900 k | 0.060 (0.050-0.090) | 0.100 (0.080-0.120) |" in text
-    assert "overlap on: collisions at budget, collisions, mean past 400 k" in text  # 0.09 > 0.08
+    assert "overlap on: collisions at 900 k, collisions, mean past 400 k" in text  # 0.09 > 0.08
     # (d)'s success more than 0.03 below the recipe's median: the recipe, though (d) collides less
     arms[recipe] = _three_seeds(tmp_path, "r2", [0.08, 0.12, 0.10], 0.84)
     assert l4_table.rule(l4_table.load_arms(tmp_path, arms))[1] == recipe

@@ -239,12 +239,15 @@ def rule(arms: dict[str, list[dict]]) -> tuple[str, str | None]:
         if max(figures[candidate][n]) >= min(figures[control][n])
         and min(figures[candidate][n]) <= max(figures[control][n])
     ]
+    at = f"{SAMPLE_BUDGET // 1000:,} k"
     verdict = (
-        f"\nThe rule picks **{winner}**: (d)'s medians are "
-        f"{'lower' if lower else 'not lower'} on both collision figures, and its success at the budget is "
-        f"{'within' if close else 'more than'} {RULE_SUCCESS_SLACK} of the recipe's median."
-        + (f" The seed ranges overlap on: {', '.join(overlap)} (decided on the medians)." if overlap else "")
+        f"\nThe rule picks **{winner}**: (d)'s medians are {'lower' if lower else 'not lower'} on both "
+        f"collision figures, and its success at {at} is {'no more' if close else 'more'} than "
+        f"{RULE_SUCCESS_SLACK} below the recipe's median."
     )
+    if overlap:
+        shown = ", ".join(n.replace("budget", at) for n in overlap)
+        verdict += f" The seed ranges overlap on: {shown} (decided on the medians)."
     return "\n".join([*lines, verdict]), winner
 
 
