@@ -4,6 +4,7 @@ and a "learns a trivial task" check with no simulator."""
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -95,6 +96,13 @@ def test_get_weights_is_numpy_and_loads_into_inference_policy():
     obs = random_batch(64, OBS).obs
     expected = learner.actor(torch.from_numpy(obs), deterministic=True)[0].detach().numpy()
     np.testing.assert_allclose(policy.act(obs, deterministic=True), expected, rtol=1e-6, atol=1e-6)
+    frozen = obs.copy()
+    frozen.flags.writeable = False  # as Ray hands arrays over: same actions, no torch warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(
+            policy.act(frozen, deterministic=True), policy.act(obs, deterministic=True)
+        )
     next(iter(weights.actor_state.values()))[:] = 0  # a copy: learner unaffected
     assert learner.get_weights().version == 1 and any(
         np.abs(v).sum() > 0 for v in learner.get_weights().actor_state.values()

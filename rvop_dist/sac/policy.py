@@ -79,6 +79,8 @@ class InferencePolicy:
         own seeded generator when None).
         """
         obs = np.ascontiguousarray(obs, dtype=np.float32)
+        if not obs.flags.writeable:  # an array Ray deserialised: torch warns on read-only memory
+            obs = obs.copy()
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"obs must have shape (B, {self.obs_dim}), got {obs.shape}")
         eps = None
