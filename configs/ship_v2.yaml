@@ -1,7 +1,8 @@
 # The retrain of issue 28 (item 5): today's recipe from scratch, at most 4 h of training on 2 cores.
 # Its first 58 min (3,485 s; (d)'s: 37 min) are L4's start point, a from-scratch run of the shipped
 # recipe (configs curriculum + train_cpu + recipe_cpu + ship_cpu at 10 Hz, its replay trimmed to
-# the newest 200 k rows when it was kept) stopped once the curriculum is past phase 1; the retrain forks it (replay, counters and training clock included) and goes on with
+# the newest 200 k rows when it was kept) stopped once the curriculum is past phase 1; the retrain
+# forks it (replay, counters and training clock included) and goes on with
 # what the shipped run switched to only after 3.7 h (models/rvop-sac-cpu/TRAINING.md, segments 6-7)
 # and every L4 arm trains with: 25 Hz control, each scene's own gate ratio, lr 2e-4.
 #   bash tools/ship_v2.sh start recipe|margin   # the fork, then its first segment
