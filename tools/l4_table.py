@@ -202,22 +202,23 @@ def rule(arms: dict[str, list[dict]]) -> tuple[str, str | None]:
     """The rule's figures per seed and their medians, as markdown, and the arm it picks (None
     while either arm lacks three seeds that reached the budget)."""
     candidate, control = RULE_ARMS
+    at = f"{SAMPLE_BUDGET // 1000:,} k"
+    names = (f"collisions at {at}", f"collisions, mean past {RULE_AFTER // 1000:,} k", f"success at {at}")
     figures = {}
     for arm in RULE_ARMS:
         rows = arms.get(arm, [])
         figures[arm] = {
             "seeds": [r["seed"] for r in rows],
-            "collisions at budget": [r["collisions_at_budget"] for r in rows],
-            "collisions, mean past 400 k": [mean_after(r["points"], "collision_rate") for r in rows],
-            "success at budget": [r["success_at_budget"] for r in rows],
+            names[0]: [r["collisions_at_budget"] for r in rows],
+            names[1]: [mean_after(r["points"], "collision_rate") for r in rows],
+            names[2]: [r["success_at_budget"] for r in rows],
         }
-    names = ("collisions at budget", "collisions, mean past 400 k", "success at budget")
     lines = ["| figure | " + " | ".join(f"{arm}, seeds {figures[arm]['seeds']}" for arm in RULE_ARMS) + " |"]
     lines.append("|---|---|---|")
     for name in names:
-        label = name.replace("budget", f"{SAMPLE_BUDGET // 1000:,} k")
-        cells = [_budget_cell(figures[arm][name]) for arm in RULE_ARMS]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        lines.append(
+            f"| {name} | " + " | ".join(_budget_cell(figures[arm][name]) for arm in RULE_ARMS) + " |"
+        )
 
     def median(arm: str, name: str) -> float:
         return l2_table.median_range(figures[arm][name])[0]
@@ -239,15 +240,13 @@ def rule(arms: dict[str, list[dict]]) -> tuple[str, str | None]:
         if max(figures[candidate][n]) >= min(figures[control][n])
         and min(figures[candidate][n]) <= max(figures[control][n])
     ]
-    at = f"{SAMPLE_BUDGET // 1000:,} k"
     verdict = (
         f"\nThe rule picks **{winner}**: (d)'s medians are {'lower' if lower else 'not lower'} on both "
         f"collision figures, and its success at {at} is {'no more' if close else 'more'} than "
         f"{RULE_SUCCESS_SLACK} below the recipe's median."
     )
     if overlap:
-        shown = ", ".join(n.replace("budget", at) for n in overlap)
-        verdict += f" The seed ranges overlap on: {shown} (decided on the medians)."
+        verdict += f" The seed ranges overlap on: {', '.join(overlap)} (decided on the medians)."
     return "\n".join([*lines, verdict]), winner
 
 

@@ -9,7 +9,8 @@
 # "keep" copies the latest checkpoint and every kept learner state (run.keep_weights) with the
 # replay trimmed to its newest KEPT_ROWS rows (tools/keep_run.py); "resume" restores that copy only
 # when runs/ship_v2 is gone. A resume from the kept copy continues the counters, streams and
-# learner exactly, with the oldest replay rows missing: TRAINING.md says which segments did.
+# learner exactly, with the oldest replay rows missing: the segment log (docs/research-contact-trade.md
+# section 4) says which segments did.
 set -eu
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 cd "$HERE"
