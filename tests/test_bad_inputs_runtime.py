@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -117,8 +118,10 @@ def test_good_input_gives_a_finite_command(policy: RobotPolicy, stopping: RobotP
 def test_non_finite_input_raises_naming_the_field(policy, case, changed, field, method) -> None:
     from rvop_dist.deploy import BadInputError
 
-    with pytest.raises(BadInputError, match=field.replace("[", r"\[").replace("]", r"\]")):
-        call(policy, method, **changed)
+    with warnings.catch_warnings():  # the error is the whole report: no numpy overflow warning
+        warnings.simplefilter("error")
+        with pytest.raises(BadInputError, match=field.replace("[", r"\[").replace("]", r"\]")):
+            call(policy, method, **changed)
     call(policy)  # the policy is not left in a bad state (obstacle contours, caches)
 
 

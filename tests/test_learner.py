@@ -92,7 +92,11 @@ def test_get_weights_is_numpy_and_loads_into_inference_policy():
     assert weights.version == 1
     assert all(isinstance(v, np.ndarray) for v in weights.actor_state.values())
     policy = InferencePolicy(OBS, ACT, TINY.network_sizes)
-    policy.set_weights(weights)
+    for value in weights.actor_state.values():
+        value.flags.writeable = False  # as Ray hands weights over: loads without a torch warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        policy.set_weights(weights)
     obs = random_batch(64, OBS).obs
     expected = learner.actor(torch.from_numpy(obs), deterministic=True)[0].detach().numpy()
     np.testing.assert_allclose(policy.act(obs, deterministic=True), expected, rtol=1e-6, atol=1e-6)
@@ -103,7 +107,9 @@ def test_get_weights_is_numpy_and_loads_into_inference_policy():
         np.testing.assert_array_equal(
             policy.act(frozen, deterministic=True), policy.act(obs, deterministic=True)
         )
-    next(iter(weights.actor_state.values()))[:] = 0  # a copy: learner unaffected
+    first = next(iter(weights.actor_state.values()))
+    first.flags.writeable = True
+    first[:] = 0  # a copy: learner unaffected
     assert learner.get_weights().version == 1 and any(
         np.abs(v).sum() > 0 for v in learner.get_weights().actor_state.values()
     )

@@ -185,29 +185,31 @@ class RobotPolicy:
         positions = np.concatenate([own[None, :2], others[:, 0:2]])
         velocities = np.concatenate([own[None, 3:5], others[:, 2:4]])
         goals = np.concatenate([goal_xy[None], others[:, 4:6]])
-        # every robot in the list is an observer in compute_rvop; only row 0 (this robot) is kept
-        rvop = compute_rvop(
-            positions,
-            velocities,
-            self._contours,
-            robot_radius=self.seen_radius,
-            sensing_range=self.sensing_range,
-            apex=self.apex,
-        )
-        headings = np.zeros(len(positions))
-        headings[0] = own[2]
-        yaw_rates = np.zeros(len(positions))
-        yaw_rates[0] = own[5]
-        obs = assemble_observation(
-            rvop,
-            positions=positions,
-            headings=headings,
-            velocities=velocities,
-            yaw_rates=yaw_rates,
-            goals=goals,
-            max_entities=self.max_entities,
-        )
-        # finite inputs can still overflow (e.g. positions near 1e308)
+        # finite inputs can still overflow (e.g. positions near 1e308): numpy's warning is silenced
+        # here because the check below raises with the field that overflowed
+        with np.errstate(over="ignore", invalid="ignore"):
+            # every robot in the list is an observer in compute_rvop; only row 0 (this robot) is kept
+            rvop = compute_rvop(
+                positions,
+                velocities,
+                self._contours,
+                robot_radius=self.seen_radius,
+                sensing_range=self.sensing_range,
+                apex=self.apex,
+            )
+            headings = np.zeros(len(positions))
+            headings[0] = own[2]
+            yaw_rates = np.zeros(len(positions))
+            yaw_rates[0] = own[5]
+            obs = assemble_observation(
+                rvop,
+                positions=positions,
+                headings=headings,
+                velocities=velocities,
+                yaw_rates=yaw_rates,
+                goals=goals,
+                max_entities=self.max_entities,
+            )
         bad = np.flatnonzero(~np.isfinite(obs[0]))
         if bad.size:
             raise NonFiniteInputError(

@@ -43,7 +43,9 @@ class InferencePolicy:
 
     def set_weights(self, weights: PolicyWeights) -> None:
         """Load actor weights from ``SACLearner.get_weights()``; names and shapes must match exactly."""
-        state = {name: torch.from_numpy(np.asarray(value)) for name, value in weights.actor_state.items()}
+        # np.array copies: weights Ray deserialised are read-only, and torch warns on those (the
+        # actor is a few thousand numbers, so the copy is free next to a broadcast)
+        state = {name: torch.from_numpy(np.array(value)) for name, value in weights.actor_state.items()}
         goal_features, batch_renorm = has_goal_features(state, self.obs_dim), has_batch_renorm(state)
         if (goal_features, batch_renorm) != (self.actor.goal_features, self.actor.batch_renorm):
             # the input layer and the BatchRenorm layers (sac.crossq) are read from the weights;
