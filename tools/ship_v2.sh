@@ -4,6 +4,7 @@
 #   bash tools/ship_v2.sh start margin|recipe  # fork that objective's L4 start point, train a segment
 #   bash tools/ship_v2.sh resume               # train the next segment of runs/ship_v2
 #   bash tools/ship_v2.sh keep                 # after a stop: its latest checkpoint into models/
+#   bash tools/ship_v2.sh finish               # after the budget: ship, 16-scene table, L3 times
 # A segment trains until SIGTERM (pkill -TERM -f 'rvop_dist.cli launch': a final checkpoint is
 # written, so nothing is lost) or until the 4 h budget (train.max_training_hours) is spent.
 # "keep" copies the latest checkpoint and every kept learner state (run.keep_weights) with the
@@ -17,7 +18,9 @@ cd "$HERE"
 PY=${PY:-$HERE/.venv/bin/python}
 RUN=runs/ship_v2
 KEPT=models/ship-v2-kept
-KEPT_ROWS=200000
+KEPT_ROWS=${KEPT_ROWS:-200000}  # 25 Hz rows of phase 3 take ~0.65 MB per 1,000 (zstd)
+MODEL=models/rvop-sac-v2
+BUDGET_S=14400  # train.max_training_hours in configs/ship_v2.yaml
 launch() { "$PY" -m rvop_dist.cli launch --workers 1 --resume "$RUN" "$@"; }
 
 case "${1:-}" in
@@ -47,5 +50,26 @@ case "${1:-}" in
     rm -rf "$KEPT"
     mv "$KEPT.new" "$KEPT"  # the previous copy stays until the new one is complete
     ;;
-  *) echo "usage: $0 start margin|recipe | resume | keep" >&2; exit 2 ;;
+  finish)
+    # each step can be rerun after a stop: ship replaces only the checkpoint, eval --resume skips the
+    # scenes it has, and the L3 times are one pass over kept/ (about 1-2 min per checkpoint)
+    [ -e "$RUN" ] || "$PY" tools/keep_run.py --restore "$KEPT" "$RUN"
+    trained=$("$PY" -c "import json, pathlib; p = pathlib.Path('$RUN/checkpoints/LATEST').read_text().strip(); \
+print(int(json.loads(pathlib.Path('$RUN/checkpoints', p, 'counters.json').read_text())['counters']['wall_seconds']))")
+    if [ "$trained" -lt $((BUDGET_S - 60)) ] && [ -z "${FORCE:-}" ]; then
+      echo "$RUN has trained $trained s of the $BUDGET_S s budget: '$0 resume' first (FORCE=1 ships it anyway)" >&2
+      exit 2
+    fi
+    "$PY" tools/ship_model.py "$RUN" --out "$MODEL"
+    "$PY" -m rvop_dist.cli eval --checkpoint "$MODEL" --scenes all,circle:N=20,r=4 --episodes 100 \
+      --workers 2 --out docs/rvop_sac_v2 --resume
+    "$PY" tools/bench_learning.py --ladder L3 --checkpoints "$RUN"/kept/ckpt-* --tag ship_v2 --eval-workers 2
+    cp runs/bench_learning/L3-ship_v2/result.json docs/learning/L3-ship_v2.json
+    cp runs/bench_learning/L3-ship_v2/curves.png docs/learning/L3-ship_v2.png
+    "$PY" tools/compare_results.py "RVOp-SAC v2 ($MODEL)=docs/rvop_sac_v2/results.json" \
+      "RVOp-SAC (models/rvop-sac-cpu)=docs/rvop_sac_cpu/results.json" \
+      "ORCA 0.1 m=docs/orca_baseline_tuned/results.json" --thesis \
+      --metrics robot_success,collisions,episode_success
+    ;;
+  *) echo "usage: $0 start margin|recipe | resume | keep | finish" >&2; exit 2 ;;
 esac
