@@ -20,7 +20,6 @@ RUN=runs/ship_v2
 KEPT=models/ship-v2-kept
 KEPT_ROWS=${KEPT_ROWS:-200000}  # 25 Hz rows of phase 3 take ~0.65 MB per 1,000 (zstd)
 MODEL=models/rvop-sac-v2
-BUDGET_S=14400  # train.max_training_hours in configs/ship_v2.yaml
 launch() { "$PY" -m rvop_dist.cli launch --workers 1 --resume "$RUN" "$@"; }
 
 case "${1:-}" in
@@ -54,12 +53,19 @@ case "${1:-}" in
     # each step can be rerun after a stop: ship replaces only the checkpoint, eval --resume skips the
     # scenes it has, and the L3 times are one pass over kept/ (about 1-2 min per checkpoint)
     [ -e "$RUN" ] || "$PY" tools/keep_run.py --restore "$KEPT" "$RUN"
-    trained=$("$PY" -c "import json, pathlib; p = pathlib.Path('$RUN/checkpoints/LATEST').read_text().strip(); \
-print(int(json.loads(pathlib.Path('$RUN/checkpoints', p, 'counters.json').read_text())['counters']['wall_seconds']))")
-    if [ "$trained" -lt $((BUDGET_S - 60)) ] && [ -z "${FORCE:-}" ]; then
-      echo "$RUN has trained $trained s of the $BUDGET_S s budget: '$0 resume' first (FORCE=1 ships it anyway)" >&2
-      exit 2
-    fi
+    # the budget is the run's own train.max_training_hours; its latest checkpoint says what is spent
+    "$PY" - "$RUN" <<'CHECK' || [ -n "${FORCE:-}" ]
+import json, sys
+from pathlib import Path
+from rvop_dist.config import load_config
+from rvop_dist.train.checkpoint import latest_checkpoint
+run = Path(sys.argv[1])
+budget = load_config([run / "config.yaml"]).train.max_training_hours * 3600
+trained = json.loads((latest_checkpoint(run) / "counters.json").read_text())["counters"]["wall_seconds"]
+if trained < budget - 60:
+    sys.exit(f"{run} has trained {trained:.0f} s of its {budget:.0f} s budget: "
+             "'tools/ship_v2.sh resume' first (FORCE=1 ships it anyway)")
+CHECK
     "$PY" tools/ship_model.py "$RUN" --out "$MODEL"
     "$PY" -m rvop_dist.cli eval --checkpoint "$MODEL" --scenes all,circle:N=20,r=4 --episodes 100 \
       --workers 2 --out docs/rvop_sac_v2 --resume
