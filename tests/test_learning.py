@@ -1,11 +1,13 @@
 """SAC learns a trivial task in the real env: 2 robots, no obstacles, drive to the goal.
 
-Trained through the same local driver loop as any run (configs/reach.yaml: 9,000 env steps,
-about 1.5 CPU-minutes on a quiet core), then evaluated with the deterministic policy on held-out
-seeds. A random policy reaches almost never. The threshold, 70 % of robots reaching their goal,
-sits well below what every measured seed reaches (docs/research-ablations.md: seeds 0-4), so the
-test fails only when learning breaks, not on an unlucky seed or a slower machine (the budget is
-in env steps, not seconds).
+Trained through the same local driver loop as any run (configs/reach.yaml: 9,000 env steps) on
+the shipped recipe's update path (RECIPE_UPDATES: the actor on every second critic update and the
+same-maths fast path of configs/recipe_cpu.yaml; about 1.3 CPU-minutes on a quiet core), then
+evaluated with the deterministic policy on held-out seeds. A random policy reaches almost never.
+The threshold, 70 % of robots reaching their goal, sits well below what every measured seed
+reaches (docs/research-ablations.md: seeds 0-4 all 1.0 on this path), so the test fails only when
+learning breaks, not on an unlucky seed or a slower machine (the budget is in env steps, not
+seconds).
 """
 
 from __future__ import annotations
@@ -25,6 +27,13 @@ from rvop_dist.types import PolicyWeights
 
 REACH = Path(__file__).resolve().parents[1] / "configs" / "reach.yaml"
 THRESHOLD = 0.7
+# what the shipped recipe trains with (configs/recipe_cpu.yaml): 0.82x the default path's time here
+RECIPE_UPDATES = [
+    "sac.policy_delay=2",
+    "sac.critic_ensemble=true",
+    "sac.critic_obs_reuse=true",
+    "sac.adam_impl=fused",
+]
 
 
 def success_rate(env: MultiRobotEnv, act, episodes: int = 20) -> float:
@@ -42,7 +51,7 @@ def success_rate(env: MultiRobotEnv, act, episodes: int = 20) -> float:
 
 @pytest.mark.slow
 def test_sac_learns_to_reach_the_goal(tmp_path):
-    cfg = load_config([REACH], [f"run.run_dir={tmp_path / 'reach'}", "run.progress=false"])
+    cfg = load_config([REACH], [f"run.run_dir={tmp_path / 'reach'}", "run.progress=false", *RECIPE_UPDATES])
     summary = run(cfg, LocalBackend())
     state, _ = load_checkpoint(summary.run_dir)
     policy = InferencePolicy(cfg.env.obs.obs_dim, 2, cfg.sac.network_sizes)
