@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from rvop_dist.config import load_config
+from rvop_dist.eval import episodes
 from rvop_dist.train.backend import LocalBackend
 from rvop_dist.train.driver import run
 
@@ -40,6 +41,20 @@ def test_checkpoints_of_another_run_are_evaluated_in_order(tmp_path, monkeypatch
     assert points[-1]["updates"] == two.counters.updates
     assert all(set(p["per_scene"]) == {"2-2"} for p in points)
     assert (out / "curves.png").stat().st_size > 0
+
+    # Run again after a stop that cut the last line: the whole points are reused, the rest redone.
+    lines = (out / "points.jsonl").read_text().splitlines()
+    assert len(lines) == len(points)
+    (out / "points.jsonl").write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
+    evaluated = []
+    real_evaluate = episodes.evaluate
+    monkeypatch.setattr(
+        "rvop_dist.eval.episodes.evaluate", lambda *a, **k: evaluated.append(a) or real_evaluate(*a, **k)
+    )
+    assert bench_learning.main([*argv, "--eval-workers", "1"]) == 0
+    assert len(evaluated) == len(points) - 1
+    again = json.loads((out / "result.json").read_text())["seeds"][0]["points"]
+    assert again[0] == points[0] and [p["checkpoint"] for p in again] == [p["checkpoint"] for p in points]
 
 
 def test_checkpoints_must_name_one(tmp_path):

@@ -44,7 +44,8 @@ is scored on robot collisions (``collision_rate``, per scene) as well as robot s
 
 ``--checkpoints PATH ...`` skips training and evaluates checkpoints of a longer run instead (each
 PATH a checkpoint folder or a run folder; e.g. the copies kept of the shipped policy's training):
-the same protocol, one curve, wall times from that run's counters.
+the same protocol, one curve, wall times from that run's counters. Each checkpoint's point goes
+to OUT/points.jsonl as it is made; the same command again skips the checkpoints already there.
 
 Writes OUT/result.json (per seed and median/min/max over seeds) and OUT/curves.png, and prints
 the table. Wall times depend on the machine and on whatever else runs on it: the JSON records
@@ -591,12 +592,24 @@ def find_checkpoints(paths: list[Path]) -> list[Path]:
     return [found[name] for name in sorted(found)]
 
 
-def evaluate_checkpoints(ladder: Ladder, checkpoints: list[Path], workers: int) -> list[dict]:
+def evaluate_checkpoints(
+    ladder: Ladder, checkpoints: list[Path], workers: int, done_path: Path | None = None
+) -> list[dict]:
+    """One point per checkpoint. With ``done_path`` each point is appended there as it is made,
+    and a checkpoint already there (same name, same scenes, episodes and seed) is not evaluated
+    again, so a pass cut off by a stop goes on where it was (an L3 pass over a long run's
+    checkpoints takes about an hour on 2 cores)."""
     from rvop_dist.eval.episodes import evaluate
     from rvop_dist.eval.policies import PolicySpec, eval_config
 
+    protocol = {"scenes": list(ladder.scenes), "episodes": ladder.episodes, "seed": EVAL_SEED}
+    done = _done_points(done_path, protocol) if done_path is not None else {}
     points = []
     for ckpt in checkpoints:
+        if ckpt.name in done:
+            points.append(done[ckpt.name])
+            print(f"  {ckpt}: evaluated before ({done_path})", flush=True)
+            continue
         spec = PolicySpec("checkpoint", path=str(ckpt))
         cfg = eval_config(spec, [], [])
         rows, _ = evaluate(
@@ -626,6 +639,9 @@ def evaluate_checkpoints(ladder: Ladder, checkpoints: list[Path], workers: int) 
                 "per_scene_collision": {r["scene"]: round(r["robot_collision_rate"], 4) for r in rows},
             }
         )
+        if done_path is not None:
+            with done_path.open("a") as f:  # one whole line per point: a cut-off line is skipped
+                f.write(json.dumps({"protocol": protocol, "point": points[-1]}) + "\n")
         print(
             f"  {ckpt}: robot success {success:.3f}, collisions {collisions:.3f} "
             f"at {counters['wall_seconds']:.0f} s",
@@ -634,11 +650,28 @@ def evaluate_checkpoints(ladder: Ladder, checkpoints: list[Path], workers: int) 
     return points
 
 
-def checkpoints_result(ladder: Ladder, checkpoints: list[Path], workers: int) -> dict:
-    """The record of one seed for checkpoints of a run trained elsewhere (``--checkpoints``)."""
+def _done_points(path: Path, protocol: dict) -> dict[str, dict]:
+    """The points of ``path`` made with ``protocol``, by checkpoint name; lines that do not parse
+    (the last one of a pass killed mid-write) are skipped."""
+    done: dict[str, dict] = {}
+    if not path.is_file():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if entry.get("protocol") == protocol:
+            done[entry["point"]["checkpoint"]] = entry["point"]
+    return done
+
+
+def checkpoints_result(ladder: Ladder, checkpoints: list[Path], workers: int, out: Path) -> dict:
+    """The record of one seed for checkpoints of a run trained elsewhere (``--checkpoints``);
+    ``out/points.jsonl`` keeps every checkpoint's point, so running it again resumes the pass."""
     from rvop_dist.eval.policies import PolicySpec, eval_config
 
-    points = evaluate_checkpoints(ladder, checkpoints, workers)
+    points = evaluate_checkpoints(ladder, checkpoints, workers, done_path=out / "points.jsonl")
     run_cfg = eval_config(PolicySpec("checkpoint", path=str(checkpoints[-1])), [], [])
     return {
         "seed": run_cfg.run.seed,
@@ -829,7 +862,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = range(args.first_seed, args.first_seed + (args.seeds or ladder.seeds))
     results = []
     if args.checkpoints:
-        results.append(checkpoints_result(ladder, find_checkpoints(args.checkpoints), args.eval_workers))
+        results.append(checkpoints_result(ladder, find_checkpoints(args.checkpoints), args.eval_workers, out))
         budget = results[0]["points"][-1]["wall_s"]
         seeds = range(0)  # nothing to train
     for seed in seeds:
