@@ -44,7 +44,7 @@ from torch import nn
 
 from rvop_dist.config import Config, UserError, load_config, to_dict
 from rvop_dist.deploy.network import FORMAT, FORMAT_VERSION, exported_paths
-from rvop_dist.eval.policies import run_config_path
+from rvop_dist.eval.policies import RUN_CHECKPOINT_FOLDERS, run_config_path
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_file
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, SELF_DIM, SLOT_DIM
 from rvop_dist.sac.networks import (
@@ -180,11 +180,11 @@ def export_config(
 
 def export_run_config(checkpoint: str | Path, *, allow_empty: bool = False) -> Path | None:
     """``run_config_path`` (rvop_dist/eval/policies.py), trusted two folders up only for a
-    checkpoint inside a run's ``checkpoints/``: a checkpoint folder copied away from its run must
-    not pick up whatever config.yaml lies two folders above its copy."""
+    checkpoint inside a run's ``checkpoints/`` or ``kept/``: a checkpoint folder copied away from
+    its run must not pick up whatever config.yaml lies two folders above its copy."""
     found = run_config_path(checkpoint, allow_empty=allow_empty)
     path = Path(checkpoint)
-    if found is not None and found.parent != path and path.parent.name != "checkpoints":
+    if found is not None and found.parent != path and path.parent.name not in RUN_CHECKPOINT_FOLDERS:
         return None
     return found
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -200,6 +201,11 @@ def test_checkpoint_policy_is_the_deterministic_actor(tmp_path: Path) -> None:
     learner = _tiny_run(tmp_path / "run", episode_seconds=1.0)
     ckpt = next((tmp_path / "run" / "checkpoints").glob("ckpt-*"))
     assert run_config_path(ckpt) == run_config_path(tmp_path / "run") == tmp_path / "run" / "config.yaml"
+    # a learner state kept for good (run.keep_weights: RUN/kept/ckpt-*) belongs to the same run
+    kept = tmp_path / "run" / "kept" / ckpt.name
+    shutil.copytree(ckpt, kept)
+    assert run_config_path(kept) == tmp_path / "run" / "config.yaml"
+    assert run_config_path(tmp_path / "run" / "other" / ckpt.name) is None  # not a run's folder
     policy = PolicySpec("checkpoint", str(ckpt)).build(load_config([], []).env)
     assert isinstance(policy, CheckpointPolicy)
     obs = np.random.default_rng(0).standard_normal((5, learner.obs_dim)).astype(np.float32)

@@ -170,17 +170,21 @@ class PolicySpec:
         return policy if self.safety is None else SafetyFilteredPolicy(policy, env_cfg, self.safety)
 
 
+# where a run keeps checkpoint folders: checkpoints/ (rotated) and kept/ (run.keep_weights)
+RUN_CHECKPOINT_FOLDERS = ("checkpoints", "kept")
+
+
 def run_config_path(
     checkpoint: str | Path, *, required: bool = False, allow_empty: bool = False
 ) -> Path | None:
     """The ``config.yaml`` of the run a checkpoint belongs to: ``PATH/config.yaml`` for a run
-    directory, ``RUN_DIR/config.yaml`` for ``RUN_DIR/checkpoints/ckpt-*``; None if absent (a
-    UserError with ``required``). An empty one is a UserError: it says nothing of the robot,
+    directory, ``RUN_DIR/config.yaml`` for ``RUN_DIR/checkpoints/ckpt-*`` and ``RUN_DIR/kept/ckpt-*``;
+    None if absent (a UserError with ``required``). An empty one is a UserError: it says nothing of the robot,
     observation and rates the policy was trained with, and the defaults would stand in silently
     (``allow_empty``: the caller asked for the defaults, so it counts as absent)."""
     path = Path(checkpoint)
     candidates = [path / "config.yaml"]
-    if path.parent.name == "checkpoints":  # a checkpoint folder copied elsewhere has no run above it
+    if path.parent.name in RUN_CHECKPOINT_FOLDERS:  # a checkpoint copied elsewhere has no run above it
         candidates.append(path.parent.parent / "config.yaml")
     for candidate in candidates:
         if candidate.is_file():
@@ -260,8 +264,8 @@ def eval_config(
     if found is None and spec.kind == "checkpoint" and not (paths or allow_defaults):
         raise UserError(
             f"--checkpoint {spec.path}: no config.yaml of its run found (in it, or two folders up for "
-            "RUN/checkpoints/ckpt-*); pass the run's --config, or --allow-default-config to evaluate it "
-            "with the default settings"
+            "RUN/checkpoints/ckpt-* and RUN/kept/ckpt-*); pass the run's --config, or "
+            "--allow-default-config to evaluate it with the default settings"
         )
     if found is None:
         if protocol == "training":
