@@ -11,7 +11,8 @@
 # replay trimmed to its newest KEPT_ROWS rows (tools/keep_run.py); "resume" restores that copy only
 # when runs/ship_v2 is gone. A resume from the kept copy continues the counters, streams and
 # learner exactly, with the oldest replay rows missing: the segment log (docs/research-contact-trade.md
-# section 4) says which segments did.
+# section 4) says which segments did. The run is finished (models/rvop-sac-v2, 2026-12-24) and the
+# kept copy is out of the tree; `git checkout 0afd4a3 -- models/ship-v2-kept` brings it back.
 set -eu
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 cd "$HERE"
@@ -38,7 +39,8 @@ case "${1:-}" in
     ;;
   resume)
     if [ ! -e "$RUN" ]; then
-      [ -e "$KEPT/KEPT.json" ] || { echo "no $RUN and no kept copy $KEPT: '$0 start ...' first" >&2; exit 2; }
+      [ -e "$KEPT/KEPT.json" ] || { echo "no $RUN and no kept copy $KEPT ('git checkout 0afd4a3 -- $KEPT'," \
+        "or '$0 start ...')" >&2; exit 2; }
       "$PY" tools/keep_run.py --restore "$KEPT" "$RUN"
     fi
     launch
@@ -51,7 +53,8 @@ case "${1:-}" in
     ;;
   finish)
     # each step can be rerun after a stop: ship replaces only the checkpoint, eval --resume skips the
-    # scenes it has, and the L3 times are one pass over kept/ (about 1-2 min per checkpoint)
+    # scenes it has, and the L3 pass over kept/ (about 3.5 min per checkpoint) skips the checkpoints
+    # already in its points.jsonl
     [ -e "$RUN" ] || "$PY" tools/keep_run.py --restore "$KEPT" "$RUN"
     # the budget is the run's own train.max_training_hours; its latest checkpoint says what is spent
     "$PY" - "$RUN" <<'CHECK' || [ -n "${FORCE:-}" ]
@@ -72,6 +75,7 @@ CHECK
     "$PY" tools/bench_learning.py --ladder L3 --checkpoints "$RUN"/kept/ckpt-* --tag ship_v2 --eval-workers 2
     cp runs/bench_learning/L3-ship_v2/result.json docs/learning/L3-ship_v2.json
     cp runs/bench_learning/L3-ship_v2/curves.png docs/learning/L3-ship_v2.png
+    cp runs/bench_learning/L3-ship_v2/points.jsonl docs/learning/L3-ship_v2-points.jsonl
     "$PY" tools/compare_results.py "RVOp-SAC v2 ($MODEL)=docs/rvop_sac_v2/results.json" \
       "RVOp-SAC (models/rvop-sac-cpu)=docs/rvop_sac_cpu/results.json" \
       "ORCA 0.1 m=docs/orca_baseline_tuned/results.json" --thesis \
