@@ -44,7 +44,7 @@ from torch import nn
 
 from rvop_dist.config import Config, UserError, load_config, to_dict
 from rvop_dist.deploy.network import FORMAT, FORMAT_VERSION, exported_paths
-from rvop_dist.eval.policies import RUN_CHECKPOINT_FOLDERS, run_config_path
+from rvop_dist.eval.policies import run_config_path
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_file
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, SELF_DIM, SLOT_DIM
 from rvop_dist.sac.networks import (
@@ -158,7 +158,8 @@ def export_config(
     stand in (the training config). Defaults, even with ``--set`` overrides, could silently
     describe another robot radius, sensing range or control rate than the policy was trained
     with, so they need ``allow_defaults``."""
-    found = export_run_config(checkpoint, allow_empty=allow_defaults)
+    # trusted two folders up only inside a run's checkpoints/ or kept/ (run_config_path's rule)
+    found = run_config_path(checkpoint, allow_empty=allow_defaults)
     if found is not None and _is_empty_yaml(found):
         if not allow_defaults:
             raise UserError(
@@ -171,22 +172,12 @@ def export_config(
         if not allow_defaults:
             raise UserError(
                 f"{checkpoint}: no config.yaml of its run found (looked in it, and in RUN_DIR for "
-                "RUN_DIR/checkpoints/ckpt-*); pass the training config with --config RUN_DIR/config.yaml "
-                f"so the export records the right robot and rate, or {ALLOW_DEFAULTS} to export the defaults"
+                "RUN_DIR/checkpoints/ckpt-* and RUN_DIR/kept/ckpt-*); pass the training config with "
+                "--config RUN_DIR/config.yaml so the export records the right robot and rate, or "
+                f"{ALLOW_DEFAULTS} to export the defaults"
             )
         log.warning("%s: exporting with the default config (%s)", checkpoint, ALLOW_DEFAULTS)
     return load_config([*([found] if found else []), *paths], overrides)
-
-
-def export_run_config(checkpoint: str | Path, *, allow_empty: bool = False) -> Path | None:
-    """``run_config_path`` (rvop_dist/eval/policies.py), trusted two folders up only for a
-    checkpoint inside a run's ``checkpoints/`` or ``kept/``: a checkpoint folder copied away from
-    its run must not pick up whatever config.yaml lies two folders above its copy."""
-    found = run_config_path(checkpoint, allow_empty=allow_empty)
-    path = Path(checkpoint)
-    if found is not None and found.parent != path and path.parent.name not in RUN_CHECKPOINT_FOLDERS:
-        return None
-    return found
 
 
 def _is_empty_yaml(path: Path) -> bool:

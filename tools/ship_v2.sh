@@ -79,7 +79,7 @@ CHECK
     "$PY" tools/compare_results.py "RVOp-SAC v2 ($MODEL)=docs/rvop_sac_v2/results.json" \
       "RVOp-SAC (models/rvop-sac-cpu)=docs/rvop_sac_cpu/results.json" \
       "ORCA 0.1 m=docs/orca_baseline_tuned/results.json" --thesis \
-      --metrics robot_success,collisions,episode_success
+      --metrics robot_success,collisions,episode_success --out docs/rvop_sac_v2/compare.md
     ;;
   *) echo "usage: $0 start margin|recipe | resume | keep | finish" >&2; exit 2 ;;
 esac
