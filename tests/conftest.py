@@ -129,7 +129,35 @@ def pytest_collection_modifyitems(config, items):
         raise pytest.UsageError("tests use ray_local without @pytest.mark.ray: " + ", ".join(unmarked))
 
 
+def pytest_addoption(parser):
+    parser.addini(
+        "allowed_skips",
+        "test ids that may be skipped, each 'ID: reason' (any other skip fails the run)",
+        type="linelist",
+        default=[],
+    )
+
+
+SKIPPED: list[str] = []
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped and not hasattr(report, "wasxfail"):
+        SKIPPED.append(report.nodeid)
+
+
+def unexpected_skips(skipped: list[str], allowed: list[str]) -> list[str]:
+    """The skipped test ids not on the allowed list (entries 'ID: reason'; an ID may end in '*')."""
+    ids = [entry.partition(": ")[0].strip() for entry in allowed]
+    return [t for t in skipped if not any(t == i or (i.endswith("*") and t.startswith(i[:-1])) for i in ids)]
+
+
 def pytest_sessionfinish(session, exitstatus):
+    # A skip hides a missing install or a test that no longer runs: fail unless it is allowed.
+    unexpected = unexpected_skips(SKIPPED, session.config.getini("allowed_skips"))
+    if unexpected:
+        print("\nskipped tests not on allowed_skips (pyproject.toml):\n" + "\n".join(unexpected))
+        session.exitstatus = 1
     try:
         import ray
 

@@ -18,12 +18,11 @@ import subprocess
 import tomllib
 from pathlib import Path
 
+import jsonschema
 import pytest
+import ray
 import yaml
-
-ray = pytest.importorskip("ray")
-jsonschema = pytest.importorskip("jsonschema")
-from ray.autoscaler._private.util import prepare_config, validate_config  # noqa: E402
+from ray.autoscaler._private.util import prepare_config, validate_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CLUSTER = ROOT / "cluster"

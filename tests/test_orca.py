@@ -211,7 +211,8 @@ def test_matches_rvo2_on_random_cases(clean: bool, min_fraction: float) -> None:
     (LP3) is sensitive to RVO2's float32 round-off. Dropping the "already covered" pruning of
     obstacle lines makes the clean set fail (1 robot), so the threshold there is exact.
     """
-    pyrvo = pytest.importorskip("pyrvo")
+    import pyrvo  # a test extra (pyproject.toml: dev): a missing install fails, not skips
+
     rng = np.random.default_rng(7 if clean else 8)
     matched = total = 0
     for _ in range(60):

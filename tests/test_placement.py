@@ -134,7 +134,7 @@ def test_assignment_never_oversubscribes_and_prefers_workers(worker_cpus, head_c
 @pytest.fixture(scope="module")
 def three_nodes():
     """head (1 CPU) + plain worker (2 CPU) + learner worker (3 CPU, ``learner: 1``)."""
-    ray = pytest.importorskip("ray")
+    import ray
     from ray.cluster_utils import Cluster
 
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})

@@ -3,7 +3,15 @@
 ``tests/data/safety_reference.npz``, against what the current code gives on the same inputs:
 seeded random scenes (dense crowds, overlaps, infeasible cases, obstacles of every kind, parked
 robots, truncation by O_max and range), one-robot calls, and the states of a recorded MuJoCo
-episode of scene 6-2. Every output must be bit-identical.
+episode of scene 6-2 (stored in the file, so that no re-simulation enters the comparison).
+
+The reference was recorded on another machine. numpy picks its SIMD kernels by CPU (AVX-512 sums,
+trig and divisions round differently from AVX2), so the outputs are compared to a tolerance, not
+bit for bit: floats to ``RTOL`` relative plus ``ATOL`` m/s, which is far below any change a code
+edit makes (a changed line moves commands by 1e-3 m/s and more) and far above the 3e-13 m/s that
+rounding gives across CPUs. A yes/no output (``changed``, ``feasible``) may only differ where its
+decision lay within that tolerance: a command that was moved by at most ATOL, a problem violated by
+at most ATOL. ``compare`` is tested on its own below, on a reference perturbed both ways.
 
 Re-record (only on purpose, when what the filter computes is meant to change):
 
@@ -19,9 +27,11 @@ from typing import Any
 
 import numpy as np
 
+from rvop_dist.config import EnvConfig
 from rvop_dist.layout import Obstacles
 from rvop_dist.obs.contours import static_contours
-from rvop_dist.safety import Neighbours, SafetyConfig, filter_actions, safe_velocity
+from rvop_dist.safety import Neighbours, SafetyConfig, command_velocity, filter_actions, safe_velocity
+from rvop_dist.scenes.generators import make_layout
 
 REFERENCE = Path(__file__).with_name("data") / "safety_reference.npz"
 R, VMAX = 0.2, 1.0
@@ -99,50 +109,138 @@ def single_problems(count: int, seed: int) -> Iterator[tuple[tuple[Any, ...], di
         yield args, kwargs
 
 
-def episode_problems() -> Iterator[tuple[tuple[Any, ...], dict[str, Any]]]:
-    """``filter_actions`` on the states of a filtered noisy goal-seeking MuJoCo episode of 6-2
-    (``tools/bench_safety.record``, 150 control steps)."""
+EPISODE_FIELDS = ("positions", "velocities", "headings", "actions", "active")
+
+
+def record_episode() -> dict[str, np.ndarray]:
+    """The states of a filtered noisy goal-seeking MuJoCo episode of 6-2 (``tools/bench_safety``'s
+    ``record``, 150 control steps), stacked per field with the step of each row: the inputs of
+    ``episode_problems``, stored in the reference file."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
     import bench_safety
 
-    config = SafetyConfig()
-    env, states = bench_safety.record("6-2", 150, 0.5, 0, config)
-    for pos, vel, head, _, actions, active in states:
-        yield (actions, head, pos, vel), bench_safety.filter_kwargs(env, config, active)
+    _, states = bench_safety.record("6-2", 150, 0.5, 0, SafetyConfig())
+    stored = {
+        f"input_episode_{k}": np.concatenate([state[j] for state in states])
+        for k, j in zip(EPISODE_FIELDS, (0, 1, 2, 4, 5), strict=True)  # state[3]: yaw rates, unused
+    }
+    stored["input_episode_step"] = np.concatenate([np.full(len(s[0]), t) for t, s in enumerate(states)])
+    return stored
 
 
-def outputs() -> dict[str, np.ndarray]:
+def episode_problems(inputs: Any) -> Iterator[tuple[tuple[Any, ...], dict[str, Any]]]:
+    """``filter_actions`` on the recorded episode states of 6-2, as ``bench_safety.filter_kwargs``."""
+    cfg = EnvConfig(scene="6-2")
+    layout = make_layout("6-2", np.random.default_rng(0), gate_ratio=cfg.gate_ratio, robot_radius=R)
+    contours = static_contours(layout.obstacles, R + cfg.obs.safety_margin)
+    step = inputs["input_episode_step"]
+    for t in range(int(step.max()) + 1):
+        rows = step == t
+        pos, vel, head, actions, active = (inputs[f"input_episode_{k}"][rows] for k in EPISODE_FIELDS)
+        kwargs = dict(
+            radius=cfg.robot.radius,
+            max_speed=cfg.robot.max_speed,
+            active=active,
+            contours=contours,
+            config=SafetyConfig(),
+            max_neighbours=cfg.obs.max_entities,
+            sensing_range=cfg.obs.sensing_range,
+        )
+        yield (actions, head, pos, vel), kwargs
+
+
+def outputs(episode_inputs: Any) -> dict[str, np.ndarray]:
     """Every output of the filter on every reference problem, stacked per field."""
     rows: dict[str, list[np.ndarray]] = {}
 
     def add(name: str, *values: Any) -> None:
         for field, value in zip(
-            ("actions", "velocities", "changed", "feasible", "violation"), values, strict=True
+            ("commands", "actions", "velocities", "changed", "feasible", "violation"), values, strict=True
         ):
             rows.setdefault(f"{name}_{field}", []).append(np.asarray(value))
 
-    for group, problems in (("scene", scene_problems(300, 1)), ("episode", episode_problems())):
+    for group, problems in (("scene", scene_problems(300, 1)), ("episode", episode_problems(episode_inputs))):
         for args, kwargs in problems:
             acts, out = filter_actions(*args, **kwargs)
-            add(group, acts, *out)
+            actions, heads = args[0], args[1]
+            add(group, command_velocity(actions, heads, kwargs["max_speed"]), acts, *out)
     for args, kwargs in single_problems(400, 2):
         out1 = safe_velocity(*args, **kwargs)
-        add("single", np.zeros(2), out1.velocity, out1.changed, out1.feasible, out1.violation)
+        add("single", args[2], np.zeros(2), out1.velocity, out1.changed, out1.feasible, out1.violation)
     return {k: np.concatenate([np.atleast_1d(v) for v in vs]) for k, vs in rows.items()}
 
 
-def test_the_filter_gives_the_recorded_commands_bit_for_bit() -> None:
-    reference = np.load(REFERENCE)
-    now = outputs()
-    assert sorted(now) == sorted(reference.files)
-    for key in reference.files:
-        np.testing.assert_array_equal(now[key], reference[key], err_msg=key, strict=True)
+RTOL, ATOL = 1e-9, 1e-9  # relative; m/s (velocities, actions and violations alike)
+
+
+def compare(now: dict[str, np.ndarray], reference: dict[str, np.ndarray]) -> list[str]:
+    """What differs between two output sets beyond rounding (module docstring), one line each."""
+    problems = [] if sorted(now) == sorted(reference) else [f"fields {sorted(now)} != {sorted(reference)}"]
+    for key in sorted(set(now) & set(reference)):
+        a, b = now[key], reference[key]
+        if a.shape != b.shape or a.dtype != b.dtype:
+            problems.append(f"{key}: {a.dtype}{a.shape} against recorded {b.dtype}{b.shape}")
+        elif a.dtype != bool:
+            off = ~np.isclose(a, b, rtol=RTOL, atol=ATOL)
+            if off.any():
+                worst = np.abs(a - b).max()
+                problems.append(f"{key}: {int(off.sum())} values beyond tolerance, worst {worst:.3g}")
+    for group in ("scene", "episode", "single"):
+        if any(f"{group}_{f}" not in d for d in (now, reference) for f in ("changed", "feasible")):
+            continue
+        # "changed" may flip only where the filter moved the command by at most ATOL (it sat on
+        # a line's edge), "feasible" only where both sides violate by at most ATOL
+        rows = len(reference[f"{group}_changed"])  # the one-robot fields are stored flat
+        moved = np.abs(reference[f"{group}_velocities"] - reference[f"{group}_commands"])
+        moved = moved.reshape(rows, -1).max(axis=1)
+        edge = {
+            "changed": moved <= ATOL,
+            "feasible": (reference[f"{group}_violation"] <= ATOL) & (now[f"{group}_violation"] <= ATOL),
+        }
+        for name, at_edge in edge.items():
+            bad = (now[f"{group}_{name}"] != reference[f"{group}_{name}"]) & ~at_edge
+            if bad.any():
+                problems.append(f"{group}_{name}: {int(bad.sum())} decisions flipped away from their edge")
+    return problems
+
+
+def load_reference() -> dict[str, np.ndarray]:
+    with np.load(REFERENCE) as data:
+        return {k: data[k] for k in data.files}
+
+
+def test_the_filter_gives_the_recorded_commands_to_rounding() -> None:
+    stored = load_reference()
+    reference = {k: v for k, v in stored.items() if not k.startswith("input_")}
+    assert compare(outputs(stored), reference) == []
     # the reference is not trivial: the filter acted, and some problems were infeasible
     assert reference["scene_changed"].mean() > 0.2 and (~reference["scene_feasible"]).any()
     assert reference["episode_changed"].any() and reference["single_changed"].any()
 
 
+def test_compare_tolerates_rounding_and_catches_a_real_change() -> None:
+    reference = {k: v for k, v in load_reference().items() if not k.startswith("input_")}
+    rng = np.random.default_rng(0)
+    rounded = {
+        k: v if v.dtype == bool else v * (1 + rng.uniform(-1e-12, 1e-12, v.shape)) + 3e-13
+        for k, v in reference.items()
+    }
+    assert compare(rounded, reference) == []
+    moved = dict(reference, scene_velocities=reference["scene_velocities"] + 1e-6)
+    assert compare(moved, reference) == ["scene_velocities: 11656 values beyond tolerance, worst 1e-06"]
+    # a decision far from its edge that flips is a change, however close the floats stay
+    flipped = reference["episode_changed"].copy()
+    far = np.abs(reference["episode_velocities"] - reference["episode_commands"]).max(axis=1) > 1e-3
+    first = np.flatnonzero(far)[0]
+    flipped[first] = ~flipped[first]
+    assert compare(dict(reference, episode_changed=flipped), reference) == [
+        "episode_changed: 1 decisions flipped away from their edge"
+    ]
+    assert compare({**reference, "extra": np.zeros(1)}, reference)[0].startswith("fields")
+
+
 if __name__ == "__main__":
     REFERENCE.parent.mkdir(exist_ok=True)
-    np.savez_compressed(REFERENCE, **outputs())
+    inputs = record_episode()
+    np.savez_compressed(REFERENCE, **inputs, **outputs(inputs))
     print(f"recorded {REFERENCE}")
