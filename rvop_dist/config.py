@@ -332,42 +332,16 @@ class SACConfig(_Section):
         "with critic_ensemble: the actor step reuses the observations' share of the critics' first "
         "layer from the critic loss instead of computing it again (same maths)",
     )
-    crossq: bool = setting(
-        False,
-        "CrossQ (Bhatt et al., ICLR 2024): batch renormalisation in actor and critics, no target "
-        "critics (tau unused), one joint critic pass over (s, a) and (s', a'); Adam, delay and lr "
-        "from the crossq_* settings; inference uses the running statistics",
-    )
-    crossq_lr: float = setting(
-        1e-3, "with crossq: Adam learning rate of actor, critics and alpha (the paper's 1e-3)", gt=0
-    )
-    crossq_adam_beta1: float = setting(
-        0.5, "with crossq: Adam beta1 of actor and critics (the paper's 0.5; beta2 0.999)", ge=0, lt=1
-    )
-    crossq_policy_delay: int = setting(
-        3, "with crossq: actor and alpha step on every k-th critic update (the paper's 3)", ge=1
-    )
 
     @property
     def network_sizes(self) -> tuple[int, ...]:
         return {"cpu": (128, 128), "paper": (1024,) * 4}.get(self.preset, self.hidden_sizes)
-
-    @property
-    def actor_delay(self) -> int:
-        """The policy delay in effect: crossq_policy_delay with crossq, else policy_delay."""
-        return self.crossq_policy_delay if self.crossq else self.policy_delay
 
     def _check(self) -> None:
         if self.preset == "custom" and not self.hidden_sizes:
             raise _FieldError(self, "hidden_sizes", "must be set when sac.preset is 'custom'")
         if self.critic_obs_reuse and not self.critic_ensemble:
             raise _FieldError(self, "critic_obs_reuse", "needs sac.critic_ensemble: true")
-        if self.crossq:
-            for name in ("critic_ensemble", "critic_layer_norm"):
-                if getattr(self, name):
-                    raise _FieldError(self, name, "cannot be combined with sac.crossq")
-            if self.policy_delay != 1:
-                raise _FieldError(self, "policy_delay", "with sac.crossq set sac.crossq_policy_delay instead")
 
 
 @dataclass(frozen=True, slots=True)

@@ -52,8 +52,6 @@ from rvop_dist.sac.networks import (
     OBS_CLIP,
     ObsNormalizer,
     TanhGaussianActor,
-    fold_batch_renorm,
-    has_batch_renorm,
     has_goal_features,
     network_input,
     with_identity_normalizer,
@@ -130,7 +128,6 @@ def load_actor(checkpoint: str | Path) -> tuple[TanhGaussianActor, dict[str, Any
             int(state["act_dim"]),
             list(state["hidden_sizes"]),
             goal_features=has_goal_features(weights, obs_dim),  # the input layer is read from the weights
-            batch_renorm=has_batch_renorm(weights),  # sac.crossq
         )
         actor.load_state_dict(with_identity_normalizer(actor, weights), strict=True)
     except (RuntimeError, KeyError, TypeError, ValueError) as err:  # torch's shape report is many lines
@@ -318,9 +315,6 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
     npz_path, json_path = exported_paths(out)
     check_export_destination(out)
     actor, state, counters = load_actor(checkpoint)
-    # sac.crossq: the BatchRenorm layers in eval mode are affine maps, folded into the Linear after
-    # each, so the ONNX graph, the npz layers and the numpy runtime stay Linear-ReLU only
-    actor = fold_batch_renorm(actor)
     if int(state["obs_dim"]) != cfg.env.obs.obs_dim:
         raise UserError(
             f"{checkpoint}: actor takes obs_dim {state['obs_dim']}, the config's env.obs gives "

@@ -42,7 +42,7 @@ def test_plain_sac_steps_all_three_losses_and_moves_its_targets_by_tau():
 
 def test_every_variant_times_real_updates(tmp_path):
     # each row of the table must build its learner and run; a variant whose settings the config
-    # rejects (e.g. LayerNorm with crossq) would fail here, not in a benchmark run hours later
+    # rejects (e.g. a removed or renamed sac setting) would fail here, not in a benchmark run hours later
     out = tmp_path / "rows.json"
     argv = ["--presets", "2x64", "--batches", "32", "--threads", "1", "--variants", *VARIANTS]
     main([*argv, "--repeats", "1", "--updates", "2", "--replay-rows", "256", "--json", str(out)])

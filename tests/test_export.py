@@ -9,7 +9,6 @@ are then checked against the torch actor and the env.
 
 from __future__ import annotations
 
-import copy
 import json
 
 import numpy as np
@@ -22,7 +21,6 @@ from rvop_dist.deploy import RobotPolicy, load_exported
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.export import ONNX_OPSET, load_actor
 from rvop_dist.sac.learner import SACLearner
-from rvop_dist.sac.networks import BatchRenorm
 from rvop_dist.sac.policy import InferencePolicy
 from rvop_dist.sim.control import wheel_speeds
 from rvop_dist.train.checkpoint import load_checkpoint, save_checkpoint
@@ -40,22 +38,7 @@ VARIANTS = {
     "plain": [],
     # a safety margin too: the runtime must inflate the geometry exactly as the env did in training
     "goal_norm": ["sac.goal_features=true", "sac.obs_norm=running", "env.obs.safety_margin=0.03"],
-    # CrossQ: BatchRenorm layers with running statistics far from the identity (``batch_renorm_values``),
-    # which the export folds into the Linear layers
-    "crossq": ["sac.crossq=true", "sac.goal_features=true", "sac.obs_norm=running"],
 }
-
-
-def set_batch_renorm_values(module: torch.nn.Module) -> None:
-    """Running statistics, scales and shifts of every BatchRenorm far from the identity."""
-    gen = torch.Generator().manual_seed(11)
-    with torch.no_grad():
-        for m in module.modules():
-            if isinstance(m, BatchRenorm):
-                m.running_mean.copy_(torch.randn(m.running_mean.shape, generator=gen) * 0.5)
-                m.running_var.copy_(torch.rand(m.running_var.shape, generator=gen) * 2 + 0.2)
-                m.weight.copy_(1 + 0.5 * torch.randn(m.weight.shape, generator=gen))
-                m.bias.copy_(0.3 * torch.randn(m.bias.shape, generator=gen))
 
 
 def normalizer_values(obs_dim: int = 180) -> tuple[np.ndarray, np.ndarray]:
@@ -77,8 +60,6 @@ def exports(tmp_path_factory):
             learner = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=2, seed=3)
             if cfg.sac.obs_norm == "running":
                 learner.actor.normalizer.set(*map(torch.from_numpy, normalizer_values()))
-            if cfg.sac.crossq:
-                set_batch_renorm_values(learner.actor)
             run_dir = root / "run"
             counters = {"updates": 7, "env_steps": 70}
             save_checkpoint(run_dir, learner_state=learner.state_dict(), counters=counters)
@@ -163,32 +144,6 @@ def test_onnxruntime_and_numpy_runner_equal_the_torch_actor(exported, kind):
     network, _ = load_exported(out)
     np.testing.assert_allclose(network(obs), expected, atol=1e-5, rtol=0)
     np.testing.assert_allclose(network(obs[3]), expected[3], atol=1e-5, rtol=0)
-
-
-def test_crossq_export_folds_the_running_statistics_the_torch_actor_and_evaluation_apply(exports):
-    """The CrossQ actor is exported as Linear-ReLU layers only (the BatchRenorm layers folded),
-    while torch (``load_actor``) and evaluation (``CheckpointPolicy``) keep and apply the layers in
-    eval mode; all agree."""
-    from rvop_dist.eval.policies import CheckpointPolicy
-
-    cfg, run_dir, out = exports("crossq")
-    actor, state, _ = load_actor(run_dir)
-    assert actor.batch_renorm and not actor.training
-    assert float(state["actor"]["trunk.0.running_var"].min()) > 0.2  # the statistics were saved
-    meta = json.loads(out.with_suffix(".json").read_text())
-    assert [(la["in"], la["out"]) for la in meta["network"]["layers"]] == [(183, 64), (64, 64), (64, 2)]
-    obs = real_observations(cfg, steps=5)
-    expected = torch_actions(run_dir, obs)
-    identity = copy.deepcopy(actor)  # the same weights with every BatchRenorm reset to the identity
-    for m in identity.modules():
-        if isinstance(m, BatchRenorm):
-            m.reset_identity()
-    with torch.inference_mode():
-        ignoring = identity(torch.from_numpy(obs), deterministic=True)[0].numpy()
-    assert np.abs(ignoring - expected).max() > 0.05  # the statistics change the output: their fold is tested
-    np.testing.assert_allclose(CheckpointPolicy(state).act(None, obs), expected, atol=1e-6, rtol=0)  # type: ignore[arg-type]
-    network, _ = load_exported(out)
-    np.testing.assert_allclose(network(obs), expected, atol=1e-5, rtol=0)
 
 
 def test_robot_policy_from_each_robots_local_view_matches_the_training_stack(exports):

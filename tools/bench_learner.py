@@ -22,8 +22,6 @@ among the variants every row also gives its ratio to it (``x plain``).
         --variants today ensemble ensemble+reuse foreach fused ensemble+reuse+fused --repeats 9 --updates 10
     .venv/bin/python tools/bench_learner.py --presets 2x128 2x256 --batches 128 256 512 --threads 1 \
         --variants today plain ensemble+reuse+fused --repeats 9 --updates 10   # against the plain reference
-    .venv/bin/python tools/bench_learner.py --presets 2x128 --batches 256 --threads 1 \
-        --variants today crossq --repeats 9 --updates 12      # 12: a whole number of CrossQ's 3-update cycles
 """
 
 from __future__ import annotations
@@ -53,10 +51,8 @@ PRESETS = {
     "2x512": (512, 512),
     "paper 4x1024": (1024,) * 4,
 }
-# sac.* settings of each variant; all but delay2, crossq and layernorm are today's maths (delay2 steps
-# the actor half as often; crossq, issue 26 item 3, is CrossQ with its paper's settings: batch
-# renormalisation, no target critics, one critic pass over 2 x batch rows, the actor on every 3rd
-# update; layernorm adds a LayerNorm after each critic Linear)
+# sac.* settings of each variant; all but delay2 and layernorm are today's maths (delay2 steps
+# the actor half as often; layernorm adds a LayerNorm after each critic Linear)
 _ENSEMBLE: dict[str, object] = {"critic_ensemble": True, "critic_obs_reuse": True}
 VARIANTS: dict[str, dict[str, object]] = {
     "today": {},
@@ -68,7 +64,6 @@ VARIANTS: dict[str, dict[str, object]] = {
     "ensemble+reuse+fused": {**_ENSEMBLE, "adam_impl": "fused"},
     "delay2": {"policy_delay": 2},
     "delay2+ensemble+reuse+fused": {"policy_delay": 2, **_ENSEMBLE, "adam_impl": "fused"},
-    "crossq": {"crossq": True},
     # the L2 screen's LayerNorm arm (today's path) and LayerNorm on the recipe's path: what the
     # normalisation costs per update, which the screen's wall clock folds in with the machine's pace
     "layernorm": {"critic_layer_norm": True},

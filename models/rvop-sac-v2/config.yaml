@@ -71,10 +71,6 @@ sac:
   critic_ensemble: true
   adam_impl: fused
   critic_obs_reuse: true
-  crossq: false
-  crossq_lr: 0.001
-  crossq_adam_beta1: 0.5
-  crossq_policy_delay: 3
 replay:
   capacity: 1000000
   num_shards: 1

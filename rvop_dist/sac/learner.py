@@ -6,11 +6,9 @@ weights go out as numpy (``types.PolicyWeights``); tensors live only inside.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import logging
 import math
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -81,9 +79,9 @@ class SACLearner:
         hidden = tuple(cfg.network_sizes)
         with torch.random.fork_rng(devices=[]):  # deterministic init without touching the global RNG
             torch.manual_seed(seed)
-            self.actor = TanhGaussianActor(
-                obs_dim, act_dim, hidden, goal_features=cfg.goal_features, batch_renorm=cfg.crossq
-            ).to(self.device)
+            self.actor = TanhGaussianActor(obs_dim, act_dim, hidden, goal_features=cfg.goal_features).to(
+                self.device
+            )
             self.critic = TwinQCritic(
                 obs_dim,
                 act_dim,
@@ -91,16 +89,8 @@ class SACLearner:
                 layer_norm=cfg.critic_layer_norm,
                 goal_features=cfg.goal_features,
                 ensemble=cfg.critic_ensemble,
-                batch_renorm=cfg.crossq,
             ).to(self.device)
-        # sac.crossq: no target critics; the networks stay in eval mode (BatchRenorm's running
-        # statistics) except in the passes ``_train_mode`` marks
-        self.critic_target: TwinQCritic | None = None
-        if cfg.crossq:
-            self.actor.eval()
-            self.critic.eval()
-        else:
-            self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), device=self.device, requires_grad=True)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed + 1)
@@ -111,12 +101,9 @@ class SACLearner:
             "foreach": {"foreach": True},
             "fused": {"fused": True},
         }[cfg.adam_impl]
-        lr, alpha_lr, net_kwargs = cfg.lr, cfg.alpha_lr, dict(adam_kwargs)
-        if cfg.crossq:  # the CrossQ paper's Adam: lr 1e-3 everywhere, betas (0.5, 0.999) for the networks
-            lr = alpha_lr = cfg.crossq_lr
-            net_kwargs["betas"] = (cfg.crossq_adam_beta1, 0.999)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr, **net_kwargs)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr, **net_kwargs)
+        lr, alpha_lr = cfg.lr, cfg.alpha_lr
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr, **adam_kwargs)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr, **adam_kwargs)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=alpha_lr, **adam_kwargs)
         self._base_lrs = [(self.actor_opt, lr), (self.critic_opt, lr), (self.alpha_opt, alpha_lr)]
 
@@ -172,7 +159,7 @@ class SACLearner:
         (critic_loss + bc_loss).backward()  # disjoint parameters: one backward for both
         self.critic_opt.step()
         self.actor_opt.step()
-        self._polyak()
+        losses.polyak_update(self.critic_target, self.critic, self.cfg.tau)
         return {"losses/bc": float(bc_loss.detach()), "losses/critic": float(critic_loss.detach())}
 
     def _bc_loss(self, t: dict[str, torch.Tensor], rows: np.ndarray | None = None) -> torch.Tensor:
@@ -186,8 +173,7 @@ class SACLearner:
                 return torch.zeros((), device=self.device)
             index = torch.as_tensor(rows.nonzero()[0], device=self.device)
             obs, action = obs[index], action[index]
-        with self._train_mode(self.actor):
-            mu, log_std = self.actor.distribution_params(obs)
+        mu, log_std = self.actor.distribution_params(obs)
         u = torch.atanh(action.clamp(-BC_ACTION_LIMIT, BC_ACTION_LIMIT))
         _, log_prob = squash_sample(mu, log_std, (u - mu) / log_std.exp())
         return -log_prob.mean()
@@ -196,8 +182,6 @@ class SACLearner:
         self, t: dict[str, torch.Tensor], alpha: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Twin-critic loss against the soft Bellman target; returns (loss, q1)."""
-        if self.critic_target is None:
-            return self._crossq_critic_loss(t, alpha)
         with torch.no_grad():
             next_action, next_log_prob = self.actor(t["next_obs"], generator=self.generator)
             next_q1, next_q2 = self.critic_target(t["next_obs"], next_action)
@@ -211,46 +195,6 @@ class SACLearner:
         else:
             q1, q2 = self.critic(t["obs"], t["action"])
         return losses.critic_loss(q1, q2, target), q1
-
-    def _crossq_critic_loss(
-        self, t: dict[str, torch.Tensor], alpha: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """CrossQ's critic loss (sac.crossq): a' from the actor in eval mode, then one train-mode
-        pass of the critics over the concatenated (s, a) and (s', a') batches, so the batch
-        statistics of every BatchRenorm layer are those of both halves; the target comes from the
-        (s', a') half of the same critics, detached (no target networks). The running statistics
-        move in this pass, so an update skipped for a non-finite loss has still moved them."""
-        with torch.no_grad():
-            next_action, next_log_prob = self.actor(t["next_obs"], generator=self.generator)
-        n = len(t["obs"])
-        with self._train_mode(self.critic):
-            q1_all, q2_all = self.critic(
-                torch.cat([t["obs"], t["next_obs"]]), torch.cat([t["action"], next_action])
-            )
-        q1, next_q1 = q1_all[:n], q1_all[n:].detach()
-        q2, next_q2 = q2_all[:n], q2_all[n:].detach()
-        target = losses.critic_target(
-            t["reward"], t["done"], next_q1, next_q2, next_log_prob, alpha, self.cfg.gamma
-        )
-        return losses.critic_loss(q1, q2, target), q1
-
-    @contextlib.contextmanager
-    def _train_mode(self, module: nn.Module) -> Iterator[None]:
-        """With sac.crossq: ``module`` in train mode inside (BatchRenorm uses and updates the batch
-        statistics), back to eval mode after. Without it, nothing changes."""
-        if not self.cfg.crossq:
-            yield
-            return
-        module.train()
-        try:
-            yield
-        finally:
-            module.eval()
-
-    def _polyak(self) -> None:
-        """The target critics' Polyak step; none with sac.crossq (no target critics)."""
-        if self.critic_target is not None:
-            losses.polyak_update(self.critic_target, self.critic, self.cfg.tau)
 
     def update(self, *batches: Batch) -> dict[str, float]:
         """One gradient step on the concatenation of ``batches`` (e.g. one per replay shard).
@@ -283,13 +227,12 @@ class SACLearner:
         # sac.policy_delay = k (TD3): the actor and alpha step only when this update's version is a
         # multiple of k; otherwise their forward and backward passes are skipped, which is the saving.
         # k = 1 runs exactly the code below in today's order, so it is bit-identical to before.
-        if (self.version + 1) % cfg.actor_delay != 0:
+        if (self.version + 1) % cfg.policy_delay != 0:
             return self._critic_only_step(critic_loss, q1, factor)
 
         self.critic.requires_grad_(False)  # the actor's gradient must not reach the critics
         try:
-            with self._train_mode(self.actor):  # CrossQ: the actor's statistics from its own batch
-                new_action, log_prob = self.actor(t["obs"], generator=self.generator)
+            new_action, log_prob = self.actor(t["obs"], generator=self.generator)
             if "obs_features" in t:  # sac.critic_obs_reuse; detached: a constant for the actor's gradient
                 q1_pi, q2_pi = self.critic.from_obs_features(t["obs_features"].detach(), new_action)
             else:
@@ -327,7 +270,7 @@ class SACLearner:
         self.actor_opt.step()
         self.alpha_opt.step()
         self._last_actor_stats = [*stats[1:4], stats[6] if len(stats) > 5 else None]
-        self._polyak()
+        losses.polyak_update(self.critic_target, self.critic, self.cfg.tau)
         self.version += 1
         self.nonfinite_in_a_row = 0
         return self._metrics(stats, factor)
@@ -349,7 +292,7 @@ class SACLearner:
         if not all(math.isfinite(v) for v in raw):
             return self._skip(stats, factor)
         self.critic_opt.step()
-        self._polyak()
+        losses.polyak_update(self.critic_target, self.critic, self.cfg.tau)
         self.version += 1
         self.nonfinite_in_a_row = 0
         return self._metrics(stats, factor)
@@ -373,8 +316,7 @@ class SACLearner:
         std = (self.obs_m2 / total).sqrt().clamp_min(OBS_MIN_STD)
         shift, scale = self.obs_mean.float().to(self.device), (1.0 / std).float().to(self.device)
         for module in (self.actor, self.critic, self.critic_target):
-            if module is not None:
-                module.normalizer.set(shift, scale)
+            module.normalizer.set(shift, scale)
 
     def _clip_gradients(self) -> list[torch.Tensor]:
         """Clip actor and critic gradients to cfg.grad_clip (global L2 norm); return the norms."""
@@ -441,7 +383,7 @@ class SACLearner:
             "hidden_sizes": list(self.cfg.network_sizes),
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
-            **({} if self.critic_target is None else {"critic_target": self.critic_target.state_dict()}),
+            "critic_target": self.critic_target.state_dict(),
             "log_alpha": self.log_alpha.detach().clone(),
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
@@ -471,10 +413,9 @@ class SACLearner:
             )
         self.actor.load_state_dict(with_identity_normalizer(self.actor, state["actor"]))
         self.critic.load_state_dict(with_identity_normalizer(self.critic, state["critic"]))
-        if self.critic_target is not None:
-            self.critic_target.load_state_dict(
-                with_identity_normalizer(self.critic_target, state["critic_target"])
-            )
+        self.critic_target.load_state_dict(
+            with_identity_normalizer(self.critic_target, state["critic_target"])
+        )
         if "obs_stats" in state:
             stats = state["obs_stats"]
             self.obs_count = stats["count"].clone()

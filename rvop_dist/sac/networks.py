@@ -24,112 +24,21 @@ _LOG_2 = math.log(2.0)
 OBS_CLIP = 10.0  # normalised inputs are clipped to +-this: a rarely seen feature cannot blow up
 
 
-BRN_EPS = 1e-3  # added to the variances of BatchRenorm (the CrossQ reference implementation's 0.001)
-BRN_MOMENTUM = 0.01  # running-statistics update rate: the CrossQ reference's 0.99 decay (flax momentum)
-BRN_R_MAX, BRN_D_MAX = 3.0, 5.0  # Ioffe 2017 (section 4) and the CrossQ reference
-# Ioffe 2017's relaxation (section 4), in training steps of the layer: plain batch norm (r_max 1,
-# d_max 0) up to BRN_RELAX_START, then r_max rises linearly to 3 by BRN_R_MAX_END and d_max to 5
-# by BRN_D_MAX_END.
-BRN_RELAX_START, BRN_R_MAX_END, BRN_D_MAX_END = 5_000, 40_000, 25_000
-
-
-def renorm_limits(
-    step: torch.Tensor | int, dtype: torch.dtype = torch.float64
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """(r_max, d_max) after ``step`` training steps of a BatchRenorm layer (Ioffe 2017's schedule),
-    as tensors on the step's device: no host sync on a GPU learner."""
-    s = torch.as_tensor(step).to(dtype)
-    r_fraction = ((s - BRN_RELAX_START) / (BRN_R_MAX_END - BRN_RELAX_START)).clamp(0.0, 1.0)
-    d_fraction = ((s - BRN_RELAX_START) / (BRN_D_MAX_END - BRN_RELAX_START)).clamp(0.0, 1.0)
-    return 1.0 + (BRN_R_MAX - 1.0) * r_fraction, BRN_D_MAX * d_fraction
-
-
-class BatchRenorm(nn.Module):
-    """Batch renormalisation (Ioffe 2017, Algorithm 1) over the batch dimension of (B, features).
-
-    Train mode, with the batch mean m_B, the biased batch variance v_B, sigma_B = sqrt(v_B + eps)
-    and the running sigma = sqrt(running_var + eps):
-
-        r = clip(sigma_B / sigma, 1 / r_max, r_max),  d = clip((m_B - mean) / sigma, -d_max, d_max)
-        y = weight * ((x - m_B) / sigma_B * r + d) + bias
-
-    with r and d held constant for the gradient; then running_mean, running_var move a fraction
-    ``momentum`` of the way to m_B, v_B, and ``steps`` counts the step that sets r_max, d_max
-    (``renorm_limits``). Eval mode is the affine map y = weight (x - mean) / sigma + bias, which an
-    export folds into the next Linear (rvop_dist/export.py). The statistics are buffers: they
-    travel in every state dict, so rollout actors, checkpoints, evaluation and exports use the
-    learner's.
-    """
-
-    def __init__(self, features: int, *, momentum: float = BRN_MOMENTUM) -> None:
-        super().__init__()
-        self.momentum = float(momentum)
-        self.weight = nn.Parameter(torch.ones(int(features)))
-        self.bias = nn.Parameter(torch.zeros(int(features)))
-        self.register_buffer("running_mean", torch.zeros(int(features)))
-        self.register_buffer("running_var", torch.ones(int(features)))
-        self.register_buffer("steps", torch.zeros((), dtype=torch.long))
-        self.running_mean: torch.Tensor
-        self.running_var: torch.Tensor
-        self.steps: torch.Tensor
-
-    @torch.no_grad()
-    def reset_identity(self) -> None:
-        """Running statistics (0, 1 - eps), weight 1, bias 0: eval mode is then the identity."""
-        self.running_mean.zero_()
-        self.running_var.fill_(1.0 - BRN_EPS)
-        self.weight.fill_(1.0)
-        self.bias.zero_()
-
-    def eval_affine(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """(scale, shift) with eval-mode output = x * scale + shift, per feature."""
-        scale = self.weight / (self.running_var + BRN_EPS).sqrt()
-        return scale, self.bias - self.running_mean * scale
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not self.training:
-            scale, shift = self.eval_affine()
-            return x * scale + shift
-        # x_hat = (x - m_B) / sigma_B as one fused batch norm (its backward is batch norm's), which
-        # also returns m_B and 1 / sigma_B; then y = x_hat (weight r) + (weight d + bias), r, d constant
-        x_hat, batch_mean, inv_std = torch.native_batch_norm(x, None, None, None, None, True, 0.0, BRN_EPS)
-        with torch.no_grad():
-            batch_std = 1.0 / inv_std
-            r_max, d_max = renorm_limits(self.steps, x.dtype)
-            running_std = (self.running_var + BRN_EPS).sqrt()
-            r = torch.clamp(batch_std / running_std, 1.0 / r_max, r_max)
-            d = torch.clamp((batch_mean - self.running_mean) / running_std, -d_max, d_max)
-            self.running_mean.lerp_(batch_mean, self.momentum)
-            self.running_var.lerp_(batch_std.square() - BRN_EPS, self.momentum)  # the biased v_B
-            self.steps += 1
-        return torch.addcmul(torch.addcmul(self.bias, self.weight, d), x_hat, self.weight * r)
-
-
-def mlp_trunk(
-    in_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False, batch_renorm: bool = False
-) -> nn.Sequential:
+def mlp_trunk(in_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False) -> nn.Sequential:
     """Linear-ReLU layers, with a ReLU after the last hidden layer too (spec §5.1).
 
     ``layer_norm`` puts a LayerNorm between each Linear and its ReLU (as RLPD and DroQ do in the
     critics: it bounds the features, so Q cannot run away on rarely seen inputs).
-
-    ``batch_renorm`` (CrossQ, ``sac.crossq``) puts a BatchRenorm before every Linear and after the
-    last ReLU, i.e. before the heads, as the CrossQ reference implementation does in its actor
-    and critics: BRN, Linear, ReLU, BRN, Linear, ReLU, BRN.
     """
     if not hidden_sizes:
         raise ValueError("hidden_sizes must name at least one hidden layer")
     layers: list[nn.Module] = []
     for width in hidden_sizes:
-        if batch_renorm:
-            layers.append(BatchRenorm(in_dim))
         layers.append(nn.Linear(in_dim, int(width)))
         if layer_norm:
             layers.append(nn.LayerNorm(int(width)))
         layers.append(nn.ReLU())
         in_dim = int(width)
-    if batch_renorm:
-        layers.append(BatchRenorm(in_dim))
     return nn.Sequential(*layers)
 
 
@@ -220,16 +129,12 @@ class TanhGaussianActor(nn.Module):
         hidden_sizes: Sequence[int],
         *,
         goal_features: bool = False,
-        batch_renorm: bool = False,
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.goal_features = bool(goal_features)
-        self.batch_renorm = bool(batch_renorm)  # CrossQ: eval mode (running statistics) outside its updates
         self.normalizer = ObsNormalizer(self.obs_dim)
-        self.trunk = mlp_trunk(
-            self.obs_dim + GOAL_FEATURES * self.goal_features, hidden_sizes, batch_renorm=self.batch_renorm
-        )
+        self.trunk = mlp_trunk(self.obs_dim + GOAL_FEATURES * self.goal_features, hidden_sizes)
         self.mu_head = nn.Linear(int(hidden_sizes[-1]), self.act_dim)
         self.log_std_head = nn.Linear(int(hidden_sizes[-1]), self.act_dim)
 
@@ -270,12 +175,9 @@ class QNetwork(nn.Module):
         hidden_sizes: Sequence[int],
         *,
         layer_norm: bool = False,
-        batch_renorm: bool = False,
     ) -> None:
         super().__init__()
-        self.trunk = mlp_trunk(
-            int(obs_dim) + int(act_dim), hidden_sizes, layer_norm=layer_norm, batch_renorm=batch_renorm
-        )
+        self.trunk = mlp_trunk(int(obs_dim) + int(act_dim), hidden_sizes, layer_norm=layer_norm)
         self.head = nn.Linear(int(hidden_sizes[-1]), 1)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -295,19 +197,15 @@ class TwinQCritic(nn.Module):
         layer_norm: bool = False,
         goal_features: bool = False,
         ensemble: bool = False,
-        batch_renorm: bool = False,
     ) -> None:
         super().__init__()
-        if ensemble and batch_renorm:
-            raise ValueError("the ensemble path has no BatchRenorm layers (sac.crossq with critic_ensemble)")
         self.goal_features = bool(goal_features)
         # ensemble: evaluate both heads together (``_ensemble_rest``); the parameters stay q1.*/q2.*
         self.ensemble = bool(ensemble)
         self.normalizer = ObsNormalizer(obs_dim)  # the same shift/scale as the actor's (learner sets both)
         in_dim = int(obs_dim) + GOAL_FEATURES * self.goal_features
-        kw = {"layer_norm": layer_norm, "batch_renorm": batch_renorm}
-        self.q1 = QNetwork(in_dim, act_dim, hidden_sizes, **kw)
-        self.q2 = QNetwork(in_dim, act_dim, hidden_sizes, **kw)
+        self.q1 = QNetwork(in_dim, act_dim, hidden_sizes, layer_norm=layer_norm)
+        self.q2 = QNetwork(in_dim, act_dim, hidden_sizes, layer_norm=layer_norm)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (B, obs_dim), action (B, act_dim) -> (q1 (B,), q2 (B,))."""
@@ -372,47 +270,9 @@ def _ensemble_linear(h: torch.Tensor, m1: nn.Linear, m2: nn.Linear) -> torch.Ten
     return torch.baddbmm(torch.stack([m1.bias, m2.bias]).unsqueeze(1), h, weight)
 
 
-def has_batch_renorm(actor_state: dict[str, Any]) -> bool:
-    """Whether saved actor weights have BatchRenorm layers (sac.crossq): its running statistics."""
-    return any(key.endswith(".running_mean") for key in actor_state)
-
-
 def has_goal_features(actor_state: dict[str, Any], obs_dim: int) -> bool:
     """Whether saved actor weights were built with goal features (read from the first layer's width)."""
-    first = "trunk.1.weight" if has_batch_renorm(actor_state) else "trunk.0.weight"  # trunk.0: a BatchRenorm
-    return int(actor_state[first].shape[1]) == int(obs_dim) + GOAL_FEATURES
-
-
-def fold_batch_renorm(actor: TanhGaussianActor) -> TanhGaussianActor:
-    """A plain actor (no BatchRenorm) that computes what ``actor`` computes in eval mode: each
-    BatchRenorm's affine map x * s + t folded into the Linear after it, W (s x + t) + c =
-    (W diag(s)) x + (W t + c); the last one into both heads. ``actor`` without BatchRenorm is
-    returned as is. For exports and the numpy runtime, which know only Linear layers."""
-    if not actor.batch_renorm:
-        return actor
-    hidden = [m.out_features for m in actor.trunk if isinstance(m, nn.Linear)]
-    plain = TanhGaussianActor(actor.obs_dim, actor.act_dim, hidden, goal_features=actor.goal_features)
-    plain.normalizer.load_state_dict(actor.normalizer.state_dict())
-    linears = [m for m in plain.trunk if isinstance(m, nn.Linear)]
-    pending: tuple[torch.Tensor, torch.Tensor] | None = None
-    k = 0
-    with torch.no_grad():
-
-        def fold(dst: nn.Linear, src: nn.Linear) -> None:
-            assert pending is not None
-            scale, shift = pending
-            dst.weight.copy_(src.weight * scale)
-            dst.bias.copy_(src.bias + src.weight @ shift)
-
-        for module in actor.trunk:
-            if isinstance(module, BatchRenorm):
-                pending = module.eval_affine()
-            elif isinstance(module, nn.Linear):
-                fold(linears[k], module)
-                k += 1
-        fold(plain.mu_head, actor.mu_head)
-        fold(plain.log_std_head, actor.log_std_head)
-    return plain.eval().requires_grad_(False)
+    return int(actor_state["trunk.0.weight"].shape[1]) == int(obs_dim) + GOAL_FEATURES
 
 
 def with_identity_normalizer(module: nn.Module, state: dict[str, Any]) -> dict[str, Any]:

@@ -15,7 +15,6 @@ import torch
 
 from rvop_dist.sac.networks import (
     TanhGaussianActor,
-    has_batch_renorm,
     has_goal_features,
     squash_sample,
     with_identity_normalizer,
@@ -46,18 +45,10 @@ class InferencePolicy:
         # np.array copies: weights Ray deserialised are read-only, and torch warns on those (the
         # actor is a few thousand numbers, so the copy is free next to a broadcast)
         state = {name: torch.from_numpy(np.array(value)) for name, value in weights.actor_state.items()}
-        goal_features, batch_renorm = has_goal_features(state, self.obs_dim), has_batch_renorm(state)
-        if (goal_features, batch_renorm) != (self.actor.goal_features, self.actor.batch_renorm):
-            # the input layer and the BatchRenorm layers (sac.crossq) are read from the weights;
-            # eval mode: BatchRenorm applies the learner's running statistics
+        goal_features = has_goal_features(state, self.obs_dim)
+        if goal_features != self.actor.goal_features:  # the input layer is read from the weights
             self.actor = (
-                TanhGaussianActor(
-                    self.obs_dim,
-                    self.act_dim,
-                    self.hidden_sizes,
-                    goal_features=goal_features,
-                    batch_renorm=batch_renorm,
-                )
+                TanhGaussianActor(self.obs_dim, self.act_dim, self.hidden_sizes, goal_features=goal_features)
                 .eval()
                 .requires_grad_(False)
             )
