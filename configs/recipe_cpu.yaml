@@ -27,19 +27,7 @@ sac:
                              # behind on wall clock (0.9 at 1,452 s against 966 s): an update costs 0.87x
                              # alone and ran at 60-84/s in the loop
   obs_norm: none             # built, not measured (runs cut for CPU time)
-  # ORCA demonstrations (rvop_dist/demos.py, margin 0.1 m), BC-pretrained actor, 50/50 batches
-  # and the BC term: on L1 0.85 / 0.90 (seeds 0-1) against 0.70 / 0.95 for goal features alone, i.e.
-  # no measured gain on a task plain RL already solves; without bc_weight RL unlearns the clone
-  # (0.53 / 0.58). Their case is L2/L3, where RL alone reaches goals slowly: measure there first
-  # (tools/bench_learning.py --ladder L2 --config configs/recipe_cpu.yaml --set sac.demo_path=...).
-  #   python -m rvop_dist.demos --config configs/curriculum.yaml --config configs/train_cpu.yaml \
-  #       --scenes 2-0,2-1,2-2,2-3,2-4 --episodes 200 --margin 0.1 --out runs/demos/train.arrow
-  # demo_path: runs/demos/train.arrow
-  # demo_fraction: 0.5
-  # bc_pretrain_updates: 2000
-  # bc_weight: 1.0
-  # initial_alpha: 0.05     # with a cloned actor: start near its own entropy, not at 0.5
-# train:
-#   warmup_env_steps: 0     # with a cloned actor: no random warm-up
+  # ORCA demonstrations with behaviour cloning: on L1 0.85 / 0.90 (seeds 0-1) against 0.70 / 0.95
+  # for goal features alone, no measured gain; removed (docs/research/ablations.md).
 run:
   run_dir: runs/recipe_cpu

@@ -308,14 +308,6 @@ class SACConfig(_Section):
         False, "append the goal unit vector and tanh(goal distance) to the networks' input"
     )
     reward_scale: float = setting(1.0, "rewards are multiplied by this in the critic target", gt=0)
-    demo_path: str | None = setting(
-        None, "Arrow demonstration buffer (python -m rvop_dist.demos); null: no demonstrations"
-    )
-    demo_fraction: float = setting(0.5, "share of every batch drawn from the demonstrations", ge=0, lt=1)
-    bc_weight: float = setting(0.0, "adds this x NLL of the demonstration actions to the actor loss", ge=0)
-    bc_pretrain_updates: int = setting(
-        0, "behaviour-cloning steps of the actor (critics fitted alongside) before the first RL update", ge=0
-    )
     policy_delay: int = setting(
         1, "update the actor and alpha on every k-th critic update (TD3's delay); 1: every update", ge=1
     )

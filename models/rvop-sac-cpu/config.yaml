@@ -59,10 +59,6 @@ sac:
   obs_norm: none
   goal_features: true
   reward_scale: 1.0
-  demo_path: null
-  demo_fraction: 0.5
-  bc_weight: 0.0
-  bc_pretrain_updates: 0
 replay:
   capacity: 1000000
   num_shards: 1

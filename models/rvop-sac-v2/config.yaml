@@ -63,10 +63,6 @@ sac:
   obs_norm: none
   goal_features: true
   reward_scale: 1.0
-  demo_path: null
-  demo_fraction: 0.5
-  bc_weight: 0.0
-  bc_pretrain_updates: 0
   policy_delay: 2
   critic_ensemble: true
   adam_impl: fused

@@ -11,20 +11,17 @@ import logging
 import math
 from typing import Any
 
-import numpy as np
 import torch
 from torch import nn
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac import losses
-from rvop_dist.sac.networks import TanhGaussianActor, TwinQCritic, squash_sample, with_identity_normalizer
+from rvop_dist.sac.networks import TanhGaussianActor, TwinQCritic, with_identity_normalizer
 from rvop_dist.types import Batch, PolicyWeights
 
 log = logging.getLogger(__name__)
 
 STATE_FORMAT = "rvop-sac-learner-v1"
-DEMO_VERSION = -2  # policy_version of demonstration rows (rvop_dist/demos.py)
-BC_ACTION_LIMIT = 0.995  # demonstrated actions at +-1 (ORCA at full speed) have no finite atanh
 OBS_MIN_STD = 0.1  # floor of the running standard deviation: at most 10x amplification of a feature
 
 
@@ -142,42 +139,6 @@ class SACLearner:
                 group["lr"] = base * factor
         return factor
 
-    def pretrain_step(self, batch: Batch) -> dict[str, float]:
-        """One behaviour-cloning step on demonstrations: the actor maximises the likelihood of the
-        demonstrated action, and the critics take their usual soft-Bellman step, so
-        RL starts from a critic that already rates the cloned policy rather than a random one.
-        The temperature and ``version`` are left alone."""
-        t = self._to_tensors(batch)
-        if self.cfg.obs_norm == "running":
-            self._update_obs_stats(t["obs"])
-        if self.cfg.reward_scale != 1.0:
-            t["reward"] = t["reward"] * self.cfg.reward_scale
-        critic_loss, _ = self._critic_loss(t, self.log_alpha.detach().exp())
-        bc_loss = self._bc_loss(t)
-        self.critic_opt.zero_grad(set_to_none=True)
-        self.actor_opt.zero_grad(set_to_none=True)
-        (critic_loss + bc_loss).backward()  # disjoint parameters: one backward for both
-        self.critic_opt.step()
-        self.actor_opt.step()
-        losses.polyak_update(self.critic_target, self.critic, self.cfg.tau)
-        return {"losses/bc": float(bc_loss.detach()), "losses/critic": float(critic_loss.detach())}
-
-    def _bc_loss(self, t: dict[str, torch.Tensor], rows: np.ndarray | None = None) -> torch.Tensor:
-        """Mean negative log-likelihood of the batch's actions (or of ``rows``, a bool mask) under
-        the tanh-Gaussian actor. It fits the spread as well as the mean: a mean-only fit leaves
-        sigma at its initial ~1, and the first stochastic rollouts are then far noisier than the
-        teacher. 0 when no row is selected."""
-        obs, action = t["obs"], t["action"]
-        if rows is not None:
-            if not rows.any():
-                return torch.zeros((), device=self.device)
-            index = torch.as_tensor(rows.nonzero()[0], device=self.device)
-            obs, action = obs[index], action[index]
-        mu, log_std = self.actor.distribution_params(obs)
-        u = torch.atanh(action.clamp(-BC_ACTION_LIMIT, BC_ACTION_LIMIT))
-        _, log_prob = squash_sample(mu, log_std, (u - mu) / log_std.exp())
-        return -log_prob.mean()
-
     def _critic_loss(
         self, t: dict[str, torch.Tensor], alpha: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -238,10 +199,6 @@ class SACLearner:
             else:
                 q1_pi, q2_pi = self.critic(t["obs"], new_action)
             actor_loss = losses.actor_loss(log_prob, q1_pi, q2_pi, alpha)
-            if cfg.bc_weight > 0:
-                actor_loss = actor_loss + cfg.bc_weight * self._bc_loss(
-                    t, batch.policy_version == DEMO_VERSION
-                )
         finally:
             self.critic.requires_grad_(True)
         alpha_loss = losses.alpha_loss(self.log_alpha, log_prob, self.target_entropy)

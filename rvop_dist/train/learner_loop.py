@@ -1,9 +1,5 @@
 """LearnerLoop: SACLearner plus the shards it samples from; ``train(n)`` runs n updates.
 
-With ``SACConfig.demo_path`` a demonstration buffer (``rvop_dist/demos.py``) is loaded here: the actor
-is behaviour-cloned on it for ``bc_pretrain_updates`` steps before the first RL update, and every
-batch is ``demo_fraction`` demonstrations, the rest replay (RLPD's symmetric sampling).
-
 The sampler is injected by the backend (``Backend.learner``): a ``ShardSampler``
 (``train/sampler.py``) over the shards wherever they live, the same class in every placement.
 """
@@ -18,10 +14,9 @@ import torch
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac.learner import NonFiniteLossError, SACLearner
-from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.train.sampler import ShardSampler
 from rvop_dist.train.tensor_tree import to_numpy, to_tensors
-from rvop_dist.types import Batch, PolicyWeights
+from rvop_dist.types import PolicyWeights
 
 _LEARNER_STREAM = 1  # a fork's new streams: the learner's apart from the workers' and shards'
 
@@ -44,15 +39,7 @@ class LearnerLoop:
         )
         self.batch_size = cfg.batch_size
         self.sampler: ShardSampler | None = None
-        self.demos: ReplayBuffer | None = None
-        self.demo_rows = 0  # rows of every batch drawn from the demonstrations
-        self.pretrain_metrics: dict[str, float] = {}
         self.stopped = ""  # why training stopped (a non-finite streak); "" while it goes on
-        if cfg.demo_path:
-            self.demos = ReplayBuffer.from_snapshot(cfg.demo_path, seed=seed + 7)
-            self.demo_rows = round(cfg.batch_size * cfg.demo_fraction)
-            for _ in range(cfg.bc_pretrain_updates):
-                self.pretrain_metrics = self.learner.pretrain_step(self.demos.sample(cfg.batch_size))
 
     def set_sampler(self, sampler: ShardSampler) -> None:
         self.sampler = sampler
@@ -80,9 +67,7 @@ class LearnerLoop:
         deadline = start + wait_s
         while done < num_updates:
             asked = time.perf_counter()
-            batch = self.sampler(self.batch_size - self.demo_rows)
-            if batch is not None and self.demos is not None and self.demo_rows:
-                batch = Batch.concat([batch, self.demos.sample(self.demo_rows)])
+            batch = self.sampler(self.batch_size)
             if batch is None:  # rate-limited or empty: give the actors time
                 if time.perf_counter() > deadline:
                     waited += time.perf_counter() - asked
@@ -133,13 +118,11 @@ class LearnerLoop:
         return self.learner.get_weights()
 
     def state_dict(self) -> dict[str, Any]:
-        """The learner's state plus the loop's own (``loop``): the answers the sampler holds and the
-        demonstration buffer's random stream."""
+        """The learner's state plus the loop's own (``loop``): where the LR schedule stands and the
+        answers the sampler holds."""
         loop: dict[str, Any] = {"progress": self.learner.progress}
         if self.sampler is not None:
             loop["sampler"] = to_tensors(self.sampler.state_dict())
-        if self.demos is not None:
-            loop["demo_rng"] = self.demos.rng_state()
         return {**self.learner.state_dict(), "loop": loop}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -150,10 +133,6 @@ class LearnerLoop:
         self.learner.progress = loop.get("progress")
         if self.sampler is not None and "sampler" in loop:
             self.sampler.load_state_dict(to_numpy(loop["sampler"]))
-        if self.demos is not None and "demo_rng" in loop:
-            self.demos.set_rng_state(loop["demo_rng"])
         if loop.get("new_streams") is not None:  # a fork's own streams (run_dir.fork_run), set by the driver
             entropy = np.random.SeedSequence([int(loop["new_streams"]), _LEARNER_STREAM])
             self.learner.generator.manual_seed(int(entropy.generate_state(1)[0]))
-            if self.demos is not None:
-                self.demos.set_rng_state(dict(np.random.default_rng(entropy.spawn(1)[0]).bit_generator.state))
