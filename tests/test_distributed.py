@@ -24,12 +24,11 @@ from conftest import logged_metrics, random_batch
 @given(
     rows=st.integers(0, 300),
     obs_dim=st.integers(1, 200),
-    fmt=st.sampled_from(["msgpack", "arrow"]),
     seed=st.integers(0, 2**16),
 )
-def test_wire_round_trip_is_exact(rows, obs_dim, fmt, seed):
+def test_wire_round_trip_is_exact(rows, obs_dim, seed):
     batch = random_batch(rows, obs_dim, seed=seed)
-    decoded = decode_batch(encode_batch(batch, fmt))
+    decoded = decode_batch(encode_batch(batch))
     for name in Batch.FIELDS:
         got, want = getattr(decoded, name), getattr(batch, name)
         assert got.dtype == want.dtype and got.shape == want.shape

@@ -4,7 +4,7 @@ Measures, on this machine:
 * env throughput (robot-steps/s): the local loop's ``RolloutWorker.collect`` in-process vs Ray
   with 1 and 2 rollout actors (chunks routed actor -> replay shard, <= k in flight per actor);
 * learner updates/s alone (in-process) vs the learner actor while 2 rollout actors run;
-* bytes per robot-transition on the wire (msgpack and Arrow), encode+decode time per chunk;
+* bytes per robot-transition on the wire, encode+decode time per chunk;
 * weight-broadcast latency (learner get_weights -> all workers have set_weights);
 * policy lag from a short full Ray training run;
 * ``--loop``: the training loop with 1 rollout actor on 2 CPUs (curriculum phase 0, the CPU recipe):
@@ -90,13 +90,12 @@ def wire_numbers(cfg) -> dict[str, float]:
     worker = RolloutWorker(cfg.env, cfg.train, cfg.sac.network_sizes, seed=0, gamma=cfg.sac.gamma)
     batch = worker.collect(cfg.rollout.steps_per_chunk)[0]
     out: dict[str, float] = {"chunk_rows": len(batch)}
-    for fmt in ("msgpack", "arrow"):
-        data = encode_batch(batch, fmt)
-        start = time.perf_counter()
-        for _ in range(50):
-            decode_batch(encode_batch(batch, fmt))
-        out[f"{fmt}_bytes_per_transition"] = len(data) / len(batch)
-        out[f"{fmt}_codec_us_per_chunk"] = (time.perf_counter() - start) / 50 * 1e6
+    data = encode_batch(batch)
+    start = time.perf_counter()
+    for _ in range(50):
+        decode_batch(encode_batch(batch))
+    out["msgpack_bytes_per_transition"] = len(data) / len(batch)
+    out["msgpack_codec_us_per_chunk"] = (time.perf_counter() - start) / 50 * 1e6
     return out
 
 

@@ -29,7 +29,7 @@ import numpy as np
 import ray
 import torch
 
-from rvop_dist.distributed.wire import DEFAULT_FORMAT, decode_batch, encode_batch
+from rvop_dist.distributed.wire import decode_batch, encode_batch
 from rvop_dist.train.backend import TaskRunner
 from rvop_dist.train.checkpoint import CheckpointError, latest_checkpoint
 from rvop_dist.train.idle_eval import EvalSlice
@@ -50,10 +50,9 @@ ACTOR_FAILURES: tuple[type[BaseException], ...] = (
 
 
 class RolloutActor:
-    def __init__(self, *args: Any, wire_format: str = DEFAULT_FORMAT, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         torch.set_num_threads(1)  # many actors share the cores: never oversubscribe
         self.worker = RolloutWorker(*args, **kwargs)
-        self.wire_format = wire_format
         if _was_restarted():  # Ray re-ran the constructor: never replay the stream from its start
             self.worker.new_stream(int.from_bytes(os.urandom(8), "little"))
             log.warning(
@@ -66,7 +65,7 @@ class RolloutActor:
         batch, stats = self.worker.collect(
             num_steps, env_steps_so_far=env_steps_so_far, curriculum_phase=curriculum_phase
         )
-        return encode_batch(batch, self.wire_format), stats
+        return encode_batch(batch), stats
 
     def set_weights(self, weights: PolicyWeights) -> None:
         # Ray hands numpy arguments over as read-only views of the object store; torch wants
@@ -97,11 +96,10 @@ class ReplayShardActor:
         *args: Any,
         restore_dir: str | None = None,
         index: int = 0,
-        wire_format: str = DEFAULT_FORMAT,
         **kwargs: Any,
     ) -> None:
         self.shard = ReplayShard(*args, **kwargs)
-        self.index, self.wire_format = index, wire_format
+        self.index = index
         self.restored_from: str | None = None
         if restore_dir and _was_restarted():
             try:
@@ -120,7 +118,7 @@ class ReplayShardActor:
 
     def sample_encoded(self, num_rows: int) -> bytes | None:
         batch = self.shard.sample(num_rows)
-        return None if batch is None else encode_batch(batch, self.wire_format)
+        return None if batch is None else encode_batch(batch)
 
     def size(self) -> int:
         return self.shard.size()

@@ -1,27 +1,20 @@
 """Chunk format on the wire: a ``Batch`` of robot-transitions as self-describing bytes.
 
-Two encodings, both of plain arrays only (decoding never unpickles anything):
-
-* ``"msgpack"`` (default, faster in ``tools/bench_dist.py``): a msgpack map
-  ``{"format": ..., "rows": n, "fields": {name: [dtype, shape, raw bytes]}}``; decoding wraps the
-  raw bytes with ``np.frombuffer`` (no copy).
-* ``"arrow"``: one Arrow RecordBatch in IPC stream form, fixed-size-list columns for vectors.
-
-Every chunk starts with a 4-byte magic naming its encoding, so ``decode_batch`` accepts both.
-Decoding checks field names, dtypes and shapes against ``Batch`` and raises ``WireError``.
+A 4-byte magic, then a msgpack map ``{"format": ..., "rows": n, "fields": {name: [dtype, shape,
+raw bytes]}}`` of plain arrays only (decoding never unpickles anything); decoding wraps the raw
+bytes with ``np.frombuffer`` (no copy). It checks the magic, field names, dtypes and shapes
+against ``Batch`` and raises ``WireError``. (Arrow IPC record batches were measured against it on
+a 200-row chunk: 1,473 us against 225 us encode+decode, the same bytes per transition; docs/distributed.md.)
 """
 
 from __future__ import annotations
 
 import msgpack
 import numpy as np
-import pyarrow as pa
 
 from rvop_dist.types import Batch
 
 MSGPACK_MAGIC = b"RVM1"
-ARROW_MAGIC = b"RVA1"
-DEFAULT_FORMAT = "msgpack"
 
 # Allowed dtypes per field: a chunk from the network can name nothing else.
 _DTYPES: dict[str, np.dtype] = {name: np.dtype(np.float32) for name in Batch.FIELDS}
@@ -33,29 +26,22 @@ class WireError(ValueError):
     """A chunk is truncated, of an unknown format, or does not describe a valid Batch."""
 
 
-def encode_batch(batch: Batch, fmt: str = DEFAULT_FORMAT) -> bytes:
-    """Batch -> bytes in ``fmt`` ("msgpack" or "arrow")."""
-    if fmt == "msgpack":
-        return MSGPACK_MAGIC + _encode_msgpack(batch)
-    if fmt == "arrow":
-        return ARROW_MAGIC + _encode_arrow(batch)
-    raise ValueError(f"unknown wire format {fmt!r} (msgpack or arrow)")
+def encode_batch(batch: Batch) -> bytes:
+    """Batch -> bytes."""
+    return MSGPACK_MAGIC + _encode_msgpack(batch)
 
 
 def decode_batch(data: bytes, *, copy: bool = False) -> Batch:
-    """bytes (either format) -> Batch; without ``copy`` the arrays are read-only views into ``data``."""
+    """bytes -> Batch; without ``copy`` the arrays are read-only views into ``data``."""
     view = memoryview(data)
     magic = bytes(view[:4])
     try:
-        if magic == MSGPACK_MAGIC:
-            columns = _decode_msgpack(view[4:])
-        elif magic == ARROW_MAGIC:
-            columns = _decode_arrow(view[4:])
-        else:
+        if magic != MSGPACK_MAGIC:
             raise WireError(f"unknown chunk magic {magic!r}")
+        columns = _decode_msgpack(view[4:])
     except WireError:
         raise
-    except (ValueError, TypeError, KeyError, pa.ArrowException, msgpack.UnpackException) as err:
+    except (ValueError, TypeError, KeyError, msgpack.UnpackException) as err:
         raise WireError(f"malformed chunk: {err}") from err
     batch = _checked_batch(columns)
     if copy:  # writable arrays (torch warns on read-only ones)
@@ -77,9 +63,6 @@ def _checked_batch(columns: dict[str, np.ndarray]) -> Batch:
     if columns["obs"].shape != columns["next_obs"].shape:
         raise WireError("chunk obs and next_obs shapes differ")
     return Batch(*(columns[name] for name in Batch.FIELDS))
-
-
-# ---------------------------------------------------------------------- msgpack + raw buffers
 
 
 def _encode_msgpack(batch: Batch) -> bytes:
@@ -105,34 +88,4 @@ def _decode_msgpack(view: memoryview) -> dict[str, np.ndarray]:
         if int(np.prod(shape)) * dtype.itemsize != len(raw):
             raise WireError(f"chunk field {name}: {len(raw)} bytes do not fill shape {shape}")
         columns[name] = np.frombuffer(raw, dtype=dtype).reshape(shape)
-    return columns
-
-
-# ---------------------------------------------------------------------- Arrow RecordBatch (IPC)
-
-
-def _encode_arrow(batch: Batch) -> bytes:
-    arrays, names = [], []
-    for name in Batch.FIELDS:
-        column = np.ascontiguousarray(getattr(batch, name), dtype=_DTYPES[name])
-        flat = pa.array(column.reshape(-1))
-        arrays.append(pa.FixedSizeListArray.from_arrays(flat, column.shape[1]) if column.ndim == 2 else flat)
-        names.append(name)
-    record = pa.RecordBatch.from_arrays(arrays, names=names)
-    sink = pa.BufferOutputStream()
-    with pa.ipc.new_stream(sink, record.schema) as writer:
-        writer.write_batch(record)
-    return sink.getvalue().to_pybytes()
-
-
-def _decode_arrow(view: memoryview) -> dict[str, np.ndarray]:
-    reader = pa.ipc.open_stream(pa.py_buffer(view))
-    record = reader.read_next_batch()
-    columns = {}
-    for name, column in zip(record.schema.names, record.columns, strict=True):
-        if pa.types.is_fixed_size_list(column.type):
-            width = column.type.list_size
-            columns[name] = column.flatten().to_numpy(zero_copy_only=True).reshape(-1, width)
-        else:
-            columns[name] = column.to_numpy(zero_copy_only=True)
     return columns
