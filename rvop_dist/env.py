@@ -20,7 +20,7 @@ from rvop_dist.config import EnvConfig
 from rvop_dist.layout import SceneLayout
 from rvop_dist.obs.contours import static_contours
 from rvop_dist.obs.observation import build_observation
-from rvop_dist.obs.rvop import compute_rvop
+from rvop_dist.obs.rvop import RVOpResult, compute_rvop
 from rvop_dist.reward import compute_reward
 from rvop_dist.scenes.generators import make_layout
 from rvop_dist.sim.simulator import Simulator
@@ -114,8 +114,8 @@ class MultiRobotEnv:
         self.steps = 0
         if not self.observe:
             return np.zeros((n, 0), dtype=np.float32)
-        self._rvop = self._observe_geometry()
-        return self._observation()
+        self._rvop = self.observe_geometry()
+        return self.observation()
 
     def state_dict(self) -> dict:
         """The episode in progress (scene, layout seed, step count, reached flags, physics), so a
@@ -141,7 +141,7 @@ class MultiRobotEnv:
         self.crashed = np.array(state["crashed"], dtype=bool)
         self._touching = np.array(state["touching"], dtype=bool)
         if self.observe:
-            self._rvop = self._observe_geometry()
+            self._rvop = self.observe_geometry()
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Apply body-frame velocity commands (N, 2) in [-1, 1] (scaled by v_max) for one control period."""
@@ -167,7 +167,7 @@ class MultiRobotEnv:
         self.crashed |= just_crashed
 
         if self.observe:
-            self._rvop = self._observe_geometry()
+            self._rvop = self.observe_geometry()
         reward, terms = (
             (np.zeros(n), {})
             if not self.observe
@@ -204,7 +204,7 @@ class MultiRobotEnv:
             crashed=self.crashed.copy(),
         )
         return StepResult(
-            obs=self._observation() if self.observe else np.zeros((n, 0), dtype=np.float32),
+            obs=self.observation() if self.observe else np.zeros((n, 0), dtype=np.float32),
             reward=reward.astype(np.float32),
             terminated=just_reached | just_crashed,
             truncated=np.full(n, time_up) & ~(self.reached | self.crashed),
@@ -216,7 +216,11 @@ class MultiRobotEnv:
         """The radius the policy's geometry and reward use: the true one plus the safety margin."""
         return self.cfg.robot.radius + self.cfg.obs.safety_margin
 
-    def _observe_geometry(self):
+    def observe_geometry(self) -> RVOpResult:
+        """The RVOp geometry every robot sees in the current state (``compute_rvop``: per robot its
+        nearest neighbours and obstacles, distances and RVOp vectors), with the robot radius the
+        policy sees (true radius plus ``obs.safety_margin``). ``step`` and ``reset`` call it once;
+        the benchmarks time it."""
         return compute_rvop(
             self.sim.positions,
             self.sim.velocities,
@@ -226,7 +230,9 @@ class MultiRobotEnv:
             apex=self.cfg.obs.apex,
         )
 
-    def _observation(self) -> np.ndarray:
+    def observation(self) -> np.ndarray:
+        """The observation vector (N, obs_dim) float32 of the current state, built from the geometry
+        of the last ``reset``/``step``."""
         return build_observation(
             self._rvop,
             positions=self.sim.positions,

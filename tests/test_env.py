@@ -115,7 +115,7 @@ def test_the_configured_wheel_formula_drives_the_servos(formula, turn_target):
         layout=two_robot_layout([[0.0, 0.0], [3.0, 3.0]], [[5.0, 0.0], [-3.0, 3.0]], headings=(0.0, 0.0))
     )
     env.step(np.array([[0.0, 0.5], [1.0, 0.0]]))  # robot 1: full speed ahead, W = 25 -> 7 * 25 both
-    targets = env.sim.data.ctrl[env.sim._ctrl]  # (N, 2): left, right
+    targets = env.sim.data.ctrl[env.sim.ctrl_index]  # (N, 2): left, right
     np.testing.assert_allclose(targets, [[-turn_target, turn_target], [175.0, 175.0]])
     assert env.sim.yaw_rates[0] > 0.0  # counter-clockwise, toward the command
 

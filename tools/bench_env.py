@@ -56,7 +56,7 @@ def time_physics(env: MultiRobotEnv, steps: int) -> float:
 
     model, data, k = env.sim.model, env.sim.data, env.sim.physics_steps_per_control
     commands = goal_actions(env) * env.cfg.robot.max_speed
-    data.ctrl[env.sim._ctrl] = wheel_targets(commands, robot=env.cfg.robot, control=env.cfg.control)
+    data.ctrl[env.sim.ctrl_index] = wheel_targets(commands, robot=env.cfg.robot, control=env.cfg.control)
     start = time.perf_counter()
     for _ in range(steps):
         mujoco.mj_step(model, data, nstep=k)
@@ -71,9 +71,9 @@ def time_parts(env: MultiRobotEnv, steps: int) -> dict[str, float]:
     for _ in range(steps):
         env.step(goal_actions(env))
         t0 = time.perf_counter()
-        rvop = env._observe_geometry()
+        rvop = env.observe_geometry()
         t1 = time.perf_counter()
-        env._observation()
+        env.observation()
         t2 = time.perf_counter()
         compute_reward(
             env.cfg.reward,

@@ -63,7 +63,7 @@ class Simulator:
         self._qpos_quat = idx.qpos_adr[:, None] + np.arange(3, 7)
         self._qvel_xy = idx.qvel_adr[:, None] + np.arange(2)
         self._qvel_yaw = idx.qvel_adr + 5
-        self._ctrl = idx.ctrl
+        self.ctrl_index = idx.ctrl  # (N, 2) positions in data.ctrl of each robot's left, right wheel
 
         place_obstacles(scene, layout.obstacles)
         mujoco.mj_resetData(model, data)  # qpos0: every robot at the origin, unit quaternions
@@ -98,7 +98,7 @@ class Simulator:
             applied = commands
         targets = wheel_targets(applied, robot=self.robot_cfg, control=self.control_cfg)
         targets[~np.asarray(active, dtype=bool)] = 0.0
-        self.data.ctrl[self._ctrl] = targets
+        self.data.ctrl[self.ctrl_index] = targets
         # Contacts are sampled after every sub-block of physics steps (10 ms at the default
         # timestep), not only at the end of the period: a brief bump in between is still a collision.
         n = self.num_robots
