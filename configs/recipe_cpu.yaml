@@ -16,12 +16,9 @@ sac:
                              # Per sample it is level with the control (success at 400 k transitions
                              # 0.870 / 0.860; this recipe's 3 seeds 0.865, two of them never at 0.9 on
                              # a slow day): it stays for the cheaper updates below, not for learning more.
-  # The same maths, cheaper (tests/test_learner_speed_paths.py: equal to rounding, also with the delay);
-  # with the delay, 1.53x the old recipe's learner updates/s in the training loop (bench_dist --loop
-  # --variant, docs/research-learner.md):
-  critic_ensemble: true      # the twin critics as one batched product per layer
-  critic_obs_reuse: true     # the actor step reuses the critic loss's observation features
-  adam_impl: fused           # one fused Adam kernel per optimiser
+  # With the delay, 1.53x the old recipe's learner updates/s in the training loop (bench_dist --loop
+  # --variant, docs/research/learner.md); the batched twin critics, the reused observation features
+  # and fused Adam that it was measured with are now the only update path.
   critic_layer_norm: false   # L1 at UTD 0.5: worse (0.20 / 0.125 vs 0.625 / 0.70, seeds 0-1). L2, 3 seeds:
                              # level per sample (0.895 at 400 k transitions against the control's 0.860),
                              # behind on wall clock (0.9 at 1,452 s against 966 s): an update costs 0.87x

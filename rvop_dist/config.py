@@ -311,19 +311,6 @@ class SACConfig(_Section):
     policy_delay: int = setting(
         1, "update the actor and alpha on every k-th critic update (TD3's delay); 1: every update", ge=1
     )
-    critic_ensemble: bool = setting(
-        False,
-        "evaluate the twin critics as one batched matrix product per layer (same maths and "
-        "checkpoint format, rounding differs at ~1e-7)",
-    )
-    adam_impl: Literal["for-loop", "foreach", "fused"] = setting(
-        "for-loop", "torch Adam implementation of all three optimisers (for-loop: torch's CPU default)"
-    )
-    critic_obs_reuse: bool = setting(
-        False,
-        "with critic_ensemble: the actor step reuses the observations' share of the critics' first "
-        "layer from the critic loss instead of computing it again (same maths)",
-    )
 
     @property
     def network_sizes(self) -> tuple[int, ...]:
@@ -332,8 +319,6 @@ class SACConfig(_Section):
     def _check(self) -> None:
         if self.preset == "custom" and not self.hidden_sizes:
             raise _FieldError(self, "hidden_sizes", "must be set when sac.preset is 'custom'")
-        if self.critic_obs_reuse and not self.critic_ensemble:
-            raise _FieldError(self, "critic_obs_reuse", "needs sac.critic_ensemble: true")
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,5 +1,6 @@
-"""The switchable update paths of issue 26 against today's path: sac.policy_delay,
-sac.critic_ensemble and sac.adam_impl (each default is today's update)."""
+"""The update's speed paths (issue 26): sac.policy_delay against the undelayed update, and the
+twin critics evaluated together (one batched product per layer, the observation's share of the
+first layer reused) against each head alone."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from test_learner import one_torch_thread  # noqa: F401  (autouse: tiny networks
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac.learner import SACLearner
+from rvop_dist.sac.networks import network_input
 from rvop_dist.types import ACTION_DIM
 
 from conftest import random_batch
@@ -100,82 +102,24 @@ def test_policy_delay_schedule_survives_a_state_round_trip():
 @pytest.mark.parametrize(
     "extra", [{}, {"critic_layer_norm": True, "goal_features": True, "obs_norm": "running"}]
 )
-def test_critic_ensemble_matches_today_to_rounding(extra):
-    today, today_metrics = run(dataclasses.replace(TINY, **extra), 8)
-    ensemble, ensemble_metrics = run(dataclasses.replace(TINY, critic_ensemble=True, **extra), 8)
-    assert ensemble.critic.ensemble and ensemble.critic_target.ensemble and not today.critic.ensemble
-    assert_same_to_rounding(ensemble, ensemble_metrics, today, today_metrics)
+def test_both_critics_together_match_each_head_alone_to_rounding(extra):
+    learner, _ = run(dataclasses.replace(TINY, **extra), 4)  # trained: the normaliser is set too
+    critic = learner.critic
+    obs, action = torch.randn(64, OBS), torch.rand(64, ACT) * 2 - 1
+    x = network_input(obs, critic.normalizer, critic.goal_features)
+    heads = critic.q1(x, action), critic.q2(x, action)
     # Not bit-identical: one bmm per layer rounds differently from two mm (measured ~6e-8 in q).
-    obs, action = torch.randn(64, OBS), torch.rand(64, ACT) * 2 - 1
-    q_ensemble = ensemble.critic(obs, action)
-    ensemble.critic.ensemble = False
-    for a, b in zip(q_ensemble, ensemble.critic(obs, action), strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+    for together in (critic(obs, action), critic.from_obs_features(critic.obs_features(obs), action)):
+        for a, b in zip(together, heads, strict=True):
+            torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
 
 
-def test_critic_ensemble_keeps_the_checkpoint_format_and_the_actor_weights():
-    today, _ = run(TINY, 2)
-    ensemble_cfg = dataclasses.replace(TINY, critic_ensemble=True)
-    ensemble, _ = run(ensemble_cfg, 2)
-    state, ensemble_state = today.state_dict(), ensemble.state_dict()
-    for key in ("actor", "critic", "critic_target"):
-        assert {k: v.shape for k, v in state[key].items()} == {
-            k: v.shape for k, v in ensemble_state[key].items()
-        }
-    # today's checkpoint loads into the ensemble learner (and back), and both continue alike
-    loaded = SACLearner(ensemble_cfg, obs_dim=OBS, act_dim=ACT, seed=5)
-    loaded.load_state_dict(copy.deepcopy(state))
-    m_today = today.update(random_batch(64, OBS, seed=7))
-    m_loaded = loaded.update(random_batch(64, OBS, seed=7))
-    assert m_loaded["losses/critic"] == pytest.approx(m_today["losses/critic"], rel=1e-5)
-    SACLearner(TINY, obs_dim=OBS, act_dim=ACT).load_state_dict(copy.deepcopy(loaded.state_dict()))
-    # export and the rollout workers read only the actor, whose keys are unchanged
-    assert today.get_weights().actor_state.keys() == loaded.get_weights().actor_state.keys()
-
-
-def test_adam_foreach_is_bit_identical_to_today():
-    today, today_metrics = run(TINY, 6)
-    other, other_metrics = run(dataclasses.replace(TINY, adam_impl="foreach"), 6)
-    assert other_metrics == today_metrics
-    assert all(torch.equal(a, b) for a, b in zip(tensors(other), tensors(today), strict=True))
-
-
-def test_adam_fused_matches_today_to_rounding():
-    # not bit-identical: the fused kernel orders the moment updates' arithmetic differently
-    today, today_metrics = run(TINY, 6)
-    other, other_metrics = run(dataclasses.replace(TINY, adam_impl="fused"), 6)
-    for mine, ref in zip(other_metrics, today_metrics, strict=True):
-        assert mine == pytest.approx(ref, rel=1e-5, abs=1e-6)
-    for a, b in zip(tensors(other), tensors(today), strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
-
-
-def test_critic_obs_reuse_matches_the_ensemble_and_today():
-    ensemble_cfg = dataclasses.replace(TINY, critic_ensemble=True, goal_features=True, obs_norm="running")
-    ensemble, ensemble_metrics = run(ensemble_cfg, 6)
-    reuse, reuse_metrics = run(dataclasses.replace(ensemble_cfg, critic_obs_reuse=True), 6)
-    today, today_metrics = run(dataclasses.replace(ensemble_cfg, critic_ensemble=False), 6)
-    for mine, ens, ref in zip(reuse_metrics, ensemble_metrics, today_metrics, strict=True):
-        for key in ref:
-            assert mine[key] == pytest.approx(ens[key], rel=1e-5, abs=1e-6), key
-            assert mine[key] == pytest.approx(ref[key], rel=1e-5, abs=1e-6), key
-    for a, b in zip(tensors(reuse), tensors(today), strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
-    # the split first layer (obs share + action share) is the same function as the joint one
-    obs, action = torch.randn(64, OBS), torch.rand(64, ACT) * 2 - 1
-    split = reuse.critic.from_obs_features(reuse.critic.obs_features(obs), action)
-    for a, b in zip(split, reuse.critic(obs, action), strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
-    with pytest.raises(ValueError, match="critic_ensemble"):
-        SACConfig(critic_obs_reuse=True)
-
-
-def test_the_fast_path_with_a_delayed_actor_matches_the_delayed_actor_alone():
-    # what a recipe would combine: delay 2 with ensemble critics, reused obs features and fused Adam
-    delayed_cfg = dataclasses.replace(TINY, policy_delay=2, goal_features=True)
-    fast_cfg = dataclasses.replace(
-        delayed_cfg, critic_ensemble=True, critic_obs_reuse=True, adam_impl="fused"
-    )
-    delayed, delayed_metrics = run(delayed_cfg, 7)
-    fast, fast_metrics = run(fast_cfg, 7)
-    assert_same_to_rounding(fast, fast_metrics, delayed, delayed_metrics)
+def test_the_critics_are_saved_per_head():
+    learner, _ = run(TINY, 2)
+    head = {k: v.shape for k, v in learner.critic.q1.state_dict().items()}
+    for key in ("critic", "critic_target"):
+        saved = learner.state_dict()[key]
+        for name in ("q1", "q2"):
+            assert {
+                k.removeprefix(f"{name}."): v.shape for k, v in saved.items() if k.startswith(f"{name}.")
+            } == head

@@ -1,8 +1,8 @@
 """SAC learns a trivial task in the real env: 2 robots, no obstacles, drive to the goal.
 
 Trained through the same local driver loop as any run (configs/reach.yaml: 9,000 env steps) on
-the shipped recipe's update path (RECIPE_UPDATES: the actor on every second critic update and the
-same-maths fast path of configs/recipe_cpu.yaml; about 1.3 CPU-minutes on a quiet core), then
+the shipped recipe's update path (RECIPE_UPDATES: the actor on every second critic update, as in
+configs/recipe_cpu.yaml; about 1.3 CPU-minutes on a quiet core), then
 evaluated with the deterministic policy on held-out seeds. A random policy reaches almost never.
 The threshold, 70 % of robots reaching their goal, sits well below what every measured seed
 reaches (docs/research-ablations.md: seeds 0-4 all 1.0 on this path), so the test fails only when
@@ -27,13 +27,9 @@ from rvop_dist.types import PolicyWeights
 
 REACH = Path(__file__).resolve().parents[1] / "configs" / "reach.yaml"
 THRESHOLD = 0.7
-# what the shipped recipe trains with (configs/recipe_cpu.yaml): 0.82x the default path's time here
-RECIPE_UPDATES = [
-    "sac.policy_delay=2",
-    "sac.critic_ensemble=true",
-    "sac.critic_obs_reuse=true",
-    "sac.adam_impl=fused",
-]
+# the shipped recipe's actor delay (configs/recipe_cpu.yaml); with the fast path 0.82x the time of
+# the undelayed, per-head update that the test ran before
+RECIPE_UPDATES = ["sac.policy_delay=2"]
 
 
 def success_rate(env: MultiRobotEnv, act, episodes: int = 20) -> float:

@@ -5,23 +5,24 @@ For each network preset, batch size and torch thread count, time the learner's l
 repeats (and the best repeat, which is robust to other load on a shared machine).
 Observations are 180-D (RVOp), actions 2-D.
 
-``--variants`` times switchable update paths (issue 26) side by side with today's ("today"): the
+``--variants`` times other update settings side by side with the default ("today"): the
 repeats are interleaved (today, variant, today, variant, ...) so that load drifting over the run
 hits every variant alike, and each row gives its median's ratio to today's.
 
 ``plain`` is the reference of issue 26: a plain single-file SAC update of the same sizes, written
 the way a textbook implementation is (``PlainSAC`` below: twin Q networks, a tanh-Gaussian actor,
 automatic alpha, Polyak targets, three default Adams, the actor's loss backpropagated through the
-critics), the same maths as today's ``SACLearner`` with none of its fast paths. With ``plain``
-among the variants every row also gives its ratio to it (``x plain``).
+critics), the same maths as ``SACLearner`` without its batched critics, reused observation
+features and fused Adam. With ``plain`` among the variants every row also gives its ratio to it
+(``x plain``).
 
     .venv/bin/python tools/bench_learner.py                 # table
     .venv/bin/python tools/bench_learner.py --json out.json # also write the rows as JSON ("-": stdout)
     .venv/bin/python tools/bench_learner.py --device cuda --threads 1
     .venv/bin/python tools/bench_learner.py --presets 2x128 2x256 --batches 128 256 512 --threads 1 \
-        --variants today ensemble ensemble+reuse foreach fused ensemble+reuse+fused --repeats 9 --updates 10
+        --variants today delay2 --repeats 9 --updates 10
     .venv/bin/python tools/bench_learner.py --presets 2x128 2x256 --batches 128 256 512 --threads 1 \
-        --variants today plain ensemble+reuse+fused --repeats 9 --updates 10   # against the plain reference
+        --variants today plain --repeats 9 --updates 10   # against the plain reference
 """
 
 from __future__ import annotations
@@ -51,28 +52,15 @@ PRESETS = {
     "2x512": (512, 512),
     "paper 4x1024": (1024,) * 4,
 }
-# sac.* settings of each variant; all but delay2 and layernorm are today's maths (delay2 steps
-# the actor half as often; layernorm adds a LayerNorm after each critic Linear)
-_ENSEMBLE: dict[str, object] = {"critic_ensemble": True, "critic_obs_reuse": True}
+# sac.* settings of each variant (delay2 steps the actor half as often, the recipe's setting;
+# layernorm adds a LayerNorm after each critic Linear)
 VARIANTS: dict[str, dict[str, object]] = {
     "today": {},
-    "ensemble": {"critic_ensemble": True},
-    "ensemble+reuse": _ENSEMBLE,
-    "foreach": {"adam_impl": "foreach"},
-    "fused": {"adam_impl": "fused"},
-    "ensemble+reuse+foreach": {**_ENSEMBLE, "adam_impl": "foreach"},
-    "ensemble+reuse+fused": {**_ENSEMBLE, "adam_impl": "fused"},
     "delay2": {"policy_delay": 2},
-    "delay2+ensemble+reuse+fused": {"policy_delay": 2, **_ENSEMBLE, "adam_impl": "fused"},
-    # the L2 screen's LayerNorm arm (today's path) and LayerNorm on the recipe's path: what the
-    # normalisation costs per update, which the screen's wall clock folds in with the machine's pace
+    # the L2 screen's LayerNorm arm, alone and on the recipe's delay: what the normalisation costs
+    # per update, which the screen's wall clock folds in with the machine's pace
     "layernorm": {"critic_layer_norm": True},
-    "layernorm+delay2+ensemble+reuse+fused": {
-        "critic_layer_norm": True,
-        "policy_delay": 2,
-        **_ENSEMBLE,
-        "adam_impl": "fused",
-    },
+    "layernorm+delay2": {"critic_layer_norm": True, "policy_delay": 2},
     "plain": {},  # PlainSAC, not SACLearner
 }
 

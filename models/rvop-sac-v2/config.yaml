@@ -64,9 +64,6 @@ sac:
   goal_features: true
   reward_scale: 1.0
   policy_delay: 2
-  critic_ensemble: true
-  adam_impl: fused
-  critic_obs_reuse: true
 replay:
   capacity: 1000000
   num_shards: 1

@@ -85,23 +85,17 @@ class SACLearner:
                 hidden,
                 layer_norm=cfg.critic_layer_norm,
                 goal_features=cfg.goal_features,
-                ensemble=cfg.critic_ensemble,
             ).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), device=self.device, requires_grad=True)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed + 1)
 
-        # sac.adam_impl: "for-loop" passes nothing, so today's optimisers are built exactly as before
-        adam_kwargs: dict[str, Any] = {
-            "for-loop": {},
-            "foreach": {"foreach": True},
-            "fused": {"fused": True},
-        }[cfg.adam_impl]
+        # one fused Adam kernel per optimiser (CPU and CUDA), not torch's per-parameter loop
         lr, alpha_lr = cfg.lr, cfg.alpha_lr
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr, **adam_kwargs)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr, **adam_kwargs)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=alpha_lr, **adam_kwargs)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr, fused=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=alpha_lr, fused=True)
         self._base_lrs = [(self.actor_opt, lr), (self.critic_opt, lr), (self.alpha_opt, alpha_lr)]
 
         # running observation statistics (cfg.obs_norm "running"): count, mean, sum of squared deviations
@@ -149,12 +143,9 @@ class SACLearner:
             target = losses.critic_target(
                 t["reward"], t["done"], next_q1, next_q2, next_log_prob, alpha, self.cfg.gamma
             )
-        if self.cfg.critic_obs_reuse:
-            # kept in t for the actor step, which evaluates the critics on the same observations
-            t["obs_features"] = self.critic.obs_features(t["obs"])
-            q1, q2 = self.critic.from_obs_features(t["obs_features"], t["action"])
-        else:
-            q1, q2 = self.critic(t["obs"], t["action"])
+        # kept in t for the actor step, which evaluates the critics on the same observations
+        t["obs_features"] = self.critic.obs_features(t["obs"])
+        q1, q2 = self.critic.from_obs_features(t["obs_features"], t["action"])
         return losses.critic_loss(q1, q2, target), q1
 
     def update(self, *batches: Batch) -> dict[str, float]:
@@ -194,10 +185,8 @@ class SACLearner:
         self.critic.requires_grad_(False)  # the actor's gradient must not reach the critics
         try:
             new_action, log_prob = self.actor(t["obs"], generator=self.generator)
-            if "obs_features" in t:  # sac.critic_obs_reuse; detached: a constant for the actor's gradient
-                q1_pi, q2_pi = self.critic.from_obs_features(t["obs_features"].detach(), new_action)
-            else:
-                q1_pi, q2_pi = self.critic(t["obs"], new_action)
+            # the critic loss's observation features, detached: a constant for the actor's gradient
+            q1_pi, q2_pi = self.critic.from_obs_features(t["obs_features"].detach(), new_action)
             actor_loss = losses.actor_loss(log_prob, q1_pi, q2_pi, alpha)
         finally:
             self.critic.requires_grad_(True)

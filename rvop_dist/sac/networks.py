@@ -186,7 +186,10 @@ class QNetwork(nn.Module):
 
 
 class TwinQCritic(nn.Module):
-    """Two independent Q networks (clipped double-Q, Fujimoto et al. 2018; SAC 2019 §5)."""
+    """Two independent Q networks (clipped double-Q, Fujimoto et al. 2018; SAC 2019 §5), evaluated
+    together: one batched matrix product per layer (``_ensemble_rest``). The parameters stay the two
+    heads' own (``q1.*``, ``q2.*``), so ``q1(x, a)``, ``q2(x, a)`` compute the same maths one head at a
+    time (the rounding differs at ~1e-7)."""
 
     def __init__(
         self,
@@ -196,12 +199,9 @@ class TwinQCritic(nn.Module):
         *,
         layer_norm: bool = False,
         goal_features: bool = False,
-        ensemble: bool = False,
     ) -> None:
         super().__init__()
         self.goal_features = bool(goal_features)
-        # ensemble: evaluate both heads together (``_ensemble_rest``); the parameters stay q1.*/q2.*
-        self.ensemble = bool(ensemble)
         self.normalizer = ObsNormalizer(obs_dim)  # the same shift/scale as the actor's (learner sets both)
         in_dim = int(obs_dim) + GOAL_FEATURES * self.goal_features
         self.q1 = QNetwork(in_dim, act_dim, hidden_sizes, layer_norm=layer_norm)
@@ -210,15 +210,13 @@ class TwinQCritic(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (B, obs_dim), action (B, act_dim) -> (q1 (B,), q2 (B,))."""
         x = network_input(obs, self.normalizer, self.goal_features)
-        if not self.ensemble:
-            return self.q1(x, action), self.q2(x, action)
         # the first layer's input is the same for both heads: one (B, in) x (in, 2 width) product,
         # and the [x, action] concatenation once, not once per head
         weight, bias = self._first_layer()
         return self._ensemble_rest(F.linear(torch.cat([x, action], dim=-1), weight, bias))
 
     def obs_features(self, obs: torch.Tensor) -> torch.Tensor:
-        """(B, 2 width): the observation's share of both heads' first layer (ensemble only).
+        """(B, 2 width): the observation's share of both heads' first layer.
 
         The first layer is linear in [x, action], so this share can be computed once per batch and
         reused for another action (``from_obs_features``): the learner's actor step evaluates the
@@ -246,9 +244,9 @@ class TwinQCritic(nn.Module):
         stacked from q1, q2. ``first``: (B, 2 width), the first Linear's output.
 
         The weights are stacked on every call rather than stored stacked, so the parameters, the
-        state dict, the optimiser state and Polyak stay exactly today's (checkpoints load either
-        way); the stack is a copy of ~80k floats, small next to the products. Same maths as the
-        per-head path; the rounding differs (bmm against two mm).
+        state dict, the optimiser state and Polyak stay per head; the stack is a copy of ~80k
+        floats, small next to the products. Same maths as the heads one at a time; the rounding
+        differs (bmm against two mm).
         """
         h = first.view(len(first), 2, -1).transpose(0, 1)  # (2, B, width)
         for m1, m2 in zip(list(self.q1.trunk)[1:], list(self.q2.trunk)[1:], strict=True):
