@@ -19,6 +19,9 @@ from rvop_dist.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+# Research logs and the experiments' README: their links must hold too, but their commands are a
+# record of what was run then, not what the CLI takes today.
+RECORDS = [*sorted((ROOT / "docs" / "research").glob("*.md")), ROOT / "experiments" / "README.md"]
 GUIDE = ROOT / "docs" / "what-happens-when.md"
 PLACEHOLDERS = {"...", "…"}  # "rvop-dist launch --address auto ...": the rest is up to the reader
 
@@ -124,7 +127,7 @@ def _anchors(page: Path) -> set[str]:
     return {_slug(h) for h in re.findall(r"^#+ (.+)$", text, flags=re.M)}
 
 
-@pytest.mark.parametrize("page", PAGES, ids=_rel)
+@pytest.mark.parametrize("page", [*PAGES, *RECORDS], ids=_rel)
 def test_links_and_pictures_exist(page):
     text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)
     for target in re.findall(r"\]\(([^)\s]+)\)", text):
@@ -156,7 +159,7 @@ def test_the_resume_section_names_files_that_exist():
     section = GUIDE.read_text().split("## Resume\n", 1)[1].split("\n## ", 1)[0]
     for name in (
         "tests/test_resume_exact.py",
-        "tools/audit_checkpoints.py",
+        "experiments/audit_checkpoints.py",
         "docs/resume/audit-ray-2workers.json",
     ):
         assert name in section and (ROOT / name).is_file(), name

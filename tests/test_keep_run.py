@@ -1,4 +1,4 @@
-"""tools/keep_run.py: a run's latest checkpoint kept with a compressed, trimmed, split replay, and
+"""experiments/keep_run.py: a run's latest checkpoint kept with a compressed, trimmed, split replay, and
 put back as a run folder that resumes; damage to a kept part is caught on restore."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from rvop_dist.train.driver import run
 from rvop_dist.train.replay import ReplayBuffer
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
+sys.path.insert(0, str(ROOT / "experiments"))
 import keep_run  # noqa: E402
 
 DEBUG = ROOT / "configs" / "debug.yaml"

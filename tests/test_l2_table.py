@@ -1,4 +1,4 @@
-"""tools/l2_table.py: the L2 screen's per-arm medians and ranges, with "never" sorted last."""
+"""experiments/l2_table.py: the L2 screen's per-arm medians and ranges, with "never" sorted last."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 import l2_table  # noqa: E402
 
 
@@ -83,11 +83,12 @@ def test_the_plot_is_written(tmp_path):
     assert (tmp_path / "screen.png").stat().st_size > 1000
 
 
-def test_the_readme_table_is_the_one_the_results_give():
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+def test_the_research_note_table_is_the_one_the_results_give():
+    note = Path(__file__).resolve().parents[1] / "docs" / "research" / "learning-speed.md"
+    text = note.read_text()
     table = l2_table.markdown(l2_table.load_arms())
-    assert l2_table.replace_block(readme, table) == readme, (
-        "README's L2 table is stale: python tools/l2_table.py --readme README.md"
+    assert l2_table.replace_block(text, table) == text, (
+        "the note's L2 table is stale: python experiments/l2_table.py --page docs/research/learning-speed.md"
     )
 
 

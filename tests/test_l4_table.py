@@ -1,4 +1,4 @@
-"""tools/l4_table.py: the L4 screen's arms scored on success and collisions, per scene."""
+"""experiments/l4_table.py: the L4 screen's arms scored on success and collisions, per scene."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 import l4_table  # noqa: E402
 
 
@@ -66,9 +66,9 @@ def test_a_file_with_several_seeds_is_refused(tmp_path):
         l4_table.load_arms(tmp_path, {"A": ["L4-a"]})
 
 
-def test_the_readme_block_is_replaced_between_the_l4_markers():
+def test_the_table_block_is_replaced_between_the_l4_markers():
     text = "x\n<!-- l4-table -->\nold\n<!-- /l4-table -->\ny"
-    assert l4_table.l2_table.replace_block(text, "new", l4_table.README_MARKERS) == (
+    assert l4_table.l2_table.replace_block(text, "new", l4_table.MARKERS) == (
         "x\n<!-- l4-table -->\nnew\n<!-- /l4-table -->\ny"
     )
 
@@ -118,11 +118,11 @@ def test_the_sample_budget_column_interpolates_between_the_checkpoints_around_it
 
 
 def test_every_arm_the_queue_runs_has_a_row_in_the_table():
-    """An arm in tools/l4_screen.sh that l4_table.ARMS lacks would run for an hour and never reach
-    the README's table."""
+    """An arm in experiments/l4_screen.sh that l4_table.ARMS lacks would run for an hour and never
+    reach the table (docs/research/contact-trade.md)."""
     import re
 
-    queue = (Path(__file__).resolve().parents[1] / "tools" / "l4_screen.sh").read_text()
+    queue = (Path(__file__).resolve().parents[1] / "experiments" / "l4_screen.sh").read_text()
     queued = {re.sub(r"-seed(\d+|\$\w+)$", "", tag) for tag in re.findall(r"^\s*arm (\S+)", queue, re.M)}
     tabled = {name.removeprefix("L4-") for names in l4_table.ARMS.values() for name in names}
     assert queued and "margin" in queued

@@ -4,17 +4,16 @@
     python tools/bench_learning.py --ladder L1 --train-only   # then, later:
     python tools/bench_learning.py --ladder L1 --eval-only
     python tools/bench_learning.py --ladder L1 --config configs/recipe_cpu.yaml --tag recipe
-    python tools/bench_learning.py --ladder L2 --seeds 1 --set sac.critic_layer_norm=true
     python tools/bench_learning.py --ladder L3 --checkpoints runs/ship_cpu_kept/* --tag ship
-    python tools/bench_learning.py --ladder L4 --make-start       # once: runs/l4_start/seed0, ~1.5 h
-    python tools/bench_learning.py --ladder L4 --tag recipe       # an arm: 45 min, then evaluation
-    python tools/bench_learning.py --ladder L4 --tag contact_ends --config configs/objective_contact_ends.yaml
-    python tools/bench_learning.py --ladder L4 --tag recipe-seed2 --first-seed 2 --seeds 1 --start-seed 1
-    python tools/bench_learning.py --ladder L4 --tag recipe_fresh --first-seed 1 --seeds 1 --fresh-replay
 
-Protocol (issue 10), per seed:
+A rung of the ladder is a task, a training budget and held-out scenes: L1 is reach (2 robots,
+3 min a seed), L3 the curriculum's five 2-robot scenes 2-0...2-4 (2 h). The rungs of finished
+screens (L2, the lever screen; L4, crossing traffic from a shared start point) are run by
+``experiments/ladders.py`` with this protocol.
+
+Protocol, per seed:
 1. ``python -m rvop_dist.cli launch --workers 1`` with the ladder's configs, a wall-clock budget
-   (SIGINT when it is spent: the run writes its final checkpoint), a checkpoint every
+   (SIGTERM when it is spent: the run writes its final checkpoint), a checkpoint every
    ``checkpoint_s`` and no replay snapshots. Training owns both cores: one Ray rollout actor, the
    learner actor and its replay shard (and the driver). While it runs, this process only copies
    each new checkpoint aside (KEEP=2 deletes older ones) and samples every process of the run's
@@ -27,20 +26,7 @@ Protocol (issue 10), per seed:
    training cores free of evaluation work, so wall times are training times.
 3. Time to target = the first checkpoint whose robot success (reached, never collided) reaches
    0.5 / 0.8 / 0.9 / 0.95: its wall seconds (training loop time from the run's counters),
-   robot transitions and updates.
-
-L4 (issue 28, crossing traffic; docs/research-contact-trade.md): every arm starts from one shared
-start point, a run of today's shipped recipe (``L4_START``: the ship configs at 10 Hz, as the
-shipped run began) trained by ``--make-start`` until the curriculum is past phase 1 (the success
-gate or the step count moves it to 2-0...2-4) and ``--start-extra-s`` more, its final checkpoint
-with its replay snapshot kept under ``--start-dir`` (runs/l4_start/seedS). An arm forks it
-(``run_dir.fork_run``: config, counters, learner, workers and replay) and continues with ``launch
---resume`` plus configs/ladder_L4.yaml (crossing scenes only) and the arm's ``--config``/``--set``;
-seed S is the start point seedS, or with ``--start-seed N`` start point N on random streams of
-its own drawn from S (``fork_run(new_streams=S)``: repeats of an arm from one start, which
-measure the arm's own spread and need no further start point). The start checkpoint is the
-first point of every arm's curve, and wall times, transitions and updates count from it. Each point
-is scored on robot collisions (``collision_rate``, per scene) as well as robot success.
+   robot transitions and updates. Each point is scored on robot collisions too.
 
 ``--checkpoints PATH ...`` skips training and evaluates checkpoints of a longer run instead (each
 PATH a checkpoint folder or a run folder; e.g. the copies kept of the shipped policy's training):
@@ -49,7 +35,8 @@ to OUT/points.jsonl as it is made; the same command again skips the checkpoints 
 
 Writes OUT/result.json (per seed and median/min/max over seeds) and OUT/curves.png, and prints
 the table. Wall times depend on the machine and on whatever else runs on it: the JSON records
-the machine-wide per-core load next to the run's own utilisation.
+the machine-wide per-core load next to the run's own utilisation, and each seed the machine's
+pace (``machine_pace``).
 """
 
 from __future__ import annotations
@@ -90,26 +77,6 @@ class Ladder:
     checkpoint_s: float
     episodes: int  # evaluation episodes per scene and checkpoint
     overrides: tuple[str, ...] = ()
-    forks_start: bool = False  # every seed continues from a shared start point (L4, ``--make-start``)
-
-
-# L4's start point: today's shipped run as it began (models/rvop-sac-cpu/TRAINING.md, segments 1-2:
-# the ship configs at the curriculum's 10 Hz and gate ratio 1/3, lr 5e-4) from step 0, with replay
-# snapshots, no idle evaluation. ``--make-start`` stops it once the curriculum is past phase 1. The
-# arms then switch to what the shipped run switched to later (25 Hz, each scene's own gate ratio,
-# lr 2e-4: configs/ladder_L4.yaml). A 25 Hz start was tried first: 2.5x the steps per second of
-# driving, still in phase 0 after 40 min of training, where the shipped run had passed it at 25 min.
-L4_START_CONFIGS = (
-    "configs/curriculum.yaml",
-    "configs/train_cpu.yaml",
-    "configs/recipe_cpu.yaml",
-    "configs/ship_cpu.yaml",
-)
-L4_START_SETS = (
-    "replay.snapshot=true",
-    'train.idle_eval_scenes=""',
-)
-L4_START_PHASE = 2  # past phase 1: the curriculum has moved on to 2-0...2-4
 
 
 LADDERS = {
@@ -122,14 +89,6 @@ LADDERS = {
         episodes=20,
         overrides=("train.total_env_steps=1000000",),
     ),
-    "L2": Ladder(
-        ("configs/curriculum.yaml", "configs/train_cpu.yaml", "configs/ladder_L2.yaml"),
-        ("0-0", "0-1", "0-2", "0-3", "0-4"),
-        seeds=3,
-        budget_s=1800,
-        checkpoint_s=120,
-        episodes=10,
-    ),
     "L3": Ladder(
         ("configs/curriculum.yaml", "configs/train_cpu.yaml", "configs/ladder_L3.yaml"),
         ("2-0", "2-1", "2-2", "2-3", "2-4"),
@@ -137,17 +96,6 @@ LADDERS = {
         budget_s=7200,
         checkpoint_s=600,
         episodes=20,
-    ),
-    # Crossing traffic (issue 28): 2-3 and 2-4 (and the 1-3/1-4 crossings) from the shared start;
-    # held-out layouts of 2-3, 2-4 and of 5-3 (the crossing with a central cylinder, not trained on).
-    "L4": Ladder(
-        ("configs/ladder_L4.yaml",),
-        ("2-3", "2-4", "5-3"),
-        seeds=1,
-        budget_s=2700,
-        checkpoint_s=450,
-        episodes=20,
-        forks_start=True,
     ),
 }
 
@@ -338,6 +286,11 @@ def machine_pace(seconds: float = 10.0) -> dict:
     return {"updates_per_s": round(updates / elapsed, 1), "seconds": round(elapsed, 1)}
 
 
+# A seed that continues another run (experiments/ladders.py, L4): ``fork(run_dir, keep)`` makes the
+# seed's run folder from the start's checkpoint and returns the start's record.
+Fork = Callable[[Path, Path], dict]
+
+
 def train_seed(
     ladder: Ladder,
     seed: int,
@@ -345,10 +298,11 @@ def train_seed(
     extra_configs: list[str],
     extra_sets: list[str],
     budget_s: float,
-    start_dir: Path | None = None,
-    start_seed: int | None = None,
-    fresh_replay: bool = False,
+    fork: Fork | None = None,
 ) -> dict:
+    """Train one seed for ``budget_s`` seconds of the loop's clock, its checkpoints copied aside.
+    With ``fork`` the run folder is the fork of a start point, continued with ``launch --resume``:
+    it keeps the start's seed and streams, and the curve counts from the start (``from_start``)."""
     seed_dir = out / f"seed{seed}"
     run_dir, keep = seed_dir / "run", seed_dir / "checkpoints"
     shutil.rmtree(seed_dir, ignore_errors=True)
@@ -356,7 +310,7 @@ def train_seed(
     pace = machine_pace()
     print(f"seed {seed}: machine pace {pace['updates_per_s']} updates/s (1 thread, 2x128)", flush=True)
     sets = [*ladder.overrides]
-    if not ladder.forks_start:  # a fork keeps its start's seed and streams, and --resume names the folder
+    if fork is None:  # a fork keeps its start's seed and streams, and --resume names the folder
         sets += [f"run.seed={seed}", f"run.run_dir={run_dir}"]
     sets += [
         "run.progress=false",
@@ -365,16 +319,11 @@ def train_seed(
         *extra_sets,
     ]
     configs = [*ladder.configs, *extra_configs]
+    log_path = seed_dir / "launch.log"
     start: dict | None = None
-    if ladder.forks_start:
-        # seed S forks start point S, or (--start-seed N) start point N with streams of its own from S
-        from_seed = seed if start_seed is None else start_seed
-        new_streams = None if from_seed == seed else seed
-        start = fork_start(
-            start_for(start_dir, from_seed), run_dir, keep, new_streams=new_streams, replay=not fresh_replay
-        )
+    if fork is not None:
+        start = fork(run_dir, keep)
         cmd = launch_command(configs, sets, resume=run_dir)
-        log_path = seed_dir / "launch.log"
         # the driver logs "resumed from" as it restores the start, just before the loop's clock runs
         proc, monitor, wall = supervise(
             cmd, run_dir, keep, log_path, budget_s, started=lambda: "resumed from" in log_path.read_text()
@@ -384,12 +333,7 @@ def train_seed(
         # metrics.csv opens once the actors are up, when the loop's clock (counters.wall_seconds)
         # starts: the budget counts training time, not Ray's start-up
         proc, monitor, wall = supervise(
-            cmd,
-            run_dir,
-            keep,
-            seed_dir / "launch.log",
-            budget_s,
-            started=lambda: (run_dir / "metrics.csv").is_file(),
+            cmd, run_dir, keep, log_path, budget_s, started=lambda: (run_dir / "metrics.csv").is_file()
         )
     shutil.copy2(run_dir / "config.yaml", seed_dir / "config.yaml")
     return {
@@ -400,162 +344,6 @@ def train_seed(
         "cpu": monitor.summary(),
         "machine_pace": pace,
         **({"start": start} if start is not None else {}),
-    }
-
-
-# --------------------------------------------------------------------------- L4's shared start point
-
-
-def start_for(start_dir: Path | None, seed: int) -> Path:
-    return (start_dir or ROOT / "runs" / "l4_start") / f"seed{seed}"
-
-
-def read_phase(run_dir: Path) -> int:
-    """The last ``curriculum/phase`` the run logged (-1: none yet)."""
-    try:
-        lines = (run_dir / "metrics.csv").read_text().splitlines()
-    except OSError:
-        return -1
-    for line in reversed(lines):
-        parts = line.split(",")
-        if len(parts) == 4 and parts[2] == "curriculum/phase":
-            return int(float(parts[3]))
-    return -1
-
-
-def training_past_phase(run_dir: Path, phase: int) -> tuple[float | None, float]:
-    """(the training wall seconds at which the run first logged curriculum ``phase`` or later, or
-    None; the last training wall seconds it logged). Both are the loop's clock
-    (``time/wall_seconds``), which goes on over resumed segments, so a stop rule built on them
-    holds across a resume."""
-    try:
-        lines = (run_dir / "metrics.csv").read_text().splitlines()
-    except OSError:
-        return None, 0.0
-    wall, reached = 0.0, None
-    for line in lines[1:]:
-        parts = line.split(",")
-        if len(parts) != 4:
-            continue  # a line cut by a kill mid-write
-        if parts[2] == "time/wall_seconds":
-            wall = float(parts[3])
-        elif parts[2] == "curriculum/phase" and reached is None and float(parts[3]) >= phase:
-            reached = wall
-    return reached, wall
-
-
-def make_start(
-    seed: int,
-    start_dir: Path | None,
-    extra_configs: list[str],
-    extra_sets: list[str],
-    budget_s: float,
-    extra_s: float,
-) -> dict:
-    """Train L4's start point: the shipped recipe until the curriculum is past phase 1, then
-    ``extra_s`` more training seconds (or ``budget_s`` in all); its final checkpoint keeps the
-    replay snapshot. A start cut short (a stop, a crash) is resumed from its last checkpoint by
-    running the same command again; a finished one (its record written) is left as it is."""
-    from rvop_dist.train.checkpoint import latest_checkpoint
-
-    run_dir = start_for(start_dir, seed)
-    record_path = run_dir.parent / f"seed{seed}-start.json"
-    if record_path.is_file():
-        print(f"start seed {seed}: made before ({record_path}), kept", flush=True)
-        return json.loads(record_path.read_text())
-    resume = latest_checkpoint(run_dir) if run_dir.exists() else None
-    if run_dir.exists() and resume is None:
-        raise SystemExit(f"--make-start: {run_dir} exists with no checkpoint to resume; delete it")
-    run_dir.parent.mkdir(parents=True, exist_ok=True)
-    log_path = run_dir.parent / f"seed{seed}-launch.log"
-    if resume is not None:
-        done_s = json.loads((resume / "counters.json").read_text())["counters"]["wall_seconds"]
-        budget_s = max(0.0, budget_s - done_s)
-        print(f"start seed {seed}: resuming {resume.name} at {done_s:.0f} s of training", flush=True)
-        log_path = log_path.with_name(f"seed{seed}-launch-resumed-at-{done_s:.0f}s.log")
-        cmd = launch_command([], [], resume=run_dir)  # the run folder holds its config and settings
-
-        def started() -> bool:
-            return log_path.is_file() and "resumed from" in log_path.read_text()
-    else:
-        sets = [
-            *L4_START_SETS,
-            f"run.seed={seed}",
-            f"run.run_dir={run_dir}",
-            "run.progress=false",
-            "run.checkpoint_minutes=20",  # each checkpoint writes the replay snapshot: seldom
-            *extra_sets,
-        ]
-        cmd = launch_command([*L4_START_CONFIGS, *extra_configs], sets)
-
-        def started() -> bool:
-            return (run_dir / "metrics.csv").is_file()
-
-    announced: list[bool] = []
-
-    def enough() -> bool:
-        reached_at, wall = training_past_phase(run_dir, L4_START_PHASE)
-        if reached_at is not None and not announced:
-            announced.append(True)
-            print(
-                f"start seed {seed}: curriculum phase {L4_START_PHASE} reached at {reached_at:.0f} s",
-                flush=True,
-            )
-        return reached_at is not None and wall - reached_at >= extra_s
-
-    total_budget_s = budget_s + (done_s if resume is not None else 0.0)
-    proc, monitor, wall = supervise(cmd, run_dir, None, log_path, budget_s, started=started, enough=enough)
-    _, trained_s = training_past_phase(run_dir, L4_START_PHASE)
-    if not (enough() or trained_s >= total_budget_s):  # a stop or a crash cut it short: no record
-        print(
-            f"start seed {seed}: cut short at {trained_s:.0f} s of training (return code "
-            f"{proc.returncode}); run the same command again to resume it",
-            flush=True,
-        )
-        raise SystemExit(1)
-    final = latest_checkpoint(run_dir)
-    counters = json.loads((final / "counters.json").read_text())["counters"] if final else {}
-    record = {
-        "seed": seed,
-        "run_dir": str(run_dir),
-        "returncode": proc.returncode,
-        "process_wall_s": wall,
-        "resumed_from": resume.name if resume is not None else None,
-        "command": cmd,
-        "checkpoint": str(final),
-        "curriculum_phase": read_phase(run_dir),
-        "past_phase_1": read_phase(run_dir) >= L4_START_PHASE,
-        "replay_snapshot": bool(final and list(final.glob("replay-*.arrow"))),
-        "counters": counters,
-        "cpu": monitor.summary(),
-    }
-    tmp = record_path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=1))
-    tmp.replace(record_path)
-    return record
-
-
-def fork_start(
-    start: Path, run_dir: Path, keep: Path, new_streams: int | None = None, replay: bool = True
-) -> dict:
-    """A new run folder from the start point (``run_dir.fork_run``, with ``new_streams`` and without
-    the replay if asked), its checkpoint copied aside as the curve's first point; returns the
-    start's counters (the origin of the arm's times)."""
-    from rvop_dist.train.run_dir import fork_run
-
-    if not (start / "config.yaml").is_file():
-        raise SystemExit(f"no L4 start point at {start}: make it first with --ladder L4 --make-start")
-    ckpt = fork_run(start, run_dir, new_streams=new_streams, replay=replay)
-    (keep / ckpt.name).mkdir()
-    for file in ("learner.pt", "counters.json"):
-        shutil.copy2(ckpt / file, keep / ckpt.name / file)
-    counters = json.loads((ckpt / "counters.json").read_text())["counters"]
-    return {
-        "path": str(start),
-        "checkpoint": ckpt.name,
-        "counters": counters,
-        "new_streams": new_streams,
-        "replay": replay,
     }
 
 
@@ -795,9 +583,9 @@ def plot(seeds: list[dict], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser(ladders: dict[str, Ladder]) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--ladder", choices=sorted(LADDERS), required=True)
+    p.add_argument("--ladder", choices=sorted(ladders), required=True)
     p.add_argument("--seeds", type=int, default=None, help="number of seeds (default: the ladder's)")
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--budget-s", type=float, default=None, help="training wall seconds per seed")
@@ -818,44 +606,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--episodes", type=int, default=None, help="evaluation episodes per scene (default: the ladder's)"
     )
-    p.add_argument("--make-start", action="store_true", help="L4: train the shared start point(s), then stop")
-    p.add_argument("--start-dir", type=Path, default=None, help="L4 start points (default: runs/l4_start)")
-    p.add_argument(
-        "--start-extra-s", type=float, default=600, help="--make-start: training seconds past phase 1"
-    )
-    p.add_argument(
-        "--start-seed",
-        type=int,
-        default=None,
-        help="L4: every seed forks this start point, with random streams of its own (default: seed S "
-        "forks start point S)",
-    )
-    p.add_argument(
-        "--fresh-replay",
-        action="store_true",
-        help="L4: the arm forks the start without its replay and refills it under its own objective",
-    )
-    args = p.parse_args(argv)
-    if (args.start_seed is not None or args.fresh_replay) and not LADDERS[args.ladder].forks_start:
-        p.error(f"--start-seed/--fresh-replay: {args.ladder} has no start point (L4 has)")
-    if args.checkpoints and (args.train_only or args.eval_only):
-        p.error("--checkpoints evaluates another run's checkpoints: drop --train-only/--eval-only")
+    return p
 
-    ladder = LADDERS[args.ladder]
+
+def run_ladder(
+    args: argparse.Namespace, ladder: Ladder, fork_for: Callable[[int], Fork] | None = None
+) -> int:
+    """Train (unless ``--eval-only`` or ``--checkpoints``), evaluate and record the seeds of ``args``
+    on ``ladder``; with ``fork_for``, seed S starts from the fork ``fork_for(S)``."""
+    if args.checkpoints and (args.train_only or args.eval_only):
+        raise SystemExit("--checkpoints evaluates another run's checkpoints: drop --train-only/--eval-only")
     if args.episodes is not None:
         ladder = dataclasses.replace(ladder, episodes=args.episodes)
-    if args.make_start:
-        if not ladder.forks_start:
-            p.error(f"--make-start: {args.ladder} has no start point (L4 has)")
-        for seed in range(args.first_seed, args.first_seed + (args.seeds or ladder.seeds)):
-            made = make_start(
-                seed, args.start_dir, args.config, args.sets, args.budget_s or 3 * 3600, args.start_extra_s
-            )
-            print(
-                f"start seed {seed}: {made['checkpoint']} (phase {made['curriculum_phase']}, "
-                f"replay snapshot {made['replay_snapshot']}, return code {made['returncode']})"
-            )
-        return 0
     out = args.out or ROOT / "runs" / "bench_learning" / f"{args.ladder}-{args.tag}"
     out.mkdir(parents=True, exist_ok=True)
     budget = args.budget_s or ladder.budget_s
@@ -869,17 +631,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.eval_only:
             trained = json.loads((out / f"seed{seed}" / "train.json").read_text())
         else:
-            trained = train_seed(
-                ladder,
-                seed,
-                out,
-                args.config,
-                args.sets,
-                budget,
-                args.start_dir,
-                args.start_seed,
-                args.fresh_replay,
-            )
+            fork = fork_for(seed) if fork_for is not None else None
+            trained = train_seed(ladder, seed, out, args.config, args.sets, budget, fork)
             (out / f"seed{seed}" / "train.json").write_text(json.dumps(trained, indent=1))
             print(
                 f"seed {seed}: trained ({trained['process_wall_s']} s, return code {trained['returncode']})",
@@ -917,6 +670,11 @@ def main(argv: list[str] | None = None) -> int:
     print_table(f"{args.ladder} ({args.tag})", results, summary)
     print(f"\nresults: {out / 'result.json'}  curves: {out / 'curves.png'}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser(LADDERS).parse_args(argv)
+    return run_ladder(args, LADDERS[args.ladder])
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Benchmark compute_rvop + build_observation (median ms per call, one control step).
 
-Scenes resemble the test scenes (spec §7.2): N robots evenly on a circle (radius 5 m, 10 m for
+Scenes resemble the test scenes (docs/reference.md §7.2): N robots evenly on a circle (radius 5 m, 10 m for
 N = 30), small obstacles (alternating cylinders r = 0.125 and triangles of circumradius 0.25) on
 rings of radius 1, 2.5, 5 and 8 m, and a corridor (walls y = +-4, two wall-attached triangles of
 circumradius 1.33). "crowded" packs the same robots into the centre (the free points of a 0.5 m

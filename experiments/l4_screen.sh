@@ -1,8 +1,8 @@
 #!/bin/bash
 # The L4 objective screen of issue 28 as a queue: the shared start point (resumable), then one arm at
 # a time (45 min of training plus evaluation each), skipping arms whose result.json exists, so it
-# can be restarted after a stop. The commands and what each arm changes: docs/research-contact-trade.md.
-#   bash tools/l4_screen.sh [TREE]      # TREE: a git worktree to run from (default: this checkout)
+# can be restarted after a stop. The commands and what each arm changes: docs/research/contact-trade.md.
+#   bash experiments/l4_screen.sh [TREE]      # TREE: a git worktree to run from (default: this checkout)
 # Before each step it waits while runs/bench_learning/HOLD exists (touch it to keep the machine quiet
 # for something else after the step in progress; remove it to go on).
 set -u
@@ -15,35 +15,21 @@ hold() { while [ -e "$OUT/HOLD" ]; do sleep 10; done; }
 bench() {  # log name, then bench_learning arguments
   local name=$1; shift
   echo "$(date +%T) $name: $*"
-  (cd "$TREE" && PYTHONPATH=$TREE "$PY" tools/bench_learning.py --ladder L4 "$@") > "$OUT/logs/L4-$name.log" 2>&1
+  (cd "$TREE" && PYTHONPATH=$TREE "$PY" experiments/ladders.py --ladder L4 "$@") > "$OUT/logs/L4-$name.log" 2>&1
   echo "$(date +%T) $name: exit $?"
 }
-# runs/ does not outlive a session, so a start point is kept in the repository (tools/keep_run.py:
-# its final checkpoint, the replay trimmed to its newest KEPT_ROWS rows, zstd, in small parts) as
-# models/<start name>/seed1, and every arm, in this session or a later one, forks that kept copy.
-KEPT_ROWS=200000
-kept_of() { echo "$HERE/models/$(basename "$1" | tr _ -)"; }
+# The start point lives in runs/ only (it is 1 GB with its replay): a session without it remakes it,
+# resumably. The copies the screen used (replay trimmed to 200,000 rows) are in the history:
+# `git checkout fcb69f7 -- models/l4-start models/l4-start-margin`, then
+# `python experiments/keep_run.py --restore models/l4-start/seed1 runs/l4_start/seed1`.
 start() {  # start folder, then extra arguments
   local dir=$1; shift
-  local kept; kept=$(kept_of "$dir")
   hold
-  if [ ! -e "$HERE/$dir/seed1" ] && [ -e "$kept/seed1/KEPT.json" ]; then  # a later session: put it back
-    (cd "$HERE" && "$PY" tools/keep_run.py --restore "$kept/seed1" "$dir/seed1") || return
-    if [ -e "$kept/seed1-start.json" ]; then cp "$kept/seed1-start.json" "$HERE/$dir/"; fi
-  fi
   if [ ! -e "$HERE/$dir/seed1-start.json" ]; then
     bench "start-$(basename "$dir")" --make-start --first-seed 1 --seeds 1 --start-dir "$HERE/$dir" "$@"
     [ -e "$HERE/$dir/seed1-start.json" ] || return  # cut short: the same command resumes it
   fi
-  if [ ! -e "$kept/seed1-start.json" ]; then  # a start just made: keep it, then fork the kept copy
-    rm -rf "$kept/seed1"
-    (cd "$HERE" && "$PY" tools/keep_run.py "$dir/seed1" --out "$kept/seed1" --replay-rows $KEPT_ROWS) || return
-    mv "$HERE/$dir/seed1" "$HERE/$dir/seed1-untrimmed"
-    (cd "$HERE" && "$PY" tools/keep_run.py --restore "$kept/seed1" "$dir/seed1") || return
-    cp "$HERE/$dir/seed1-start.json" "$kept/"
-    rm -rf "$HERE/$dir/seed1-untrimmed"
-  fi
-  echo "start $dir: ready (kept in $kept)"
+  echo "start $dir: ready"
 }
 arm() {  # tag, then bench_learning arguments
   local tag=$1; shift
@@ -64,15 +50,15 @@ arm per_second --config configs/objective_per_second.yaml
 # continuation it cuts off, (a) with (c) at 300
 arm contact_ends_priced --config configs/objective_contact_ends_priced.yaml
 # (d) changes the observation from step 1: its own start point, trained with the margin from step 0.
-# It runs before (c) because the measured trade points at it (docs/research-contact-trade.md, section
+# It runs before (c) because the measured trade points at it (docs/research/contact-trade.md, section
 # 1), and because a start point is resumable mid-way, so it can fill the end of a session.
 start runs/l4_start_margin --config configs/objective_margin.yaml || exit 1
 arm margin --config configs/objective_margin.yaml --start-dir "$HERE/runs/l4_start_margin"
 # Every arm but (d) fine-tunes on the start's replay, rewarded under the original objective. The
-# control (docs/research-contact-trade.md, (a+c)): the same arm refilling its replay from empty.
+# control (docs/research/contact-trade.md, (a+c)): the same arm refilling its replay from empty.
 arm recipe_fresh --fresh-replay
 # (d) halved the collisions per sample on seed 1, but the refilled recipe did nearly as well
-# (docs/research-contact-trade.md): seeds 2 and 3 of (d) and of the recipe, each forking its start
+# (docs/research/contact-trade.md): seeds 2 and 3 of (d) and of the recipe, each forking its start
 # with streams of their own (--start-seed 1), so that one run's spread is measured
 for seed in 2 3; do
   arm margin-seed$seed --first-seed $seed --start-seed 1 --config configs/objective_margin.yaml \

@@ -1,6 +1,6 @@
 """The L4 objective screen (issue 28) as one table, from the per-arm result files.
 
-Every arm of the screen is one ``tools/bench_learning.py --ladder L4`` run (``tools/l4_screen.sh``),
+Every arm of the screen is one ``experiments/ladders.py --ladder L4`` run (``experiments/l4_screen.sh``),
 continuing the shared start point for 45 min on the gate crossings. Its result is copied from
 ``runs/bench_learning/L4-<tag>/result.json`` to ``docs/learning/L4-<tag>-2700s.json`` when it is
 reported (a further seed: ``L4-<tag>-seed<S>-2700s.json``). Evaluation fails a robot on any contact,
@@ -13,11 +13,11 @@ table also gives both figures at one sample budget, ``SAMPLE_BUDGET`` robot tran
 start, interpolated between the two checkpoints around it. That column compares objectives; the
 last checkpoint's compares what 45 min bought.
 
-    python tools/l4_table.py                     # the markdown table
-    python tools/l4_table.py --readme README.md  # rewrite the table between the README's markers
-    python tools/l4_table.py --png docs/learning/L4-screen.png  # every arm's curves in one plot
-    python tools/l4_table.py --curve L4-per_second  # one result file, checkpoint by checkpoint
-    python tools/l4_table.py --rule               # (d) against the recipe, by the rule fixed beforehand
+    python experiments/l4_table.py                     # the markdown table
+    python experiments/l4_table.py --page docs/research/contact-trade.md  # rewrite the table there
+    python experiments/l4_table.py --png docs/learning/L4-screen.png  # every arm's curves in one plot
+    python experiments/l4_table.py --curve L4-per_second  # one result file, checkpoint by checkpoint
+    python experiments/l4_table.py --rule               # (d) against the recipe, by the rule fixed beforehand
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def three_seeds(tag: str) -> list[str]:
     return [f"L4-{tag}", f"L4-{tag}-seed2", f"L4-{tag}-seed3"]
 
 
-# Arm name -> result files (names in RESULTS, without "-2700s.json"); tags as in tools/l4_screen.sh
+# Arm name -> result files (names in RESULTS, without "-2700s.json"); tags as in experiments/l4_screen.sh
 ARMS: dict[str, list[str]] = {
     "shipped model (no training)": ["L4-shipped"],
     "recipe (original objective)": three_seeds("recipe"),
@@ -55,7 +55,7 @@ ARMS: dict[str, list[str]] = {
     "recipe, replay refilled": three_seeds("recipe_fresh"),
     "(a+c), replay refilled": three_seeds("contact_ends_priced_fresh"),
 }
-README_MARKERS = ("<!-- l4-table -->\n", "\n<!-- /l4-table -->")
+MARKERS = ("<!-- l4-table -->\n", "\n<!-- /l4-table -->")
 
 
 def seed_row(result: dict) -> dict:
@@ -132,7 +132,8 @@ def markdown(arms: dict[str, list[dict]]) -> str:
     lines.append(
         "\nAt each arm's last checkpoint (45 min from the shared start point), and at one sample budget "
         '(interpolated between the checkpoints around it; "-": not trained that far); median (range) '
-        "over the seeds listed; held-out layouts, 20 episodes per scene. Made by `python tools/l4_table.py`."
+        "over the seeds listed; held-out layouts, 20 episodes per scene. "
+        "Made by `python experiments/l4_table.py`."
     )
     return "\n".join(lines)
 
@@ -184,7 +185,7 @@ def plot(arms: dict[str, list[dict]], path: Path) -> list[str]:
     return list(arms)
 
 
-# The rule that picks the retrain's objective (docs/research-contact-trade.md, section 3), written
+# The rule that picks the retrain's objective (docs/research/contact-trade.md, section 3), written
 # down before the seeds it decides on had finished: (d) against the recipe, three seeds each.
 RULE_ARMS = ("(d) margin from step 0", "recipe (original objective)")
 RULE_AFTER = 400_000  # the checkpoint mean counts checkpoints past this many transitions
@@ -253,7 +254,7 @@ def rule(arms: dict[str, list[dict]]) -> tuple[str, str | None]:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", type=Path, default=RESULTS, help="folder of L4-<tag>-2700s.json files")
-    p.add_argument("--readme", type=Path, default=None, help="rewrite the table between its markers")
+    p.add_argument("--page", type=Path, default=None, help="rewrite the table between its markers there")
     p.add_argument("--png", type=Path, default=None, help="also plot every arm's checkpoints here")
     p.add_argument("--curve", metavar="NAME", help="print one result file's checkpoints (NAME: L4-<tag>)")
     p.add_argument("--rule", action="store_true", help="apply the retrain's rule: (d) against the recipe")
@@ -272,8 +273,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"no L4 screen results in {args.results} (expected L4-<tag>-{BUDGET_S}s.json)")
     table = markdown(arms)
     print(table)
-    if args.readme:
-        l2_table.write_into_readme(args.readme, table, README_MARKERS)
+    if args.page:
+        l2_table.write_into_page(args.page, table, MARKERS)
     if args.png:
         plot(arms, args.png)
         print(f"plot: {args.png}")

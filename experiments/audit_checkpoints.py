@@ -7,7 +7,7 @@ one (``train/driver.py``). This runs ``launch`` (Ray with ``--workers N``, or ``
 ``--seconds`` with a checkpoint every ``--every`` seconds and checks each one as it is written;
 ``--kill-worker`` kills rollout actor 0 once half-way (it restarts on a new random stream).
 
-    .venv/bin/python tools/audit_checkpoints.py --workers 2 --seconds 120 --out runs/audit.json
+    .venv/bin/python experiments/audit_checkpoints.py --workers 2 --seconds 120 --out runs/audit.json
 """
 
 from __future__ import annotations

@@ -1,17 +1,19 @@
-"""Keep a run's latest checkpoint in the repository, replay included, and put it back.
+"""Keep a run's latest checkpoint, replay included, as a compact copy, and put it back.
 
-A session's ``runs/`` does not outlive the session: a run that later sessions must continue (the
-shared start point of L4, a long training run) is committed as a kept copy and restored from it.
+A session's ``runs/`` did not outlive the session, so the runs that later sessions continued (the
+shared start points of L4, the 4 h retrain) were committed as kept copies and restored from them.
+Such copies no longer enter the tree (no file over 5 MB does); the ones used are in the history
+(experiments/README.md), and this restores them.
 
-    python tools/keep_run.py runs/l4_start/seed1 --out models/l4-start/seed1 --replay-rows 200000
-    python tools/keep_run.py --restore models/l4-start/seed1 runs/l4_start/seed1
+    python experiments/keep_run.py runs/l4_start/seed1 --out runs/l4-start-kept/seed1 --replay-rows 200000
+    python experiments/keep_run.py --restore models/l4-start/seed1 runs/l4_start/seed1
 
 The kept copy is a run folder (``config.yaml``, ``scene_files.json``, ``metrics.csv``, one
 checkpoint with ``learner.pt``, ``workers.pt`` and ``counters.json`` byte for byte, and the
 run's ``kept/`` learner states when ``run.keep_weights`` wrote them) whose replay
 snapshots are rewritten zstd-compressed, trimmed to their newest ``--replay-rows`` rows when given
 (a full 1 M-row replay of 164-wide observations is 1.3 GB), and cut into parts of at most
-``--part-mb`` so that no file in git is large. ``KEPT.json`` records the source, what was trimmed
+``--part-mb``. ``KEPT.json`` records the source, what was trimmed
 and each part's SHA-256. ``--restore`` joins the parts, checks them and the checkpoint's manifest,
 and writes a run folder that ``rvop-dist launch --resume`` (or ``run_dir.fork_run``) continues.
 A trimmed replay is not the run's replay: the counters, sampling stream and limiter state carry
@@ -99,7 +101,7 @@ def keep(run_dir: Path, out: Path, replay_rows: int | None, part_mb: float) -> d
         "kept_weights": sorted(p.name for p in (tmp / "kept").glob("ckpt-*")),
         "replay": replays,
         "trimmed": replay_rows is not None and any(e["kept_rows"] < e["rows"] for e in replays),
-        "restore": f"python tools/keep_run.py --restore {_shown(out)} RUN_DIR",
+        "restore": f"python experiments/keep_run.py --restore {_shown(out)} RUN_DIR",
     }
     atomic_write_text(tmp / RECORD, json.dumps(record, indent=1))
     tmp.rename(out)
@@ -109,7 +111,7 @@ def keep(run_dir: Path, out: Path, replay_rows: int | None, part_mb: float) -> d
 def restore(kept: Path, run_dir: Path) -> Path:
     record_path = kept / RECORD
     if not record_path.is_file():
-        raise SystemExit(f"{kept}: no {RECORD} (not a folder written by tools/keep_run.py)")
+        raise SystemExit(f"{kept}: no {RECORD} (not a folder written by experiments/keep_run.py)")
     if run_dir.exists():
         raise SystemExit(f"{run_dir} exists: restore into a fresh folder")
     record = json.loads(record_path.read_text())

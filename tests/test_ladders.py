@@ -1,4 +1,4 @@
-"""The L4 rung's pieces (issue 28) without real training time: a run forked from another run's
+"""experiments/ladders.py, the L4 rung's pieces without real training time: a run forked from another run's
 checkpoint and replay continues it (``run_dir.fork_run``), the fork's times count from the start
 point, and the start point's stopping rule reads the curriculum phase."""
 
@@ -17,8 +17,8 @@ from rvop_dist.train.driver import run
 from rvop_dist.train.run_dir import RunDirError, fork_new_streams, fork_run
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
-import bench_learning  # noqa: E402
+sys.path.insert(0, str(ROOT / "experiments"))
+import ladders  # noqa: E402
 
 DEBUG = ROOT / "configs" / "debug.yaml"
 
@@ -32,7 +32,7 @@ def test_a_fork_continues_its_start_with_the_start_replay_and_leaves_it_as_it_wa
 
     arm, keep = tmp_path / "arm", tmp_path / "keep"
     keep.mkdir()
-    origin = bench_learning.fork_start(start, arm, keep)
+    origin = ladders.fork_start(start, arm, keep)
     assert origin["counters"]["env_steps"] == first.counters.env_steps
     assert (keep / source_ckpt.name / "learner.pt").is_file()  # the curve's first point
     # As `launch --resume ARM --config configs/ladder_L4.yaml` does: the run's config, then the rung's.
@@ -49,9 +49,9 @@ def test_a_fork_continues_its_start_with_the_start_replay_and_leaves_it_as_it_wa
 
     points = [{"wall_s": 100.0, "robot_transitions": 500, "updates": 70, "robot_success": 0.5}]
     start_counters = {"wall_seconds": 40.0, "robot_transitions": 200, "updates": 20}
-    shifted = bench_learning.from_start(points, {"counters": start_counters})
+    shifted = ladders.bench_learning.from_start(points, {"counters": start_counters})
     assert shifted[0] == {"wall_s": 60.0, "robot_transitions": 300, "updates": 50, "robot_success": 0.5}
-    assert bench_learning.from_start(points, None) is points
+    assert ladders.bench_learning.from_start(points, None) is points
 
 
 def _arm_after_resume(start: Path, arm: Path, new_streams: int | None) -> dict:
@@ -108,7 +108,7 @@ def test_a_fork_without_the_replay_refills_it_from_empty_and_keeps_the_learner(t
     first = run(load_config([DEBUG], [f"run.run_dir={start}", "replay.snapshot=true"]), LocalBackend())
     arm, keep = tmp_path / "arm", tmp_path / "keep"
     keep.mkdir()
-    origin = bench_learning.fork_start(start, arm, keep, replay=False)
+    origin = ladders.fork_start(start, arm, keep, replay=False)
     forked = arm / "checkpoints" / origin["checkpoint"]
     assert origin["replay"] is False and not list(forked.glob("replay-*.arrow"))
     assert list((start / "checkpoints" / origin["checkpoint"]).glob("replay-*.arrow"))  # the start keeps it
@@ -130,20 +130,20 @@ def test_fork_refuses_a_used_folder_and_a_start_without_checkpoint(tmp_path):
     with pytest.raises(RunDirError, match="already holds a run"):
         fork_run(tmp_path / "empty", tmp_path / "empty")
     with pytest.raises(SystemExit, match="make-start"):
-        bench_learning.fork_start(tmp_path / "missing", tmp_path / "arm", tmp_path)
+        ladders.fork_start(tmp_path / "missing", tmp_path / "arm", tmp_path)
 
 
 def test_the_start_point_stops_on_the_logged_curriculum_phase(tmp_path):
-    assert bench_learning.read_phase(tmp_path) == -1
+    assert ladders.read_phase(tmp_path) == -1
     (tmp_path / "metrics.csv").write_text(
         "step,wall_time,name,value\n10,1.0,curriculum/phase,1\n20,2.0,charts/success_rate,0.5\n"
         "30,3.0,curriculum/phase,2\n40,4.0,time/updates,9\n"
     )
-    assert bench_learning.read_phase(tmp_path) == bench_learning.L4_START_PHASE == 2
+    assert ladders.read_phase(tmp_path) == ladders.L4_START_PHASE == 2
 
 
 def test_the_start_rule_counts_training_seconds_past_the_phase_across_a_resume(tmp_path):
-    assert bench_learning.training_past_phase(tmp_path, 2) == (None, 0.0)
+    assert ladders.training_past_phase(tmp_path, 2) == (None, 0.0)
     (tmp_path / "metrics.csv").write_text(
         "step,wall_time,name,value\n"
         "10,5.0,time/wall_seconds,100\n10,5.0,curriculum/phase,1\n"
@@ -151,18 +151,18 @@ def test_the_start_rule_counts_training_seconds_past_the_phase_across_a_resume(t
         # a resumed segment: the host's clock starts again, the loop's clock goes on
         "30,1.0,time/wall_seconds,260\n30,1.0,curriculum/phase,2\n40,2.0,time/wall_seconds,900\n40,2.0,cur"
     )
-    assert bench_learning.training_past_phase(tmp_path, 2) == (200.0, 900.0)
-    assert bench_learning.training_past_phase(tmp_path, 3) == (None, 900.0)
+    assert ladders.training_past_phase(tmp_path, 2) == (200.0, 900.0)
+    assert ladders.training_past_phase(tmp_path, 3) == (None, 900.0)
 
 
 def test_make_start_keeps_a_finished_start_and_refuses_a_folder_it_cannot_resume(tmp_path, capsys):
     record = {"seed": 1, "checkpoint": "ckpt-x", "curriculum_phase": 2}
     (tmp_path / "seed1-start.json").write_text(json.dumps(record))
-    assert bench_learning.make_start(1, tmp_path, [], [], 60, 0) == record
+    assert ladders.make_start(1, tmp_path, [], [], 60, 0) == record
     assert "made before" in capsys.readouterr().out
     (tmp_path / "seed2").mkdir()
     with pytest.raises(SystemExit, match="no checkpoint to resume"):
-        bench_learning.make_start(2, tmp_path, [], [], 60, 0)
+        ladders.make_start(2, tmp_path, [], [], 60, 0)
 
 
 def test_a_start_cut_short_writes_no_record_so_the_same_command_resumes_it(tmp_path, monkeypatch, capsys):
@@ -175,25 +175,32 @@ def test_a_start_cut_short_writes_no_record_so_the_same_command_resumes_it(tmp_p
         )
         return SimpleNamespace(returncode=130), None, 300.0
 
-    monkeypatch.setattr(bench_learning, "supervise", stopped)
+    monkeypatch.setattr(ladders.bench_learning, "supervise", stopped)
     with pytest.raises(SystemExit):
-        bench_learning.make_start(1, tmp_path, [], [], 3600, 0)
+        ladders.make_start(1, tmp_path, [], [], 3600, 0)
     assert not (tmp_path / "seed1-start.json").exists()  # else the queue would skip the start
     assert "run the same command again" in capsys.readouterr().out
 
 
 def test_l4_is_a_forking_rung_on_the_crossings():
-    ladder = bench_learning.LADDERS["L4"]
-    assert ladder.forks_start and ladder.budget_s == 45 * 60
+    ladder = ladders.LADDERS["L4"]
+    assert ladders.FORKING == {"L4"} and ladder.budget_s == 45 * 60
     assert {"2-3", "2-4"} <= set(ladder.scenes)
-    cfg = load_config([ROOT / p for p in bench_learning.L4_START_CONFIGS], list(bench_learning.L4_START_SETS))
+    cfg = load_config([ROOT / p for p in ladders.L4_START_CONFIGS], list(ladders.L4_START_SETS))
     # the start begins as the shipped run began (10 Hz, gate ratio 1/3, lr 5e-4) ...
     assert cfg.env.control.hz == 10 and cfg.env.gate_ratio is not None and cfg.sac.lr == 5e-4
     assert cfg.replay.snapshot and cfg.train.curriculum_gate > 0
-    assert len(cfg.train.curriculum) > bench_learning.L4_START_PHASE
+    assert len(cfg.train.curriculum) > ladders.L4_START_PHASE
     # ... and its arms switch to what the shipped run switched to later (25 Hz, own gates, lr 2e-4)
     arm = load_config(
-        [*(ROOT / p for p in bench_learning.L4_START_CONFIGS), ROOT / "configs" / "ladder_L4.yaml"],
-        list(bench_learning.L4_START_SETS),
+        [*(ROOT / p for p in ladders.L4_START_CONFIGS), ROOT / "configs" / "ladder_L4.yaml"],
+        list(ladders.L4_START_SETS),
     )
     assert arm.env.control.hz == 25 and arm.env.gate_ratio is None and arm.sac.lr == 2e-4
+
+
+def test_the_screens_rungs_live_here_and_the_tool_keeps_its_own():
+    assert set(ladders.bench_learning.LADDERS) == {"L1", "L3"}
+    assert set(ladders.LADDERS) == {"L1", "L2", "L3", "L4"}
+    with pytest.raises(SystemExit):  # only L4 has a start point
+        ladders.main(["--ladder", "L2", "--make-start"])

@@ -2,12 +2,12 @@
 # The L2 lever screen of issue 26 as a queue: one arm and seed at a time (each ~30 min of training
 # plus ~8 min of evaluation), skipping those whose result.json exists here or which an earlier
 # session reported in docs/learning (L2-TAG-1800s.json), so it can be restarted in a new checkout.
-#   bash tools/l2_screen.sh [TREE]      # TREE: a git worktree to run from (default: this checkout)
+#   bash experiments/l2_screen.sh [TREE]      # TREE: a git worktree to run from (default: this checkout)
 # Running from a separate worktree keeps code edits in this checkout out of a run in progress:
 #   git worktree add /work/evaltree HEAD && ln -s "$PWD/runs" /work/evaltree/runs
 # Before each arm it waits while runs/bench_learning/HOLD exists (touch it to keep the machine
 # quiet for something else after the arm in progress; remove it to go on).
-# Results: runs/bench_learning/L2-TAG/{result.json,curves.png}; the table: docs/research-learning-speed.md.
+# Results: runs/bench_learning/L2-TAG/{result.json,curves.png}; the table: docs/research/learning-speed.md.
 set -u
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 TREE=${1:-$HERE}
@@ -22,7 +22,7 @@ arm() {  # tag, config, then bench_learning arguments
     echo "$tag: done before, skipped"; return
   fi
   echo "$(date +%T) $tag: $*"
-  (cd "$TREE" && PYTHONPATH=$TREE "$PY" tools/bench_learning.py --ladder L2 --config "$config" \
+  (cd "$TREE" && PYTHONPATH=$TREE "$PY" experiments/ladders.py --ladder L2 --config "$config" \
       --tag "$tag" --out "$OUT/L2-$tag" "$@") > "$OUT/logs/$tag.log" 2>&1
   echo "$(date +%T) $tag: exit $?"
 }

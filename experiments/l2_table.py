@@ -8,9 +8,9 @@ its seeds of the time to 0.8 / 0.9 / 0.95, the final held-out success, updates/s
 A seed that never reached a target counts as later than any that did ("never"), so the median of
 723 s, 965 s and never is 965 s; it is "never" once half the seeds or more never got there.
 
-    python tools/l2_table.py                     # the markdown table
-    python tools/l2_table.py --png docs/learning/L2-screen.png
-    python tools/l2_table.py --readme README.md  # rewrite the table between the README's markers
+    python experiments/l2_table.py                     # the markdown table
+    python experiments/l2_table.py --png docs/learning/L2-screen.png
+    python experiments/l2_table.py --page docs/research/learning-speed.md  # rewrite the table there
 """
 
 from __future__ import annotations
@@ -154,16 +154,16 @@ def markdown(arms: dict[str, list[dict]]) -> str:
         '\nMedian (range) over the seeds listed; "never": not within the 1,800 s budget, and it sorts '
         "after every time reached. Wall times and the final success depend on the machine's pace on "
         "the day (delay 2 logged 95-126 updates/s on three days); transitions to 0.9 and success at "
-        f"{SAMPLE_BUDGET // 1000} k transitions do not. Made by `python tools/l2_table.py`."
+        f"{SAMPLE_BUDGET // 1000} k transitions do not. Made by `python experiments/l2_table.py`."
     )
     return "\n".join(lines)
 
 
-README_MARKERS = ("<!-- l2-table -->\n", "\n<!-- /l2-table -->")
+MARKERS = ("<!-- l2-table -->\n", "\n<!-- /l2-table -->")
 
 
-def replace_block(text: str, table: str, markers: tuple[str, str] = README_MARKERS) -> str:
-    """``text`` with the part between the README's table markers replaced by ``table``."""
+def replace_block(text: str, table: str, markers: tuple[str, str] = MARKERS) -> str:
+    """``text`` with the part between the table markers replaced by ``table``."""
     start, end = markers
     if start not in text or end not in text:
         raise ValueError(f"no {start.strip()} ... {end.strip()} markers to replace")
@@ -172,13 +172,13 @@ def replace_block(text: str, table: str, markers: tuple[str, str] = README_MARKE
     return f"{head}{start}{table}{end}{tail}"
 
 
-def write_into_readme(readme: Path, table: str, markers: tuple[str, str] = README_MARKERS) -> None:
-    """Rewrite ``readme``'s block between ``markers`` with ``table`` (temporary file, then rename)."""
-    text = replace_block(readme.read_text(), table, markers)
-    tmp = readme.with_suffix(".tmp")
+def write_into_page(page: Path, table: str, markers: tuple[str, str] = MARKERS) -> None:
+    """Rewrite ``page``'s block between ``markers`` with ``table`` (temporary file, then rename)."""
+    text = replace_block(page.read_text(), table, markers)
+    tmp = page.with_suffix(".tmp")
     tmp.write_text(text)
-    tmp.replace(readme)
-    print(f"table written into {readme}")
+    tmp.replace(page)
+    print(f"table written into {page}")
 
 
 def plot(arms: dict[str, list[dict]], path: Path) -> None:
@@ -228,15 +228,15 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", type=Path, default=RESULTS, help="folder of L2-<tag>-1800s.json files")
     p.add_argument("--png", type=Path, default=None, help="also write the plot here")
-    p.add_argument("--readme", type=Path, default=None, help="rewrite the table between its markers")
+    p.add_argument("--page", type=Path, default=None, help="rewrite the table between its markers there")
     args = p.parse_args(argv)
     arms = load_arms(args.results)
     if not arms:
         raise SystemExit(f"no L2 screen results in {args.results} (expected L2-<tag>-{BUDGET_S}s.json)")
     table = markdown(arms)
     print(table)
-    if args.readme:
-        write_into_readme(args.readme, table)
+    if args.page:
+        write_into_page(args.page, table)
     if args.png:
         plot(arms, args.png)
         print(f"plot: {args.png}")

@@ -1,8 +1,8 @@
 """What a graze costs in the training reward, against the contact-free detour (issue 28, item 1).
 
-    .venv/bin/python tools/measure_contact_trade.py                      # ~10 min on one core
-    .venv/bin/python tools/measure_contact_trade.py --episodes 2 --out /tmp/trade   # a smoke run
-    .venv/bin/python tools/measure_contact_trade.py --summarise docs/contact_trade/trade.json  # no episodes
+    .venv/bin/python experiments/measure_contact_trade.py                  # ~10 min on one core
+    .venv/bin/python experiments/measure_contact_trade.py --episodes 2 --out /tmp/trade   # a smoke run
+    .venv/bin/python experiments/measure_contact_trade.py --summarise docs/contact_trade/trade.json
 
 The shipped policy (``--checkpoint``, default models/rvop-sac-cpu) drives the same layouts (episode
 seeds ``protocol.episode_seed(--seed, scene, k)``, as ``rvop-dist eval`` draws them) three ways,

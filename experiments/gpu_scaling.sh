@@ -1,6 +1,6 @@
 #!/bin/bash
 # The issue-29 run for a GPU machine (16 cores, one GPU): one script, about 8 minutes.
-#   bash tools/gpu_scaling.sh [OUT]        # default OUT: $OUT (the device runner's) or runs/gpu_scaling
+#   bash experiments/gpu_scaling.sh [OUT]        # default OUT: $OUT (the device runner's) or runs/gpu_scaling
 # Needs the project installed with a CUDA build of torch (bash tools/setup.sh on a machine whose
 # pip reaches the registry). Writes every figure under OUT: the learner alone on GPU and CPU at
 # batch 256 / 1,024 / 4,096, the pipeline model's components, and the training loop for
