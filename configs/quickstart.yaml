@@ -1,7 +1,7 @@
 # The quickstart: a short real training job with Ray that ends with a policy that reaches its goals.
 #   rvop-dist launch --workers 2 --config configs/quickstart.yaml
 # Two rollout actors and one learner (holding the replay shard) on an embedded local Ray. The task
-# is learning ladder L1 (configs/reach.yaml, docs/research-learning-speed.md): 2 robots, random starts and
+# is learning ladder L1 (configs/reach.yaml, docs/research/learning-speed.md): 2 robots, random starts and
 # goals in a 3 m square, no obstacles, reach within 0.15 m in 8 s. The recipe that makes it fast is
 # goal features (sac.goal_features): without them the policy orbits its goal and training success
 # ends near 0.4; with them L1 reaches held-out success 0.95 in about 60 s of training (5 seeds).

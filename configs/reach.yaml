@@ -1,7 +1,7 @@
 # A trivial task for the "SAC learns" test (tests/test_learning.py) and learning ladder L1
 # (tools/bench_learning.py): 2 robots, no obstacles, random starts and goals in a 3 m square, reach
 # within 0.15 m in 8 s. A scripted go-to-goal policy succeeds always; random actions almost never.
-# Goal features (sac.goal_features, docs/research-learning-speed.md) are what make it reliable: without them
+# Goal features (sac.goal_features, docs/research/learning-speed.md) are what make it reliable: without them
 # the policy orbits its goal (seeds 0-3 at 6,000 env steps: 0.30-0.70 held-out success).
 env:
   scene: "random:N=2,size=3"

@@ -2,7 +2,7 @@
 # curriculum and the CPU settings:
 #   rvop-dist launch --workers 1 --config configs/curriculum.yaml --config configs/train_cpu.yaml \
 #       --config configs/recipe_cpu.yaml
-# Evidence: docs/research-learning-speed.md (L1 screen, 5 seeds where given). Only what won there is on;
+# Evidence: docs/research/learning-speed.md (L1 screen, 5 seeds where given). Only what won there is on;
 # the other levers are listed with their measured effect and stay off.
 sac:
   goal_features: true        # L1, 5 seeds: held-out success median 0.625 -> 0.95 (fixes orbiting the goal)

@@ -5,8 +5,8 @@
 # forks it (replay, counters and training clock included) and goes on with
 # what the shipped run switched to only after 3.7 h (models/rvop-sac-cpu/TRAINING.md, segments 6-7)
 # and every L4 arm trains with: 25 Hz control, each scene's own gate ratio, lr 2e-4.
-#   bash tools/ship_v2.sh start recipe|margin   # the fork, then its first segment
-#   bash tools/ship_v2.sh resume                 # every later segment (keep: between sessions)
+#   bash experiments/ship_v2.sh start recipe|margin   # the fork, then its first segment
+#   bash experiments/ship_v2.sh resume                 # every later segment (keep: between sessions)
 # which is, for the recipe (for (d), the margin: runs/l4_start_margin/seed1, trained with the 2 cm
 # margin from step 0, and --config configs/objective_margin.yaml as well):
 #   python -c "from rvop_dist.train.run_dir import fork_run; fork_run('runs/l4_start/seed1', 'runs/ship_v2')"

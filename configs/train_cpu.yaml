@@ -1,5 +1,5 @@
 # A long CPU training run on a laptop/2-core box: the CPU-sized network, fast physics settings
-# with the same step response as the default (fixed casters, see docs/research-physics.md).
+# with the same step response as the default (fixed casters, see docs/research/physics.md).
 #   rvop-dist launch --workers 1 --config configs/curriculum.yaml --config configs/train_cpu.yaml
 env:
   physics:

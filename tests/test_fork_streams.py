@@ -1,6 +1,6 @@
 """A fork's new random streams (``run_dir.fork_run(new_streams=S)``), piece by piece: the replay
 shard's sampling and the learner's policy noise leave the saved streams for ones drawn from S,
-the same S giving the same streams. The whole fork, resumed: tests/test_bench_learning_l4.py."""
+the same S giving the same streams. The whole fork, resumed: tests/test_ladders.py."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ the shipped recipe's update path (RECIPE_UPDATES: the actor on every second crit
 configs/recipe_cpu.yaml; about 1.3 CPU-minutes on a quiet core), then
 evaluated with the deterministic policy on held-out seeds. A random policy reaches almost never.
 The threshold, 70 % of robots reaching their goal, sits well below what every measured seed
-reaches (docs/research-ablations.md: seeds 0-4 all 1.0 on this path), so the test fails only when
+reaches (docs/research/ablations.md: seeds 0-4 all 1.0 on this path), so the test fails only when
 learning breaks, not on an unlucky seed or a slower machine (the budget is in env steps, not
 seconds).
 """

@@ -1,4 +1,4 @@
-"""One differential-drive robot in an ``mujoco.MjSpec`` and its integer indices (docs/research-physics.md).
+"""One differential-drive robot in an ``mujoco.MjSpec`` and its integer indices (docs/research/physics.md).
 
 Robot frame: origin on the floor under the body centre, x forward, y left, z up.
 

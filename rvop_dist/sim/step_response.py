@@ -1,4 +1,4 @@
-"""Wheel step test of the robot dynamics (thesis Fig. 5-5; docs/research-physics.md).
+"""Wheel step test of the robot dynamics (thesis Fig. 5-5; docs/research/physics.md).
 
 One robot at rest; both wheel servos get a constant target from t = 0. ``wheel_step`` returns
 the body's linear speed (forward step) or yaw rate (spin step) at every physics step and the

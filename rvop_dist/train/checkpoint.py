@@ -112,7 +112,7 @@ def _keep_weights(checkpoint: Path, kept: Path) -> None:
 
 def rewrite_manifest(folder: Path) -> None:
     """Describe ``folder``'s files anew, keeping its write-order ``sequence``: for a checkpoint
-    whose replay snapshot was deliberately replaced (a trimmed copy, ``tools/keep_run.py``)."""
+    whose replay snapshot was deliberately replaced (a trimmed copy, ``experiments/keep_run.py``)."""
     sequence = _written(Path(folder))[0]
     atomic_write_text(
         Path(folder) / MANIFEST, json.dumps({"sequence": sequence, **_manifest(Path(folder))}, indent=2)

@@ -147,7 +147,7 @@ class ReplayBuffer:
     def keep_newest(self, n: int) -> None:
         """Drop all but the ``n`` most recent rows, kept oldest first from row 0 (a ring not yet
         full), so the buffer goes on filling after them. ``inserted_total`` and the sampling RNG
-        stay: a trimmed copy of a run's replay (``tools/keep_run.py``) continues the same counts."""
+        stay: a trimmed copy of a run's replay (``experiments/keep_run.py``) continues the same counts."""
         if n < 0:
             raise ValueError(f"n must be >= 0, got {n}")
         n = min(int(n), self._size)
