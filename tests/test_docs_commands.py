@@ -142,7 +142,9 @@ def test_links_and_pictures_exist(page):
 
 def test_readme_is_a_front_page():
     text = (ROOT / "README.md").read_text()
-    assert len(text.splitlines()) <= 350
+    assert len(text.splitlines()) <= 250
+    assert not re.search(r"\bissues? #?\d", text, flags=re.I), "the front page names no issue numbers"
+    assert "shared/" not in text  # a clone has no shared/: the reference page is docs/reference.md
     for page in ("training", "distributed", "evaluation", "scenes", "export", "method", "what-happens-when"):
         assert f"(docs/{page}.md)" in text, page
 
