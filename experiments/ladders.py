@@ -233,7 +233,7 @@ def fork_start(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = bench_learning.build_parser(LADDERS)
+    p = bench_learning.build_parser(LADDERS, __doc__)
     p.add_argument("--make-start", action="store_true", help="L4: train the shared start point(s), then stop")
     p.add_argument("--start-dir", type=Path, default=None, help="L4 start points (default: runs/l4_start)")
     p.add_argument(

@@ -583,8 +583,8 @@ def plot(seeds: list[dict], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def build_parser(ladders: dict[str, Ladder]) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser(ladders: dict[str, Ladder], description: str | None = __doc__) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--ladder", choices=sorted(ladders), required=True)
     p.add_argument("--seeds", type=int, default=None, help="number of seeds (default: the ladder's)")
     p.add_argument("--first-seed", type=int, default=0)
