@@ -54,7 +54,6 @@ from rvop_dist.sac.networks import (
     TanhGaussianActor,
     has_goal_features,
     network_input,
-    with_identity_normalizer,
 )
 from rvop_dist.train.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
 
@@ -129,7 +128,7 @@ def load_actor(checkpoint: str | Path) -> tuple[TanhGaussianActor, dict[str, Any
             list(state["hidden_sizes"]),
             goal_features=has_goal_features(weights, obs_dim),  # the input layer is read from the weights
         )
-        actor.load_state_dict(with_identity_normalizer(actor, weights), strict=True)
+        actor.load_state_dict(weights, strict=True)
     except (RuntimeError, KeyError, TypeError, ValueError) as err:  # torch's shape report is many lines
         reason = " ".join(str(err).split())[:300]
         raise CheckpointError(

@@ -94,19 +94,6 @@ def test_normalizer_floors_tiny_variance_and_clips():
     assert out[0, 0] == 1.0 and out[0, 1] == 10.0  # clipped at OBS_CLIP
 
 
-def test_states_without_normaliser_buffers_still_load():
-    learner = SACLearner(TINY, obs_dim=OBS, act_dim=ACT)
-    state = learner.state_dict()
-    for key in ("actor", "critic", "critic_target"):
-        state[key] = {k: v for k, v in state[key].items() if "normalizer" not in k}
-    del state["obs_stats"]
-    SACLearner(TINY, obs_dim=OBS, act_dim=ACT).load_state_dict(state)
-    old_actor = {k: v.numpy() for k, v in state["actor"].items()}
-    from rvop_dist.types import PolicyWeights
-
-    InferencePolicy(OBS, ACT, TINY.hidden_sizes).set_weights(PolicyWeights(0, old_actor))
-
-
 def test_goal_features_are_scale_free_and_inference_reads_them_from_the_weights():
     obs = torch.zeros(2, OBS)
     obs[0, :2] = torch.tensor([0.01, 0.01])  # 1.4 cm from the goal

@@ -24,6 +24,7 @@ from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, load_
 from rvop_dist.train.driver import run
 from rvop_dist.train.replay import ReplayBuffer
 from rvop_dist.train.rollout import RolloutWorker
+from rvop_dist.train.run_dir import RunDirError
 from rvop_dist.types import Batch
 
 DEBUG = Path(__file__).resolve().parents[1] / "configs" / "debug.yaml"
@@ -229,9 +230,9 @@ def test_an_n_step_window_spans_collect_calls_and_a_saved_state(tmp_path):
         np.testing.assert_array_equal(getattr(joined, name), getattr(whole, name), err_msg=name)
 
 
-def test_a_checkpoint_from_before_exact_resume_resumes_with_one_warning(tmp_path, caplog):
-    """Old checkpoints (no worker or driver state) resume, say what they cannot restore, and
-    the workers take a new stream rather than the one every segment began with."""
+def test_a_checkpoint_from_before_exact_resume_is_refused_before_anything_is_written(tmp_path):
+    """Old checkpoints (no worker or driver state), like a shipped model's, cannot be continued
+    exactly: the resume is refused, naming what is missing, and the run folder stays as it was."""
     run_dir = tmp_path / "old"
     run(config(run_dir, "train.total_env_steps=100"), LocalBackend())
     folder = latest_checkpoint(run_dir)
@@ -240,8 +241,7 @@ def test_a_checkpoint_from_before_exact_resume_resumes_with_one_warning(tmp_path
     counters = json.loads((folder / "counters.json").read_text())
     counters.pop("driver")
     (folder / "counters.json").write_text(json.dumps(counters))
-    with caplog.at_level("WARNING"):
+    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    with pytest.raises(RunDirError, match="holds no workers.pt and no driver state"):
         run(config(run_dir, "train.total_env_steps=200"), LocalBackend(), resume=True)
-    warned = [r.getMessage() for r in caplog.records if "before exact resume" in r.getMessage()]
-    assert len(warned) == 1 and "random streams" in warned[0]
-    assert load_checkpoint(run_dir)[1]["env_steps"] == 200
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before

@@ -91,25 +91,6 @@ def test_rows_do_not_depend_on_where_a_chunk_ends_or_a_state_is_saved(envs, cut)
     assert_same_rows(Batch.concat([part1, part2]), whole)
 
 
-def test_a_single_env_state_of_before_loads():
-    """Checkpoints written before lanes hold one env's episode at the top level (v1)."""
-    first = worker(1, "train.n_step=2")
-    first.collect(5)
-    state = first.state_dict()
-    lane = state["lanes"][0]
-    v1 = {
-        "format": "rvop-rollout-worker-v1",
-        "worker_id": state["worker_id"],
-        "rng": lane["rng"],
-        "episode": lane["episode"],
-        "nstep": lane["nstep"],
-        "idle_eval": None,
-    }
-    second = worker(1, "train.n_step=2")
-    second.load_state_dict(v1)
-    assert_same_rows(first.collect(8, env_steps_so_far=5)[0], second.collect(8, env_steps_so_far=5)[0])
-
-
 def test_lane_zero_draws_the_single_env_stream():
     one, three = worker(1, weights=False), worker(3, weights=False)
     assert one.lanes[0].rng.bit_generator.state == three.lanes[0].rng.bit_generator.state

@@ -8,8 +8,9 @@ The folder is laid out like a run directory, so everything that takes ``--checkp
 
 * ``config.yaml``: the run's resolved config (what the checkpoint was trained with);
 * ``checkpoints/ckpt-*/``: ``learner.pt``, ``counters.json`` and a fresh ``manifest.json``,
-  written with ``save_checkpoint`` (atomically), without the replay snapshot (tens of MB; a
-  ``--resume`` from a shipped model starts with an empty replay);
+  written with ``save_checkpoint`` (atomically), without the replay snapshot (tens of MB) and
+  the rollout workers' and driver's state (a shipped model evaluates and exports; a run cannot
+  ``--resume`` from it);
 * ``metrics.csv``: the run's curves for the panels of ``tools/plot_training.py``, the held-out
   rounds (``eval/``) and the ``time/`` counters (the full file holds every loss; this keeps what a
   reader plots);

@@ -129,8 +129,8 @@ class ReplayShardActor:
     def save_snapshot(self, path: str) -> str:
         return self.shard.save_snapshot(path)
 
-    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> bool:
-        return self.shard.load_snapshot(path, new_stream)
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> None:
+        self.shard.load_snapshot(path, new_stream)
 
 
 def _was_restarted() -> bool:
@@ -213,9 +213,9 @@ class LearnerActor:
             return self.hosted[index].save_snapshot(path)
 
     @ray.method(concurrency_group="replay")
-    def shard_load_snapshot(self, index: int, path: str, new_stream: list[int] | None = None) -> bool:
+    def shard_load_snapshot(self, index: int, path: str, new_stream: list[int] | None = None) -> None:
         with self.hosted_lock:
-            return self.hosted[index].load_snapshot(path, new_stream)
+            self.hosted[index].load_snapshot(path, new_stream)
 
     def train(self, num_updates: int, *, progress: float) -> dict[str, float]:
         return self.loop.train(num_updates, progress=progress)

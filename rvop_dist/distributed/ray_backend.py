@@ -134,7 +134,7 @@ class RayShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return RayFuture(self.actor.save_snapshot.remote(path))
 
-    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[bool]:
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[None]:
         return RayFuture(self.actor.load_snapshot.remote(path, new_stream))
 
     def __repr__(self) -> str:
@@ -160,7 +160,7 @@ class HostedShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return RayFuture(self._host().shard_save_snapshot.remote(self.index, path))
 
-    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[bool]:
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[None]:
         return RayFuture(self._host().shard_load_snapshot.remote(self.index, path, new_stream))
 
     def __repr__(self) -> str:

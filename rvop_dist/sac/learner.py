@@ -16,7 +16,7 @@ from torch import nn
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac import losses
-from rvop_dist.sac.networks import TanhGaussianActor, TwinQCritic, with_identity_normalizer
+from rvop_dist.sac.networks import TanhGaussianActor, TwinQCritic
 from rvop_dist.types import Batch, PolicyWeights
 
 log = logging.getLogger(__name__)
@@ -357,16 +357,13 @@ class SACLearner:
             raise ValueError(
                 f"learner state is for (obs_dim, act_dim, hidden) {theirs}, this learner is {mine}"
             )
-        self.actor.load_state_dict(with_identity_normalizer(self.actor, state["actor"]))
-        self.critic.load_state_dict(with_identity_normalizer(self.critic, state["critic"]))
-        self.critic_target.load_state_dict(
-            with_identity_normalizer(self.critic_target, state["critic_target"])
-        )
-        if "obs_stats" in state:
-            stats = state["obs_stats"]
-            self.obs_count = stats["count"].clone()
-            self.obs_mean.copy_(stats["mean"])
-            self.obs_m2.copy_(stats["m2"])
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        stats = state["obs_stats"]
+        self.obs_count = stats["count"].clone()
+        self.obs_mean.copy_(stats["mean"])
+        self.obs_m2.copy_(stats["m2"])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         self.actor_opt.load_state_dict(state["actor_opt"])

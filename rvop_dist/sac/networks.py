@@ -271,11 +271,3 @@ def _ensemble_linear(h: torch.Tensor, m1: nn.Linear, m2: nn.Linear) -> torch.Ten
 def has_goal_features(actor_state: dict[str, Any], obs_dim: int) -> bool:
     """Whether saved actor weights were built with goal features (read from the first layer's width)."""
     return int(actor_state["trunk.0.weight"].shape[1]) == int(obs_dim) + GOAL_FEATURES
-
-
-def with_identity_normalizer(module: nn.Module, state: dict[str, Any]) -> dict[str, Any]:
-    """``state`` plus the module's own (identity) normaliser buffers where it has none: states
-    saved before observation normalisation existed still load strictly."""
-    own = module.state_dict()
-    missing = {k: v for k, v in own.items() if ".normalizer." in f".{k}" and k not in state}
-    return {**state, **missing} if missing else state

@@ -17,7 +17,6 @@ from rvop_dist.sac.networks import (
     TanhGaussianActor,
     has_goal_features,
     squash_sample,
-    with_identity_normalizer,
 )
 from rvop_dist.types import PolicyWeights
 
@@ -52,9 +51,7 @@ class InferencePolicy:
                 .eval()
                 .requires_grad_(False)
             )
-        self.actor.load_state_dict(
-            with_identity_normalizer(self.actor, state), strict=True
-        )  # copies into our own parameters
+        self.actor.load_state_dict(state, strict=True)  # copies into our own parameters
         self.version = int(weights.version)
 
     def act(

@@ -73,7 +73,7 @@ class ShardHandle(Protocol):
     def add(self, batch: Future[Batch]) -> Future[None]: ...
     def save_snapshot(self, path: str) -> Future[str]: ...
     # False: no saved limiter state; new_stream: sample from a new stream seeded with it (a fork)
-    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[bool]: ...
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[None]: ...
 
 
 class LearnerHandle(Protocol):
@@ -185,8 +185,9 @@ class _LocalShard:
     def save_snapshot(self, path: str) -> Future[str]:
         return Done(self.shard.save_snapshot(path))
 
-    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[bool]:
-        return Done(self.shard.load_snapshot(path, new_stream))
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[None]:
+        self.shard.load_snapshot(path, new_stream)
+        return Done(None)
 
 
 class _LocalLearner:

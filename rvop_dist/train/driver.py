@@ -39,7 +39,7 @@ from rvop_dist.train.rollout import EpisodeStats, RolloutStats, fresh_stream_sta
 from rvop_dist.train.run_dir import fork_new_streams, start_run_dir
 from rvop_dist.train.schedule import curriculum_phase, gate_passed, updates_due
 from rvop_dist.train.shard import RateLimiter
-from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter, read_metrics_csv, trim_csv
+from rvop_dist.train.sinks import CsvWriter, Fanout, TensorBoardWriter, trim_csv
 from rvop_dist.types import ACTION_DIM, PolicyWeights
 
 log = logging.getLogger(__name__)
@@ -55,7 +55,7 @@ class Counters:
     curriculum_phase: int = 0  # the phase the success gate has reached (train.curriculum_gate)
     # The update schedule: the ratio it runs at, and the (transitions, updates) where that ratio
     # took over (a resume with a new train.updates_per_transition; 0, 0 otherwise).
-    updates_per_transition: float | None = None  # None: a checkpoint from before this was saved
+    updates_per_transition: float = 0.0
     schedule_origin: tuple[int, int] = (0, 0)
     skipped_updates: int = 0  # updates skipped for a non-finite loss (not in ``updates``)
 
@@ -67,15 +67,13 @@ class Counters:
         for name, quiet in (("curriculum_phase", 0), ("schedule_origin", (0, 0)), ("skipped_updates", 0)):
             if out[name] == quiet:  # runs that do not use them keep the counters they always wrote
                 del out[name]
-        if out["updates_per_transition"] is None:
-            del out["updates_per_transition"]
         return out
 
     def adopt_ratio(self, ratio: float) -> bool:
         """Run the schedule at ``ratio`` from here on; True if that changed it (a resume with a new
         ``train.updates_per_transition``). Without this the new ratio would apply to every
         transition of the run so far: a lower one would leave the learner idle for hours."""
-        changed = self.updates_per_transition is not None and self.updates_per_transition != ratio
+        changed = self.updates_per_transition != ratio
         if changed:
             self.schedule_origin = (self.robot_transitions, self.updates)
         self.updates_per_transition = ratio
@@ -340,7 +338,7 @@ class TrainingLoop:
         }
 
     def restore(self, state: dict[str, Any] | None) -> None:
-        if state is None:  # a checkpoint from before exact resume
+        if state is None:  # a resume before the run's first checkpoint: nothing to restore
             return
         workers = len(self.parts.workers)
         ready = [int(i) for i in state["ready"] if int(i) < workers]
@@ -348,7 +346,7 @@ class TrainingLoop:
             self.ready = ready
         self.eval_paused = {int(i) for i in state["eval_paused"] if int(i) < workers}
         self.learner_starved = bool(state["learner_starved"])
-        self.chunk_count = int(state.get("chunk_count", self.chunk_count))
+        self.chunk_count = int(state["chunk_count"])
 
     # ------------------------------------------------------------------ the loop
 
@@ -360,8 +358,6 @@ class TrainingLoop:
         self._publish(parts.learner.get_weights())
         self.eval_paused = paused
         self.submitted = counters.env_steps
-        if not self.chunk_count:  # a fresh run, or a checkpoint from before the count was kept
-            self.chunk_count = counters.env_steps // steps
         while True:
             if self.book.checkpoint_due():
                 self._drain()
@@ -636,7 +632,8 @@ class Bookkeeping:
 
     def restore(self) -> dict[str, Any] | None:
         """Continue from the latest checkpoint: learner, replay, workers, counters and this
-        bookkeeping; returns the training loop's saved state (None: nothing to restore it from)."""
+        bookkeeping; returns the training loop's saved state (None: no checkpoint yet). The
+        checkpoint holds every part (``run_dir.start_run_dir`` refuses one that does not)."""
         folder = latest_checkpoint(self.run_dir)
         if folder is None:
             log.warning("--resume: no checkpoint in %s yet, starting fresh", self.run_dir)
@@ -646,7 +643,7 @@ class Bookkeeping:
         # a fork asking for streams of its own (run_dir.fork_run): every stream restored below is
         # replaced by one drawn from this integer, once, at the checkpoint it was forked from
         new_streams = fork_new_streams(self.run_dir, folder)
-        if new_streams is not None and "loop" in state:
+        if new_streams is not None:
             state["loop"]["new_streams"] = new_streams
         self.parts.learner.load_state_dict(state).result()
         ratio, before = self.cfg.train.updates_per_transition, self.counters.updates_per_transition
@@ -657,58 +654,34 @@ class Bookkeeping:
                 ratio,
                 *self.counters.schedule_origin,
             )
-        lost: list[str] = []  # what an older checkpoint cannot give back
-        if "loop" not in state:
-            lost.append("the learner's held sample rows")
-        limiter_saved = True
         for j, shard in enumerate(self.parts.shards):
             snapshot = folder / f"replay-{j}.arrow"
             stream = None if new_streams is None else [new_streams, self.counters.env_steps, j]
-            if snapshot.is_file():
-                limiter_saved &= shard.load_snapshot(str(snapshot), stream).result()
-        if not limiter_saved:
-            lost.append("the replay rate limiters (they restart balanced)")
-        lost += self._restore_workers(folder, new_streams)
+            if snapshot.is_file():  # none: replay.snapshot off, or a fork without replay
+                shard.load_snapshot(str(snapshot), stream).result()
+        self._restore_workers(folder, new_streams)
         if new_streams is not None:
             log.info(
                 "forked with new_streams=%d: the workers, the learner's policy noise and the replay "
                 "sampling continue on streams of their own (the workers' episodes in progress end)",
                 new_streams,
             )
-        driver = counters.get("driver")
-        if driver is None:
-            lost.append(
-                "the driver's windows and timers (the curriculum gate and the metrics windows restart)"
-            )
-            self._restore_eval_rounds_from_metrics()
-        else:
-            self._restore_driver(driver)
+        driver = counters["driver"]
+        self._restore_driver(driver)
         self._trim_metrics(driver)
-        if lost:
-            log.warning(
-                "%s was written before exact resume; it cannot restore %s, so this run does not "
-                "continue exactly as an uninterrupted one would",
-                folder,
-                "; ".join(lost),
-            )
         log.info("resumed from %s at %s", folder, self.counters)
-        return None if driver is None else driver.get("loop")
+        return driver["loop"]
 
-    def _restore_workers(self, folder: Path, new_streams: int | None = None) -> list[str]:
-        states = load_workers(folder)
+    def _restore_workers(self, folder: Path, new_streams: int | None = None) -> None:
         workers = self.parts.workers
         if new_streams is not None:  # a fork of its own: new streams, whatever was saved
             for i, worker in enumerate(workers):
                 state = fresh_stream_state(self.cfg.run.seed, i, self.counters.env_steps, new_streams)
                 worker.load_state_dict(state).result()
-            return []
+            return
+        states = load_workers(folder)
         if states is None:
-            # Never replay: the old checkpoint's workers started from their seeds at every resume.
-            for i, worker in enumerate(workers):
-                worker.load_state_dict(
-                    fresh_stream_state(self.cfg.run.seed, i, self.counters.env_steps)
-                ).result()
-            return ["the rollout workers' random streams and episodes in progress (they start new ones)"]
+            raise CheckpointError(f"{folder / 'workers.pt'} is missing: the rollout workers cannot continue")
         for i, worker in enumerate(workers):
             if i < len(states):
                 worker.load_state_dict(states[i]).result()
@@ -719,7 +692,6 @@ class Bookkeeping:
                 "%d rollout worker(s) of the stopped run are not in this one: their episodes in progress end",
                 len(states) - len(workers),
             )
-        return []
 
     def _restore_driver(self, driver: dict[str, Any]) -> None:
         chunks = [int(n) for n in driver["worker_chunks"]]
@@ -733,23 +705,9 @@ class Bookkeeping:
         self.window.items = [EpisodeStats(**e) for e in driver["window"]]
         self.train_metrics = {k: float(v) for k, v in driver["train_metrics"].items()}
 
-    def _restore_eval_rounds_from_metrics(self) -> None:
-        """Older checkpoints: go on counting idle-evaluation rounds and milestones from metrics.csv."""
-        path = self.run_dir / "metrics.csv"
-        if not idle_eval_scenes(self.cfg.train) or not path.is_file():
-            return
-        history = read_metrics_csv(path)
-
-        def upto_checkpoint(name: str) -> list[float]:
-            return [v for step, v in history.get(name, []) if step <= self.counters.env_steps]
-
-        self.eval_rounds.rounds = int(max(upto_checkpoint("eval/rounds"), default=0))
-        self.eval_rounds.best = max(upto_checkpoint("eval/robot_success"), default=0.0)
-
-    def _trim_metrics(self, driver: dict[str, Any] | None) -> None:
+    def _trim_metrics(self, driver: dict[str, Any]) -> None:
         """Drop the metrics the stopped (or crashed) process wrote after its checkpoint."""
-        size = None if driver is None else driver.get("metrics_bytes")
-        removed = trim_csv(self.run_dir / "metrics.csv", int(size)) if size is not None else 0
+        removed = trim_csv(self.run_dir / "metrics.csv", int(driver["metrics_bytes"]))
         if removed:
             log.info("metrics.csv: removed %d rows written after the checkpoint", removed)
         self._purge_step = self.counters.env_steps + 1

@@ -127,10 +127,8 @@ class LearnerLoop:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.learner.load_state_dict(state)
-        loop = state.get("loop")  # absent in checkpoints from before exact resume
-        if loop is None:
-            return
-        self.learner.progress = loop.get("progress")
+        loop = state["loop"]
+        self.learner.progress = loop["progress"]
         if self.sampler is not None and "sampler" in loop:
             self.sampler.load_state_dict(to_numpy(loop["sampler"]))
         if loop.get("new_streams") is not None:  # a fork's own streams (run_dir.fork_run), set by the driver

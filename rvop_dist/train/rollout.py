@@ -27,7 +27,6 @@ from rvop_dist.train.schedule import curriculum_scene, use_random_actions
 from rvop_dist.types import ACTION_DIM, Batch, PolicyWeights
 
 WORKER_STATE_FORMAT = "rvop-rollout-worker-v2"  # v2: one episode and n-step state per lane
-_V1_FORMAT = "rvop-rollout-worker-v1"  # one env: read as one lane
 # The largest float32 below 1: a filtered action is stored inside the open interval (-1, 1) that
 # the tanh-squashed policy can sample, so its atanh (and log-probability) stays finite.
 OPEN_ACTION_LIMIT = float(np.nextafter(np.float32(1.0), np.float32(0.0)))
@@ -182,9 +181,9 @@ class RolloutWorker:
 
     def load_state_dict(self, state: dict) -> None:
         fmt = state.get("format")
-        if fmt not in (WORKER_STATE_FORMAT, _V1_FORMAT) or int(state["worker_id"]) != self.worker_id:
+        if fmt != WORKER_STATE_FORMAT or int(state["worker_id"]) != self.worker_id:
             raise ValueError(f"not the state of rollout worker {self.worker_id} ({fmt!r})")
-        lanes = state["lanes"] if fmt == WORKER_STATE_FORMAT else [state]  # v1: the one env's
+        lanes = state["lanes"]
         if lanes is None:  # fresh_stream_state: new streams from its seed, no episode in any lane
             streams = lane_streams(list(state["entropy"]), len(self.lanes))
             lanes = [{"rng": g.bit_generator.state, "episode": None, "nstep": None} for g in streams]

@@ -133,6 +133,8 @@ def start_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = Fa
     resume), and write the resolved ``config.yaml`` and the scene files' hashes. The caller
     releases the lock (``RunPlan.release``)."""
     plan = check_run_dir(cfg, resume=resume, accept_changed_scenes=accept_changed_scenes)
+    if plan.checkpoint is not None:
+        _check_exact_resume(plan.checkpoint)
     plan.run_dir.mkdir(parents=True, exist_ok=True)
     _take_lock(plan.run_dir)
     try:
@@ -243,6 +245,24 @@ def _check_scene_files(cfg: Config, run_dir: Path) -> None:
             f"--resume {run_dir}: scene file {changed[0]} changed since the run was launched "
             f"({len(changed)} changed); restore it, or resume with --accept-changed-scenes to train on "
             "the new version"
+        )
+
+
+def _check_exact_resume(folder: Path) -> None:
+    """A run continues only from a checkpoint that a run wrote: with the rollout workers' state
+    (``workers.pt``) and the driver's (``counters.json``), so that it goes on exactly as if never
+    stopped. A shipped model's checkpoint (``tools/ship_model.py``), and one from before exact
+    resume, hold only the learner and the counters: they evaluate and export, but are refused here,
+    before anything is written."""
+    missing = [] if (folder / "workers.pt").is_file() else ["workers.pt"]
+    counters = json.loads((folder / "counters.json").read_text())  # load_checkpoint has read it once
+    if not isinstance(counters.get("driver"), dict):
+        missing.append("driver state in counters.json")
+    if missing:
+        raise RunDirError(
+            f"--resume: {folder} holds no {' and no '.join(missing)}: a checkpoint from before exact "
+            "resume or a shipped model, which evaluates and exports but cannot be continued; start a "
+            "new run instead"
         )
 
 

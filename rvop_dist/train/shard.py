@@ -71,18 +71,16 @@ class ReplayShard:
         self.buffer.save_snapshot(path, extra={"sampled_rows": self.sampled_rows, "samples_per_insert": rate})
         return path
 
-    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> bool:
-        """Restore a snapshot with the limiter where it stood; False if the snapshot predates
-        saved limiter state. Then, or when the rate changed (a resume with a new
-        ``train.updates_per_transition``), the limiter starts balanced at the new rate: as if
+    def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> None:
+        """Restore a snapshot with the limiter where it stood. When the rate changed (a resume with
+        a new ``train.updates_per_transition``), the limiter starts balanced at the new rate: as if
         sampled at it all along. ``new_stream``: sample from a stream seeded with it, not the
         snapshot's (a fork asking for new streams, ``run_dir.fork_run``)."""
         extra = self.buffer.load_snapshot(path)
         if new_stream is not None:
             self.buffer.set_rng_state(dict(np.random.default_rng(new_stream).bit_generator.state))
         rate = self.limiter.samples_per_insert if self.limiter is not None else None
-        if "sampled_rows" in extra and extra.get("samples_per_insert") == rate:
+        if "sampled_rows" in extra and extra["samples_per_insert"] == rate:  # a shard's own snapshot
             self.sampled_rows = int(extra["sampled_rows"])
-            return True
-        self.sampled_rows = int((rate or 0.0) * self.buffer.inserted_total)
-        return "sampled_rows" in extra
+        else:
+            self.sampled_rows = int((rate or 0.0) * self.buffer.inserted_total)
