@@ -493,6 +493,14 @@ class SafetyFilterConfig(_Section):
     margin: float = setting(0.03, "gap (m) kept to other robots and obstacles beyond the seen radius", ge=0)
     horizon: float = setting(1.0, "tau (s): no robot contact within this time at constant velocities", gt=0)
     obstacle_horizon: float | None = setting(None, "tau (s) against static obstacles; null: horizon", gt=0)
+    dynamics: Literal["lag", "holonomic"] = setting(
+        "lag",
+        "lag: the lines constrain where the robot will be (its velocity converges to the command with "
+        "forward_lag along its heading, turn_lag across it); holonomic: the commanded velocity, as if "
+        "the robot took it at once",
+    )
+    forward_lag: float = setting(0.12, "time constant (s) of the velocity along the heading", ge=0)
+    turn_lag: float = setting(0.6, "time constant (s) of the velocity across the heading (a turn)", ge=0)
     in_training: bool = setting(
         False,
         "training: the rollout workers filter every action (warm-up included) before the env "

@@ -27,7 +27,8 @@ from rvop_dist.safety.filter import solve
 from rvop_dist.sim.control import differential_wheel_speeds
 
 R, VMAX = 0.2, 1.0
-CFG = SafetyConfig(margin=0.03, horizon=2.0, obstacle_horizon=1.0)
+# The geometry of the lines themselves: the "holonomic" dynamics (the "lag" lines map these; below)
+CFG = SafetyConfig(margin=0.03, horizon=2.0, obstacle_horizon=1.0, dynamics="holonomic")
 
 
 def grid(step: float = 0.005) -> np.ndarray:
@@ -92,7 +93,14 @@ def test_safe_command_passes_through_bit_for_bit() -> None:
     nb = Neighbours(positions=[[1.0, 0.0], [-1.5, 0.5]], velocities=[[0.5, 0.0], [0.0, 0.1]], radii=R)
     command = np.array([-0.1234567891234, -0.3456789123456])  # moving away from everything
     out = safe_velocity(
-        [0.0, 0.0], [0.0, 0.0], command, radius=R, max_speed=VMAX, neighbours=nb, contours=contours
+        [0.0, 0.0],
+        [0.0, 0.0],
+        command,
+        radius=R,
+        max_speed=VMAX,
+        neighbours=nb,
+        contours=contours,
+        heading=-0.9,
     )
     assert not out.changed and out.feasible and out.violation == 0.0
     assert out.velocity.tobytes() == command.tobytes()
@@ -154,11 +162,17 @@ def test_conflicting_obstacle_lines_give_a_finite_least_violating_velocity() -> 
 
 
 def test_lone_robot_gets_its_command_limited_to_v_max() -> None:
-    out = safe_velocity([0.0, 0.0], [0.0, 0.0], [3.0, 4.0], radius=R, max_speed=VMAX)
+    out = safe_velocity([0.0, 0.0], [0.0, 0.0], [3.0, 4.0], radius=R, max_speed=VMAX, heading=0.3)
     np.testing.assert_allclose(out.velocity, [0.6, 0.8], atol=1e-15)
     assert np.hypot(*out.velocity) <= VMAX and out.changed
     same = safe_velocity(
-        [0.0, 0.0], [0.0, 0.0], [0.3, -0.1], radius=R, max_speed=VMAX, neighbours=Neighbours([], [], R)
+        [0.0, 0.0],
+        [0.0, 0.0],
+        [0.3, -0.1],
+        radius=R,
+        max_speed=VMAX,
+        neighbours=Neighbours([], [], R),
+        heading=0.0,
     )
     assert same.velocity.tolist() == [0.3, -0.1] and not same.changed
 
@@ -291,7 +305,9 @@ def test_filter_output_keeps_its_half_planes_and_never_exceeds_v_max(seed: int, 
 )
 def test_non_finite_neighbour_data_is_a_clear_error(field: str, value: Neighbours) -> None:
     with pytest.raises(ValueError, match=field.replace(".", r"\.") + " must be finite"):
-        safe_velocity([0.0, 0.0], [0.0, 0.0], [0.5, 0.0], radius=R, max_speed=VMAX, neighbours=value)
+        safe_velocity(
+            [0.0, 0.0], [0.0, 0.0], [0.5, 0.0], radius=R, max_speed=VMAX, neighbours=value, heading=0.0
+        )
 
 
 @pytest.mark.parametrize("field", ["position", "velocity", "command"])
@@ -299,9 +315,13 @@ def test_non_finite_own_state_is_a_clear_error(field: str) -> None:
     args: dict[str, Any] = {"position": [0.0, 0.0], "velocity": [0.0, 0.0], "command": [0.5, 0.0]}
     args[field] = [0.0, -np.inf]
     with pytest.raises(ValueError, match=f"^{field} must be finite"):
-        safe_velocity(**args, radius=R, max_speed=VMAX)
+        safe_velocity(**args, radius=R, max_speed=VMAX, heading=0.0)
     with pytest.raises(ValueError, match="max_speed must be finite"):
-        safe_velocity([0.0, 0.0], [0.0, 0.0], [0.5, 0.0], radius=R, max_speed=np.nan)
+        safe_velocity([0.0, 0.0], [0.0, 0.0], [0.5, 0.0], radius=R, max_speed=np.nan, heading=0.0)
+    with pytest.raises(ValueError, match="^heading must be finite"):
+        safe_velocity([0.0, 0.0], [0.0, 0.0], [0.5, 0.0], radius=R, max_speed=VMAX, heading=np.inf)
+    with pytest.raises(ValueError, match="^heading is needed: the safety filter's 'lag' dynamics"):
+        safe_velocity([0.0, 0.0], [0.0, 0.0], [0.5, 0.0], radius=R, max_speed=VMAX)
 
 
 def test_bad_shapes_and_settings_are_clear_errors() -> None:
@@ -317,17 +337,22 @@ def test_bad_shapes_and_settings_are_clear_errors() -> None:
             radius=R,
             max_speed=VMAX,
             neighbours=Neighbours([[1, 0]], [[0, 0], [0, 0]], R),
+            heading=0.0,
         )
     with pytest.raises(ValueError, match="commands must be finite"):
         safe_velocities(
             np.zeros((2, 2)), np.zeros((2, 2)), np.array([[0, 0], [np.nan, 0]]), radius=R, max_speed=VMAX
         )
     with pytest.raises(ValueError, match="radius must be > 0"):
-        safe_velocity([0, 0], [0, 0], [1, 0], radius=0.0, max_speed=VMAX)
+        safe_velocity([0, 0], [0, 0], [1, 0], radius=0.0, max_speed=VMAX, heading=0.0)
     with pytest.raises(ValueError, match="horizon must be finite and > 0"):
         SafetyConfig(horizon=0.0)
     with pytest.raises(ValueError, match="margin must be finite and >= 0"):
         SafetyConfig(margin=-0.01)
+    with pytest.raises(ValueError, match="dynamics must be one of lag, holonomic, got 'ackermann'"):
+        SafetyConfig(dynamics="ackermann")
+    with pytest.raises(ValueError, match="turn_lag must be finite and >= 0"):
+        SafetyConfig(turn_lag=-1.0)
 
 
 def test_more_than_o_max_neighbours_keeps_the_nearest() -> None:
@@ -418,7 +443,8 @@ def test_a_map_without_obstacles_gives_no_obstacle_lines():
     pos, vel = np.zeros((2, 2)), np.zeros((2, 2))
     pos[1] = [0.5, 0.0]
     cmds = np.array([[1.0, 0.0], [-1.0, 0.0]])
-    with_empty = safe_velocities(pos, vel, cmds, radius=0.2, max_speed=1.0, contours=empty)
-    without = safe_velocities(pos, vel, cmds, radius=0.2, max_speed=1.0)
+    heads = np.array([0.0, np.pi])
+    with_empty = safe_velocities(pos, vel, cmds, radius=0.2, max_speed=1.0, contours=empty, headings=heads)
+    without = safe_velocities(pos, vel, cmds, radius=0.2, max_speed=1.0, headings=heads)
     np.testing.assert_array_equal(with_empty.velocities, without.velocities)
     assert with_empty.changed.all()

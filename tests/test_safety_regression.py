@@ -34,6 +34,9 @@ from rvop_dist.safety import Neighbours, SafetyConfig, command_velocity, filter_
 from rvop_dist.scenes.generators import make_layout
 
 REFERENCE = Path(__file__).with_name("data") / "safety_reference.npz"
+# The reference is the filter's "holonomic" dynamics: the lines on the commanded velocity, as the
+# filter computed them before the dynamics-aware "lag" lines (tested in tests/test_safety.py).
+HOLONOMIC = SafetyConfig(dynamics="holonomic")
 R, VMAX = 0.2, 1.0
 
 
@@ -71,6 +74,7 @@ def scene_problems(count: int, seed: int) -> Iterator[tuple[tuple[Any, ...], dic
             margin=float(rng.choice([0.0, 0.03, 0.1])),
             horizon=float(rng.choice([0.5, 1.0, 2.0])),
             obstacle_horizon=None if rng.random() < 0.5 else float(rng.uniform(0.5, 2.0)),
+            dynamics="holonomic",
         )
         kwargs: dict[str, Any] = dict(
             radius=R,
@@ -103,7 +107,7 @@ def single_problems(count: int, seed: int) -> Iterator[tuple[tuple[Any, ...], di
             max_speed=VMAX,
             neighbours=nb,
             contours=contours,
-            config=SafetyConfig(margin=0.03, horizon=float(rng.choice([1.0, 2.0]))),
+            config=SafetyConfig(margin=0.03, horizon=float(rng.choice([1.0, 2.0])), dynamics="holonomic"),
             max_neighbours=16,
         )
         yield args, kwargs
@@ -119,7 +123,7 @@ def record_episode() -> dict[str, np.ndarray]:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
     import bench_safety
 
-    _, states = bench_safety.record("6-2", 150, 0.5, 0, SafetyConfig())
+    _, states = bench_safety.record("6-2", 150, 0.5, 0, HOLONOMIC)
     stored = {
         f"input_episode_{k}": np.concatenate([state[j] for state in states])
         for k, j in zip(EPISODE_FIELDS, (0, 1, 2, 4, 5), strict=True)  # state[3]: yaw rates, unused
@@ -142,7 +146,7 @@ def episode_problems(inputs: Any) -> Iterator[tuple[tuple[Any, ...], dict[str, A
             max_speed=cfg.robot.max_speed,
             active=active,
             contours=contours,
-            config=SafetyConfig(),
+            config=HOLONOMIC,
             max_neighbours=cfg.obs.max_entities,
             sensing_range=cfg.obs.sensing_range,
         )

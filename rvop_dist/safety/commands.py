@@ -76,7 +76,7 @@ def filter_action(
     back as the very object passed when the filter leaves it alone. ``kwargs``: ``safe_velocity``'s."""
     max_speed = float(kwargs["max_speed"])
     cmd = command_velocity(finite("action", action, (2,)), finite("heading", heading, ()), max_speed)
-    result = safe_velocity(position, velocity, cmd, **kwargs)
+    result = safe_velocity(position, velocity, cmd, heading=float(heading), **kwargs)
     if not result.changed:
         return action, result
     return velocity_to_action(result.velocity, heading, max_speed), result
@@ -93,7 +93,9 @@ def filter_actions(
     max_speed = float(kwargs["max_speed"])
     acts = finite("actions", actions, (-1, 2)).copy()
     heads = finite("headings", np.broadcast_to(np.asarray(headings, dtype=np.float64), acts.shape[:-1]))
-    out = safe_velocities(positions, velocities, command_velocity(acts, heads, max_speed), **kwargs)
+    out = safe_velocities(
+        positions, velocities, command_velocity(acts, heads, max_speed), headings=heads, **kwargs
+    )
     rows = np.flatnonzero(out.changed)
     acts[rows] = velocity_to_action(out.velocities[rows], heads[rows], max_speed)
     return acts, out

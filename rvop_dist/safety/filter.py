@@ -19,8 +19,18 @@ violation minimal; if the obstacle lines alone conflict, every line is soft).
 Guarantee, under ORCA's assumptions: if every neighbour keeps inside its own half-plane (it runs
 this filter, or a non-reciprocal one stands still) and velocities stay constant, no two discs
 come closer than the margin within the horizon, and no robot reaches an obstacle's margin within
-``obstacle_horizon``. A diff-drive robot only tracks the velocity approximately; the margin is
-there to absorb that.
+``obstacle_horizon``.
+
+The robot does not take a velocity at once (``dynamics``). With ``"holonomic"`` (the filter
+before the dynamics-aware lines) the lines constrain the commanded velocity, as if it did. With
+``"lag"`` (the default) they constrain where the robot will be: its velocity is modelled as
+converging to the command along its heading with time constant ``forward_lag`` and across it
+(which needs a turn) with ``turn_lag`` (both measured in MuJoCo: docs/research/filter-dynamics.md).
+Then the mean velocity over a horizon tau is w = (I - K) v + K v0, with K = R diag(k_f, k_s) R^T
+in the heading's frame and k = (delta / tau)(1 - exp(-tau / delta)) (AVO's convergence, van den
+Berg et al. 2011), and each ORCA line on w is a line on the command v: ``lag_lines``. A robot
+whose lines cannot all be met brakes along its heading (``brake_along_heading``) instead of
+taking a least-violating sideways command that it could not follow.
 
 ``safe_velocity`` is one robot (deploy); ``safe_velocities`` all robots of a scene at once
 (evaluation). Both build the same lines in the same order and give the same bits.
@@ -36,7 +46,16 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.obs.contours import Contours
-from rvop_dist.safety.halfplanes import agent_lines, contour_lines, det, dot, overlap_lines, take_rows
+from rvop_dist.safety.halfplanes import (
+    agent_lines,
+    contour_lines,
+    det,
+    dot,
+    overlap_lines,
+    pair,
+    perp,
+    take_rows,
+)
 from rvop_dist.safety.lp import linear_program2, linear_program3
 
 FloatArray = npt.NDArray[np.float64]
@@ -44,6 +63,12 @@ BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.intp]
 
 MAX_NEIGHBOURS = 16  # O_max of the observation: the filter sees as many robots as the policy
+DYNAMICS = ("lag", "holonomic")
+# Time constants (s) of the MuJoCo robot's velocity response to a command, along its heading and
+# across it (docs/research/filter-dynamics.md: the position lag of the forward step, and of
+# sideways steps that need a turn).
+FORWARD_LAG = 0.12
+TURN_LAG = 0.6
 LP_EPSILON = 1e-12  # parallel-line tolerance of LP 2: RVO2's 1e-5 would let a line be violated by ~1e-5
 
 
@@ -55,12 +80,15 @@ class SafetyConfig:
     margin: float = 0.03
     horizon: float = 1.0
     obstacle_horizon: float | None = None
+    dynamics: str = "lag"
+    forward_lag: float = FORWARD_LAG
+    turn_lag: float = TURN_LAG
 
     @classmethod
     def of(cls, section: object) -> SafetyConfig:
-        """From anything with these three fields, e.g. the config tree's ``safety`` section (which
-        this numpy-only package does not import: the config imports the simulator's package)."""
-        return cls(section.margin, section.horizon, section.obstacle_horizon)  # type: ignore[attr-defined]
+        """From anything with these fields, e.g. the config tree's ``safety`` section (which this
+        numpy-only package does not import: the config imports the simulator's package)."""
+        return cls(**{f: getattr(section, f) for f in cls.__dataclass_fields__})
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.margin) and self.margin >= 0.0):
@@ -69,6 +97,12 @@ class SafetyConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"safety {name} must be finite and > 0, got {value}")
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"safety dynamics must be one of {', '.join(DYNAMICS)}, got {self.dynamics!r}")
+        for name in ("forward_lag", "turn_lag"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"safety {name} must be finite and >= 0, got {value}")
 
     @property
     def tau_obstacle(self) -> float:
@@ -131,6 +165,7 @@ class _Rows(NamedTuple):
 
     pos: FloatArray
     vel: FloatArray
+    heading: FloatArray | None  # (B,) rad; needed by the "lag" dynamics
     order: IntArray
     in_range: BoolArray
     nb_pos: FloatArray
@@ -151,19 +186,21 @@ def safe_velocity(
     config: SafetyConfig = SafetyConfig(),
     max_neighbours: int = MAX_NEIGHBOURS,
     sensing_range: float = math.inf,
+    heading: float | None = None,
 ) -> SafetyResult:
     """The filtered velocity of one robot (world frame).
 
-    position, velocity (measured), command (the policy's velocity): (2,). contours: the static
+    position, velocity (measured), command (the policy's velocity): (2,); heading (rad): needed
+    with ``config.dynamics`` "lag" (the default). contours: the static
     obstacles inflated by ``radius`` (``static_contours(obstacles, radius)``, as the observation).
     Neighbours beyond ``sensing_range`` (centre distance) are ignored; of the rest the
     ``max_neighbours`` nearest are kept (a documented truncation, as the observation keeps O_max).
     No neighbours and no obstacles: the command, limited to ``max_speed``.
     """
     cmd = finite("command", command, (2,))
-    rows = _one_robot(position, velocity, radius, neighbours, max_neighbours, sensing_range)
+    rows = _one_robot(position, velocity, heading, radius, neighbours, max_neighbours, sensing_range, config)
     points, dirs, valid, n_hard = _lines(rows, _positive("max_speed", max_speed), contours, config)
-    out = solve(points, dirs, valid, n_hard, cmd[None], max_speed)
+    out = solve(points, dirs, valid, n_hard, cmd[None], max_speed, _brake_headings(rows, config))
     return SafetyResult(
         out.velocities[0], bool(out.changed[0]), bool(out.feasible[0]), float(out.violation[0])
     )
@@ -180,10 +217,11 @@ def half_planes(
     config: SafetyConfig = SafetyConfig(),
     max_neighbours: int = MAX_NEIGHBOURS,
     sensing_range: float = math.inf,
+    heading: float | None = None,
 ) -> tuple[FloatArray, FloatArray, int]:
     """The lines ``safe_velocity`` enforces (arguments as there): points, directions (L, 2), the
     allowed side on the left; the first ``n_hard`` are the obstacles' (for tests and diagnostics)."""
-    rows = _one_robot(position, velocity, radius, neighbours, max_neighbours, sensing_range)
+    rows = _one_robot(position, velocity, heading, radius, neighbours, max_neighbours, sensing_range, config)
     points, dirs, valid, n_hard = _lines(rows, _positive("max_speed", max_speed), contours, config)
     return points[valid], dirs[valid], int(valid[0, :n_hard].sum())
 
@@ -191,14 +229,17 @@ def half_planes(
 def _one_robot(
     position: npt.ArrayLike,
     velocity: npt.ArrayLike,
+    heading: float | None,
     radius: float,
     neighbours: Neighbours | None,
     max_neighbours: int,
     sensing_range: float,
+    config: SafetyConfig,
 ) -> _Rows:
     """Checked inputs of one robot as one row."""
     pos = finite("position", position, (2,))
     vel = finite("velocity", velocity, (2,))
+    head = _headings("heading", heading, (1,), config)
     radius = _positive("radius", radius)
     if neighbours is None:
         nb_pos, nb_vel, nb_rad, nb_rec = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool)
@@ -216,7 +257,25 @@ def _one_robot(
         nb_rec = np.asarray(rec, dtype=bool)
     rel = nb_pos - pos
     order, in_range = _nearest(dot(rel, rel)[None], max_neighbours, sensing_range)
-    return _Rows(pos[None], vel[None], order, in_range, nb_pos, nb_vel, radius + nb_rad, nb_rec)
+    return _Rows(pos[None], vel[None], head, order, in_range, nb_pos, nb_vel, radius + nb_rad, nb_rec)
+
+
+def _headings(
+    name: str, value: npt.ArrayLike | None, shape: tuple[int, ...], config: SafetyConfig
+) -> FloatArray | None:
+    """Checked headings, or None where the dynamics do not use them."""
+    if value is None:
+        if config.dynamics == "lag":
+            raise ValueError(
+                f"{name} is needed: the safety filter's 'lag' dynamics model the robot's heading"
+            )
+        return None
+    return finite(name, value, shape)
+
+
+def _brake_headings(rows: _Rows, config: SafetyConfig) -> FloatArray | None:
+    """Headings along which robots brake when their lines cannot all be met ("lag" only)."""
+    return rows.heading if config.dynamics == "lag" else None
 
 
 def safe_velocities(
@@ -231,10 +290,11 @@ def safe_velocities(
     config: SafetyConfig = SafetyConfig(),
     max_neighbours: int = MAX_NEIGHBOURS,
     sensing_range: float = math.inf,
+    headings: npt.ArrayLike | None = None,
 ) -> SafetyBatch:
     """``safe_velocity`` for every robot of a scene, each seeing all the others as neighbours.
 
-    positions, velocities, commands: (N, 2); one ``radius`` for all. Inactive robots (parked at
+    positions, velocities, commands: (N, 2); headings (N,); one ``radius`` for all. Inactive robots (parked at
     their goal) are not filtered (their command comes back as is) and count as non-reciprocal
     neighbours. Row i equals ``safe_velocity`` of robot i given the others in index order.
     """
@@ -244,18 +304,25 @@ def safe_velocities(
     cmd = finite("commands", commands, (n, 2))
     radius, max_speed = _positive("radius", radius), _positive("max_speed", max_speed)
     act = np.ones(n, bool) if active is None else np.asarray(active, dtype=bool).reshape(n)
+    heads = _headings("headings", headings, (n,), config)
     rows = np.flatnonzero(act)
     rel = pos[None, :, :] - pos[rows, None, :]
     dsq = dot(rel, rel)
     dsq[np.arange(len(rows)), rows] = np.inf  # not your own neighbour
     order, in_range = _nearest(dsq, max_neighbours, sensing_range)
-    lines = _lines(
-        _Rows(pos[rows], vel[rows], order, in_range, pos, vel, np.full(n, 2.0 * radius), act),
-        max_speed,
-        contours,
-        config,
+    robots = _Rows(
+        pos[rows],
+        vel[rows],
+        None if heads is None else heads[rows],
+        order,
+        in_range,
+        pos,
+        vel,
+        np.full(n, 2.0 * radius),
+        act,
     )
-    out = solve(*lines, cmd[rows], max_speed)
+    lines = _lines(robots, max_speed, contours, config)
+    out = solve(*lines, cmd[rows], max_speed, _brake_headings(robots, config))
     if len(rows) == n:  # every robot filtered (the common case): the rows are the scene's
         return out
     velocities_out = cmd.copy()
@@ -295,6 +362,17 @@ def _lines(
             o_point, o_direction = overlap_lines(*args, share, combined_radius=combined, inv_tau=inv_tau)
             point = np.where(overlap[..., None], o_point, point)
             direction = np.where(overlap[..., None], o_direction, direction)
+    lag = config.dynamics == "lag"
+    if lag:  # the lines on the mean velocity until the contact would come, as lines on the command
+        assert rows.heading is not None  # checked with the inputs
+        when = contact_time(rel_pos, args[1], combined, config.horizon)
+        point, direction = lag_lines(point, direction, rows.vel, rows.heading, _gains(config, when))
+        b_point, b_dir = brake_lines(rel_pos, share, combined, rows.vel, rows.heading, config)
+        point, direction = np.concatenate([point, b_point], 1), np.concatenate([direction, b_dir], 1)
+        rows = rows._replace(
+            order=np.concatenate([rows.order, rows.order], 1),
+            in_range=np.concatenate([rows.in_range, rows.in_range], 1),
+        )
     # A line whose forbidden side misses the speed disc (det(d, p) <= -v_max) never binds: drop it,
     # and move the remaining lines to the front so the LP loops over fewer slots.
     valid = rows.in_range & (det(direction, point) > -max_speed)
@@ -305,11 +383,109 @@ def _lines(
         obst = np.zeros((b, 0, 2)), np.zeros((b, 0, 2)), np.zeros((b, 0), bool)
     else:
         tau_o = config.tau_obstacle
-        reach = max_speed * tau_o
+        # with the lag, the robot's momentum can make a line bind from farther away
+        reach = max_speed * tau_o * (2.0 if lag else 1.0)
         obst = contour_lines(rows.pos, contours, margin=config.margin, inv_tau=1.0 / tau_o, reach=reach)
+        if lag and obst[0].shape[1]:
+            gap = np.sqrt(dot(obst[0], obst[0])) * tau_o  # the line's point is n * gap / tau
+            when = np.clip(gap / max_speed, MIN_CONTACT_TIME, tau_o)
+            obst = (*lag_lines(obst[0], obst[1], rows.vel, rows.heading, _gains(config, when)), obst[2])
     points = np.concatenate([obst[0], point], axis=1)
     dirs = np.concatenate([obst[1], direction], axis=1)
     return points, dirs, np.concatenate([obst[2], valid], axis=1), obst[2].shape[1]
+
+
+MIN_CONTACT_TIME = 0.1  # s: the earliest contact the lag lines plan for (a few control periods)
+BRAKE_TIME = 0.25  # s: a robot's toward-speed must let it stop within its share of the gap in this
+
+
+def brake_lines(
+    rel_pos: FloatArray,
+    share: FloatArray,
+    combined: FloatArray,
+    velocity: FloatArray,
+    heading: FloatArray,
+    config: SafetyConfig,
+) -> tuple[FloatArray, FloatArray]:
+    """Per neighbour: the robot's mean speed towards it over BRAKE_TIME, under the lag, is at most
+    its share of the gap / BRAKE_TIME, so that braking now still stops it in time."""
+    dist = np.sqrt(dot(rel_pos, rel_pos))
+    n = rel_pos / np.where(dist > 0.0, dist, 1.0)[..., None]
+    gap = share * (dist - combined)
+    point, direction = n * (gap / BRAKE_TIME)[..., None], perp(n)
+    when = np.full(dist.shape, BRAKE_TIME)
+    return lag_lines(point, direction, velocity, heading, _gains(config, when))
+
+
+def contact_time(
+    rel_pos: FloatArray, rel_vel: FloatArray, combined: FloatArray, horizon: float
+) -> FloatArray:
+    """(B, M) s: when the discs would touch at the current relative velocity (rel_pos = p_B - p_A,
+    rel_vel = v_A - v_B), within [MIN_CONTACT_TIME, horizon]; the horizon if they never would."""
+    a = dot(rel_vel, rel_vel)
+    b = dot(rel_pos, rel_vel)
+    c = dot(rel_pos, rel_pos) - combined**2
+    disc = b * b - a * c
+    hits = (b > 0.0) & (disc >= 0.0) & (a > 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(hits, (b - np.sqrt(np.maximum(disc, 0.0))) / np.where(a > 0.0, a, 1.0), horizon)
+    return np.clip(np.where(c <= 0.0, MIN_CONTACT_TIME, t), MIN_CONTACT_TIME, horizon)
+
+
+def _gains(config: SafetyConfig, when: FloatArray) -> FloatArray:
+    """(..., 2): (k_f, k_s) of the mean velocity until ``when`` (s)."""
+    out = np.empty(when.shape + (2,))
+    out[..., 0], out[..., 1] = convergence(config.forward_lag, when), convergence(config.turn_lag, when)
+    return out
+
+
+def convergence(delta: float, tau: FloatArray) -> FloatArray:
+    """k: the share of the start velocity in the mean velocity over tau of a velocity converging
+    to the command with time constant delta, (delta / tau)(1 - exp(-tau / delta)); 0 for delta 0."""
+    if delta == 0.0:
+        return np.zeros_like(tau)
+    return delta / tau * -np.expm1(-tau / delta)
+
+
+def lag_lines(
+    points: FloatArray, dirs: FloatArray, velocity: FloatArray, heading: FloatArray, gain: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """ORCA lines on the mean velocity w over the horizon as lines on the command v.
+
+    points, dirs (B, L, 2); velocity (B, 2) now (v0); heading (B,); gain (B, L, 2): (k_f, k_s) of
+    each line. With K = k_f h h^T + k_s h' h'^T (h the heading, h' across it), w = (I - K) v + K v0.
+    A line {w : n . w >= n . p} (n = perp(d), its allowed side) becomes {v : m . v >= n . (p - K v0)}
+    with m = (I - K) n; it is returned as a unit normal's direction and a point on the line."""
+    h = pair(np.cos(heading), np.sin(heading))[:, None, :]  # (B, 1, 2)
+    across = perp(h)
+    n = perp(dirs)
+    k_f, k_s = gain[..., 0], gain[..., 1]
+    m = n - (k_f * dot(h, n))[..., None] * h - (k_s * dot(across, n))[..., None] * across
+    v0 = velocity[:, None, :]
+    offset = dot(n, points) - k_f * dot(h, v0) * dot(h, n) - k_s * dot(across, v0) * dot(across, n)
+    length = np.sqrt(dot(m, m))  # >= 1 - max(k) > 0
+    unit = m / length[..., None]
+    return unit * (offset / length)[..., None], -perp(unit)
+
+
+BRAKE_SPEEDS = np.linspace(0.0, 1.0, 41)  # the speeds along the heading tried, as shares of v_max
+
+
+def brake_along_heading(
+    points: FloatArray, dirs: FloatArray, valid: BoolArray, heading: FloatArray, max_speed: float
+) -> FloatArray:
+    """For robots whose lines cannot all be met: the velocity s h along the heading h, 0 <= s <=
+    max_speed, that violates the worst line least; of equally good speeds the slowest. A
+    differential drive follows it at once (no turn), where a least-violating sideways command
+    would first have to be turned to while the robot keeps moving."""
+    h = pair(np.cos(heading), np.sin(heading))  # (G, 2)
+    speeds = BRAKE_SPEEDS * max_speed
+    # violation of line l at speed s: det(d, p) - s det(d, h), a line in s
+    base = np.where(valid, det(dirs, points), -np.inf)[:, None, :]  # (G, 1, L)
+    slope = np.where(valid, det(dirs, h[:, None, :]), 0.0)[:, None, :]
+    worst = (base - speeds[None, :, None] * slope).max(axis=2, initial=-np.inf)  # (G, S)
+    best = np.argmin(worst + 1e-12 * np.arange(len(speeds)), axis=1)  # ties: the slowest
+    return h * speeds[best][:, None]
 
 
 def violations(points: FloatArray, dirs: FloatArray, valid: BoolArray, v: FloatArray) -> FloatArray:
@@ -325,9 +501,12 @@ def solve(
     n_hard: int,
     commands: FloatArray,
     max_speed: float,
+    brake_headings: FloatArray | None = None,
 ) -> SafetyBatch:
-    """Closest velocity to each command (B, 2) inside the valid lines (B, L) and |v| <= max_speed;
-    the first ``n_hard`` slots stay hard in the infeasible case. Commands already inside pass."""
+    """Closest velocity to each command (B, 2) inside the valid lines (B, L) and |v| <= max_speed.
+    Commands already inside pass. Where the lines cannot all be met: with ``brake_headings`` (B,),
+    ``brake_along_heading``; without, the least-violating velocity (LP 3), the first ``n_hard``
+    slots hard."""
     speed = np.hypot(commands[:, 0], commands[:, 1])
     passes = (speed <= max_speed) & (violations(points, dirs, valid, commands) <= 0.0)
     out = commands.copy()
@@ -337,7 +516,10 @@ def solve(
         p, d, ok = points[rows], dirs[rows], valid[rows]
         result, fail = linear_program2(p, d, ok, max_speed, commands[rows], False, eps=LP_EPSILON)
         infeasible = fail < ok.shape[1]
-        if infeasible.any():  # rare: skip the grouping when every row is feasible
+        if infeasible.any() and brake_headings is not None:
+            g = np.flatnonzero(infeasible)
+            result[g] = brake_along_heading(p[g], d[g], ok[g], brake_headings[rows[g]], max_speed)
+        elif infeasible.any():  # rare: skip the grouping when every row is feasible
             for hard, group in ((n_hard, fail >= n_hard), (0, fail < n_hard)):  # obstacles hard, then none
                 g = np.flatnonzero(group & infeasible)
                 if g.size:
