@@ -319,9 +319,7 @@ def _safety_settings(safety: SafetyConfig | bool, meta: dict[str, Any]) -> Safet
         return None
     if safety is True:
         recorded = meta.get("safety") or {}  # exports before the filter: its defaults
-        return SafetyConfig(
-            **{k: recorded[k] for k in ("margin", "horizon", "obstacle_horizon") if k in recorded}
-        )
+        return SafetyConfig(**{k: recorded[k] for k in SafetyConfig.__dataclass_fields__ if k in recorded})
     if not isinstance(safety, SafetyConfig):
         raise TypeError(f"safety: expected True, False or a SafetyConfig, got {type(safety).__name__}")
     return safety
