@@ -35,6 +35,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 import bench_learning  # noqa: E402
 from bench_learning import Fork, Ladder, launch_command  # noqa: E402
 
+from rvop_dist.train.sinks import MetricRow, read_metric_rows  # noqa: E402
+
 # L4's start point: today's shipped run as it began (models/rvop-sac-cpu/TRAINING.md, segments 1-2:
 # the ship configs at the curriculum's 10 Hz and gate ratio 1/3, lr 5e-4) from step 0, with replay
 # snapshots, no idle evaluation. ``--make-start`` stops it once the curriculum is past phase 1. The
@@ -83,15 +85,8 @@ def start_for(start_dir: Path | None, seed: int) -> Path:
 
 def read_phase(run_dir: Path) -> int:
     """The last ``curriculum/phase`` the run logged (-1: none yet)."""
-    try:
-        lines = (run_dir / "metrics.csv").read_text().splitlines()
-    except OSError:
-        return -1
-    for line in reversed(lines):
-        parts = line.split(",")
-        if len(parts) == 4 and parts[2] == "curriculum/phase":
-            return int(float(parts[3]))
-    return -1
+    phases = [row.value for row in _metric_rows(run_dir) if row.name == "curriculum/phase"]
+    return int(phases[-1]) if phases else -1
 
 
 def training_past_phase(run_dir: Path, phase: int) -> tuple[float | None, float]:
@@ -99,20 +94,19 @@ def training_past_phase(run_dir: Path, phase: int) -> tuple[float | None, float]
     None; the last training wall seconds it logged). Both are the loop's clock
     (``time/wall_seconds``), which goes on over resumed segments, so a stop rule built on them
     holds across a resume."""
-    try:
-        lines = (run_dir / "metrics.csv").read_text().splitlines()
-    except OSError:
-        return None, 0.0
     wall, reached = 0.0, None
-    for line in lines[1:]:
-        parts = line.split(",")
-        if len(parts) != 4:
-            continue  # a line cut by a kill mid-write
-        if parts[2] == "time/wall_seconds":
-            wall = float(parts[3])
-        elif parts[2] == "curriculum/phase" and reached is None and float(parts[3]) >= phase:
+    for row in _metric_rows(run_dir):
+        if row.name == "time/wall_seconds":
+            wall = row.value
+        elif row.name == "curriculum/phase" and reached is None and row.value >= phase:
             reached = wall
     return reached, wall
+
+
+def _metric_rows(run_dir: Path) -> list[MetricRow]:
+    """The run's metrics.csv rows (none before the run wrote it)."""
+    path = run_dir / "metrics.csv"
+    return list(read_metric_rows(path)) if path.is_file() else []
 
 
 def make_start(

@@ -10,7 +10,6 @@ session we check that no process of a Ray session started by this pytest process
 
 from __future__ import annotations
 
-import csv
 import os
 import subprocess
 import time
@@ -20,6 +19,7 @@ import numpy as np
 import pytest
 
 from rvop_dist.config import Config, load_config
+from rvop_dist.train.sinks import read_metrics_csv
 from rvop_dist.types import ACTION_DIM, Batch
 
 # Scene with 2 robots, 32x32 nets, batch 64: a few seconds of training.
@@ -73,15 +73,7 @@ def logged_metrics(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
     Safe to call while a run appends to the file: a row still being written is skipped.
     """
     path = Path(run_dir) / "metrics.csv"
-    if not path.is_file():
-        return {}
-    series: dict[str, list[tuple[int, float]]] = {}
-    for row in csv.DictReader(path.read_text().splitlines()):
-        try:
-            series.setdefault(row["name"], []).append((int(row["step"]), float(row["value"])))
-        except (KeyError, TypeError, ValueError):
-            continue
-    return series
+    return read_metrics_csv(path) if path.is_file() else {}
 
 
 def start_local_ray(num_cpus: int = 3) -> None:

@@ -30,7 +30,6 @@ Writes OUT/scaling.json (every configuration, its command and log) and OUT/scali
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import shutil
@@ -44,6 +43,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
 from bench_learning import supervise  # noqa: E402  (the learning ladder's run, watch and stop)
+
+from rvop_dist.train.sinks import read_metric_rows  # noqa: E402
 
 CONFIGS = ("configs/curriculum.yaml", "configs/train_cpu.yaml", "configs/recipe_cpu.yaml")
 RATE_KEYS = ("time/robot_transitions", "time/updates", "time/wall_seconds", "time/env_steps")
@@ -61,13 +62,8 @@ def available_cores() -> int:
 def read_metrics(path: Path) -> list[dict[str, float]]:
     """metrics.csv (step, wall_time, name, value) as one dict per logged point, in order."""
     points: dict[int, dict[str, float]] = {}
-    with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
-            try:
-                value = float(row["value"])
-            except ValueError:
-                continue
-            points.setdefault(int(row["step"]), {})[row["name"]] = value
+    for row in read_metric_rows(path):
+        points.setdefault(row.step, {})[row.name] = row.value
     return [points[s] for s in sorted(points) if all(k in points[s] for k in RATE_KEYS)]
 
 

@@ -22,7 +22,6 @@ The training log (``TRAINING.md``) is written by hand, segment by segment; this 
 from __future__ import annotations
 
 import argparse
-import csv
 import shutil
 import sys
 from pathlib import Path
@@ -34,6 +33,7 @@ from plot_training import PANELS, plot_training  # noqa: E402
 from rvop_dist.eval.policies import run_config_path  # noqa: E402
 from rvop_dist.io import atomic_write  # noqa: E402
 from rvop_dist.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
+from rvop_dist.train.sinks import read_metric_rows, write_metric_rows  # noqa: E402
 
 KEPT_PREFIXES = ("time/", "curriculum/", "eval/")  # eval/: the held-out rounds, per scene too
 KEPT_NAMES = {name for _, names, _ in PANELS for name in names}
@@ -60,15 +60,10 @@ def compact_metrics(source: Path, target: Path) -> int:
 
     def write(tmp: Path) -> None:
         nonlocal kept
-        with open(source, newline="") as src, open(tmp, "w", newline="") as dst:
-            rows = csv.reader(src)
-            out = csv.writer(dst)
-            out.writerow(next(rows))
-            for row in rows:
-                name = row[2]
-                if name in KEPT_NAMES or name.startswith(KEPT_PREFIXES):
-                    out.writerow(row)
-                    kept += 1
+        rows = read_metric_rows(source)
+        kept = write_metric_rows(
+            tmp, (r for r in rows if r.name in KEPT_NAMES or r.name.startswith(KEPT_PREFIXES))
+        )
 
     atomic_write(target, write)
     return kept

@@ -2,6 +2,8 @@
 
 ``MetricsWriter.write(step, metrics)``: TensorBoard events, a long-format CSV
 ``(step, wall_time, name, value)`` that never drops a new key, and a Fanout of both.
+``read_metric_rows`` is the one reader of that CSV: the tools, the experiments and the tests
+all go through it (or ``read_metrics_csv``, built on it).
 """
 
 from __future__ import annotations
@@ -9,7 +11,8 @@ from __future__ import annotations
 import csv
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
@@ -34,8 +37,7 @@ class CsvWriter:
 
     def write(self, step: int, metrics: Mapping[str, float]) -> None:
         now = time.time()
-        for name, value in metrics.items():
-            self._csv.writerow((step, f"{now:.3f}", name, _number(value)))
+        self._csv.writerows(MetricRow(step, now, name, value).cells() for name, value in metrics.items())
         self._file.flush()
 
     def tell(self) -> int:
@@ -90,13 +92,52 @@ class Fanout:
             writer.close()
 
 
-def read_metrics_csv(path: str | Path) -> dict[str, list[tuple[int, float]]]:
-    """name -> [(step, value), ...] from a long-format metrics CSV."""
-    series: dict[str, list[tuple[int, float]]] = {}
+@dataclass(frozen=True)
+class MetricRow:
+    """One row of a metrics CSV: ``value`` of ``name`` at env step ``step``, written at
+    ``wall_time`` (host clock, Unix seconds)."""
+
+    step: int
+    wall_time: float
+    name: str
+    value: float
+
+    def cells(self) -> tuple[str, str, str, str]:
+        """The row as ``CsvWriter`` writes it (a row read back is written back unchanged)."""
+        return str(int(self.step)), f"{self.wall_time:.3f}", self.name, _number(self.value)
+
+
+def read_metric_rows(path: str | Path) -> Iterator[MetricRow]:
+    """The rows of a long-format metrics CSV, in file order.
+
+    A row that does not parse is skipped: the file is appended while a run goes on, and a kill
+    can cut the row being written, so a reader sees a partial last line."""
     with open(path, newline="") as fh:
         for row in csv.DictReader(fh):
-            series.setdefault(row["name"], []).append((int(row["step"]), float(row["value"])))
+            try:
+                yield MetricRow(int(row["step"]), float(row["wall_time"]), row["name"], float(row["value"]))
+            except (KeyError, TypeError, ValueError):  # a short row gives None fields
+                continue
+
+
+def read_metrics_csv(path: str | Path) -> dict[str, list[tuple[int, float]]]:
+    """name -> [(step, value), ...] from a long-format metrics CSV (``read_metric_rows``)."""
+    series: dict[str, list[tuple[int, float]]] = {}
+    for row in read_metric_rows(path):
+        series.setdefault(row.name, []).append((row.step, row.value))
     return series
+
+
+def write_metric_rows(path: str | Path, rows: Iterable[MetricRow]) -> int:
+    """A new metrics CSV at ``path`` (replaced if there) holding ``rows``; returns how many."""
+    count = 0
+    with open(path, "w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(CsvWriter.HEADER)
+        for row in rows:
+            out.writerow(row.cells())
+            count += 1
+    return count
 
 
 def _number(value: float) -> str:
