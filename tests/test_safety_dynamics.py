@@ -169,3 +169,18 @@ def test_robots_driving_at_each_other_through_the_filter_never_touch(dynamics: s
         assert len(result["onsets"]) > 0
     else:
         assert result["onsets"] == []
+
+
+def test_a_zero_direction_line_stays_one_that_holds_everywhere_without_a_warning() -> None:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no 0/0: padding and coincident neighbours give such lines
+        p, d = lag_lines(
+            np.zeros((1, 2, 2)),
+            np.array([[[0.0, 0.0], [1.0, 0.0]]]),
+            np.ones((1, 2)),
+            np.zeros(1),
+            np.full((1, 2, 2), 0.3),
+        )
+    assert not p[0, 0].any() and not d[0, 0].any() and np.isfinite(p).all()

@@ -463,7 +463,10 @@ def lag_lines(
     m = n - (k_f * dot(h, n))[..., None] * h - (k_s * dot(across, n))[..., None] * across
     v0 = velocity[:, None, :]
     offset = dot(n, points) - k_f * dot(h, v0) * dot(h, n) - k_s * dot(across, v0) * dot(across, n)
-    length = np.sqrt(dot(m, m))  # >= 1 - max(k) > 0
+    # |m| >= (1 - max k) |n|: zero only for the zero direction of a line that holds everywhere
+    # (padding, a coincident neighbour), which stays such a line
+    length = np.sqrt(dot(m, m))
+    length = np.where(length > 0.0, length, 1.0)
     unit = m / length[..., None]
     return unit * (offset / length)[..., None], -perp(unit)
 
