@@ -333,9 +333,6 @@ class ReplayConfig(_Section):
         "train.updates_per_transition, i.e. exactly the training schedule",
         gt=0,
     )
-    rate_tolerance: float = setting(
-        0.5, "allowed relative deviation from samples_per_insert before one side waits", ge=0
-    )
     snapshot: bool = setting(True, "write an Arrow snapshot of every shard with every checkpoint")
 
     def _check(self) -> None:

@@ -68,7 +68,6 @@ replay:
   capacity: 1000000
   num_shards: 1
   samples_per_insert: null
-  rate_tolerance: 0.5
   snapshot: true
 train:
   total_env_steps: 100000000

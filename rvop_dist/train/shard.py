@@ -20,8 +20,10 @@ from rvop_dist.types import Batch
 @dataclass(frozen=True)
 class RateLimiter:
     samples_per_insert: float
-    tolerance: float  # relative slack either way
     min_size: int  # rows needed before sampling at all
+    # Relative slack: sampling runs up to 50 % ahead of the rate before the learner waits (room for
+    # the train calls queued while chunks are in flight; never tuned, so not a setting).
+    tolerance: float = 0.5
 
     def can_sample(self, *, inserted: int, sampled: int, num_rows: int) -> bool:
         if inserted < self.min_size:
