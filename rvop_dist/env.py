@@ -105,7 +105,7 @@ class MultiRobotEnv:
             )
         self.layout = layout
         self.sim.reset(layout)
-        self._contours = static_contours(layout.obstacles, self._seen_radius)
+        self.contours = static_contours(layout.obstacles, self.seen_radius)
         self.goals = np.asarray(layout.goals, dtype=np.float64)
         n = layout.num_robots
         self.reached = np.zeros(n, dtype=bool)
@@ -181,7 +181,7 @@ class MultiRobotEnv:
                 goals=self.goals,
                 was_done=was_done,
                 just_reached=just_reached,
-                robot_radius=self._seen_radius,
+                robot_radius=self.seen_radius,
                 max_speed=self.cfg.robot.max_speed,
                 sensing_range=self.cfg.obs.sensing_range,
                 contact_started=contact_started,
@@ -212,7 +212,7 @@ class MultiRobotEnv:
         )
 
     @property
-    def _seen_radius(self) -> float:
+    def seen_radius(self) -> float:
         """The radius the policy's geometry and reward use: the true one plus the safety margin."""
         return self.cfg.robot.radius + self.cfg.obs.safety_margin
 
@@ -224,8 +224,8 @@ class MultiRobotEnv:
         return compute_rvop(
             self.sim.positions,
             self.sim.velocities,
-            self._contours,
-            robot_radius=self._seen_radius,
+            self.contours,
+            robot_radius=self.seen_radius,
             sensing_range=self.cfg.obs.sensing_range,
             apex=self.cfg.obs.apex,
         )

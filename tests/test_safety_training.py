@@ -80,12 +80,12 @@ def test_head_on_the_executed_filtered_action_is_stored():
     takes half): the speed towards the other stays <= (D - 2 r - margin) / (2 tau), and the minimal
     change reaches that bound. Replay holds exactly the action the env executed."""
     tau, margin = 10.0, 0.03
-    w = worker(SafetyConfig(margin=margin, horizon=tau))
+    w = worker(SafetyConfig(margin=margin, horizon=tau, dynamics="holonomic"))  # the bound below is its
     asked, executed = drive_at_each_other(w)
     w._start_episode(w.lanes[0], 10**6, 0)
     sim = w.env.sim
     assert not sim.velocities.any()  # at rest
-    gap = np.linalg.norm(sim.positions[1] - sim.positions[0]) - 2 * w.env._seen_radius - margin
+    gap = np.linalg.norm(sim.positions[1] - sim.positions[0]) - 2 * w.env.seen_radius - margin
     towards = (sim.positions[::-1] - sim.positions) / np.linalg.norm(sim.positions[1] - sim.positions[0])
     headings = sim.headings.copy()
     batch, stats = w.collect(5, env_steps_so_far=10**6)
@@ -115,7 +115,8 @@ def test_a_safe_command_is_stored_unchanged():
 @pytest.mark.parametrize("on", [False, True])
 def test_the_training_metrics_say_how_often_the_filter_acted(tmp_path, on):
     switch = f"safety.in_training={str(on).lower()}"
-    overrides = [f"run.run_dir={tmp_path}", "train.total_env_steps=100", switch]
+    # a 5 s horizon: random warm-up actions on the 3 m swap come within it (at 1 s they barely do)
+    overrides = [f"run.run_dir={tmp_path}", "train.total_env_steps=100", "safety.horizon=5", switch]
     run(load_config([DEBUG], overrides), LocalBackend())
     with open(tmp_path / "metrics.csv", newline="") as fh:
         rows = [(r["name"], float(r["value"])) for r in csv.DictReader(fh) if r["name"].startswith("safety/")]

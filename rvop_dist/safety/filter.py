@@ -387,7 +387,8 @@ def _lines(
         reach = max_speed * tau_o * (2.0 if lag else 1.0)
         obst = contour_lines(rows.pos, contours, margin=config.margin, inv_tau=1.0 / tau_o, reach=reach)
         if lag and obst[0].shape[1]:
-            gap = np.sqrt(dot(obst[0], obst[0])) * tau_o  # the line's point is n * gap / tau
+            assert rows.heading is not None
+            gap = np.sqrt(dot(obst[0], obst[0])) * tau_o  # the line's point is n * |gap| / tau
             when = np.clip(gap / max_speed, MIN_CONTACT_TIME, tau_o)
             obst = (*lag_lines(obst[0], obst[1], rows.vel, rows.heading, _gains(config, when)), obst[2])
     points = np.concatenate([obst[0], point], axis=1)
