@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rvop_dist.geometry2d import det
 from rvop_dist.safety import SafetyConfig, safe_velocities, safe_velocity
 from rvop_dist.safety.filter import (
     MIN_CONTACT_TIME,
@@ -20,7 +21,6 @@ from rvop_dist.safety.filter import (
     convergence,
     lag_lines,
 )
-from rvop_dist.safety.halfplanes import det
 
 R, VMAX = 0.2, 1.0
 

@@ -37,13 +37,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from rvop_dist.geometry2d import det as _det
+from rvop_dist.geometry2d import dot as _dot
+from rvop_dist.geometry2d import normalize as _normalize
+from rvop_dist.geometry2d import perp as _perp
 from rvop_dist.layout import Obstacles
 from rvop_dist.safety.halfplanes import agent_lines as _agent_lines
-from rvop_dist.safety.halfplanes import det as _det
-from rvop_dist.safety.halfplanes import dot as _dot
 from rvop_dist.safety.halfplanes import left_leg as _left_leg
-from rvop_dist.safety.halfplanes import normalize as _normalize
-from rvop_dist.safety.halfplanes import perp as _perp
 from rvop_dist.safety.halfplanes import right_leg as _right_leg
 from rvop_dist.safety.lp import RVO_EPSILON
 from rvop_dist.safety.lp import linear_program2 as _linear_program2

@@ -31,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from rvop_dist.geometry2d import ccross
 from rvop_dist.layout import Obstacles
 
 FloatArray = npt.NDArray[np.float64]
@@ -95,7 +96,7 @@ def arc_terms(arcs: FloatArray) -> ArcTerms:
 
     def towards_mid(r: ComplexArray) -> ComplexArray:
         # sign flip by exactly +-1 keeps the side tests bit-identical to cross(r, x) * cross(r, m)
-        return r * np.where(r.real * rm.imag - r.imag * rm.real >= 0.0, 1.0, -1.0)
+        return r * np.where(ccross(r, rm) >= 0.0, 1.0, -1.0)
 
     return ArcTerms(centre, a[:, 2].copy(), a1, a2, towards_mid(r1), towards_mid(r2))
 

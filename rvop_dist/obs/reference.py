@@ -11,6 +11,8 @@ import math
 import numpy as np
 
 
+# Its own plain-float helpers on purpose, not rvop_dist.geometry2d's: the tests compare the
+# vectorised code against this file, so the two share no code.
 def _sub(a, b):
     return (a[0] - b[0], a[1] - b[1])
 

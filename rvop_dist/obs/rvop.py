@@ -28,7 +28,7 @@ How it is vectorised (no Python loop over robots, entities or pieces):
 
 Angles are compared through the monotone pseudo-angle dot/(|dot| + |cross|) instead of atan2
 (same order; arctan2 was the costliest op). Points are complex numbers x + iy (rotation =
-product), but dot and cross products are formed from real parts (see ``_dot``).
+product), but dot and cross products are formed from real parts (``rvop_dist.geometry2d``).
 
 Deviation, documented: the nearest point q* is the nearest of ALL candidate points rather than
 the nearest of each piece's "last point added". Both give the same q* whenever the robot is
@@ -51,6 +51,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from rvop_dist.geometry2d import ccross, cdot
 from rvop_dist.obs.contours import ArcTerms, Contours, StraightTerms, arc_terms, robot_arcs
 
 FloatArray = npt.NDArray[np.float64]
@@ -246,12 +247,12 @@ def _contour_legs(
     segment = np.cumsum(new_pair) - 1  # segment of every point
     index = np.arange(len(flat))
 
-    dist_sq = rel.real * rel.real + rel.imag * rel.imag
+    dist_sq = cdot(rel, rel)
     nearest_sq = np.minimum.reduceat(dist_sq, first)
     # the first of equally near points, as in reference.py
     v_n = rel[np.minimum.reduceat(np.where(dist_sq == nearest_sq[segment], index, len(index)), first)]
     toward = v_n[segment]
-    dot, cross = _dot(toward, rel), _cross(toward, rel)  # cross(v_n, v_n) is exactly 0
+    dot, cross = cdot(toward, rel), ccross(toward, rel)  # cross(v_n, v_n) is exactly 0
     denominator = np.abs(dot) + np.abs(cross)
     # pseudo-angle: decreases strictly with |theta| in [0, pi]; a point at the robot is theta 0
     cos_like = np.divide(dot, denominator, out=np.ones_like(denominator), where=denominator > 0)
@@ -282,18 +283,18 @@ def _straight_candidates(
     """
     normal, p1, p2, edge, edge_sq, length = terms.take(rows)
     d_sq = d_max**2
-    foot = p1 + edge * (_dot(p - p1, edge) / edge_sq)
+    foot = p1 + edge * (cdot(p - p1, edge) / edge_sq)
     to_foot = foot - p
     foot_sq = to_foot.real**2 + to_foot.imag**2
     # too far, or the robot sees the piece from the inner side (back-face culling)
-    keep = (foot_sq <= d_sq) & (_dot(to_foot, normal) >= 0.0)
+    keep = (foot_sq <= d_sq) & (cdot(to_foot, normal) >= 0.0)
     step = edge * (np.sqrt(np.maximum(d_sq - foot_sq, 0.0)) / length)
     points = np.empty((len(p), STRAIGHT_SLOTS), dtype=np.complex128)
     points[:, 0], points[:, 1], points[:, 4] = p1, p2, foot
     points[:, 2], points[:, 3] = foot + step, foot - step
     ends = points[:, :2] - p[:, None]
     near = (ends.real**2 + ends.imag**2 < d_sq) & keep[:, None]
-    on_segment = _dot(p1[:, None] - points[:, 2:], p2[:, None] - points[:, 2:]) <= 0.0
+    on_segment = cdot(p1[:, None] - points[:, 2:], p2[:, None] - points[:, 2:]) <= 0.0
     valid = np.empty((len(p), STRAIGHT_SLOTS), dtype=bool)
     valid[:, :2] = near
     valid[:, 2:4] = on_segment[:, :2] & (keep & ~(near[:, 0] & near[:, 1]))[:, None]  # < 2 ends added
@@ -334,7 +335,7 @@ def _arc_candidates(
     keep = dist_sq[:, 6] <= d_sq
     near = dist_sq < d_sq
     from_centre = points - centre[:, None]
-    on_arc = (_cross(w1[:, None], from_centre) >= 0.0) & (_cross(w2[:, None], from_centre) >= 0.0)
+    on_arc = (ccross(w1[:, None], from_centre) >= 0.0) & (ccross(w2[:, None], from_centre) >= 0.0)
 
     valid = np.empty((len(p), ARC_SLOTS), dtype=bool)
     valid[:, :2] = near[:, :2] & on_arc[:, :2] & keep[:, None]
@@ -344,13 +345,3 @@ def _arc_candidates(
     valid[:, 4:6] = near[:, 4:6] & other_branch[:, None]
     valid[:, 6] = on_arc[:, 6] & keep
     return points, valid
-
-
-# dot and cross from real parts, not complex products: numpy may fuse those (FMA), and then
-# cross(v, v) is not exactly 0, which breaks the "theta = 0 for v_n itself" rule
-def _dot(a: ComplexArray, b: ComplexArray) -> FloatArray:
-    return a.real * b.real + a.imag * b.imag
-
-
-def _cross(a: ComplexArray, b: ComplexArray) -> FloatArray:
-    return a.real * b.imag - a.imag * b.real

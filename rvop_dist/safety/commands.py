@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from rvop_dist.geometry2d import pair
 from rvop_dist.safety.filter import SafetyBatch, SafetyResult, finite, safe_velocities, safe_velocity
-from rvop_dist.safety.halfplanes import pair
 from rvop_dist.sim.control import clip_norm, differential_wheel_speeds
 
 FloatArray = npt.NDArray[np.float64]

@@ -45,17 +45,9 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from rvop_dist.geometry2d import det, dot, pair, perp
 from rvop_dist.obs.contours import Contours
-from rvop_dist.safety.halfplanes import (
-    agent_lines,
-    contour_lines,
-    det,
-    dot,
-    overlap_lines,
-    pair,
-    perp,
-    take_rows,
-)
+from rvop_dist.safety.halfplanes import agent_lines, contour_lines, overlap_lines, take_rows
 from rvop_dist.safety.lp import linear_program2, linear_program3
 
 FloatArray = npt.NDArray[np.float64]

@@ -24,36 +24,13 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 import numpy.typing as npt
 
+from rvop_dist.geometry2d import det, dot, pair, perp
 from rvop_dist.obs.contours import Contours
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-
-def det(a: FloatArray, b: FloatArray) -> FloatArray:
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
-def dot(a: FloatArray, b: FloatArray) -> FloatArray:
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
-
-
-_PERP = np.array([-1.0, 1.0])  # (x, y) -> (-y, x) as a swap and a sign: cheaper than np.stack
 _X_AXIS = np.array([1.0, 0.0])
-
-
-def perp(a: FloatArray) -> FloatArray:
-    """Rotate by +90 degrees."""
-    return a[..., ::-1] * _PERP
-
-
-def pair(x: FloatArray, y: FloatArray) -> FloatArray:
-    """(..., 2) from x and y (np.stack costs several times more on the small arrays used here)."""
-    out = np.empty(np.broadcast_shapes(np.shape(x), np.shape(y)) + (2,))
-    out[..., 0], out[..., 1] = x, y
-    return out
-
-
 _Scalar = TypeVar("_Scalar", bound=np.generic)
 
 
@@ -61,11 +38,6 @@ def take_rows(a: npt.NDArray[_Scalar], index: npt.NDArray[np.intp]) -> npt.NDArr
     """``a[b, index[b, j]]`` for (B, K) ``index``: ``take_along_axis`` along axis 1 as plain fancy
     indexing, which keeps any trailing axes of ``a`` and costs a third as much on small arrays."""
     return a[np.arange(len(index))[:, None], index]
-
-
-def normalize(a: FloatArray) -> FloatArray:
-    n = np.sqrt(dot(a, a))[..., None]
-    return a / np.where(n > 0.0, n, 1.0)
 
 
 def left_leg(rel: FloatArray, radius: float | FloatArray) -> FloatArray:

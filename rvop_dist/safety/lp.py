@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from rvop_dist.safety.halfplanes import det, dot, normalize, perp
+from rvop_dist.geometry2d import det, dot, normalize, perp
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
