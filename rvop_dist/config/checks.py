@@ -1,0 +1,58 @@
+"""The checks that look outside the config: every scene it names exists and yields a valid
+layout, and a local CUDA learner has a CUDA device. They run at load time so that a bad
+setting fails before a run folder, a checkpoint or a result is written."""
+
+from __future__ import annotations
+
+from rvop_dist.config.errors import ConfigError
+from rvop_dist.config.learning_sections import TrainConfig
+from rvop_dist.config.tree import Config
+
+
+def check_local_device(cfg: Config) -> None:
+    """A CUDA learner in local mode runs in this process: this machine needs CUDA. (On Ray the
+    placement check finds a GPU node instead.)"""
+    device = cfg.resources.learner_device
+    if device == "cpu" or cfg.rollout.num_workers > 0:
+        return
+    import torch
+
+    if not torch.cuda.is_available():
+        raise ConfigError(
+            f"resources.learner_device: {device!r}, but torch finds no CUDA device on this "
+            "machine (use cpu, or a Ray cluster with a GPU node)"
+        )
+    index = int(device.partition(":")[2] or 0)
+    if index >= torch.cuda.device_count():
+        raise ConfigError(
+            f"resources.learner_device: {device!r}, but this machine has "
+            f"{torch.cuda.device_count()} CUDA device(s)"
+        )
+
+
+def idle_eval_scenes(train: TrainConfig) -> list[str]:
+    """The scene names of ``train.idle_eval_scenes`` (groups resolved), [] when it is off."""
+    from rvop_dist.scenes.registry import resolve_scenes
+
+    if not train.idle_eval_scenes.strip():
+        return []
+    try:
+        return resolve_scenes(train.idle_eval_scenes)
+    except ValueError as err:
+        raise ConfigError(f"train.idle_eval_scenes: {err}") from None
+
+
+def check_scenes(cfg: Config) -> None:
+    """Every scene the run will draw exists and yields a valid layout (so a typo fails now)."""
+    from rvop_dist.scenes.generators import make_layout
+
+    named = [("env.scene", cfg.env.scene)]
+    named += [
+        (f"train.curriculum[{i}].scenes", s) for i, p in enumerate(cfg.train.curriculum) for s in p.scenes
+    ]
+    named += [("train.idle_eval_scenes", s) for s in idle_eval_scenes(cfg.train)]
+    for key, scene in named:
+        try:
+            make_layout(scene, 0, gate_ratio=cfg.env.gate_ratio, robot_radius=cfg.env.robot.radius)
+        except ValueError as err:  # SceneError is a ValueError too
+            raise ConfigError(f"{key}: {err}") from None
