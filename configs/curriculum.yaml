@@ -1,5 +1,6 @@
-# The training curriculum of the original (spec §5.4): four phases by environment steps after
-# warm-up, 10 Hz control, gate ratio 1/3 in training. Include it from another config:
+# The training curriculum of the original (docs/reference.md#data-flow-and-curriculum): four
+# phases by environment steps after warm-up, 10 Hz control, gate ratio 1/3 in training. Include it
+# from another config:
 #   rvop-dist launch --config configs/curriculum.yaml --config configs/train_cpu.yaml
 # Success-gated instead (a phase also ends once its last 50 episodes reach 80% robot success;
 # until_env_steps stays the latest end): --set train.curriculum_gate=0.8

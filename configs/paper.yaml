@@ -1,4 +1,5 @@
-# The thesis configuration (spec §0, §5): 4 x 1024 networks, batch 1024, lr 5e-4, alpha 1,
+# The thesis configuration (docs/reference.md#the-thesis-configuration,
+# docs/reference.md#network-and-sac): 4 x 1024 networks, batch 1024, lr 5e-4, alpha 1,
 # replay 1e6, one gradient step per 4 stored robot-transitions, 3,000 warm-up steps.
 # Use with the curriculum:  --config configs/curriculum.yaml --config configs/paper.yaml
 sac:

@@ -9,7 +9,8 @@ naming the dotted key (``sac.batch_size: must be >= 1, got 0``). Scene names and
 device are checked at load time too, so a bad setting fails before a run folder, a checkpoint or
 a result is written. Components receive their own section, never the root.
 
-Spec references ("spec §N") point to ``shared/spec/rlrvop-spec.md``.
+The original's values that defaults and help texts cite are in ``docs/reference.md``; each
+section links its heading there (``docs/reference.md#the-robot``).
 
 One job per module; every name is imported from here, not from the modules:
 

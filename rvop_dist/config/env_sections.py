@@ -1,6 +1,8 @@
 """The sections of the simulated world the policy acts in: the robot, its physics, the command
 to the wheels, the observation, the reward, and ``env`` that holds them with the scene and the
 episode length. ``control_steps`` is here because ``env`` checks its control rate with it.
+
+The original's values and symbols are in docs/reference.md; each section links its heading.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from rvop_dist.config.fields import FieldError, Section, setting
 
 @dataclass(frozen=True, slots=True)
 class RobotConfig(Section):
-    """The wheeled differential-drive robot (spec §1.1). One radius for everything."""
+    """The wheeled differential-drive robot (docs/reference.md#the-robot). One radius for everything."""
 
     radius: float = setting(0.20, "shell radius (m): physics, observation, reward and evaluation", gt=0)
     wheel_radius: float = setting(0.04, "wheel radius (m)", gt=0)
@@ -25,7 +27,7 @@ class RobotConfig(Section):
         0.3, "hinge damping; steady wheel speed = ctrl * kv / (kv + damping)", ge=0
     )
     added_mass: float = setting(
-        0.0, "kg point mass 0.05 m above the origin (robustness sweep, spec §7.5)", ge=0
+        0.0, "kg point mass 0.05 m above the origin (robustness sweep, docs/reference.md#robustness)", ge=0
     )
 
     @property
@@ -40,7 +42,7 @@ class RobotConfig(Section):
 
 @dataclass(frozen=True, slots=True)
 class PhysicsConfig(Section):
-    """MuJoCo settings (spec §1.1: Euler at 2 ms is what the original ran)."""
+    """MuJoCo settings (Euler at 2 ms is what the original ran: docs/reference.md#the-robot)."""
 
     timestep: float = setting(0.002, "physics step (s)", gt=0)
     integrator: Literal["euler", "implicitfast", "implicit", "rk4"] = setting("euler", "MuJoCo integrator")
@@ -51,7 +53,8 @@ class PhysicsConfig(Section):
 
 @dataclass(frozen=True, slots=True)
 class ControlConfig(Section):
-    """Velocity command -> wheel servo targets (spec §2.2-2.3)."""
+    """Velocity command -> wheel servo targets (docs/reference.md#command-to-wheels,
+    docs/reference.md#control-rate)."""
 
     hz: float = setting(25.0, "control rate (Hz): one action per robot per control step", gt=0)
     heading_tau: float = setting(0.5, "tau (s): commanded turn rate = heading error / tau", gt=0)
@@ -63,7 +66,8 @@ class ControlConfig(Section):
 
 @dataclass(frozen=True, slots=True)
 class ObsConfig(Section):
-    """RVOp observation (spec §3): the robot's own state plus up to ``max_entities`` neighbours."""
+    """RVOp observation (docs/reference.md#observation-and-rvop): the robot's own state plus up to
+    ``max_entities`` neighbours."""
 
     max_entities: int = setting(16, "O_max: neighbours (robots and obstacles) in one observation", ge=1)
     sensing_range: float = setting(3.0, "d_max (m): entities farther away are not observed", gt=0)
@@ -91,7 +95,7 @@ class ObsConfig(Section):
 
 @dataclass(frozen=True, slots=True)
 class RewardConfig(Section):
-    """Dense velocity-centric reward (spec §4). Letters are the spec's symbols."""
+    """Dense velocity-centric reward (docs/reference.md#reward). Letters are the symbols there."""
 
     time: float = setting(-1.0, "t_b: reward per control step (a time penalty)")
     goal: float = setting(2.0, "a: weight of the progress towards the goal")
@@ -127,7 +131,9 @@ class RewardConfig(Section):
         "begins, instead of the per-step collision terms (b, c, d, f); null: the original's terms",
         ge=0,
     )
-    mixing: bool = setting(False, "mix neighbours' rewards in (spec §4.3, fixed and normalised form only)")
+    mixing: bool = setting(
+        False, "mix neighbours' rewards in (docs/reference.md#reward-mixing; fixed and normalised form only)"
+    )
     mixing_self_weight: float = setting(15.0, "weight of the robot's own reward in the mix", ge=0)
     mixing_max_neighbours: int = setting(5, "neighbours mixed in at most", ge=1)
     mixing_distance_weight: float = setting(5.0, "how fast a neighbour's weight falls with distance", ge=0)

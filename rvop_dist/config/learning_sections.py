@@ -11,7 +11,7 @@ from rvop_dist.config.fields import FieldError, Section, setting
 
 @dataclass(frozen=True, slots=True)
 class SACConfig(Section):
-    """Soft Actor-Critic (spec §5), standard temperature loss on log alpha."""
+    """Soft Actor-Critic (docs/reference.md#network-and-sac), standard temperature loss on log alpha."""
 
     preset: Literal["cpu", "paper", "custom"] = setting(
         "cpu", "network sizes: cpu = 2 x 128, paper = 4 x 1024, custom = sac.hidden_sizes"
@@ -19,7 +19,11 @@ class SACConfig(Section):
     hidden_sizes: tuple[int, ...] = setting((), "hidden layer widths, only read for preset custom", ge=1)
     gamma: float = setting(0.99, "discount factor", ge=0, lt=1)
     tau: float = setting(
-        0.005, "Polyak step of the target critics (spec's polyak 0.995 = 1 - tau)", gt=0, le=1
+        0.005,
+        "Polyak step of the target critics (the original's polyak 0.995 = 1 - tau, "
+        "docs/reference.md#sac-update)",
+        gt=0,
+        le=1,
     )
     lr: float = setting(5e-4, "Adam learning rate of actor and critics", gt=0)
     alpha_lr: float = setting(5e-4, "Adam learning rate of the temperature", gt=0)
