@@ -15,7 +15,7 @@ import torch
 from rvop_dist.cli import main
 from rvop_dist.config import dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.eval.episodes import evaluate, run_episode
+from rvop_dist.eval.episodes import EpisodeSteps, evaluate, run_episode
 from rvop_dist.eval.metrics import episode_metrics
 from rvop_dist.eval.policies import (
     CheckpointPolicy,
@@ -169,6 +169,32 @@ def test_orca_episodes_are_identical_without_observation_and_reward(scene: str) 
     step = fast_env.step(np.zeros((fast_env.num_robots, 2)))
     assert step.obs.shape == (fast_env.num_robots, 0) and not step.reward.any()
     assert step.info.reward_terms == {}
+
+
+def test_an_episode_in_slices_and_resumed_is_the_recorded_one() -> None:
+    """``EpisodeSteps`` (what idle evaluation runs): bounded slices, a save and resume in a fresh
+    env, and its collision / arrival counts are ``episode_metrics``' of the recorded episode."""
+    cfg = dataclasses.replace(load_config([], []).env, episode_seconds=8.0)
+    scene, seed = "circle:N=6,r=1.5", episode_seed(2, "circle:N=6,r=1.5", 1)
+
+    def policy() -> OrcaPolicy:
+        return OrcaPolicy(cfg, margin=-0.1)  # ORCA on too small a radius: some collide, most arrive
+
+    whole = run_episode(MultiRobotEnv(cfg, observe=False), policy(), scene=scene, seed=seed)
+    want = episode_metrics(whole.record, cfg.robot.radius)
+    assert want["success"].any() and want["collided"].any() and not want["arrived"].all()
+
+    env = MultiRobotEnv(cfg, observe=False)
+    episode = EpisodeSteps.start(env, policy(), scene=scene, seed=seed)
+    assert episode.run(7) == 7 and not episode.over
+    state = episode.state_dict()
+    episode = EpisodeSteps.resume(MultiRobotEnv(cfg, observe=False), policy(), state)
+    while not episode.over:
+        assert episode.run(11) <= 11
+    assert episode.env.steps == whole.record.num_steps
+    np.testing.assert_array_equal(episode.env.sim.positions, whole.record.positions[-1])
+    for flag in ("success", "arrived", "collided", "timeout"):
+        np.testing.assert_array_equal(episode.outcomes()[flag], want[flag])
 
 
 def _tiny_run(run_dir: Path, *, episode_seconds: float) -> SACLearner:  # noqa: F821

@@ -18,7 +18,7 @@ import hashlib
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +31,9 @@ from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.protocol import protocol_overrides
 from rvop_dist.safety import SafetyConfig
 from rvop_dist.safety_env import SafetyCounts, add_counts, filter_and_count
+
+if TYPE_CHECKING:
+    from rvop_dist.sac.policy import InferencePolicy
 
 ORIGINAL_ORCA_MARGIN = 0.03  # m added to the robot radius: the original's setting (spec §8: 0.20 + 0.03)
 # the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
@@ -87,10 +90,28 @@ class OrcaPolicy:
         return np.clip(body, -1.0, 1.0).astype(np.float32)
 
 
-class CheckpointPolicy:
-    """The deterministic actor, tanh(mu), of a saved ``SACLearner`` state."""
+class ActorPolicy:
+    """The deterministic actor, tanh(mu), of an ``InferencePolicy``: a checkpoint's
+    (``CheckpointPolicy``) or a rollout worker's latest weights (``train.idle_eval``)."""
 
     needs_observation = True
+
+    def __init__(self, policy: InferencePolicy) -> None:
+        self.policy = policy
+
+    def reset(self, env: MultiRobotEnv) -> None:
+        if env.obs_dim != self.policy.obs_dim:
+            raise ValueError(
+                f"the actor expects obs_dim {self.policy.obs_dim}, "
+                f"the env gives {env.obs_dim} (check env.obs settings / the run's config.yaml)"
+            )
+
+    def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        return self.policy.act(obs, deterministic=True)
+
+
+class CheckpointPolicy(ActorPolicy):
+    """The deterministic actor of a saved ``SACLearner`` state."""
 
     def __init__(self, learner_state: dict) -> None:
         import torch  # lazy: the ORCA path and its worker processes never load torch
@@ -99,22 +120,13 @@ class CheckpointPolicy:
         from rvop_dist.types import PolicyWeights
 
         torch.set_num_threads(1)  # one evaluation process per core
-        self.policy = InferencePolicy(
+        policy = InferencePolicy(
             int(learner_state["obs_dim"]), int(learner_state["act_dim"]), list(learner_state["hidden_sizes"])
         )
         actor = {name: t.detach().cpu().numpy() for name, t in learner_state["actor"].items()}
         version = int(learner_state.get("version", 0))
-        self.policy.set_weights(PolicyWeights(version=version, actor_state=actor))
-
-    def reset(self, env: MultiRobotEnv) -> None:
-        if env.obs_dim != self.policy.obs_dim:
-            raise ValueError(
-                f"checkpoint actor expects obs_dim {self.policy.obs_dim}, "
-                f"the env gives {env.obs_dim} (check env.obs settings / the run's config.yaml)"
-            )
-
-    def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        return self.policy.act(obs, deterministic=True)
+        policy.set_weights(PolicyWeights(version=version, actor_state=actor))
+        super().__init__(policy)
 
 
 class SafetyFilteredPolicy:

@@ -5,7 +5,9 @@ actor back most of the time (74 % in ``tools/bench_dist.py --loop``). ``IdleEval
 that time into a learning curve measured the way ``rvop-dist eval`` measures a checkpoint: the
 deterministic actor, the evaluation protocol (25 Hz, 30 s, each scene's evaluation gate ratio,
 default physics), and fixed layouts from ``HELD_OUT_SEED`` that training never draws. It runs in
-slices of a few control steps, so the worker is back to collecting within one slice.
+slices of a few control steps, so the worker is back to collecting within one slice. The episodes
+are ``rvop-dist eval``'s own (``eval.episodes.EpisodeSteps``: how an episode runs and what it
+counts), a bounded number of steps at a time and saved with the worker between slices.
 
 Each episode keeps the weights it started with (one policy version per result). A *round* is
 every (scene, layout) once; ``Bookkeeping`` logs a round's robot success as ``eval/*`` metrics.
@@ -17,11 +19,10 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 
-import numpy as np
-
 from rvop_dist.config import EnvConfig
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.outcomes import robot_outcomes
+from rvop_dist.eval.episodes import EpisodeSteps
+from rvop_dist.eval.policies import ActorPolicy
 from rvop_dist.protocol import HELD_OUT_SEED, episode_seed, evaluation_env
 from rvop_dist.sac.policy import InferencePolicy
 from rvop_dist.types import ACTION_DIM, PolicyWeights
@@ -73,13 +74,13 @@ class IdleEvaluator:
     ) -> None:
         self.env = MultiRobotEnv(evaluation_env(env_cfg))
         self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
+        self._actor = ActorPolicy(self.policy)  # the deterministic actor, as ``rvop-dist eval`` runs it
         stride = max(workers, 1)
         self.workers = stride
         self._tasks = tasks[worker % stride :: stride]
         self._next = 0  # index into _tasks of the next episode (they repeat in turn)
-        self._obs: np.ndarray | None = None
+        self._episode: EpisodeSteps | None = None  # the episode in progress
         self._task = ("", 0)
-        self._collided = np.zeros(0, bool)
         self._weights: PolicyWeights | None = None  # the episode in progress runs with these
 
     def run(self, num_steps: int, weights: PolicyWeights | None) -> EvalSlice:
@@ -89,30 +90,24 @@ class IdleEvaluator:
         finished: list[EvalEpisode] = []
         steps = 0
         while steps < num_steps:
-            if self._obs is None:
+            if self._episode is None:
                 if not self._tasks or weights is None or weights.version < 0:
                     break
                 self._start(weights, self._tasks[self._next % len(self._tasks)])
                 self._next += 1
-            assert self._obs is not None
-            result = self.env.step(self.policy.act(self._obs, deterministic=True))
-            # The convention of evaluation: contacts after a robot's arrival do not count.
-            self._collided |= result.info.collided & ~result.info.was_done
-            self._obs = result.obs
-            steps += 1
-            if result.episode_over:
-                finished.append(self._finish())
+            assert self._episode is not None
+            steps += self._episode.run(num_steps - steps)
+            if self._episode.over:
+                finished.append(self._finish(self._episode))
         return EvalSlice(finished, steps, time.perf_counter() - start)
 
     def state_dict(self) -> dict:
         """Where the rounds stand, and the episode in progress with the weights it runs with."""
         state: dict = {"next": self._next, "workers": self.workers, "episode": None}
-        if self._obs is not None and self._weights is not None:
+        if self._episode is not None and self._weights is not None:
             state["episode"] = {
                 "task": list(self._task),
-                "env": self.env.state_dict(),
-                "obs": self._obs,
-                "collided": self._collided,
+                **self._episode.state_dict(),  # env, obs, collided
                 "version": self._weights.version,
                 "actor": self._weights.actor_state,
             }
@@ -122,25 +117,23 @@ class IdleEvaluator:
         self._next = int(state["next"])
         episode = state["episode"]
         if episode is None:
-            self._obs = None
+            self._episode = None
             return
         self._weights = PolicyWeights(int(episode["version"]), dict(episode["actor"]))
         self.policy.set_weights(self._weights)
         self._task = (str(episode["task"][0]), int(episode["task"][1]))
-        self.env.load_state_dict(episode["env"])
-        self._obs = np.asarray(episode["obs"])
-        self._collided = np.array(episode["collided"], dtype=bool)
+        self._episode = EpisodeSteps.resume(self.env, self._actor, episode)
 
     def _start(self, weights: PolicyWeights, task: tuple[str, int]) -> None:
         self._weights = weights
         self.policy.set_weights(weights)
         self._task = scene, k = task
-        self._obs = self.env.reset(episode_seed(HELD_OUT_SEED, scene, k), scene=scene)
-        self._collided = np.zeros(self.env.num_robots, bool)
+        seed = episode_seed(HELD_OUT_SEED, scene, k)
+        self._episode = EpisodeSteps.start(self.env, self._actor, scene=scene, seed=seed)
 
-    def _finish(self) -> EvalEpisode:
-        outcomes = robot_outcomes(self.env.reached, self._collided)
-        self._obs = None
+    def _finish(self, episode: EpisodeSteps) -> EvalEpisode:
+        outcomes = episode.outcomes()
+        self._episode = None
         return EvalEpisode(
             scene=self._task[0],
             layout=self._task[1],
