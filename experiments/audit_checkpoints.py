@@ -56,10 +56,9 @@ def main() -> int:
         ],
     )
     rows: list[dict] = []
-    write = driver.Bookkeeping._write_checkpoint
 
-    def audited(self, loop):
-        path = write(self, loop)
+    def audit(path: Path) -> None:
+        """Called by the driver with each checkpoint folder once it is written."""
         state, counters = load_checkpoint(path)
         snapshot_rows = sum(
             read_snapshot_meta(path / f"replay-{j}.arrow")["inserted_total"] for j in range(args.shards)
@@ -74,9 +73,7 @@ def main() -> int:
         }
         rows.append(row)
         print(json.dumps(row), flush=True)
-        return path
 
-    driver.Bookkeeping._write_checkpoint = audited  # type: ignore[method-assign]
     stop = threading.Event()
     if args.workers > 0:
         from rvop_dist.distributed.ray_backend import RayBackend
@@ -111,7 +108,7 @@ def main() -> int:
 
     threading.Thread(target=clock, daemon=True).start()
     try:
-        driver.run(cfg, backend, stop=stop)
+        driver.run(cfg, backend, stop=stop, on_checkpoint=audit)
     finally:
         backend.shutdown()
     exact = sum(

@@ -185,7 +185,7 @@ def test_a_signal_during_the_final_checkpoint_lets_it_finish(tmp_path, monkeypat
     import os
     import signal
 
-    from rvop_dist.train import checkpoint, driver
+    from rvop_dist.train import checkpoint, resume
 
     original = checkpoint.save_checkpoint
 
@@ -194,7 +194,7 @@ def test_a_signal_during_the_final_checkpoint_lets_it_finish(tmp_path, monkeypat
         os.kill(os.getpid(), signal.SIGTERM)
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(driver, "save_checkpoint", signalled)
+    monkeypatch.setattr(resume, "save_checkpoint", signalled)
     with caplog.at_level("WARNING"):
         summary = run(debug_config(tmp_path / "r"), LocalBackend())
     assert "a checkpoint is being written; it finishes first" in caplog.text

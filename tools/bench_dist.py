@@ -330,7 +330,12 @@ def loaded_loop_numbers(cfg, seconds: float, settle: float) -> dict[str, float]:
 
         def snapshot() -> dict[str, float]:
             c = book.counters
-            snap = {"t": time.monotonic(), "updates": c.updates, "rows": c.robot_transitions, **book.pace}
+            snap = {
+                "t": time.monotonic(),
+                "updates": c.updates,
+                "rows": c.robot_transitions,
+                **book.metrics.pace,
+            }
             snap.update({f"cpu_{role}": _cpu_seconds(pids) for role, pids in roles.items()})
             return snap
 
