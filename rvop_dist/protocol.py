@@ -3,7 +3,7 @@
 ``evaluation`` (the default of ``rvop-dist eval`` / ``render``): the settings the results are
 compared at, fixed here rather than inherited from a checkpoint's run: 25 Hz control, 30 s
 episodes, each scene's own evaluation gate ratio (1/4 for 2-x, 5-x, 6-x), the default MuJoCo
-physics, arrival within the spec's 0.075 m, no added mass, no action delay, and robots that drive
+physics, arrival within the original's 0.075 m, no added mass, no action delay, and robots that drive
 on after a contact (``env.contact_ends_robot`` is a training objective). A checkpoint from
 ``configs/quickstart.yaml`` (10 Hz, 8 s, fixed casters, 0.15 m arrival) is therefore evaluated like
 any other policy. The robot, observation and reward settings still come from the run (the actor's

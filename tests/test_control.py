@@ -57,7 +57,7 @@ def test_small_heading_error_under_the_wheel_limit_thesis():
 
 
 def test_small_heading_error_original_formula_matches_spec_example():
-    # spec §2.2: a = (1, 0.1) gives wheels 7.2 / 25 rad/s with the original formula.
+    # docs/reference.md#command-to-wheels: a = (1, 0.1) gives wheels 7.2 / 25 rad/s with the original formula.
     omega = (math.atan(0.1) / 0.5) / (2 * 0.28 * 0.04)
     left, right = speeds([1.0, 0.1], ORIGINAL)
     assert right == pytest.approx(25.0)

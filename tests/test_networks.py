@@ -1,4 +1,5 @@
-"""SAC networks: parameter counts (spec §5.1-5.2), squashing, log-prob, seeding."""
+"""SAC networks: parameter counts (docs/reference.md#actor, docs/reference.md#critics), squashing,
+log-prob, seeding."""
 
 from __future__ import annotations
 
@@ -29,7 +30,8 @@ def test_paper_preset_parameter_counts():
 
 
 def test_committed_three_layer_actor_count():
-    assert count(TanhGaussianActor(180, 2, (1024,) * 3)) == 2_288_644  # spec §5.1
+    # 3 hidden layers, as the committed config of the original; its thesis run had 4 (3,338,244)
+    assert count(TanhGaussianActor(180, 2, (1024,) * 3)) == 2_288_644
 
 
 def test_trunk_has_relu_after_last_hidden_layer():

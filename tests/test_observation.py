@@ -1,4 +1,4 @@
-"""Robot-frame observation (spec §3.1-3.4): layout, sorting, padding, invariances."""
+"""Robot-frame observation (docs/reference.md#observation-and-rvop): layout, sorting, padding, invariances."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Reward terms against hand-computed values (spec §4)."""
+"""Reward terms against hand-computed values (docs/reference.md#reward)."""
 
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def lone_robot(velocity, goal=(5.0, 0.0)):
 def test_driving_at_goal_full_speed_gives_plus_one():
     total, terms = lone_robot([1.0, 0.0])
     assert set(terms) == set(TERMS)
-    assert total[0] == pytest.approx(1.0)  # spec §4.4: +2 - 1
+    assert total[0] == pytest.approx(1.0)  # goal +2, time -1 (docs/reference.md#terms-and-constants)
     assert terms["goal"][0] == pytest.approx(2.0)
 
 

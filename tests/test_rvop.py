@@ -1,4 +1,5 @@
-"""RVOp geometry (spec §1.5, §3.3): contours, test vectors, vectorised code vs the loop reference."""
+"""RVOp geometry (docs/reference.md#inflated-contours, docs/reference.md#rvop): contours, test
+vectors, vectorised code vs the loop reference."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from rvop_dist.obs.contours import robot_arcs, static_contours
 from rvop_dist.obs.reference import reference_rvop
 from rvop_dist.obs.rvop import compute_rvop
 
-R_SPEC = 0.17  # robot radius of the spec's test vectors
+R_THESIS = 0.17  # robot radius of the thesis run (docs/reference.md#the-thesis-configuration)
 D_MAX = 3.0
 
 
@@ -66,21 +67,22 @@ def test_circle_and_wall_contours_and_entity_order():
     np.testing.assert_allclose(arcs[:, 2], [0.4, 0.4])
 
 
-# --------------------------------------------------------------------------- spec test vectors
+# --------------------------------------------------------------------------- hand-derived vectors
 
 
-def test_spec_test_vectors():
-    """Spec §3.3 table: robot at the origin, heading 0, v_A = (0.5, 0), apex rvo, R = 0.17."""
+def test_hand_derived_vectors():
+    """Hand-derived RVOp (docs/reference.md#rvop): robot at the origin, heading 0, v_A = (0.5, 0), apex
+    rvo, R = 0.17."""
     obstacles = Obstacles(
         circles=np.array([[2.0, 0.0, 0.125]]),
         polygons=(polygon((1.5, 0.5), 0.25, (0, 120, 240)),),
         walls=np.array([[-20.0, 1.0, 20.0, 1.0]]),
     )
-    contours = static_contours(obstacles, R_SPEC)
+    contours = static_contours(obstacles, R_THESIS)
     positions = np.array([[0.0, 0.0], [1.0, 1.0]])
     velocities = np.array([[0.5, 0.0], [-0.5, 0.0]])
     result = compute_rvop(
-        positions, velocities, contours, robot_radius=R_SPEC, sensing_range=D_MAX, apex="rvo"
+        positions, velocities, contours, robot_radius=R_THESIS, sensing_range=D_MAX, apex="rvo"
     )
     expected = {
         0: [0.25, 0, 1.9565, 0.2918, 1.9565, -0.2918, 1.705, 0],  # cylinder
@@ -95,14 +97,14 @@ def test_spec_test_vectors():
     assert not result.observed[0, 3]  # itself
     np.testing.assert_array_equal(result.is_robot, [False, False, False, True, True])
     # "vo" apex: the other's velocity
-    vo = compute_rvop(positions, velocities, contours, robot_radius=R_SPEC, sensing_range=D_MAX, apex="vo")
+    vo = compute_rvop(positions, velocities, contours, robot_radius=R_THESIS, sensing_range=D_MAX, apex="vo")
     np.testing.assert_allclose(vo.rvop[0, 4, :2], [-0.5, 0.0])
     np.testing.assert_allclose(vo.rvop[0, 0, :2], [0.0, 0.0])
     np.testing.assert_allclose(vo.rvop[0, :, 2:], result.rvop[0, :, 2:])
 
 
-def test_reference_matches_spec_vectors():
-    tri = static_contours(Obstacles(polygons=(polygon((1.5, 0.5), 0.25, (0, 120, 240)),)), R_SPEC)
+def test_reference_matches_hand_derived_vectors():
+    tri = static_contours(Obstacles(polygons=(polygon((1.5, 0.5), 0.25, (0, 120, 240)),)), R_THESIS)
     straight, arcs = tri.pieces_of(0)
     seen, row = reference_rvop((0, 0), (0.5, 0), (0, 0), straight, arcs, sensing_range=D_MAX)
     assert seen
@@ -302,8 +304,9 @@ def test_entities_beyond_range_are_not_observed(seed, angle, extra):
 
 
 def test_ties_go_to_the_later_point():
-    """The spec's tie rule, on the segmented reduction used for v_1 / v_2 (exact ties are rare in
-    real scenes, so the rule is checked on the helper directly)."""
+    """The tie rule of ``obs/reference.py`` (the later point wins), on the segmented reduction used
+    for v_1 / v_2 (exact ties are rare in real scenes, so the rule is checked on the helper
+    directly)."""
     from rvop_dist.obs.rvop import _last_argmin
 
     score = np.array([0.5, 0.2, 0.2, 0.9, 0.1, 0.1, 0.1])

@@ -1,4 +1,5 @@
-"""Scene generators, validation, parametric families, registry and drawing (spec §1.4, §1.6, §7.2)."""
+"""Scene generators, validation, parametric families, registry and drawing (docs/reference.md#obstacles,
+docs/reference.md#scene-generation, docs/reference.md#the-15-scenes)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ from rvop_dist.scenes.validation import SceneError, check_polygon, polygon_signe
 
 R = 0.2
 
-# Robot counts: spec §1.6 training table and §7.2 test table.
+# Robot counts: the original's scene code (training phases: docs/reference.md#data-flow-and-curriculum)
+# and the table of docs/reference.md#the-15-scenes.
 ROBOTS = {
     "0-0": 4, "0-1": 4, "0-2": 4, "0-3": 4, "0-4": 4,
     "1-0": 8, "1-1": 8, "1-2": 6, "1-3": 6, "1-4": 6,
@@ -25,7 +27,7 @@ ROBOTS = {
     "5-0": 14, "5-1": 14, "5-2": 14, "5-3": 14, "5-4": 14,
     "6-0": 30, "6-1": 20, "6-2": 30, "6-3": 22, "6-4": 30,
 }  # fmt: skip
-# Evaluation scenes: (small + large obstacle count, view, target), spec §7.2.
+# Evaluation scenes: (small + large obstacle count, view, target), docs/reference.md#the-15-scenes.
 EVAL = {
     "2-0": (8, (12, 12), "circle"), "2-1": (12, (12, 16), "line"), "2-2": (2, (12, 12), "circle"),
     "2-3": (4, (16, 10), "line"), "2-4": (3, (16, 10), "line"),

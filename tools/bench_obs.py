@@ -1,10 +1,11 @@
 """Benchmark compute_rvop + build_observation (median ms per call, one control step).
 
-Scenes resemble the test scenes (docs/reference.md §7.2): N robots evenly on a circle (radius 5 m, 10 m for
-N = 30), small obstacles (alternating cylinders r = 0.125 and triangles of circumradius 0.25) on
-rings of radius 1, 2.5, 5 and 8 m, and a corridor (walls y = +-4, two wall-attached triangles of
-circumradius 1.33). "crowded" packs the same robots into the centre (the free points of a 0.5 m
-grid nearest to the origin, clear of the obstacles), the worst case for robot-robot pairs.
+Scenes resemble the test scenes (docs/reference.md#the-15-scenes): N robots evenly on a circle
+(radius 5 m, 10 m for N = 30), small obstacles (alternating cylinders r = 0.125 and triangles of
+circumradius 0.25) on rings of radius 1, 2.5, 5 and 8 m, and a corridor (walls y = +-4, two
+wall-attached triangles of circumradius 1.33). "crowded" packs the same robots into the centre
+(the free points of a 0.5 m grid nearest to the origin, clear of the obstacles), the worst case
+for robot-robot pairs.
 
     .venv/bin/python tools/bench_obs.py [--repeats 200]
 """

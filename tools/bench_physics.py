@@ -6,8 +6,9 @@ For each scene (4, 14 and 30 robots) and each physics setting, robots drive towa
 * physics steps per wall second (median of ``--repeats``, interleaved across settings), and the
   real-time factor (simulated seconds per wall second), which is what matters when the timestep differs;
 * speed-up = real-time factor / default's real-time factor, per scene;
-* step-response error vs the default (docs/reference.md §1.1): peak speed, time of the peak and 2 % settle
-  time of the 25 rad/s forward step, and the final yaw rate of the ±25 rad/s spin, in %.
+* step-response error vs the default (docs/reference.md#the-robot): peak speed, time of the peak
+  and 2 % settle time of the 25 rad/s forward step, and the final yaw rate of the ±25 rad/s spin,
+  in %.
 
 A setting "qualifies" if it is at least 2x faster on every scene with all four errors <= 5 %.
 (JSON: a settle time that never settles is written as null.)

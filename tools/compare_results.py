@@ -7,11 +7,12 @@
 
 Each ``LABEL=PATH`` is a ``results.json`` written by ``rvop-dist eval`` (one entry per scene).
 Per scene, robot success and episode success with their 95 % intervals (``--metrics`` picks
-others, e.g. ``--metrics robot_success,collisions,arrival,timeouts,time_to_goal``; ``--no-intervals``
-keeps a wide table narrow); ``--thesis`` adds the original's published success (docs/reference.md §7.3, 100
-trials at 25 Hz, its own collision rule). A last row gives the mean over the scenes every column
-has. Scenes a column lacks, and metrics a run did not record (the filter's on a raw run), show "-".
-Runs whose evaluation protocols differ are refused: a table compares like with like.
+others, e.g. ``--metrics robot_success,collisions,arrival,timeouts,time_to_goal``;
+``--no-intervals`` keeps a wide table narrow); ``--thesis`` adds the original's published
+success (docs/reference.md#published-results, 100 trials at 25 Hz, its own collision rule). A
+last row gives the mean over the scenes every column has. Scenes a column lacks, and metrics a
+run did not record (the filter's on a raw run), show "-". Runs whose evaluation protocols differ
+are refused: a table compares like with like.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ import json
 import sys
 from pathlib import Path
 
-# Thesis Tables 5-4…5-6 (docs/reference.md §7.3): success per scene, 100 random trials each, 25 Hz.
+# Thesis Tables 5-4…5-6 (docs/reference.md#published-results): success per scene, 100 random
+# trials each, 25 Hz.
 THESIS_SUCCESS = {
     "2-0": 0.9821, "2-1": 0.99, "2-2": 1.0, "2-3": 0.9893, "2-4": 0.9914,
     "5-0": 0.9899, "5-1": 0.9893, "5-2": 0.9764, "5-3": 0.9979, "5-4": 0.9879,
@@ -136,7 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("columns", nargs="+", metavar="LABEL=PATH", help="results.json of one eval run")
     parser.add_argument(
-        "--thesis", action="store_true", help="add the original's success (docs/reference.md §7.3)"
+        "--thesis",
+        action="store_true",
+        help="add the original's success (docs/reference.md#published-results)",
     )
     parser.add_argument(
         "--metrics",

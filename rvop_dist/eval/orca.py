@@ -3,8 +3,8 @@
 Implements van den Berg, Guy, Lin and Manocha, "Reciprocal n-body collision avoidance"
 (ISRR 2009), with RVO2's treatment of static obstacles, so that one ``compute_velocities`` call
 matches one ``RVOSimulator.do_step`` of RVO2 (checked against ``pyrvo`` in tests/test_orca.py).
-Used as the non-learning baseline of spec §8 (radius 0.23 = robot 0.2 + margin 0.03, d_max 3 m,
-16 neighbours, tau = tau_obst = 2 s, v_max 1 m/s).
+Used as the non-learning baseline of docs/reference.md#the-orca-baseline (radius 0.23 = robot
+0.2 + margin 0.03, d_max 3 m, 16 neighbours, tau = tau_obst = 2 s, v_max 1 m/s).
 
 Everything is in the world frame: metres, seconds, m/s.
 
@@ -234,7 +234,7 @@ class OrcaPlanner:
 
     Stateless between calls apart from the obstacles. ``time_step`` is the control period (s),
     used only to resolve overlaps within one step. ``circle_sides``: sides of the polygon that
-    circumscribes each circular obstacle (spec §8's script used a 30-gon; 16 is cheaper and adds
+    circumscribes each circular obstacle (the original's ORCA script used a 30-gon; 16 is cheaper and adds
     at most 2 % of the radius).
     """
 

@@ -35,7 +35,8 @@ from rvop_dist.safety_env import SafetyCounts, add_counts, filter_and_count
 if TYPE_CHECKING:
     from rvop_dist.sac.policy import InferencePolicy
 
-ORIGINAL_ORCA_MARGIN = 0.03  # m added to the robot radius: the original's setting (spec §8: 0.20 + 0.03)
+# m added to the robot radius: the original's 0.20 + 0.03 (docs/reference.md#the-orca-baseline)
+ORIGINAL_ORCA_MARGIN = 0.03
 # the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
 ORCA_MARGIN = 0.1
 
@@ -57,11 +58,11 @@ def needs_observation(policy: Policy) -> bool:
 
 
 class OrcaPolicy:
-    """ORCA-on-MuJoCo baseline (spec §8): per control step, measured positions and velocities go
-    into ORCA; the preferred velocity is the raw goal vector (world frame, not normalised, so ORCA's
-    speed cap decides); the ORCA velocity is rotated into the body frame and sent through the same
-    velocity -> wheel controller as the learned policy. Robots that reached their goal are parked
-    obstacles (inactive in ORCA)."""
+    """ORCA-on-MuJoCo baseline (docs/reference.md#the-orca-baseline): per control step, measured
+    positions and velocities go into ORCA; the preferred velocity is the raw goal vector (world
+    frame, not normalised, so ORCA's speed cap decides); the ORCA velocity is rotated into the body
+    frame and sent through the same velocity -> wheel controller as the learned policy. Robots that
+    reached their goal are parked obstacles (inactive in ORCA)."""
 
     needs_observation = False
 

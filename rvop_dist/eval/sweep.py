@@ -1,6 +1,7 @@
 """Robustness sweeps: ``--sweep KEY=V1,V2,...`` -> one evaluation per value, one table, one plot.
 
-Keys (spec §7.5, research/baselines.md §6):
+Keys (the original's robustness tests: docs/reference.md#robustness; ORCA's sweeps:
+docs/research/orca-sweeps.md):
 
 * ``control_hz``  -> ``env.control.hz`` (e.g. 25,10);
 * ``added_mass``  -> ``env.robot.added_mass`` in kg (e.g. 0,50,100,300);

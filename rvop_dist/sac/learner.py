@@ -1,4 +1,4 @@
-"""SACLearner: owns the networks, target critics, optimisers and temperature (spec §5.3).
+"""SACLearner: owns the networks, target critics, optimisers and temperature (docs/reference.md#sac-update).
 
 Plain torch, no Ray: ``actors.py`` wraps it. Batches come in as numpy (``types.Batch``) and
 weights go out as numpy (``types.PolicyWeights``); tensors live only inside.

@@ -1,4 +1,4 @@
-"""SAC losses as pure functions (spec §5.3).
+"""SAC losses as pure functions (docs/reference.md#sac-update).
 
 Equation numbers refer to Haarnoja et al., "Soft Actor-Critic Algorithms and Applications"
 (arXiv:1812.05905, 2019), which adds automatic temperature tuning to the 2018 paper
@@ -41,7 +41,7 @@ def critic_target(
 
 
 def critic_loss(q1: torch.Tensor, q2: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """J_Q = mean (Q1 - y)^2 + mean (Q2 - y)^2 (eq. 5 for each critic, summed; spec §5.3).
+    """J_Q = mean (Q1 - y)^2 + mean (Q2 - y)^2 (eq. 5 for each critic, summed; docs/reference.md#sac-update).
 
     The 1/2 of eq. 5 is dropped, as in the original code; it only rescales the learning rate.
     """
@@ -65,8 +65,8 @@ def alpha_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: 
 
     Standard form: the multiplier is log alpha (so alpha = exp(log alpha) stays positive) and
     log_prob is from the *current* states' actions, detached. The original's alpha multiplier and
-    next-state log-prob are the defect listed in spec §10.10. Lowers alpha when the entropy
-    -E[log pi] is above H_target and raises it when below.
+    next-state log-prob are defect 10 of docs/reference.md#known-defects-of-the-original. Lowers
+    alpha when the entropy -E[log pi] is above H_target and raises it when below.
     """
     return -(log_alpha * (log_prob + target_entropy).detach()).mean()
 

@@ -1,4 +1,5 @@
-"""SAC networks (spec §5.1–5.2): a tanh-squashed Gaussian actor and twin Q critics.
+"""SAC networks: a tanh-squashed Gaussian actor and twin Q critics (docs/reference.md#actor,
+docs/reference.md#critics).
 
 Shapes: obs (B, obs_dim) float32 in the robot frame, actions (B, act_dim) in [-1, 1]
 (the body-frame velocity command divided by v_max). Initialisation is PyTorch's default, as
@@ -25,7 +26,7 @@ OBS_CLIP = 10.0  # normalised inputs are clipped to +-this: a rarely seen featur
 
 
 def mlp_trunk(in_dim: int, hidden_sizes: Sequence[int], *, layer_norm: bool = False) -> nn.Sequential:
-    """Linear-ReLU layers, with a ReLU after the last hidden layer too (spec §5.1).
+    """Linear-ReLU layers, with a ReLU after the last hidden layer too (docs/reference.md#actor).
 
     ``layer_norm`` puts a LayerNorm between each Linear and its ReLU (as RLPD and DroQ do in the
     critics: it bounds the features, so Q cannot run away on rarely seen inputs).
@@ -75,7 +76,8 @@ class ObsNormalizer(nn.Module):
 def squash_sample(
     mu: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor | None
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Tanh-squashed Gaussian sample and its log-density (spec §5.1; Haarnoja et al. 2018, appendix C).
+    """Tanh-squashed Gaussian sample and its log-density (docs/reference.md#actor; Haarnoja et al.
+    2018, appendix C).
 
     u = mu + sigma * noise (noise ~ N(0, I), reparameterised; ``None`` gives u = mu), a = tanh(u),
     log pi(a) = sum_i [log N(u_i; mu_i, sigma_i) - log(1 - tanh(u_i)^2)], with the numerically stable
@@ -119,7 +121,7 @@ def network_input(obs: torch.Tensor, normalizer: ObsNormalizer, goal_features: b
 class TanhGaussianActor(nn.Module):
     """pi(a|s): ReLU MLP trunk, then mean and log-std heads (log-std clamped to [-20, 2]).
 
-    With obs_dim 180, act_dim 2 and hidden (1024,) * 4 it has 3,338,244 parameters (spec §5.1).
+    With obs_dim 180, act_dim 2 and hidden (1024,) * 4 it has 3,338,244 parameters (docs/reference.md#actor).
     """
 
     def __init__(
@@ -163,7 +165,7 @@ class TanhGaussianActor(nn.Module):
 
 
 class QNetwork(nn.Module):
-    """Q(s, a): ReLU MLP on [obs, action] -> scalar (spec §5.2).
+    """Q(s, a): ReLU MLP on [obs, action] -> scalar (docs/reference.md#critics).
 
     3,337,217 parameters for the paper preset.
     """

@@ -1,4 +1,5 @@
-"""ReplayBuffer: a preallocated numpy ring buffer of robot-transitions (spec §5.4).
+"""ReplayBuffer: a preallocated numpy ring buffer of robot-transitions
+(docs/reference.md#data-flow-and-curriculum).
 
 FIFO: once full, each new row overwrites the oldest. Uniform sampling with the buffer's own
 seeded ``np.random.Generator``. One buffer is one replay shard; sharding lives in the runner.

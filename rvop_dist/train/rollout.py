@@ -39,7 +39,7 @@ class EpisodeStats:
     scene: str
     num_robots: int
     steps: int
-    episode_return: float  # sum over steps of the mean reward over robots (spec §5.3)
+    episode_return: float  # sum over steps of the mean reward over robots (docs/reference.md#sac-update)
     success_rate: float  # reached without ever colliding
     arrival_rate: float
     collision_rate: float  # robots that collided at least once

@@ -11,7 +11,7 @@ from rvop_dist.config import TrainConfig
 
 
 def use_random_actions(cfg: TrainConfig, env_steps: int) -> bool:
-    """Uniform random actions during the warm-up (spec §5.4)."""
+    """Uniform random actions during the warm-up (docs/reference.md#data-flow-and-curriculum)."""
     return env_steps < cfg.warmup_env_steps
 
 
