@@ -27,6 +27,7 @@ from rvop_dist.eval.policies import (
 from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points, sweep_summary
 from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.protocol import episode_seed
+from rvop_dist.safety import SafetyConfig, command_velocity
 
 SMALL = "circle:N=4,r=2"
 SHORT = ["--set", "env.episode_seconds=2", "--no-progress"]
@@ -478,6 +479,21 @@ def test_sweep_points() -> None:
             parse_sweep(bad)
     with pytest.raises(ValueError):
         sweep_points("robots", [2.5], [SMALL])
+
+
+def test_the_goal_baseline_drives_at_the_goal_capped_at_v_max() -> None:
+    cfg = load_config([], []).env
+    env = MultiRobotEnv(cfg)
+    env.reset(0, scene="circle:N=2,r=2")
+    env.goals[1] = env.sim.positions[1] + [0.3, -0.4]  # 0.5 m away: half speed
+    policy = PolicySpec("goal").build(cfg)
+    policy.reset(env)
+    world = command_velocity(policy.act(env, None), env.sim.headings, cfg.robot.max_speed)
+    to_goal = env.goals - env.sim.positions
+    np.testing.assert_allclose(world[0], to_goal[0] / np.linalg.norm(to_goal[0]) * cfg.robot.max_speed)
+    np.testing.assert_allclose(world[1], to_goal[1], atol=1e-12)
+    filtered = PolicySpec("goal", safety=SafetyConfig())
+    assert filtered.label == "goal+safety" and not filtered.build(cfg).needs_observation
 
 
 def test_policy_spec_is_picklable_and_rejects_unknown_kinds() -> None:

@@ -20,7 +20,12 @@ RENDER_SUFFIXES = (".gif", ".mp4", ".png")
 def _add_policy_args(p: argparse.ArgumentParser) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--checkpoint", metavar="PATH", help="checkpoint folder or run directory (latest)")
-    which.add_argument("--policy", choices=["orca"], help="a non-learning baseline")
+    which.add_argument(
+        "--policy",
+        choices=["orca", "goal"],
+        help="a non-learning baseline: orca (ORCA, holonomic lines, --orca-margin) or goal (straight "
+        "at the goal; with --safety-filter: ORCA's rule on the filter's dynamics-aware lines)",
+    )
     p.add_argument(
         "--orca-margin",
         type=float,

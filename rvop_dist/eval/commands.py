@@ -45,7 +45,7 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
     machine, ``--workers`` processes). Called once the arguments are known to be good."""
     check_arguments(args)
     if args.policy:
-        spec = PolicySpec("orca", margin=args.orca_margin)
+        spec = PolicySpec(args.policy, margin=args.orca_margin)
     else:
         if not Path(args.checkpoint).exists():
             raise FileNotFoundError(f"--checkpoint {args.checkpoint}: no such file or folder")

@@ -32,7 +32,7 @@ def output_folder(args: argparse.Namespace, spec: PolicySpec) -> Path:
     """``--out``, refused if it holds results and neither --resume nor --overwrite is given;
     without ``--out`` a new folder named by the time and the policy."""
     if args.out is None:
-        name = "orca" if spec.kind == "orca" else Path(str(spec.path)).resolve().name
+        name = spec.kind if spec.kind != "checkpoint" else Path(str(spec.path)).resolve().name
         base = Path("eval_results") / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}"
         out, n = base, 1
         while out.exists():

@@ -31,6 +31,7 @@ from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.protocol import protocol_overrides
 from rvop_dist.safety import SafetyConfig
 from rvop_dist.safety_env import SafetyCounts, add_counts, filter_and_count
+from rvop_dist.sim.control import clip_norm
 
 if TYPE_CHECKING:
     from rvop_dist.sac.policy import InferencePolicy
@@ -89,6 +90,27 @@ class OrcaPolicy:
         world = self.planner.compute_velocities(positions, sim.velocities, preferred, ~env.reached)
         body = rotate_to_body(world, sim.headings) / self.max_speed
         return np.clip(body, -1.0, 1.0).astype(np.float32)
+
+
+class GoalPolicy:
+    """Every robot's preferred velocity as its command: the vector to its goal, capped at v_max
+    (what ``OrcaPolicy`` gives ORCA as the preferred velocity). Alone it drives straight through
+    the others; through the safety filter (``--policy goal --safety-filter``) it is ORCA's rule,
+    the velocity nearest the preferred one inside reciprocal half-planes, on the filter's lines:
+    the dynamics-aware baseline beside ``OrcaPolicy``'s holonomic ORCA."""
+
+    needs_observation = False
+
+    def __init__(self, env_cfg: EnvConfig) -> None:
+        self.max_speed = env_cfg.robot.max_speed
+
+    def reset(self, env: MultiRobotEnv) -> None:
+        pass
+
+    def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
+        sim = env.sim
+        world = clip_norm(env.goals - sim.positions, self.max_speed)
+        return rotate_to_body(world, sim.headings) / self.max_speed
 
 
 class ActorPolicy:
@@ -152,8 +174,9 @@ class SafetyFilteredPolicy:
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """How to build a policy in any process: ``kind`` "orca" (with its safety ``margin``, m) or
-    "checkpoint" (with ``path``); ``safety``: the safety filter's settings (None: no filter)."""
+    """How to build a policy in any process: ``kind`` "orca" (with its safety ``margin``, m), "goal"
+    (``GoalPolicy``) or "checkpoint" (with ``path``); ``safety``: the safety filter's settings
+    (None: no filter)."""
 
     kind: str
     path: str | None = None
@@ -165,6 +188,8 @@ class PolicySpec:
     def label(self) -> str:
         if self.kind == "orca":
             name = f"orca(margin={self.margin:g})"  # explicit: the default margin may change
+        elif self.kind == "goal":
+            name = "goal"
         else:
             name = f"checkpoint:{self.path}"
         return name if self.safety is None else f"{name}+safety"
@@ -173,13 +198,15 @@ class PolicySpec:
         policy: Policy
         if self.kind == "orca":
             policy = OrcaPolicy(env_cfg, margin=self.margin)
+        elif self.kind == "goal":
+            policy = GoalPolicy(env_cfg)
         elif self.kind == "checkpoint":
             from rvop_dist.train.checkpoint import load_checkpoint
 
             state, _ = load_checkpoint(Path(str(self.folder or self.path)))
             policy = CheckpointPolicy(state)
         else:
-            raise ValueError(f"unknown policy kind {self.kind!r} (orca or checkpoint)")
+            raise ValueError(f"unknown policy kind {self.kind!r} (orca, goal or checkpoint)")
         return policy if self.safety is None else SafetyFilteredPolicy(policy, env_cfg, self.safety)
 
 
