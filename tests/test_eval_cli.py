@@ -15,7 +15,7 @@ import torch
 from rvop_dist.cli import main
 from rvop_dist.config import dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.eval.episodes import EpisodeSteps, evaluate, run_episode
+from rvop_dist.eval.episodes import evaluate, run_episode
 from rvop_dist.eval.metrics import episode_metrics
 from rvop_dist.eval.policies import (
     CheckpointPolicy,
@@ -25,6 +25,7 @@ from rvop_dist.eval.policies import (
     run_config_path,
 )
 from rvop_dist.eval.sweep import base_scene_label, parse_sweep, sweep_points, sweep_summary
+from rvop_dist.eval_episode import EpisodeSteps
 from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.protocol import episode_seed
 from rvop_dist.safety import SafetyConfig, command_velocity

@@ -2,9 +2,8 @@
 
 * Episode ``k`` of a scene runs on ``protocol.episode_seed(seed, scene, k)``, so results do not
   depend on which worker ran which episode or on the scene order.
-* ``EpisodeSteps``: how an evaluation episode runs and what it counts, a bounded number of steps
-  at a time (the rollout workers' idle evaluation runs it in slices); ``run_episode``: one
-  episode to its end, until every robot has reached its goal or the time limit, recorded.
+* ``run_episode``: one episode to its end (``rvop_dist.eval_episode.EpisodeSteps``: until every
+  robot has reached its goal or the time limit), recorded.
 * ``run_episodes``: many (scene, k) tasks on the task workers of a ``Backend`` (the one training
   uses): ``LocalBackend`` (in this process, or spawned processes) or ``RayBackend`` (actors; the
   CLI chooses it). Every worker builds its env and policy once; results do not depend on the
@@ -29,8 +28,8 @@ import numpy.typing as npt
 from rvop_dist.config import EnvConfig, UserError
 from rvop_dist.env import MultiRobotEnv, StepInfo
 from rvop_dist.eval.metrics import EpisodeRecord, aggregate, episode_metrics
-from rvop_dist.eval.policies import Policy, PolicySpec, needs_observation
-from rvop_dist.outcomes import robot_outcomes
+from rvop_dist.eval.policies import PolicySpec
+from rvop_dist.eval_episode import EpisodeSteps, Policy, needs_observation
 from rvop_dist.protocol import episode_seed
 from rvop_dist.safety_env import SafetyCounts
 from rvop_dist.train.backend import Backend, Future, LocalBackend, TaskHandle
@@ -45,90 +44,11 @@ class Trajectory:
     layout: Any  # SceneLayout
 
 
-class EpisodeSteps:
-    """One evaluation episode in progress: the one place that says how an evaluation episode runs
-    and what it counts.
-
-    Runs: every control step the policy acts on the latest observation, until every robot has
-    reached its goal or ``env.cfg.max_steps`` control steps have passed (the evaluation protocol
-    does not end a robot at a contact, so no other end). Counts: ``collided``, the robots in
-    contact at some step up to and including their arrival step (a parked robot's later contacts
-    do not count, ``eval.metrics``'s convention), and ``env.reached``; ``outcomes()`` turns them
-    into ``rvop_dist.outcomes`` flags. With ``record`` it also keeps the trajectory that
-    ``trajectory()`` returns (``run_episode``).
-
-    ``run(max_steps)`` steps a bounded number of steps, so the rollout workers' idle evaluation
-    (``train.idle_eval``) runs an episode in slices; ``state_dict`` / ``resume`` carry an episode
-    (without a recorded trajectory) across checkpoints.
-    """
-
-    def __init__(
-        self,
-        env: MultiRobotEnv,
-        policy: Policy,
-        obs: npt.NDArray[np.float32],
-        collided: npt.ArrayLike | None = None,
-        *,
-        record: bool = False,
-    ) -> None:
-        self.env, self.policy, self.obs = env, policy, obs
-        n = env.num_robots
-        self.collided = np.zeros(n, dtype=bool) if collided is None else np.array(collided, dtype=bool)
-        self._trace = _Trace(env) if record else None
-
-    @classmethod
-    def start(
-        cls, env: MultiRobotEnv, policy: Policy, *, scene: str, seed: int, record: bool = False
-    ) -> EpisodeSteps:
-        """A new episode of ``scene`` with the layout of ``seed``."""
-        obs = env.reset(seed, scene=scene)
-        policy.reset(env)
-        return cls(env, policy, obs, record=record)
-
-    @classmethod
-    def resume(cls, env: MultiRobotEnv, policy: Policy, state: dict) -> EpisodeSteps:
-        """Continue the episode of a ``state_dict()``."""
-        env.load_state_dict(state["env"])
-        policy.reset(env)
-        return cls(env, policy, np.asarray(state["obs"]), state["collided"])
-
-    def state_dict(self) -> dict:
-        """The env's episode, the latest observation and the collisions so far."""
-        if self._trace is not None:
-            raise RuntimeError("a recorded episode's trajectory is not saved; run it to its end")
-        return {"env": self.env.state_dict(), "obs": self.obs, "collided": self.collided.copy()}
-
-    @property
-    def over(self) -> bool:
-        return self.env.steps >= self.env.cfg.max_steps or bool(self.env.reached.all())
-
-    def run(self, max_steps: int | None = None) -> int:
-        """Step until the episode is over, or ``max_steps`` control steps; returns the steps run."""
-        steps = 0
-        while not self.over and (max_steps is None or steps < max_steps):
-            result = self.env.step(self.policy.act(self.env, self.obs))
-            self.obs = result.obs
-            self.collided |= result.info.collided & ~result.info.was_done
-            if self._trace is not None:
-                self._trace.add(self.env, result.info)
-            steps += 1
-        return steps
-
-    def outcomes(self) -> dict[str, npt.NDArray[np.bool_]]:
-        """Per-robot success, arrival, collision and timeout of the episode so far."""
-        return robot_outcomes(self.env.reached, self.collided)
-
-    def trajectory(self) -> Trajectory:
-        """The recorded episode so far (``record=True``). World frame, metres, seconds."""
-        if self._trace is None:
-            raise RuntimeError("EpisodeSteps(record=False) keeps no trajectory")
-        return self._trace.trajectory(self.env, safety=getattr(self.policy, "counts", None))
-
-
 class _Trace:
     """The states of an episode from its start: positions, velocities, headings, contacts, arrivals."""
 
     def __init__(self, env: MultiRobotEnv) -> None:
+        self.env = env
         sim, n, limit = env.sim, env.num_robots, env.cfg.max_steps
         self.positions = np.empty((limit + 1, n, 2))
         self.velocities = np.empty((limit + 1, n, 2))
@@ -137,13 +57,14 @@ class _Trace:
         self.reached_step = np.full(n, -1, dtype=np.int64)
         self.positions[0], self.velocities[0], self.headings[0] = sim.positions, sim.velocities, sim.headings
 
-    def add(self, env: MultiRobotEnv, info: StepInfo) -> None:
-        sim, t = env.sim, env.steps
+    def add(self, info: StepInfo) -> None:
+        sim, t = self.env.sim, self.env.steps
         self.positions[t], self.velocities[t], self.headings[t] = sim.positions, sim.velocities, sim.headings
         self.collided[t - 1] = info.collided
         self.reached_step[info.just_reached] = t
 
-    def trajectory(self, env: MultiRobotEnv, safety: SafetyCounts | None) -> Trajectory:
+    def trajectory(self, safety: SafetyCounts | None) -> Trajectory:
+        env = self.env
         assert env.layout is not None  # set by reset()
         t = env.steps
         record = EpisodeRecord(
@@ -156,16 +77,18 @@ class _Trace:
             max_speed=env.cfg.robot.max_speed,
             time_limit_steps=env.cfg.max_steps,
             obstacles=env.layout.obstacles,
-            safety=safety,  # a SafetyFilteredPolicy's, for this episode
+            safety=safety,
         )
         return Trajectory(record=record, headings=self.headings[: t + 1], layout=env.layout)
 
 
 def run_episode(env: MultiRobotEnv, policy: Policy, *, scene: str, seed: int) -> Trajectory:
-    """One episode of ``scene`` (layout from ``seed``) to its end (``EpisodeSteps``), recorded."""
-    episode = EpisodeSteps.start(env, policy, scene=scene, seed=seed, record=True)
-    episode.run()
-    return episode.trajectory()
+    """One episode of ``scene`` (layout from ``seed``) to its end (``EpisodeSteps``), recorded.
+    World frame, metres, seconds."""
+    episode = EpisodeSteps.start(env, policy, scene=scene, seed=seed)
+    trace = _Trace(env)
+    episode.run(on_step=trace.add)
+    return trace.trajectory(safety=getattr(policy, "counts", None))  # a SafetyFilteredPolicy's
 
 
 # --------------------------------------------------------------------------- parallel episodes

@@ -1,11 +1,12 @@
 """Evaluation policies: ORCA (non-learning baseline) and a trained actor from a checkpoint.
 
-Both implement ``Policy``: ``act(env, obs) -> (N, 2)`` body-frame velocity commands in [-1, 1]
-(the env scales them by v_max). ``obs`` is the latest observation returned by ``env.reset`` /
-``env.step`` (the env does not keep it, and recomputing it would cost a second RVOp pass); the
-ORCA policy ignores it and reads the physical state from ``env.sim`` instead; it declares so with
-``needs_observation = False``, and the evaluation builds its env with ``observe=False`` (no RVOp
-observation, no reward: same episodes, less work per control step).
+Both implement ``Policy`` (``rvop_dist.eval_episode``): ``act(env, obs) -> (N, 2)`` body-frame
+velocity commands in [-1, 1] (the env scales them by v_max). ``obs`` is the latest observation
+returned by ``env.reset`` / ``env.step`` (the env does not keep it, and recomputing it would
+cost a second RVOp pass); the ORCA policy ignores it and reads the physical state from
+``env.sim`` instead; it declares so with ``needs_observation = False``, and the evaluation
+builds its env with ``observe=False`` (no RVOp observation, no reward: same episodes, less work
+per control step).
 
 ``PolicySpec`` is the picklable recipe that evaluation worker processes turn into a policy, so
 no torch module or MuJoCo object ever crosses a process boundary.
@@ -18,7 +19,7 @@ import hashlib
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -27,35 +28,17 @@ import yaml
 from rvop_dist.config import Config, EnvConfig, UserError, dump_config, load_config
 from rvop_dist.env import MultiRobotEnv
 from rvop_dist.eval.orca import OrcaPlanner
+from rvop_dist.eval_episode import ActorPolicy, Policy, needs_observation
 from rvop_dist.obs.observation import rotate_to_body
 from rvop_dist.protocol import protocol_overrides
 from rvop_dist.safety import SafetyConfig
 from rvop_dist.safety_env import SafetyCounts, add_counts, filter_and_count
 from rvop_dist.sim.control import clip_norm
 
-if TYPE_CHECKING:
-    from rvop_dist.sac.policy import InferencePolicy
-
 # m added to the robot radius: the original's 0.20 + 0.03 (docs/reference.md#the-orca-baseline)
 ORIGINAL_ORCA_MARGIN = 0.03
 # the default of ``--policy orca``: best mean robot success over the 15 scenes (docs/orca_margin)
 ORCA_MARGIN = 0.1
-
-
-class Policy(Protocol):
-    needs_observation: bool  # False: ``act`` ignores ``obs`` (the env may skip observation and reward)
-
-    def reset(self, env: MultiRobotEnv) -> None:
-        """Called after ``env.reset`` (new layout, new obstacles)."""
-
-    def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.floating[Any]]:
-        """(N, 2) body-frame commands in [-1, 1] for the env's current state (float32, or float64
-        where a float32 would round them: the safety filter's)."""
-
-
-def needs_observation(policy: Policy) -> bool:
-    """Whether ``policy`` reads ``obs`` (True for a policy that does not say: the safe default)."""
-    return bool(getattr(policy, "needs_observation", True))
 
 
 class OrcaPolicy:
@@ -111,26 +94,6 @@ class GoalPolicy:
         sim = env.sim
         world = clip_norm(env.goals - sim.positions, self.max_speed)
         return rotate_to_body(world, sim.headings) / self.max_speed
-
-
-class ActorPolicy:
-    """The deterministic actor, tanh(mu), of an ``InferencePolicy``: a checkpoint's
-    (``CheckpointPolicy``) or a rollout worker's latest weights (``train.idle_eval``)."""
-
-    needs_observation = True
-
-    def __init__(self, policy: InferencePolicy) -> None:
-        self.policy = policy
-
-    def reset(self, env: MultiRobotEnv) -> None:
-        if env.obs_dim != self.policy.obs_dim:
-            raise ValueError(
-                f"the actor expects obs_dim {self.policy.obs_dim}, "
-                f"the env gives {env.obs_dim} (check env.obs settings / the run's config.yaml)"
-            )
-
-    def act(self, env: MultiRobotEnv, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        return self.policy.act(obs, deterministic=True)
 
 
 class CheckpointPolicy(ActorPolicy):

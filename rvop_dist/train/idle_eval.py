@@ -5,9 +5,10 @@ actor back most of the time (74 % in ``tools/bench_dist.py --loop``). ``IdleEval
 that time into a learning curve measured the way ``rvop-dist eval`` measures a checkpoint: the
 deterministic actor, the evaluation protocol (25 Hz, 30 s, each scene's evaluation gate ratio,
 default physics), and fixed layouts from ``HELD_OUT_SEED`` that training never draws. It runs in
-slices of a few control steps, so the worker is back to collecting within one slice. The episodes
-are ``rvop-dist eval``'s own (``eval.episodes.EpisodeSteps``: how an episode runs and what it
-counts), a bounded number of steps at a time and saved with the worker between slices.
+slices of a few control steps, so the worker is back to collecting within one slice. The
+episodes are ``rvop-dist eval``'s own (``rvop_dist.eval_episode.EpisodeSteps``: how an episode
+runs and what it counts), a bounded number of steps at a time and saved with the worker between
+slices.
 
 Each episode keeps the weights it started with (one policy version per result). A *round* is
 every (scene, layout) once; ``Bookkeeping`` logs a round's robot success as ``eval/*`` metrics.
@@ -21,8 +22,7 @@ from dataclasses import asdict, dataclass
 
 from rvop_dist.config import EnvConfig
 from rvop_dist.env import MultiRobotEnv
-from rvop_dist.eval.episodes import EpisodeSteps
-from rvop_dist.eval.policies import ActorPolicy
+from rvop_dist.eval_episode import ActorPolicy, EpisodeSteps
 from rvop_dist.protocol import HELD_OUT_SEED, episode_seed, evaluation_env
 from rvop_dist.sac.policy import InferencePolicy
 from rvop_dist.types import ACTION_DIM, PolicyWeights
