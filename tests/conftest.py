@@ -32,7 +32,6 @@ TINY_OVERRIDES = [
     "sac.hidden_sizes=[32,32]",
     "sac.batch_size=64",
     "replay.capacity=20000",
-    "replay.samples_per_insert=16",  # = batch 64 x 0.25 updates per transition
     "run.progress=false",
     "run.log_every_seconds=0.2",
 ]

@@ -297,7 +297,6 @@ def test_node_loss_continues_with_fewer_actors_and_recovers(tmp_path, tiny_confi
             "train.total_env_steps=1000000",  # the test stops it once the restarted actor has weights
             "resources.learner_resources={learner: 1}",
             "train.updates_per_transition=0.05",
-            "replay.samples_per_insert=3.2",
         )
         backend = RecordingBackend(cfg.resources)
         thread, result = run_in_thread(cfg, backend)

@@ -164,7 +164,6 @@ def test_ray_workers_evaluate_while_held_back(tmp_path, ray_local, tiny_config):
         "resources.replay_in_learner=true",
         "rollout.num_workers=1",
         "train.updates_per_transition=4",
-        "replay.samples_per_insert=256",
         "train.total_env_steps=500",
         f"train.idle_eval_scenes={SCENE}",
         "train.idle_eval_layouts=2",

@@ -185,7 +185,6 @@ def lag_numbers(scene: str) -> dict[str, float]:
             "train.total_env_steps=1500",
             "train.warmup_env_steps=300",
             "train.update_after_env_steps=300",
-            "replay.samples_per_insert=32",
         )
         summary = run(cfg, RayBackend(cfg.resources))
     m = summary.last_metrics

@@ -62,7 +62,6 @@ sac:
 replay:
   capacity: 1000000
   num_shards: 1
-  samples_per_insert: null
   snapshot: true
 train:
   total_env_steps: 100000000

@@ -67,16 +67,11 @@ class SACConfig(Section):
 
 @dataclass(frozen=True, slots=True)
 class ReplayConfig(Section):
-    """Replay buffer shards, their samples-per-insert rate limiter and their snapshots."""
+    """Replay buffer shards and their snapshots. The shards' samples-per-insert rate limiter takes
+    its ratio from the training schedule (sac.batch_size x train.updates_per_transition)."""
 
     capacity: int = setting(1_000_000, "transitions, summed over shards", ge=1)
     num_shards: int = setting(1, "replay shards (each one Ray actor in distributed mode)", ge=1)
-    samples_per_insert: float | None = setting(
-        None,
-        "sampled rows per inserted row (Reverb's rate limiter); null: sac.batch_size x "
-        "train.updates_per_transition, i.e. exactly the training schedule",
-        gt=0,
-    )
     snapshot: bool = setting(True, "write an Arrow snapshot of every shard with every checkpoint")
 
     def _check(self) -> None:

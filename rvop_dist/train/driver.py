@@ -163,11 +163,10 @@ class Components:
             )
             for i in range(num_workers)
         ]
-        # Keeps the learner from sampling ahead of the data (the other direction is TrainingLoop's).
+        # Keeps the learner from sampling ahead of the data (the other direction is TrainingLoop's):
+        # sampled rows per inserted row are the training schedule's, batch x updates per transition.
         limiter = RateLimiter(
-            samples_per_insert=(
-                cfg.replay.samples_per_insert or cfg.sac.batch_size * cfg.train.updates_per_transition
-            ),
+            samples_per_insert=cfg.sac.batch_size * cfg.train.updates_per_transition,
             min_size=max(cfg.sac.batch_size, 1),
         )
         shards = [
