@@ -184,3 +184,28 @@ def test_a_zero_direction_line_stays_one_that_holds_everywhere_without_a_warning
             np.full((1, 2, 2), 0.3),
         )
     assert not p[0, 0].any() and not d[0, 0].any() and np.isfinite(p).all()
+
+
+def test_the_guarantee_benchmark_goes_on_from_its_episodes_file(tmp_path, capsys) -> None:
+    """A stopped ``tools/safety_guarantee.py`` run is rerun with the same command: the episodes in
+    its file are read back, not run again, and the counts are the same; a cut last line reruns."""
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import safety_guarantee
+
+    log = tmp_path / "episodes.jsonl"
+    argv = ["--episodes", "2", "--filters", "lag", "--adversaries", "chaser", "--scenes", "circle:N=4,r=1"]
+    argv += ["--seconds", "0.4", "--episodes-file", str(log), "--json", str(tmp_path / "a.json")]
+    assert safety_guarantee.main(argv) == 0
+    lines = log.read_text().splitlines()
+    assert len(lines) == 2 and json.loads(lines[0])["k"] == 0
+    log.write_text(lines[0] + "\n" + lines[1][:20])  # stopped while writing the second episode
+    assert safety_guarantee.main([*argv[:-1], str(tmp_path / "b.json")]) == 0
+    assert len(log.read_text().splitlines()) == 3  # the cut line, then episode 1 run again
+    first, again = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+    assert [{**r, "seconds": 0} for r in first] == [{**r, "seconds": 0} for r in again]
+    other_seed = [*argv, "--seed", "1"]  # another seed: nothing in the file is its
+    assert safety_guarantee.main(other_seed) == 0 and len(log.read_text().splitlines()) == 5

@@ -14,7 +14,11 @@ its time and whether the filter found every constraint feasible in the second be
 is 0 onsets; each one left is listed with ``--list``.
 
     python tools/safety_guarantee.py --episodes 200 [--filters lag,holonomic] [--seconds 10]
-        [--scenes circle:N=20,r=4,random:N=10,random:N=20] [--json OUT.json]
+        [--scenes circle:N=20,r=4,random:N=10,random:N=20] [--json OUT.json] [--episodes-file E.jsonl]
+
+A long run keeps every finished episode in ``--episodes-file`` (one JSON line each, flushed); run
+the same command again and the episodes already there are read back instead of run, so a stopped
+run goes on where it stopped (a line cut by the stop is ignored and that episode runs again).
 """
 
 from __future__ import annotations
@@ -86,6 +90,23 @@ def episode(env: MultiRobotEnv, adversary, settings: SafetyConfig, scene: str, s
     return {"robots": n, "onsets": onsets, "touched": len({o["robot"] for o in onsets})}
 
 
+def read_episodes(path: Path | None, run: dict) -> dict[tuple[str, str, str, int], dict]:
+    """The finished episodes of an earlier run with the same ``run`` settings (seed, episode
+    length, overrides), by (filter, adversary, scene, k)."""
+    done: dict[tuple[str, str, str, int], dict] = {}
+    if path is None or not path.is_file():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:  # the last line of a stopped run, cut mid-write
+            continue
+        if {key: row.get(key) for key in run} != run:  # another seed, length or --set
+            continue
+        done[(row["filter"], row["adversary"], row["scene"], int(row["k"]))] = row
+    return done
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=200, help="per filter, adversary and scene")
@@ -97,7 +118,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", type=Path, help="write every count and onset here")
     p.add_argument("--list", action="store_true", help="print every contact onset")
+    p.add_argument(
+        "--episodes-file", type=Path, help="keep each finished episode here; a rerun skips those in it"
+    )
     args = p.parse_args(argv)
+    run = {"seed": args.seed, "seconds": args.seconds, "set": sorted(args.overrides)}
+    done = read_episodes(args.episodes_file, run)
+    log = args.episodes_file.open("a") if args.episodes_file else None
+    if log is not None and log.tell() and not args.episodes_file.read_bytes().endswith(b"\n"):
+        log.write("\n")  # end the cut line, so the next episode gets a line of its own
     cfg = load_config([], [f"env.episode_seconds={args.seconds}", *args.overrides])
     env = MultiRobotEnv(cfg.env, observe=False)
     base = SafetyConfig.of(cfg.safety)
@@ -110,9 +139,15 @@ def main(argv: list[str] | None = None) -> int:
                 robots = touched = 0
                 onsets: list[dict] = []
                 for k in range(args.episodes):
-                    seed = episode_seed(args.seed, scene, k)
-                    adversary = RandomPolicy(seed) if name == "random" else ChaserPolicy()
-                    result = episode(env, adversary, settings, scene, seed)
+                    result = done.get((dynamics, name, scene, k))
+                    if result is None:
+                        seed = episode_seed(args.seed, scene, k)
+                        adversary = RandomPolicy(seed) if name == "random" else ChaserPolicy()
+                        result = episode(env, adversary, settings, scene, seed)
+                        if log is not None:
+                            key = {"filter": dynamics, "adversary": name, "scene": scene, "k": k, **run}
+                            log.write(json.dumps({**key, **result}) + "\n")
+                            log.flush()
                     robots += result["robots"]
                     touched += result["touched"]
                     onsets += [dict(o, episode=k) for o in result["onsets"]]
@@ -144,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
                 if args.list:
                     for o in onsets:
                         print("   ", o)
+    if log is not None:
+        log.close()
     if args.json:
         atomic_write_text(args.json, json.dumps(rows, indent=1) + "\n")
     return 0
