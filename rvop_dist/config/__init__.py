@@ -21,7 +21,7 @@ One job per module; every name is imported from here, not from the modules:
 - ``convert``: plain data to typed sections (``from_dict``), unknown keys rejected;
 - ``checks``: scenes and the learner device, checked against the world outside the config;
 - ``load``: YAML files, overrides and their merge (``load_config``);
-- ``show``: ``to_dict``, ``dump_config`` and ``describe`` (``config show``).
+- ``show``: ``to_dict``, ``dump_config``, ``describe`` (``config show``) and ``leaf_settings``.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from rvop_dist.config.learning_sections import CurriculumPhase, ReplayConfig, SA
 from rvop_dist.config.load import load_config, load_yaml
 from rvop_dist.config.run_sections import ResourcesConfig, RolloutConfig, RunConfig
 from rvop_dist.config.safety_section import SafetyFilterConfig
-from rvop_dist.config.show import describe, dump_config, to_dict
+from rvop_dist.config.show import describe, dump_config, leaf_settings, to_dict, value_text
 from rvop_dist.config.tree import Config
 
 __all__ = [
@@ -72,8 +72,10 @@ __all__ = [
     "dump_config",
     "from_dict",
     "idle_eval_scenes",
+    "leaf_settings",
     "load_config",
     "load_yaml",
     "setting",
     "to_dict",
+    "value_text",
 ]

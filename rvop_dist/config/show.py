@@ -1,5 +1,6 @@
 """A config out again: as plain data (``to_dict``), as the run's ``config.yaml``
-(``dump_config``), and as the commented YAML of ``rvop-dist config show`` (``describe``)."""
+(``dump_config``), as the commented YAML of ``rvop-dist config show`` (``describe``), and as its
+leaf settings by dotted path (``leaf_settings``, what docs/settings.md lists)."""
 
 from __future__ import annotations
 
@@ -54,10 +55,27 @@ def describe(cfg: Any, indent: int = 0) -> str:
         choices = _choices(type(cfg), f.name)
         if choices:
             note += f" [one of: {', '.join(map(str, choices))}]"
-        text = yaml.safe_dump(to_dict(value), default_flow_style=True, width=10**9, sort_keys=False).strip()
-        text = text.removesuffix("...").strip()
-        lines.append(f"{pad}{f.name}: {text}" + (f"  # {note}" if note else ""))
+        lines.append(f"{pad}{f.name}: {value_text(value)}" + (f"  # {note}" if note else ""))
     return "\n".join(lines)
+
+
+def value_text(value: Any) -> str:
+    """A value as one line of YAML, as ``config show`` prints it (``null``, ``[]``, ``''``)."""
+    text = yaml.safe_dump(to_dict(value), default_flow_style=True, width=10**9, sort_keys=False).strip()
+    return text.removesuffix("...").strip()
+
+
+def leaf_settings(cfg: Any, prefix: str = "") -> dict[str, Any]:
+    """Every leaf setting of a config tree by its dotted path (``env.robot.radius``), with its
+    value, in ``config show``'s order; docs/settings.md says why each is a setting."""
+    leaves: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            leaves.update(leaf_settings(value, f"{prefix}{f.name}."))
+        else:
+            leaves[prefix + f.name] = value
+    return leaves
 
 
 def _first_line(doc: str) -> str:
