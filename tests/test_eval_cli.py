@@ -177,14 +177,21 @@ def test_an_episode_in_slices_and_resumed_is_the_recorded_one() -> None:
     """``EpisodeSteps`` (what idle evaluation runs): bounded slices, a save and resume in a fresh
     env, and its collision / arrival counts are ``episode_metrics``' of the recorded episode."""
     cfg = dataclasses.replace(load_config([], []).env, episode_seconds=8.0)
-    scene, seed = "circle:N=6,r=1.5", episode_seed(2, "circle:N=6,r=1.5", 1)
+    scene = "circle:N=6,r=1.5"
 
     def policy() -> OrcaPolicy:
         return OrcaPolicy(cfg, margin=-0.1)  # ORCA on too small a radius: some collide, most arrive
 
-    whole = run_episode(MultiRobotEnv(cfg, observe=False), policy(), scene=scene, seed=seed)
-    want = episode_metrics(whole.record, cfg.robot.radius)
-    assert want["success"].any() and want["collided"].any() and not want["arrived"].all()
+    # The first layout whose episode has every outcome (a success, a contact, a time-out), found
+    # here rather than fixed: which layout that is depends on the CPU's floating-point kernels.
+    for k in range(20):
+        seed = episode_seed(2, scene, k)
+        whole = run_episode(MultiRobotEnv(cfg, observe=False), policy(), scene=scene, seed=seed)
+        want = episode_metrics(whole.record, cfg.robot.radius)
+        if want["success"].any() and want["collided"].any() and not want["arrived"].all():
+            break
+    else:
+        pytest.fail("no layout of 20 gave a success, a contact and a time-out in one episode")
 
     env = MultiRobotEnv(cfg, observe=False)
     episode = EpisodeSteps.start(env, policy(), scene=scene, seed=seed)
