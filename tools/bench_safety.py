@@ -9,6 +9,8 @@ control step, interleaved so that machine noise hits all alike:
 * observation: ``compute_rvop`` + ``build_observation`` for all robots at O_max = 16 (what
   ``MultiRobotEnv`` builds per step), per robot-step = time / N;
 * filter, scene form: ``filter_actions`` for all active robots (evaluation), time / active robots;
+  then the same call with ``safety.dynamics=holonomic`` (the lines of a robot that takes the
+  velocity at once, the filter before the lag lines);
 * filter, one robot: ``filter_action`` per active robot with the others as its neighbours (the
   deploy call), per call;
 * observation, one robot: what ``RobotPolicy.observe`` computes for one robot (``compute_rvop``
@@ -21,10 +23,11 @@ how often the filter acted.
 Then the evaluation-time ratio filtered / raw on the same scene: ``--eval-episodes`` episodes of
 the shipped policy (``--checkpoint``, default models/rvop-sac-cpu, under the evaluation protocol,
 as ``rvop-dist eval``) run by the workers ``evaluate`` uses (``EpisodeWorker``, in this process),
-raw and with the filter, interleaved episode by episode on the same seeds (episode k of
-``rvop-dist eval --seed 0``). It prints the compute seconds summed over the episodes, their ratio,
-and the median over episodes of the per-control-step ratio (a filtered episode may take another
-number of steps than the raw one: the first ratio counts that, the second only the filter's cost).
+raw, with the filter and with its holonomic lines, interleaved episode by episode on the same
+seeds (episode k of ``rvop-dist eval --seed 0``). It prints the compute seconds summed over the
+episodes, their ratio, and the median over episodes of the per-control-step ratio (a filtered
+episode may take another number of steps than the raw one: the first ratio counts that, the
+second only the filter's cost).
 ``--eval-episodes 0`` skips it. Both figures are ratios of runs side by side, so a loaded machine
 shifts them less than the absolute times.
 
@@ -38,6 +41,7 @@ import argparse
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -118,6 +122,8 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
     cfg, n = env.cfg, env.num_robots
     obs_us: list[float] = []
     batch_us: list[float] = []
+    holonomic_us: list[float] = []  # the same call with the lines of a robot that takes v at once
+    holonomic = replace(config, dynamics="holonomic")
     single_us: list[float] = []
     one_obs_us: list[float] = []
     acted: list[float] = []
@@ -145,6 +151,8 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
         kw = filter_kwargs(env, config, active)
         _, out = filter_actions(actions, head, pos, vel, **kw)
         t2 = time.perf_counter()
+        filter_actions(actions, head, pos, vel, **{**kw, "config": holonomic})
+        t2h = time.perf_counter()
         rows = np.flatnonzero(active)
         del kw["active"]
         for i in rows:
@@ -152,6 +160,7 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
             nb = Neighbours(pos[others], vel[others], cfg.robot.radius, reciprocal=active[others])
             filter_action(actions[i], head[i], pos[i], vel[i], neighbours=nb, **kw)
         t3 = time.perf_counter()
+        holonomic_us.append(1e6 * (t2h - t2) / len(rows))
         picked = rows[(len(one_obs_us) + np.arange(deploy_robots)) % len(rows)]
         for i in picked:
             observe_one(env, i, pos, vel, head)
@@ -159,13 +168,19 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
         one_obs_us.append(1e6 * (t4 - t3) / len(picked))
         obs_us.append(1e6 * (t1 - t0) / n)
         batch_us.append(1e6 * (t2 - t1) / len(rows))
-        single_us.append(1e6 * (t3 - t2) / len(rows))
+        single_us.append(1e6 * (t3 - t2h) / len(rows))
         acted.append(out.changed[rows].mean())
         moved = rows[out.changed[rows]]
         if moved.size:
             delta = out.velocities[moved] - command_velocity(actions[moved], head[moved], cfg.robot.max_speed)
             change.append(float(np.linalg.norm(delta, axis=1).mean()))
-    samples = (("obs", obs_us), ("batch", batch_us), ("single", single_us), ("one_obs", one_obs_us))
+    samples = (
+        ("obs", obs_us),
+        ("batch", batch_us),
+        ("holonomic", holonomic_us),
+        ("single", single_us),
+        ("one_obs", one_obs_us),
+    )
     med = {k: statistics.median(v) for k, v in samples}
     mean_change = float(np.mean(change)) if change else 0.0
     return {
@@ -186,30 +201,30 @@ def bench_eval(scene: str, episodes: int, checkpoint: str) -> dict:
 
     raw = PolicySpec("checkpoint", checkpoint)
     cfg = eval_config(raw, [], [])
-    filtered = PolicySpec("checkpoint", checkpoint, safety=SafetyConfig.of(cfg.safety))
-    workers = {"raw": EpisodeWorker(cfg.env, raw), "filtered": EpisodeWorker(cfg.env, filtered)}
-    seconds: dict[str, list[float]] = {"raw": [], "filtered": []}
-    steps: dict[str, list[int]] = {"raw": [], "filtered": []}
+    lag = SafetyConfig.of(cfg.safety)
+    specs = {
+        "raw": raw,
+        "filtered": PolicySpec("checkpoint", checkpoint, safety=lag),
+        "holonomic": PolicySpec("checkpoint", checkpoint, safety=replace(lag, dynamics="holonomic")),
+    }
+    workers = {name: EpisodeWorker(cfg.env, spec) for name, spec in specs.items()}
+    seconds: dict[str, list[float]] = {name: [] for name in specs}
+    steps: dict[str, list[int]] = {name: [] for name in specs}
+    names = list(specs)
     for k in range(episodes):
-        order = ("raw", "filtered") if k % 2 == 0 else ("filtered", "raw")  # alternate who goes first
-        for name in order:
+        for name in names[k % 3 :] + names[: k % 3]:  # rotate who goes first
             _, _, record, sec = workers[name].run((scene, k, episode_seed(0, scene, k)))
             seconds[name].append(sec)
             steps[name].append(len(record.collided))
-    per_step = [
-        (fs / fn) / (rs / rn)
-        for fs, fn, rs, rn in zip(
-            seconds["filtered"], steps["filtered"], seconds["raw"], steps["raw"], strict=True
-        )
-    ]
-    return {
-        "episodes": episodes,
-        "raw_s": sum(seconds["raw"]),
-        "filtered_s": sum(seconds["filtered"]),
-        "raw_steps": sum(steps["raw"]),
-        "filtered_steps": sum(steps["filtered"]),
-        "per_step": statistics.median(per_step),
-    }
+
+    def per_step(name: str) -> float:
+        pairs = zip(seconds[name], steps[name], seconds["raw"], steps["raw"], strict=True)
+        return statistics.median((fs / fn) / (rs / rn) for fs, fn, rs, rn in pairs)
+
+    out: dict = {"episodes": episodes}
+    for name in specs:
+        out[f"{name}_s"], out[f"{name}_steps"] = sum(seconds[name]), sum(steps[name])
+    return out | {"per_step": per_step("filtered"), "holonomic_per_step": per_step("holonomic")}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -230,7 +245,7 @@ def main(argv: list[str] | None = None) -> None:
         "--checkpoint", default="models/rvop-sac-cpu", help="the policy of the timed evaluation"
     )
     args = parser.parse_args(argv)
-    config = SafetyConfig(margin=args.margin, horizon=args.horizon)
+    config = SafetyConfig(margin=args.margin, horizon=args.horizon)  # the default dynamics: lag
     r = bench(args.scene, args.steps, args.noise, args.seed, config, args.deploy_robots)
     print(
         f"scene {r['scene']} ({r['robots']} robots), {r['steps']} control steps, O_max 16; "
@@ -239,6 +254,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = (
         ("observation, scene form (compute_rvop + build_observation)", "obs"),
         ("filter, scene form (filter_actions)", "batch"),
+        ("filter, scene form, holonomic lines (safety.dynamics=holonomic)", "holonomic"),
         ("observation, one robot (as RobotPolicy.observe)", "one_obs"),
         ("filter, one robot (filter_action, deploy)", "single"),
     )
@@ -253,7 +269,9 @@ def main(argv: list[str] | None = None) -> None:
             f"\nevaluation of {args.checkpoint} on {args.scene}, {e['episodes']} episodes each, interleaved: "
             f"raw {e['raw_s']:.1f} s ({e['raw_steps']} steps), filtered {e['filtered_s']:.1f} s "
             f"({e['filtered_steps']} steps); filtered / raw = {e['filtered_s'] / e['raw_s']:.2f} in time, "
-            f"{e['per_step']:.2f} per control step (median over episodes)"
+            f"{e['per_step']:.2f} per control step (median over episodes); holonomic lines "
+            f"{e['holonomic_s']:.1f} s ({e['holonomic_steps']} steps), "
+            f"{e['holonomic_s'] / e['raw_s']:.2f} in time, {e['holonomic_per_step']:.2f} per control step"
         )
 
 

@@ -358,9 +358,15 @@ def _lines(
     if lag:  # the lines on the mean velocity until the contact would come, as lines on the command
         assert rows.heading is not None  # checked with the inputs
         when = contact_time(rel_pos, args[1], combined, config.horizon)
-        point, direction = lag_lines(point, direction, rows.vel, rows.heading, _gains(config, when))
-        b_point, b_dir = brake_lines(rel_pos, share, combined, rows.vel, rows.heading, config)
-        point, direction = np.concatenate([point, b_point], 1), np.concatenate([direction, b_dir], 1)
+        b_point, b_dir = brake_lines(rel_pos, share, combined)
+        # one mapping for both sets (each line is mapped on its own: the same as two calls)
+        point, direction = lag_lines(
+            np.concatenate([point, b_point], 1),
+            np.concatenate([direction, b_dir], 1),
+            rows.vel,
+            rows.heading,
+            _gains(config, np.concatenate([when, np.full(when.shape, BRAKE_TIME)], 1)),
+        )
         rows = rows._replace(
             order=np.concatenate([rows.order, rows.order], 1),
             in_range=np.concatenate([rows.in_range, rows.in_range], 1),
@@ -393,21 +399,15 @@ BRAKE_TIME = 0.25  # s: a robot's toward-speed must let it stop within its share
 
 
 def brake_lines(
-    rel_pos: FloatArray,
-    share: FloatArray,
-    combined: FloatArray,
-    velocity: FloatArray,
-    heading: FloatArray,
-    config: SafetyConfig,
+    rel_pos: FloatArray, share: FloatArray, combined: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Per neighbour: the robot's mean speed towards it over BRAKE_TIME, under the lag, is at most
-    its share of the gap / BRAKE_TIME, so that braking now still stops it in time."""
+    """Per neighbour: the robot's mean speed towards it over BRAKE_TIME is at most its share of
+    the gap / BRAKE_TIME, so that braking now still stops it in time. Lines on the mean velocity:
+    the caller maps them to the command with the lag over BRAKE_TIME (``lag_lines``)."""
     dist = np.sqrt(dot(rel_pos, rel_pos))
     n = rel_pos / np.where(dist > 0.0, dist, 1.0)[..., None]
     gap = share * (dist - combined)
-    point, direction = n * (gap / BRAKE_TIME)[..., None], perp(n)
-    when = np.full(dist.shape, BRAKE_TIME)
-    return lag_lines(point, direction, velocity, heading, _gains(config, when))
+    return n * (gap / BRAKE_TIME)[..., None], perp(n)
 
 
 def contact_time(
