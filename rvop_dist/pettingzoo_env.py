@@ -14,6 +14,7 @@ as ``rvop-dist eval --safety-filter`` does.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -82,11 +83,7 @@ class RVOpParallelEnv(ParallelEnv):
         return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
 
     def step(self, actions: dict):
-        # float64: a safety-filtered action (SafetyFilterWrapper) is not rounded to float32
-        full = np.zeros((self.env.num_robots, self.env.act_dim), dtype=np.float64)
-        for agent, action in actions.items():
-            full[self._index[agent]] = action
-        result = self.env.step(full)
+        result = self.env.step(self.actions_array(actions))
         self._record_state(result.info.collided, result.info.just_reached)
         out_obs, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         for agent in self.agents:
@@ -98,6 +95,46 @@ class RVOpParallelEnv(ParallelEnv):
             infos[agent] = {"collided": bool(result.info.collided[i])}
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         return out_obs, rewards, terminations, truncations, infos
+
+    def actions_array(self, actions: Mapping[str, Any]) -> npt.NDArray[np.float64]:
+        """The live agents' actions as the env's (N, act_dim) commands, checked first: every agent
+        in ``agents`` has one, no other agent does, and each is a finite vector of the action
+        space's shape (no broadcasting). Robots that are done get 0 (they are parked). float64: a
+        safety-filtered action (``SafetyFilterWrapper``) is not rounded to float32."""
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"actions: expected a dict {{agent: action}}, got {type(actions).__name__}")
+        names = set(actions)
+        unknown = sorted(str(a) for a in names - set(self.possible_agents))
+        if unknown:
+            raise ValueError(
+                f"actions for unknown agent(s) {unknown}: the agents are {self.possible_agents[0]} "
+                f"... {self.possible_agents[-1]}"
+            )
+        done = sorted(names - set(self.agents), key=self._index.__getitem__)
+        if done:
+            raise ValueError(
+                f"actions for agent(s) {done} that are done (terminated or truncated at an "
+                "earlier step): pass actions only for env.agents"
+            )
+        missing = [a for a in self.agents if a not in names]
+        if missing:
+            raise ValueError(f"no action for agent(s) {missing}: every agent in env.agents needs one")
+        full = np.zeros((self.env.num_robots, self.env.act_dim), dtype=np.float64)
+        for agent, action in actions.items():
+            try:
+                value = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"action of {agent}: expected {self.env.act_dim} numbers, got {action!r}"
+                ) from None
+            if value.shape != (self.env.act_dim,):
+                raise ValueError(
+                    f"action of {agent}: expected shape ({self.env.act_dim},), got {value.shape}"
+                )
+            if not np.isfinite(value).all():
+                raise ValueError(f"action of {agent}: {value.tolist()} is not finite (NaN or inf)")
+            full[self._index[agent]] = value
+        return full
 
     def render(self) -> npt.NDArray[np.uint8] | None:
         """The current state as an RGB frame (H, W, 3) uint8 with 3 s trails; None without a render mode."""
@@ -149,8 +186,8 @@ class RVOpParallelEnv(ParallelEnv):
 class SafetyFilterWrapper(BaseParallelWrapper):
     """``RVOpParallelEnv`` whose actions go through the safety filter before the physics, with what
     each robot senses (``rvop_dist.safety_env.filter_env_actions``, the evaluation filter);
-    ``infos[agent]["safety_changed"]`` says whether it changed that agent's action. An agent
-    without an action is asked to stop, and that command is filtered too."""
+    ``infos[agent]["safety_changed"]`` says whether it changed that agent's action. The actions
+    are checked as ``RVOpParallelEnv.step`` checks them, before the filter sees them."""
 
     def __init__(self, env: RVOpParallelEnv, settings: SafetyConfig | None = None) -> None:
         super().__init__(env)
@@ -159,10 +196,7 @@ class SafetyFilterWrapper(BaseParallelWrapper):
     def step(self, actions: dict):
         base = self.env.unwrapped
         assert isinstance(base, RVOpParallelEnv)
-        full = np.zeros((base.env.num_robots, base.env.act_dim))
-        for agent, action in actions.items():
-            full[base._index[agent]] = action
-        filtered, out = filter_env_actions(base.env, full, self.settings)
+        filtered, out = filter_env_actions(base.env, base.actions_array(actions), self.settings)
         result = self.env.step({agent: filtered[base._index[agent]] for agent in base.agents})
         for agent, info in result[4].items():
             info["safety_changed"] = bool(out.changed[base._index[agent]])

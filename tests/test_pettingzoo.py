@@ -122,3 +122,42 @@ def test_safety_filter_wrapper_passes_the_api_test_and_filters_as_evaluation_doe
         # the same physics as the evaluation filter's actions stepped by hand
         np.testing.assert_array_equal(wrapped.unwrapped.env.sim.positions, plain.env.sim.positions)
     assert changed > 0
+
+
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_bad_actions_are_refused_before_the_physics_moves(wrapped):
+    """Each class of bad action (not finite, a broadcast scalar, a wrong shape, not numbers, a
+    missing, unknown or finished agent, not a dict) is one error naming the agent, and the env
+    has not moved; the safety wrapper checks the same way before its filter."""
+    from rvop_dist.pettingzoo_env import SafetyFilterWrapper
+
+    base = RVOpParallelEnv(EnvConfig(episode_seconds=3.0), scene="circle:N=3,r=0.6")
+    env = SafetyFilterWrapper(base) if wrapped else base
+    env.reset(seed=1)
+    good = {a: np.zeros(2, np.float32) for a in env.agents}
+    cases = [
+        ({**good, "robot_1": np.array([np.nan, 0.0])}, ValueError, "robot_1: [nan, 0.0] is not finite"),
+        ({**good, "robot_2": [0.0, np.inf]}, ValueError, "action of robot_2: [0.0, inf] is not finite"),
+        ({**good, "robot_0": 0.5}, ValueError, "action of robot_0: expected shape (2,), got ()"),
+        ({**good, "robot_0": np.zeros(3)}, ValueError, "expected shape (2,), got (3,)"),
+        ({**good, "robot_0": "fast"}, ValueError, "action of robot_0: expected 2 numbers, got 'fast'"),
+        ({"robot_0": good["robot_0"]}, ValueError, "no action for agent(s) ['robot_1', 'robot_2']"),
+        ({**good, "robot_9": np.zeros(2)}, ValueError, "unknown agent(s) ['robot_9']"),
+        (list(good.values()), TypeError, "expected a dict {agent: action}, got list"),
+    ]
+    for actions, error, message in cases:
+        before = base.env.sim.positions.copy(), base.env.steps
+        with pytest.raises(error) as caught:
+            env.step(actions)
+        assert message in str(caught.value), (message, str(caught.value))
+        np.testing.assert_array_equal(base.env.sim.positions, before[0])
+        assert base.env.steps == before[1]
+    # drive robot_0 onto its goal (0.6 m away), then give it an action: it is done
+    while "robot_0" in env.agents:
+        goal = base.env.goals[0] - base.env.sim.positions[0]
+        heading = base.env.sim.headings[0]
+        body = np.array([[np.cos(heading), np.sin(heading)], [-np.sin(heading), np.cos(heading)]]) @ goal
+        env.step({**{a: np.zeros(2) for a in env.agents}, "robot_0": np.clip(body / 0.3, -1, 1)})
+        assert env.agents, "the episode ended before robot_0 arrived"
+    with pytest.raises(ValueError, match=r"agent\(s\) \['robot_0'\] that are done"):
+        env.step({a: np.zeros(2) for a in base.possible_agents})
