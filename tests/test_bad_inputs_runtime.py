@@ -174,6 +174,23 @@ SHAPES: list[tuple[str, dict, str]] = [
         r"obstacles.polygons\[0\]: expected shape \(k, 2\)",
     ),
     ("not obstacles", {"obstacles": [[0.0, 1.0, 0.1]]}, "obstacles: expected an Obstacles"),
+    # the scene rules: a map that would give a wrong contour is refused, not used
+    (
+        "negative radius",
+        {"obstacles": Obstacles(circles=[[2.0, 0.0, -0.3]])},
+        "obstacles: obstacle cylinder 0: radius must be positive, got -0.3",
+    ),
+    ("zero radius", {"obstacles": Obstacles(circles=[[2.0, 0.0, 0.0]])}, "radius must be positive"),
+    (
+        "clockwise polygon",
+        {"obstacles": Obstacles(polygons=(np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]]),))},
+        "obstacles: obstacle polygon 0: vertices are clockwise",
+    ),
+    (
+        "zero-length wall",
+        {"obstacles": Obstacles(walls=[[1.0, 1.0, 1.0, 1.0]])},
+        "obstacle wall 0: has zero length",
+    ),
 ]
 
 
@@ -416,3 +433,14 @@ def test_a_failed_export_leaves_nothing_behind(tmp_path: Path, monkeypatch) -> N
     with pytest.raises(RuntimeError, match="exporter crashed"):
         cli.main([*EXPORT, "--out", "p.onnx"])
     assert tree(tmp_path) == before
+
+
+def test_a_folder_loads_its_policy_npz_or_says_what_it_lacks(export_copy: Path, tmp_path: Path) -> None:
+    folder = export_copy.parent
+    np.testing.assert_array_equal(
+        call(RobotPolicy.load(folder)).action, call(RobotPolicy.load(export_copy)).action
+    )
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(FileNotFoundError, match=r"empty: a folder without policy.npz; give an export's"):
+        RobotPolicy.load(empty)

@@ -49,8 +49,16 @@ class ExportFileError(ValueError):
 
 
 def exported_paths(path: str | Path) -> tuple[Path, Path]:
-    """(npz, json) of an export, from any of its files' paths (``policy.onnx``, ``.npz`` or ``.json``)."""
+    """(npz, json) of an export, from any of its files' paths (``policy.onnx``, ``.npz`` or
+    ``.json``) or the folder that holds ``policy.npz`` (what ``rvop-dist export`` writes)."""
     path = Path(path)
+    if path.is_dir():
+        if not (path / "policy.npz").is_file():
+            raise FileNotFoundError(
+                f"{path}: a folder without policy.npz; give an export's policy.npz, .json or .onnx "
+                "(or the folder rvop-dist export wrote them to)"
+            )
+        path = path / "policy.npz"
     return path.with_suffix(".npz"), path.with_suffix(".json")
 
 

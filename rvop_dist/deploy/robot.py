@@ -38,6 +38,7 @@ from rvop_dist.obs.contours import Contours, static_contours
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, assemble_observation
 from rvop_dist.obs.rvop import compute_rvop
 from rvop_dist.safety import Neighbours, SafetyConfig, filter_action
+from rvop_dist.scenes.validation import SceneError, check_obstacles
 from rvop_dist.sim.control import differential_wheel_speeds
 
 NEIGHBOUR_FIELDS = ("x", "y", "vx", "vy", "goal_x", "goal_y")
@@ -384,10 +385,15 @@ def _checked_obstacles(obstacles: Obstacles | None) -> Obstacles:
         raise BadInputError(
             f"obstacles.polygons: expected a tuple of (k, 2) arrays, got {type(polygons).__name__}"
         )
-    return Obstacles(
+    checked = Obstacles(
         circles=_table(obstacles.circles, "obstacles.circles", CIRCLE_FIELDS, rows="N"),
         polygons=tuple(
             _table(p, f"obstacles.polygons[{k}]", VERTEX_FIELDS, rows="k") for k, p in enumerate(polygons)
         ),
         walls=_table(obstacles.walls, "obstacles.walls", WALL_FIELDS, rows="N"),
     )
+    try:  # the rules a scene file's obstacles obey: a negative radius or a clockwise polygon is
+        check_obstacles(checked)  # refused, not turned into a contour that changes the command
+    except SceneError as err:
+        raise BadInputError(f"obstacles: {err}") from None
+    return checked

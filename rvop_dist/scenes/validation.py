@@ -103,7 +103,9 @@ def check_polygon(label: str, vertices: object) -> FloatArray:
     return v
 
 
-def _check_obstacles(obstacles: Obstacles) -> None:
+def check_obstacles(obstacles: Obstacles) -> None:
+    """The obstacles' own rules (positive radii, convex counter-clockwise polygons, walls of some
+    length), raised as ``SceneError`` naming the obstacle; also ``RobotPolicy``'s map check."""
     circles = _check_shape("obstacle cylinders", obstacles.circles, (None, 3))
     for i in np.flatnonzero(circles[:, 2] <= 0.0):
         raise SceneError(f"obstacle cylinder {i}: radius must be positive, got {circles[i, 2]:g}")
@@ -171,7 +173,7 @@ def validate_layout(layout: SceneLayout, robot_radius: float) -> None:
         )
     goals = _check_shape("robot goals", layout.goals, (n, 2))
     _check_shape("robot headings", layout.headings, (n,))
-    _check_obstacles(layout.obstacles)
+    check_obstacles(layout.obstacles)
     _check_pairwise(starts, 2.0 * robot_radius, "start overlaps robot {i}")
     _check_pairwise(goals, 2.0 * robot_radius, "goal overlaps the goal of robot {i}")
     _check_points_vs_obstacles(starts, "start", layout.obstacles, robot_radius)
