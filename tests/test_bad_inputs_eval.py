@@ -82,6 +82,31 @@ BAD_INPUTS: list[tuple[str, Setup, list[str], str]] = [
     ("scene show no suffix", _existing_picture, [*SHOW, "--out", "img/s"], ".png"),
     ("render every huge", _nothing, [*RENDER, "--every", "100000", "--out", "d.gif"], "--every 100000"),
     ("render no suffix", _nothing, [*RENDER, "--out", "demo"], ".gif"),
+    # a setting that would do nothing, yet be listed as a change
+    (
+        "eval safety set, no filter",
+        _nothing,
+        [*ORCA, "--set", "safety.margin=0.5", "--out", "o"],
+        "--safety-filter",
+    ),
+    (
+        "render safety set, no filter",
+        _nothing,
+        [*RENDER, "--set", "safety.horizon=2", "--out", "d.gif"],
+        "filter is off",
+    ),
+    (
+        "eval sweep margin, goal",
+        _nothing,
+        ["eval", "--policy", "goal", *ORCA[3:], "--sweep", "orca_margin=0.1,0.2"],
+        "--policy orca",
+    ),
+    (
+        "eval config is a folder",
+        _existing_picture,
+        [*ORCA, "--config", "img", "--out", "o"],
+        "img: a folder; expected a YAML file",
+    ),
 ]
 
 

@@ -33,6 +33,8 @@ def load_config(paths: Sequence[str | Path] = (), overrides: Sequence[str] = ())
     merged: dict[str, Any] = {}
     for path in paths:
         path = Path(path)
+        if path.is_dir():
+            raise ConfigError(f"config file {path}: a folder; expected a YAML file")
         if not path.is_file():
             raise ConfigError(f"config file not found: {path}")
         data = load_yaml(path.read_text(), str(path)) or {}

@@ -123,8 +123,11 @@ def check_arguments(args: argparse.Namespace) -> None:
     if args.seed < 0:
         raise UserError(f"--seed {args.seed}: must be >= 0")
     sweep_key = (getattr(args, "sweep", None) or "").partition("=")[0].strip()
-    if sweep_key == "orca_margin" and not args.policy:
+    if sweep_key == "orca_margin" and args.policy != "orca":
         raise UserError("--sweep orca_margin needs --policy orca")
+    unused = [o for o in args.overrides if o.partition("=")[0].strip().startswith("safety.")]
+    if unused and not args.safety_filter:  # it would do nothing, yet be listed as a change
+        raise UserError(f"--set {unused[0]}: the safety filter is off; add --safety-filter to use it")
     if args.control_hz is not None and not (math.isfinite(args.control_hz) and args.control_hz > 0):
         raise UserError(f"--control-hz {args.control_hz}: must be a finite number > 0")
     if args.command == "render":
