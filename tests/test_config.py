@@ -91,6 +91,11 @@ def test_every_shipped_config_loads(path):
         ("resources.torch_threads=0", r"resources\.torch_threads: must be >= 1"),
         ("resources.learner_device=gpu", r"resources\.learner_device: 'gpu' is not cpu, cuda or cuda:N"),
         ("replay.capacity=1", r"replay\.capacity: 1 is fewer than one row per shard"),
+        (  # two shards of 150 rows cannot hold a batch of 256: the same rows trained on again and again
+            "replay.capacity=300",
+            r"replay\.capacity: 300 rows over 2 shard\(s\) is 150 per shard, below sac\.batch_size 256; "
+            r"expected at least 512",
+        ),
         ("env.scene=2-22", r"env\.scene: unknown scene '2-22' \(did you mean '2-2'"),
         (
             "train.curriculum=[{until_env_steps: 5, scenes: {0-9: 1}}]",

@@ -1,12 +1,24 @@
-"""The checks that look outside the config: every scene it names exists and yields a valid
-layout, and a local CUDA learner has a CUDA device. They run at load time so that a bad
-setting fails before a run folder, a checkpoint or a result is written."""
+"""The checks that look outside one setting: the replay holds a batch, every scene the config
+names exists and yields a valid layout, and a local CUDA learner has a CUDA device. They run at
+load time so that a bad setting fails before a run folder, a checkpoint or a result is written."""
 
 from __future__ import annotations
 
 from rvop_dist.config.errors import ConfigError
 from rvop_dist.config.learning_sections import TrainConfig
 from rvop_dist.config.tree import Config
+
+
+def check_replay_holds_a_batch(cfg: Config) -> None:
+    """Each replay shard (replay.capacity / replay.num_shards rows) holds at least one batch:
+    below that, the learner samples the same few rows again and again."""
+    per_shard = cfg.replay.capacity // cfg.replay.num_shards
+    if per_shard < cfg.sac.batch_size:
+        raise ConfigError(
+            f"replay.capacity: {cfg.replay.capacity} rows over {cfg.replay.num_shards} shard(s) is "
+            f"{per_shard} per shard, below sac.batch_size {cfg.sac.batch_size}; expected at least "
+            f"{cfg.sac.batch_size * cfg.replay.num_shards}"
+        )
 
 
 def check_local_device(cfg: Config) -> None:
