@@ -55,7 +55,12 @@ from rvop_dist.sac.networks import (
     has_goal_features,
     network_input,
 )
-from rvop_dist.train.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
+from rvop_dist.train.checkpoint import (
+    CheckpointError,
+    check_weights_fit_config,
+    latest_checkpoint,
+    load_checkpoint,
+)
 
 log = logging.getLogger(__name__)
 
@@ -314,11 +319,9 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
     npz_path, json_path = exported_paths(out)
     check_export_destination(out)
     actor, state, counters = load_actor(checkpoint)
-    if int(state["obs_dim"]) != cfg.env.obs.obs_dim:
-        raise UserError(
-            f"{checkpoint}: actor takes obs_dim {state['obs_dim']}, the config's env.obs gives "
-            f"{cfg.env.obs.obs_dim} (is --config the run's training config?)"
-        )
+    # the hidden sizes too where cfg is the run's own config.yaml (not the defaults on request)
+    sizes = run_config_path(checkpoint, allow_empty=True) is not None
+    check_weights_fit_config(state, cfg, checkpoint, sizes=sizes)
     arrays, layers = layer_arrays(actor)
     transform_arrays, input_spec = input_arrays(actor)
     arrays.update(transform_arrays)

@@ -327,6 +327,15 @@ def _foreign_learner(tmp: Path) -> None:
     torch.save({"x": torch.zeros(3)}, folder / "learner.pt")
 
 
+def _other_runs_learner(tmp: Path) -> None:
+    """The run's checkpoint holds another run's learner.pt (a 24-wide network), without its manifest."""
+    (other,) = make_run(tmp / "other", "sac.hidden_sizes=[24]")
+    (folder,) = (tmp / "run" / "checkpoints").glob("ckpt-*")
+    remove_manifest(folder)
+    shutil.copy(other / "learner.pt", folder / "learner.pt")
+    shutil.rmtree(tmp / "other")
+
+
 def _unrelated(name: str) -> Callable[[Path], None]:
     def write(tmp: Path) -> None:
         (tmp / name).write_text('{"mine": true}\n')
@@ -343,6 +352,18 @@ BAD_EXPORTS: list[tuple[str, Setup, list[str], str]] = [
     ("unrelated npz", _run_and(_unrelated("p.npz")), [*EXPORT, "--out", "p.onnx"], "p.npz"),
     ("unrelated onnx", _run_and(_unrelated("p.onnx")), [*EXPORT, "--out", "p.onnx"], "p.onnx"),
     ("foreign learner", _run_and(_foreign_learner), [*EXPORT, "--out", "p.onnx"], "missing keys"),
+    (
+        "another run's learner",
+        _run_and(_other_runs_learner),
+        [*EXPORT, "--out", "p.onnx"],
+        "hidden sizes [24], the config gives obs_dim 180 (env.obs) and hidden sizes [32, 32] (sac)",
+    ),
+    (
+        "another run's learner, eval",
+        _run_and(_other_runs_learner),
+        ["eval", "--checkpoint", "run", "--scenes", "circle:N=2,r=1.5", "--episodes", "1", "--out", "o"],
+        "weights from another run, or --config not the run's training config",
+    ),
     ("empty run config", _run_and(_empty_config), [*EXPORT, "--out", "p.onnx"], "config.yaml is empty"),
     ("comment-only config", _run_and(_comment_config), [*EXPORT, "--out", "p.onnx"], "config.yaml is empty"),
     ("no run config", _run_and(_no_config), [*EXPORT, "--out", "p.onnx"], "--allow-default-config"),
@@ -444,3 +465,17 @@ def test_a_folder_loads_its_policy_npz_or_says_what_it_lacks(export_copy: Path, 
     empty.mkdir()
     with pytest.raises(FileNotFoundError, match=r"empty: a folder without policy.npz; give an export's"):
         RobotPolicy.load(empty)
+
+
+def test_a_checkpoint_without_its_manifest_is_said_to_have_none(tmp_path: Path, monkeypatch) -> None:
+    """Results name what their hash is of: a checkpoint without manifest.json is named by its
+    learner.pt, and the table's line says "no manifest" instead of "manifest sha256"."""
+    monkeypatch.chdir(tmp_path)
+    (folder,) = make_run(tmp_path / "run")
+    remove_manifest(folder)
+    argv = ["eval", "--checkpoint", "run", "--protocol", "training", "--scenes", "circle:N=2,r=1.5"]
+    assert cli.main([*argv, "--episodes", "1", "--no-progress", "--out", "o"]) == 0
+    row = json.loads((tmp_path / "o" / "results.json").read_text())["circle:N=2,r=1.5"]
+    assert row["checkpoint_hashed"] == "learner.pt"
+    text = (tmp_path / "o" / "results.md").read_text()
+    assert "(no manifest; learner.pt sha256 " in text and "manifest sha256" not in text

@@ -30,7 +30,7 @@ from rvop_dist.config import UserError
 from rvop_dist.eval.arguments import add_eval_parsers, check_arguments, check_every
 from rvop_dist.eval.output_folder import output_folder
 from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, resumed_scenes, set_aside
-from rvop_dist.eval.policies import PolicySpec, checkpoint_identity, eval_config
+from rvop_dist.eval.policies import PolicySpec, checkpoint_identity, eval_config, run_config_path
 from rvop_dist.eval.provenance import provenance, provenance_line
 from rvop_dist.eval.writers import emit, json_row, markdown_table, write_outputs
 from rvop_dist.protocol import protocol_fields, protocol_header
@@ -51,7 +51,7 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
             raise FileNotFoundError(f"--checkpoint {args.checkpoint}: no such file or folder")
         from rvop_dist.train.checkpoint import load_checkpoint
 
-        load_checkpoint(Path(args.checkpoint))  # a damaged checkpoint fails now, naming its file
+        state, _ = load_checkpoint(Path(args.checkpoint))  # a damaged checkpoint fails now, naming its file
         # Resolved once: a run that trains on must not hand later workers a newer checkpoint.
         spec = PolicySpec("checkpoint", str(args.checkpoint))
         spec = dataclasses.replace(spec, folder=checkpoint_identity(spec)[0])
@@ -60,6 +60,11 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
         overrides.append(f"env.control.hz={args.control_hz}")
     if args.safety_filter:  # a bad --set safety.* fails here, before any file is written
         spec = dataclasses.replace(spec, safety=SafetyConfig.of(_config(args, spec, overrides).safety))
+    if spec.kind == "checkpoint" and run_config_path(str(spec.path), allow_empty=True) is not None:
+        # the run's config.yaml describes these weights (not one beside a learner.pt from elsewhere)
+        from rvop_dist.train.checkpoint import check_weights_fit_config
+
+        check_weights_fit_config(state, _config(args, spec, overrides), args.checkpoint)
     if args.command == "render":
         return _render(args, spec, overrides)
     from rvop_dist.eval.episodes import check_episode_memory

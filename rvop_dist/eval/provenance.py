@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 from typing import Any
 
 from rvop_dist.config import control_steps
 from rvop_dist.eval.policies import PolicySpec, checkpoint_identity, config_changes, run_base_config
 from rvop_dist.safety import SafetyConfig
+from rvop_dist.train.checkpoint import MANIFEST
 
 
 def provenance(spec: PolicySpec, cfg: Any) -> dict[str, Any]:
@@ -18,11 +20,16 @@ def provenance(spec: PolicySpec, cfg: Any) -> dict[str, Any]:
     the control period the physics step really gives, and every setting that differs from the
     run's config (from the defaults without one), as JSON {key: {"run": old, "eval": new}}."""
     folder, sha = checkpoint_identity(spec)
+    # what the hash is of: a checkpoint without its manifest is named by its learner.pt alone
+    hashed = (
+        None if folder is None else ("manifest.json" if (Path(folder) / MANIFEST).is_file() else "learner.pt")
+    )
     steps, _ = control_steps(cfg.env.control.hz, cfg.env.physics.timestep)
     base, base_name = run_base_config(spec)
     return {
         "checkpoint": folder,
         "checkpoint_sha256": sha,
+        "checkpoint_hashed": hashed,
         "physics_steps_per_control": steps,
         "control_period_s": steps * cfg.env.physics.timestep,
         "config_base": base_name,
@@ -38,7 +45,7 @@ def provenance(spec: PolicySpec, cfg: Any) -> dict[str, Any]:
 def provenance_line(row: dict[str, Any]) -> str:
     """The line under each table's protocol header that says what was measured."""
     checkpoint = (
-        f"checkpoint {row['checkpoint']} (manifest sha256 {row['checkpoint_sha256'][:12]})"
+        f"checkpoint {row['checkpoint']} ({_hashed(row)} sha256 {row['checkpoint_sha256'][:12]})"
         if row.get("checkpoint")
         else "no checkpoint"
     )
@@ -46,4 +53,13 @@ def provenance_line(row: dict[str, Any]) -> str:
         f"Measured: {checkpoint}; control period {row['control_period_s']:g} s "
         f"({row['physics_steps_per_control']} physics steps); settings changed from "
         f"{row['config_base']}: {row['config_changes']}."
+    )
+
+
+def _hashed(row: dict[str, Any]) -> str:
+    """Which file the checkpoint's hash is of (rows written before this field: the manifest)."""
+    return (
+        "manifest"
+        if row.get("checkpoint_hashed", "manifest.json") == "manifest.json"
+        else "no manifest; learner.pt"
     )

@@ -254,6 +254,23 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return None
 
 
+def check_weights_fit_config(
+    state: dict[str, Any], cfg: Any, where: str | Path, *, sizes: bool = True
+) -> None:
+    """The learner state's network (obs_dim, hidden sizes) is the one ``cfg`` describes
+    (``cfg.env.obs.obs_dim``, ``cfg.sac.network_sizes``): a learner.pt from another run beside
+    this config.yaml is an error naming both, before it is evaluated or exported. ``sizes``
+    False: only the observation (``cfg`` is the defaults, which say nothing of the network)."""
+    have = (int(state["obs_dim"]), tuple(int(h) for h in state["hidden_sizes"]))
+    want = (cfg.env.obs.obs_dim, tuple(cfg.sac.network_sizes) if sizes else have[1])
+    if have != want:
+        raise CheckpointError(
+            f"{where}: the weights take obs_dim {have[0]} with hidden sizes {list(have[1])}, the "
+            f"config gives obs_dim {want[0]} (env.obs) and hidden sizes {list(want[1])} (sac): "
+            "weights from another run, or --config not the run's training config"
+        )
+
+
 def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """(learner_state, counters) of a checkpoint folder, or of a run directory's latest checkpoint.
 
