@@ -56,6 +56,7 @@ from rvop_dist.sac.networks import (
     network_input,
 )
 from rvop_dist.train.checkpoint import (
+    MANIFEST,
     CheckpointError,
     check_weights_fit_config,
     latest_checkpoint,
@@ -319,6 +320,9 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
     npz_path, json_path = exported_paths(out)
     check_export_destination(out)
     actor, state, counters = load_actor(checkpoint)
+    manifest = _manifest_sha256(Path(checkpoint))
+    if manifest is None:  # nothing ties counters.json to these weights: name none rather than borrow
+        counters = {}
     # the hidden sizes too where cfg is the run's own config.yaml (not the defaults on request)
     sizes = run_config_path(checkpoint, allow_empty=True) is not None
     check_weights_fit_config(state, cfg, checkpoint, sizes=sizes)
@@ -351,12 +355,21 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
             onnx_name=out.name,
             npz_sha256=digest,
         )
+        # the checkpoint's manifest (it ties learner.pt to counters.json), or "none"
+        meta["source"]["manifest_sha256"] = manifest or "none: the checkpoint has no manifest.json"
         atomic_write_text(staged[2], json.dumps(meta, indent=2) + "\n")
         for src, dst in zip(staged, (npz_path, out, json_path), strict=True):
             os.replace(src, dst)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return ExportedFiles(out, npz_path, json_path)
+
+
+def _manifest_sha256(checkpoint: Path) -> str | None:
+    """SHA-256 of the exported checkpoint's manifest.json (a run directory: its latest), None without one."""
+    folder = latest_checkpoint(checkpoint) if (checkpoint / "checkpoints").is_dir() else checkpoint
+    manifest = None if folder is None else folder / MANIFEST
+    return hashlib.sha256(manifest.read_bytes()).hexdigest() if manifest and manifest.is_file() else None
 
 
 def check_export_destination(out: Path) -> None:

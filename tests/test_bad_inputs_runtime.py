@@ -479,3 +479,18 @@ def test_a_checkpoint_without_its_manifest_is_said_to_have_none(tmp_path: Path, 
     assert row["checkpoint_hashed"] == "learner.pt"
     text = (tmp_path / "o" / "results.md").read_text()
     assert "(no manifest; learner.pt sha256 " in text and "manifest sha256" not in text
+
+
+def test_policy_json_names_counters_only_with_a_manifest(tmp_path: Path, monkeypatch) -> None:
+    """counters.json belongs to the weights only through the manifest: without one, policy.json
+    says so and names no update or step count."""
+    monkeypatch.chdir(tmp_path)
+    (folder,) = make_run(tmp_path / "run")
+    assert cli.main([*EXPORT, "--out", "a.onnx"]) == 0
+    source = json.loads((tmp_path / "a.json").read_text())["source"]
+    assert source["updates"] == 10 and len(source["manifest_sha256"]) == 64
+    remove_manifest(folder)
+    assert cli.main([*EXPORT, "--out", "b.onnx"]) == 0
+    source = json.loads((tmp_path / "b.json").read_text())["source"]
+    assert source["updates"] is None and source["env_steps"] is None
+    assert source["manifest_sha256"].startswith("none")
