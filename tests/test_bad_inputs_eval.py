@@ -306,3 +306,33 @@ def test_a_large_scene_file_loads_in_seconds_and_says_so(
     layout = load_scene_file(tmp_path / "big.yaml")
     assert len(layout.obstacles.circles) == 20_000
     assert "big.yaml" in capsys.readouterr().err  # a progress line for a file this size
+
+
+def test_a_second_eval_into_the_same_out_is_refused_naming_the_first(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One writer per results folder: while a live process holds OUT/eval.lock, another eval into
+    OUT is one line naming it and leaves OUT as it was; the lock of a process that is gone is
+    taken over, and a finished eval leaves no lock."""
+    import json as _json
+    import socket
+    import subprocess
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "o").mkdir()
+    first = subprocess.Popen(["sleep", "60"])
+    try:
+        lock = {"pid": first.pid, "host": socket.gethostname(), "since": "2026-12-24 10:00:00"}
+        (tmp_path / "o" / "eval.lock").write_text(_json.dumps(lock))
+        before = tree(tmp_path)
+        capsys.readouterr()
+        assert cli.main([*ORCA, "--out", "o"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"o is in use by process {first.pid}" in err[0]
+        assert "one evaluation at a time writes a results folder" in err[0]
+        assert tree(tmp_path) == before
+    finally:
+        first.kill()
+        first.wait()
+    assert cli.main([*ORCA, "--out", "o"]) == 0  # its process is gone: the lock is taken over
+    assert (tmp_path / "o" / "results.json").is_file() and not (tmp_path / "o" / "eval.lock").exists()

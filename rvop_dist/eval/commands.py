@@ -33,11 +33,15 @@ from rvop_dist.eval.partial import FILE_NAME, append_scene, env_digest, resumed_
 from rvop_dist.eval.policies import PolicySpec, checkpoint_identity, eval_config, run_config_path
 from rvop_dist.eval.provenance import provenance, provenance_line
 from rvop_dist.eval.writers import emit, json_row, markdown_table, write_outputs
+from rvop_dist.folder_lock import release_lock, take_lock
 from rvop_dist.protocol import protocol_fields, protocol_header
 from rvop_dist.safety import SafetyConfig
 from rvop_dist.train.backend import Backend, LocalBackend
 
-__all__ = ["add_eval_parsers", "run_eval_command"]  # what rvop_dist/cli.py calls
+__all__ = ["add_eval_parsers", "run_eval_command"]
+EVAL_LOCK = (
+    "eval.lock"  # one writer per results folder (rvop_dist.folder_lock)  # what rvop_dist/cli.py calls
+)
 
 
 def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backend] | None = None) -> int:
@@ -86,6 +90,23 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
         for point in points:  # each point's settings too (control_hz=25,30: 30 Hz is not realisable)
             _config(args, spec, [*overrides, *point.overrides])
     args.out = output_folder(args, spec)
+    lock = Path(args.out) / EVAL_LOCK
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    take_lock(lock, "one evaluation at a time writes a results folder")  # a second writer: refused
+    try:
+        return _evaluate_into_out(args, spec, scenes, overrides, make_backend)
+    finally:
+        release_lock(lock)
+
+
+def _evaluate_into_out(
+    args: argparse.Namespace,
+    spec: PolicySpec,
+    scenes: Sequence[str],
+    overrides: list[str],
+    make_backend: Callable[[], Backend] | None,
+) -> int:
+    """The evaluation itself, once every argument is checked and ``--out`` is this process's."""
     partial = Path(args.out) / FILE_NAME
     if not args.resume and (previous := set_aside(partial)) is not None:
         print(

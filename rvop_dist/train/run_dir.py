@@ -22,12 +22,11 @@ import hashlib
 import json
 import logging
 import os
-import socket
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from rvop_dist.config import Config, UserError, dump_config, idle_eval_scenes
+from rvop_dist.folder_lock import refuse_if_locked, release_lock, take_lock
 from rvop_dist.io import atomic_write_text, check_output_folder
 from rvop_dist.train.checkpoint import (
     latest_checkpoint,
@@ -43,6 +42,7 @@ log = logging.getLogger(__name__)
 RUN_FILES = ("config.yaml", "metrics.csv", "checkpoints", "tb")  # any of these: the folder holds a run
 ACTION_DIM = 2  # (v, omega) per robot
 LOCK = "run.lock"
+ONE_RUN = "one run at a time trains in a folder"
 SCENE_HASHES = "scene_files.json"
 
 
@@ -58,10 +58,7 @@ class RunPlan:
 
     def release(self) -> None:
         """Give up the run folder's lock (if this process holds it)."""
-        path = self.run_dir / LOCK
-        holder = _read_lock(path)
-        if holder is not None and holder.get("pid") == os.getpid() and holder.get("host") == _host():
-            path.unlink(missing_ok=True)
+        release_lock(self.run_dir / LOCK)
 
 
 def holds_run(run_dir: Path) -> bool:
@@ -73,7 +70,7 @@ def check_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = Fa
     run_dir = Path(cfg.run.run_dir)
     check_output_folder(run_dir, "run.run_dir")
     _check_memory(cfg)
-    _refuse_if_locked(run_dir)
+    refuse_if_locked(run_dir / LOCK, ONE_RUN)
     if not resume:
         if holds_run(run_dir):
             raise RunDirError(
@@ -136,7 +133,7 @@ def start_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = Fa
     if plan.checkpoint is not None:
         _check_exact_resume(plan.checkpoint)
     plan.run_dir.mkdir(parents=True, exist_ok=True)
-    _take_lock(plan.run_dir)
+    take_lock(plan.run_dir / LOCK, ONE_RUN)
     try:
         if resume:
             recover_checkpoints(plan.run_dir)
@@ -146,74 +143,6 @@ def start_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = Fa
         plan.release()
         raise
     return plan
-
-
-# --------------------------------------------------------------------------- the lock
-
-
-def _host() -> str:
-    return socket.gethostname()
-
-
-def _read_lock(path: Path) -> dict | None:
-    """The lock's holder; None: no lock; {}: unreadable (being written, or damaged)."""
-    try:
-        holder = json.loads(path.read_text())
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError):
-        return {}
-    return holder if isinstance(holder, dict) else {}
-
-
-def _lock_holder(run_dir: Path) -> str | None:
-    """Who holds ``run_dir``'s lock, if a live process does ("process 123 on host h since ...")."""
-    holder = _read_lock(Path(run_dir) / LOCK)
-    if holder is None:
-        return None
-    pid, host = holder.get("pid"), holder.get("host")
-    who = f"process {pid} on {host} since {holder.get('since', '?')}"
-    if host != _host() or not isinstance(pid, int):
-        return who  # another machine sharing the folder: no way to tell, so it counts as live
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return None
-    except PermissionError:  # alive, another user's
-        return who
-    return who
-
-
-def _refuse_if_locked(run_dir: Path) -> None:
-    who = _lock_holder(run_dir)
-    if who is not None:
-        raise RunDirError(
-            f"{run_dir} is in use by {who}: one run at a time trains in a folder; wait for it to end "
-            f"or stop it (if that process is gone, delete {Path(run_dir) / LOCK})"
-        )
-
-
-def _take_lock(run_dir: Path) -> None:
-    path = Path(run_dir) / LOCK
-    me = json.dumps({"pid": os.getpid(), "host": _host(), "since": time.strftime("%Y-%m-%d %H:%M:%S")})
-    for _ in range(3):
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            _refuse_if_locked(run_dir)
-            stale = _read_lock(path) or {}
-            log.warning(
-                "%s: taking over the lock of process %s on %s, which is gone",
-                run_dir,
-                stale.get("pid"),
-                stale.get("host"),
-            )
-            path.unlink(missing_ok=True)
-            continue
-        with os.fdopen(fd, "w") as fh:
-            fh.write(me)
-        return
-    raise RunDirError(f"{run_dir}: could not take {path} (another process keeps taking it)")
 
 
 # --------------------------------------------------------------------------- what a resume must fit
