@@ -82,6 +82,31 @@ BAD_INPUTS: list[tuple[str, Setup, list[str], str]] = [
     ("scene show no suffix", _existing_picture, [*SHOW, "--out", "img/s"], ".png"),
     ("render every huge", _nothing, [*RENDER, "--every", "100000", "--out", "d.gif"], "--every 100000"),
     ("render no suffix", _nothing, [*RENDER, "--out", "demo"], ".gif"),
+    # a cluster address that does not answer: one line at once, not retries for ever or a traceback
+    (
+        "launch address",
+        _nothing,
+        ["launch", "--workers", "1", *LAUNCH[2:], "--address", "127.0.0.1:1"],
+        "no Ray cluster",
+    ),
+    (
+        "launch ray://",
+        _nothing,
+        ["launch", "--workers", "1", *LAUNCH[2:], "--address", "ray://127.0.0.1:1"],
+        "answers",
+    ),
+    (
+        "eval ray address",
+        _nothing,
+        [*ORCA, "--backend", "ray", "--address", "127.0.0.1:1", "--out", "o"],
+        "no Ray cluster",
+    ),
+    (
+        "eval address form",
+        _nothing,
+        [*ORCA, "--backend", "ray", "--address", "head", "--out", "o"],
+        "HOST:PORT",
+    ),
     # a setting that would do nothing, yet be listed as a change
     (
         "eval safety set, no filter",

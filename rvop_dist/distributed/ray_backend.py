@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import socket
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,7 +23,7 @@ from typing import Any, Generic, TypeVar
 import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from rvop_dist.config import EnvConfig, ResourcesConfig, RolloutConfig, SACConfig, TrainConfig
+from rvop_dist.config import EnvConfig, ResourcesConfig, RolloutConfig, SACConfig, TrainConfig, UserError
 from rvop_dist.distributed.actors import (
     ACTOR_FAILURES,
     LearnerActor,
@@ -48,6 +49,27 @@ TaskOut = TypeVar("TaskOut")
 REPLAY_SHARD_RESTARTS = 3
 
 
+REACH_TIMEOUT_S = 10.0  # how long a cluster address may take to accept a TCP connection
+
+
+def check_reachable(address: str, timeout: float = REACH_TIMEOUT_S) -> None:
+    """A ``HOST:PORT`` or ``ray://HOST:PORT`` address must accept a TCP connection within
+    ``timeout``: ray.init would otherwise retry for ever (HOST:PORT) or fail after half a minute
+    with a traceback (ray://). "auto" (found by Ray itself) is not checked here."""
+    if address == "auto":
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise UserError(f"--address {address}: expected auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as err:
+        raise UserError(
+            f"--address {address}: no Ray cluster answers there ({err.strerror or err}); "
+            f"is its head node running (ray start --head) and the port open?"
+        ) from None
+
+
 def connect_ray(address: str | None, *, num_cpus: int) -> bool:
     """Join ``address`` ("auto" or "HOST:PORT"), or with None start a private local Ray of
     ``num_cpus`` CPUs with the dashboard off (``address="local"``: private even if another
@@ -67,6 +89,7 @@ def connect_ray(address: str | None, *, num_cpus: int) -> bool:
             namespace="rvop-dist",
         )
     else:
+        check_reachable(address)
         ray.init(address=address, namespace="rvop-dist", configure_logging=False)
     # ray.init replaces the SIGTERM handler with sys.exit; a caller's own handler (the CLI's: stop
     # like Ctrl-C, with a final checkpoint) comes back. Without one, Ray's stays (it runs atexit).

@@ -90,29 +90,31 @@ def run_eval_command(args: argparse.Namespace, make_backend: Callable[[], Backen
         for point in points:  # each point's settings too (control_hz=25,30: 30 Hz is not realisable)
             _config(args, spec, [*overrides, *point.overrides])
     args.out = output_folder(args, spec)
+    # Where the episodes run first: joining a cluster can fail, and --out is not touched before.
+    backend = make_backend() if make_backend is not None else LocalBackend(processes=args.workers or 1)
     lock = Path(args.out) / EVAL_LOCK
-    lock.parent.mkdir(parents=True, exist_ok=True)
-    take_lock(lock, "one evaluation at a time writes a results folder")  # a second writer: refused
     try:
-        return _evaluate_into_out(args, spec, scenes, overrides, make_backend)
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        take_lock(lock, "one evaluation at a time writes a results folder")  # a second writer: refused
+    except BaseException:
+        backend.shutdown()
+        raise
+    try:
+        return _evaluate_into_out(args, spec, scenes, overrides, backend)
     finally:
         release_lock(lock)
 
 
 def _evaluate_into_out(
-    args: argparse.Namespace,
-    spec: PolicySpec,
-    scenes: Sequence[str],
-    overrides: list[str],
-    make_backend: Callable[[], Backend] | None,
+    args: argparse.Namespace, spec: PolicySpec, scenes: Sequence[str], overrides: list[str], backend: Backend
 ) -> int:
-    """The evaluation itself, once every argument is checked and ``--out`` is this process's."""
+    """The evaluation itself, once every argument is checked and ``--out`` is this process's;
+    ``backend`` is shut down once the episodes are done."""
     partial = Path(args.out) / FILE_NAME
     if not args.resume and (previous := set_aside(partial)) is not None:
         print(
             f"previous partial results moved to {previous} (use --resume to continue them)", file=sys.stderr
         )
-    backend = make_backend() if make_backend is not None else LocalBackend(processes=args.workers or 1)
     try:
         if args.sweep:
             return _sweep(args, spec, scenes, overrides, backend)
