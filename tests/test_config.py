@@ -106,6 +106,8 @@ def test_every_shipped_config_loads(path):
             r"train\.curriculum\[0\]\.scenes: needs at least one",
         ),
         ("env.gate_ratio=1.5", r"env\.gate_ratio: must be < 1"),
+        ("sac.hidden_sizes=[5000]", r"sac\.hidden_sizes: must each be <= 4096, got 5000"),
+        ("sac.hidden_sizes=[8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8]", r"17 layers; at most 16"),
     ],
 )
 def test_ranges_are_checked_at_load_with_the_dotted_key(override, message):
@@ -202,3 +204,11 @@ def test_safety_section_defaults_are_the_filters_and_set_overrides_them():
     assert SafetyConfig.of(cfg.safety) == SafetyConfig(margin=0.05, horizon=1.0, obstacle_horizon=0.5)
     with pytest.raises(ConfigError, match="safety.horizon"):
         load_config([], ["safety.horizon=0"])
+
+
+def test_a_config_file_of_megabytes_is_refused_before_it_is_parsed(tmp_path):
+    """3,000,000 hidden sizes (9 MB of YAML) once took minutes of parsing before any check."""
+    big = tmp_path / "big.yaml"
+    big.write_text("sac:\n  hidden_sizes: [" + ", ".join(["8"] * 400_000) + "]\n")
+    with pytest.raises(ConfigError, match=r"big\.yaml: 1\.1 MiB; a config is a few KB \(at most 1 MiB\)"):
+        load_config([big])

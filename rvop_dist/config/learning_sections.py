@@ -8,6 +8,8 @@ from typing import Literal
 
 from rvop_dist.config.fields import FieldError, Section, setting
 
+MAX_LAYERS = 16  # hidden layers of sac.hidden_sizes (the paper's network has 4)
+
 
 @dataclass(frozen=True, slots=True)
 class SACConfig(Section):
@@ -16,7 +18,9 @@ class SACConfig(Section):
     preset: Literal["cpu", "paper", "custom"] = setting(
         "cpu", "network sizes: cpu = 2 x 128, paper = 4 x 1024, custom = sac.hidden_sizes"
     )
-    hidden_sizes: tuple[int, ...] = setting((), "hidden layer widths, only read for preset custom", ge=1)
+    hidden_sizes: tuple[int, ...] = setting(
+        (), f"hidden layer widths, only read for preset custom (at most {MAX_LAYERS} layers)", ge=1, le=4096
+    )
     gamma: float = setting(0.99, "discount factor", ge=0, lt=1)
     tau: float = setting(
         0.005,
@@ -63,6 +67,8 @@ class SACConfig(Section):
     def _check(self) -> None:
         if self.preset == "custom" and not self.hidden_sizes:
             raise FieldError(self, "hidden_sizes", "must be set when sac.preset is 'custom'")
+        if len(self.hidden_sizes) > MAX_LAYERS:  # bounded before a network is built
+            raise FieldError(self, "hidden_sizes", f"{len(self.hidden_sizes)} layers; at most {MAX_LAYERS}")
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,6 +15,8 @@ from rvop_dist.config.errors import ConfigError
 from rvop_dist.config.tree import Config
 from rvop_dist.strict_yaml import StrictLoader
 
+MAX_CONFIG_BYTES = 2**20
+
 
 def load_yaml(text: str, source: str) -> Any:
     """Parse YAML ``text`` strictly; errors raise ``ConfigError`` starting with ``source``."""
@@ -37,6 +39,12 @@ def load_config(paths: Sequence[str | Path] = (), overrides: Sequence[str] = ())
             raise ConfigError(f"config file {path}: a folder; expected a YAML file")
         if not path.is_file():
             raise ConfigError(f"config file not found: {path}")
+        size = path.stat().st_size
+        if size > MAX_CONFIG_BYTES:  # parsing megabytes of YAML takes minutes before any check
+            raise ConfigError(
+                f"config file {path}: {size / 2**20:.1f} MiB; a config is a few KB (at most "
+                f"{MAX_CONFIG_BYTES // 2**20} MiB)"
+            )
         data = load_yaml(path.read_text(), str(path)) or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
