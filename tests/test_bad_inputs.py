@@ -403,6 +403,28 @@ def test_resume_with_another_replay_capacity_is_refused_before_writing(tmp_path:
     assert tree(tmp_path) == before
 
 
+@pytest.mark.parametrize("name", ["checkpoints", "metrics.csv"])
+def test_a_read_only_part_of_the_run_is_refused_before_training(
+    name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--resume once trained the whole segment, then lost it at the final checkpoint's
+    PermissionError. os.access is what the check asks (patched: this suite may run as root, whom
+    permissions do not stop)."""
+    import os
+
+    from rvop_dist.train import run_dir
+
+    make_run(tmp_path / "run")
+    blocked = tmp_path / "run" / name
+    real = os.access
+    monkeypatch.setattr(run_dir.os, "access", lambda p, mode: Path(p) != blocked and real(p, mode))
+    before = tree(tmp_path)
+    capsys.readouterr()
+    assert cli.main(["launch", "--local", "--resume", str(tmp_path / "run")]) == 2
+    assert f"{blocked} is not writable" in capsys.readouterr().err
+    assert tree(tmp_path) == before
+
+
 def test_non_finite_losses_stop_with_one_clear_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

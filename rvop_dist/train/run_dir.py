@@ -65,6 +65,25 @@ def holds_run(run_dir: Path) -> bool:
     return any((Path(run_dir) / name).exists() for name in RUN_FILES)
 
 
+# what a resumed run writes into: found read-only only at the final checkpoint, the segment is lost
+WRITTEN_FOLDERS, WRITTEN_FILES = ("checkpoints", "kept", "tb"), ("metrics.csv", "config.yaml")
+
+
+def _check_writable(run_dir: Path) -> None:
+    for name in WRITTEN_FOLDERS:
+        path = run_dir / name
+        if path.is_dir() and not os.access(path, os.W_OK | os.X_OK):
+            raise RunDirError(
+                f"--resume {run_dir}: {path} is not writable (the run writes there); fix its permissions"
+            )
+    for name in WRITTEN_FILES:
+        path = run_dir / name
+        if path.exists() and not os.access(path, os.W_OK):
+            raise RunDirError(
+                f"--resume {run_dir}: {path} is not writable (the run writes it); fix its permissions"
+            )
+
+
 def check_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = False) -> RunPlan:
     """Everything about the run folder that can fail, checked without writing a file."""
     run_dir = Path(cfg.run.run_dir)
@@ -83,6 +102,7 @@ def check_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = Fa
             f"--resume {run_dir}: no run there (no config.yaml); start one with "
             f"launch --set run.run_dir={run_dir}"
         )
+    _check_writable(run_dir)
     folder = latest_checkpoint(run_dir)  # warns when it falls back past a damaged one
     if folder is None:
         log.warning("--resume: %s has no checkpoint yet; the run starts again from step 0", run_dir)
