@@ -192,3 +192,14 @@ def test_a_key_given_twice_is_an_error(tmp_path: Path) -> None:
 def test_start_on_goal_and_absurd_coordinates_are_rejected(tmp_path: Path, edit, message: str) -> None:
     with pytest.raises(SceneError, match=message):
         load_scene_file(write(tmp_path, yaml.safe_dump(mutate(edit))))
+
+
+def test_a_scene_file_of_more_robots_than_mujoco_can_hold_fails_at_validation(tmp_path):
+    """10,000 robots once passed validation and failed in MuJoCo about 250 s later."""
+    from rvop_dist.scenes.validation import MAX_ROBOTS
+
+    rows = "\n".join(f"  - {{start: [{i}, 0], goal: [{i}, 5]}}" for i in range(MAX_ROBOTS + 1))
+    path = tmp_path / "crowd.yaml"
+    path.write_text("robots:\n" + rows + "\n")
+    with pytest.raises(ValueError, match=f"{MAX_ROBOTS + 1} robots, more than the {MAX_ROBOTS}"):
+        make_layout(str(path), 0)

@@ -17,7 +17,9 @@ from rvop_dist.layout import FloatArray, Obstacles, SceneLayout
 
 _EPS = 1e-9  # m; below this a length counts as zero
 MAX_ATTEMPTS = 20  # draws of one generated scene before its last error is raised
-MAX_ROBOTS = 10_000  # per scene: every control step compares every pair (5e7 pairs here)
+# per scene: MuJoCo cannot allocate the data of a 2,000-robot scene here (1,600 build in 14 s),
+# so the bound sits well below, and a scene file of 10,000 robots fails at once, not 250 s later
+MAX_ROBOTS = 1_000
 MAX_OBSTACLES = 1_000_000  # per scene (a 10 MB scene file holds about 150 000)
 _PAIR_BLOCK = 4_000_000  # distances per block of the pairwise check: memory stays ~100 MB at any N
 
