@@ -237,7 +237,8 @@ def _check_learner_fits(state: dict, cfg: Config, folder: Path) -> None:
     if saved != wanted:
         raise RunDirError(
             f"--resume: {folder / 'learner.pt'} holds networks for (obs_dim, act_dim, hidden sizes) {saved}, "
-            f"the config asks for {wanted}; drop the --set that changed sac.preset/sac.hidden_sizes/env.obs"
+            f"the config asks for {wanted}; resume with the run's own sac.preset, sac.hidden_sizes and "
+            "env.obs settings (drop the --set or --config that changed them)"
         )
 
 
