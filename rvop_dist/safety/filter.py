@@ -358,18 +358,21 @@ def _lines(
     if lag:  # the lines on the mean velocity until the contact would come, as lines on the command
         assert rows.heading is not None  # checked with the inputs
         when = contact_time(rel_pos, args[1], combined, config.horizon)
-        b_point, b_dir = brake_lines(rel_pos, share, combined)
+        # the mean velocity is a mix of the command and the velocity now: no faster than either
+        fastest = np.maximum(max_speed, np.sqrt(dot(rows.vel, rows.vel)))
+        b_point, b_dir = brake_lines(rel_pos, share, combined, fastest)
+        k = b_point.shape[1]  # the neighbours, nearest first, up to the farthest whose line can bind
         # one mapping for both sets (each line is mapped on its own: the same as two calls)
         point, direction = lag_lines(
             np.concatenate([point, b_point], 1),
             np.concatenate([direction, b_dir], 1),
             rows.vel,
             rows.heading,
-            _gains(config, np.concatenate([when, np.full(when.shape, BRAKE_TIME)], 1)),
+            _gains(config, np.concatenate([when, np.full(when[:, :k].shape, BRAKE_TIME)], 1)),
         )
         rows = rows._replace(
-            order=np.concatenate([rows.order, rows.order], 1),
-            in_range=np.concatenate([rows.in_range, rows.in_range], 1),
+            order=np.concatenate([rows.order, rows.order[:, :k]], 1),
+            in_range=np.concatenate([rows.in_range, rows.in_range[:, :k]], 1),
         )
     # A line whose forbidden side misses the speed disc (det(d, p) <= -v_max) never binds: drop it,
     # and move the remaining lines to the front so the LP loops over fewer slots.
@@ -399,15 +402,21 @@ BRAKE_TIME = 0.25  # s: a robot's toward-speed must let it stop within its share
 
 
 def brake_lines(
-    rel_pos: FloatArray, share: FloatArray, combined: FloatArray
+    rel_pos: FloatArray, share: FloatArray, combined: FloatArray, fastest: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """Per neighbour: the robot's mean speed towards it over BRAKE_TIME is at most its share of
     the gap / BRAKE_TIME, so that braking now still stops it in time. Lines on the mean velocity:
-    the caller maps them to the command with the lag over BRAKE_TIME (``lag_lines``)."""
+    the caller maps them to the command with the lag over BRAKE_TIME (``lag_lines``).
+
+    A line whose bound is at least ``fastest`` (B,), the fastest the mean velocity can be, never
+    binds: the columns (neighbours, nearest first) after the last that can bind in any row are
+    left out, so fewer lines are mapped and solved; the result is the same."""
     dist = np.sqrt(dot(rel_pos, rel_pos))
     n = rel_pos / np.where(dist > 0.0, dist, 1.0)[..., None]
-    gap = share * (dist - combined)
-    return n * (gap / BRAKE_TIME)[..., None], perp(n)
+    bound = share * (dist - combined) / BRAKE_TIME
+    binding = np.flatnonzero((bound < fastest[:, None]).any(axis=0))
+    k = int(binding[-1]) + 1 if binding.size else 0
+    return n[:, :k] * bound[:, :k, None], perp(n[:, :k])
 
 
 def contact_time(
