@@ -209,3 +209,26 @@ def test_the_guarantee_benchmark_goes_on_from_its_episodes_file(tmp_path, capsys
     assert [{**r, "seconds": 0} for r in first] == [{**r, "seconds": 0} for r in again]
     other_seed = [*argv, "--seed", "1"]  # another seed: nothing in the file is its
     assert safety_guarantee.main(other_seed) == 0 and len(log.read_text().splitlines()) == 5
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    v=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
+    v0=st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)),
+    heading=st.floats(-3.2, 3.2),
+    k_f=st.floats(0, 1),
+    k_s=st.floats(0, 1),
+)
+def test_the_mean_velocity_is_never_faster_than_the_bound_the_braking_lines_are_pruned_with(
+    v, v0, heading, k_f, k_s
+) -> None:
+    """w = (I - K) v + K v0, K = k_f h h^T + k_s h' h'^T, |v| <= v_max: |w| <= hypot(v_max, |v0|),
+    the bound past which a braking line cannot bind (filter._lines drops those)."""
+    v_arr, v0_arr = np.array(v), np.array(v0)
+    if np.hypot(*v_arr) > 1.0:
+        v_arr = v_arr / np.hypot(*v_arr)
+    h = np.array([np.cos(heading), np.sin(heading)])
+    across = np.array([-h[1], h[0]])
+    k = k_f * np.outer(h, h) + k_s * np.outer(across, across)
+    w = (np.eye(2) - k) @ v_arr + k @ v0_arr
+    assert np.hypot(*w) <= np.sqrt(1.0 + v0_arr @ v0_arr) + 1e-12

@@ -358,8 +358,9 @@ def _lines(
     if lag:  # the lines on the mean velocity until the contact would come, as lines on the command
         assert rows.heading is not None  # checked with the inputs
         when = contact_time(rel_pos, args[1], combined, config.horizon)
-        # the mean velocity is a mix of the command and the velocity now: no faster than either
-        fastest = np.maximum(max_speed, np.sqrt(dot(rows.vel, rows.vel)))
+        # the mean velocity mixes the command and the velocity now, axis by axis (heading,
+        # across): each component is at most the larger of theirs, so |w| <= hypot(v_max, |v0|)
+        fastest = np.sqrt(max_speed**2 + dot(rows.vel, rows.vel))
         b_point, b_dir = brake_lines(rel_pos, share, combined, fastest)
         k = b_point.shape[1]  # the neighbours, nearest first, up to the farthest whose line can bind
         # one mapping for both sets (each line is mapped on its own: the same as two calls)
