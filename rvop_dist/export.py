@@ -44,7 +44,7 @@ from torch import nn
 
 from rvop_dist.config import Config, UserError, load_config, to_dict
 from rvop_dist.deploy.network import FORMAT, FORMAT_VERSION, exported_paths
-from rvop_dist.eval.policies import run_config_path
+from rvop_dist.eval.policies import checkpoint_hash, run_config_path
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_file
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, SELF_DIM, SLOT_DIM
 from rvop_dist.sac.networks import (
@@ -320,7 +320,8 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
     npz_path, json_path = exported_paths(out)
     check_export_destination(out)
     actor, state, counters = load_actor(checkpoint)
-    manifest = _manifest_sha256(Path(checkpoint))
+    _, sha, hashed = checkpoint_hash(Path(checkpoint))
+    manifest = sha if hashed == MANIFEST else None
     if manifest is None:  # nothing ties counters.json to these weights: name none rather than borrow
         counters = {}
     # the hidden sizes too where cfg is the run's own config.yaml (not the defaults on request)
@@ -363,13 +364,6 @@ def export_policy(checkpoint: str | Path, out: str | Path, cfg: Config) -> Expor
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return ExportedFiles(out, npz_path, json_path)
-
-
-def _manifest_sha256(checkpoint: Path) -> str | None:
-    """SHA-256 of the exported checkpoint's manifest.json (a run directory: its latest), None without one."""
-    folder = latest_checkpoint(checkpoint) if (checkpoint / "checkpoints").is_dir() else checkpoint
-    manifest = None if folder is None else folder / MANIFEST
-    return hashlib.sha256(manifest.read_bytes()).hexdigest() if manifest and manifest.is_file() else None
 
 
 def check_export_destination(out: Path) -> None:

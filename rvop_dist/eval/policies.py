@@ -210,22 +210,27 @@ def run_config_path(
     return None
 
 
-def checkpoint_identity(spec: PolicySpec) -> tuple[str | None, str | None]:
-    """(resolved checkpoint folder, SHA-256 of its manifest.json) of a checkpoint policy, so a
-    result names exactly what it measured; (None, None) for ORCA. A checkpoint written before
-    manifests existed is named by the SHA-256 of its learner.pt."""
+def checkpoint_identity(spec: PolicySpec) -> tuple[str | None, str | None, str | None]:
+    """(resolved checkpoint folder, SHA-256, the file hashed) of a checkpoint policy, so a result
+    names exactly what it measured; (None, None, None) for ORCA and the goal baseline."""
     if spec.kind != "checkpoint":
-        return None, None
+        return None, None, None
+    return checkpoint_hash(Path(str(spec.folder or spec.path)))
+
+
+def checkpoint_hash(path: Path) -> tuple[str, str, str]:
+    """(resolved folder, SHA-256, the file hashed) of a checkpoint folder or a run directory's
+    latest: its manifest.json, or without one (written before manifests, or lost) its learner.pt."""
     from rvop_dist.train.checkpoint import MANIFEST, CheckpointError, latest_checkpoint
 
-    folder = Path(str(spec.folder or spec.path))
+    folder = path
     if (folder / "checkpoints").is_dir():
         found = latest_checkpoint(folder)
         if found is None:
             raise CheckpointError(f"{folder}: no checkpoint found under {folder / 'checkpoints'}")
         folder = found
     named = folder / MANIFEST if (folder / MANIFEST).is_file() else folder / "learner.pt"
-    return str(folder.resolve()), hashlib.sha256(named.read_bytes()).hexdigest()
+    return str(folder.resolve()), hashlib.sha256(named.read_bytes()).hexdigest(), named.name
 
 
 def config_changes(base: Config, cfg: Config) -> dict[str, dict[str, Any]]:

@@ -6,24 +6,18 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 from typing import Any
 
 from rvop_dist.config import control_steps
 from rvop_dist.eval.policies import PolicySpec, checkpoint_identity, config_changes, run_base_config
 from rvop_dist.safety import SafetyConfig
-from rvop_dist.train.checkpoint import MANIFEST
 
 
 def provenance(spec: PolicySpec, cfg: Any) -> dict[str, Any]:
     """What a result measured, as row fields: the checkpoint folder and its manifest's SHA-256,
     the control period the physics step really gives, and every setting that differs from the
     run's config (from the defaults without one), as JSON {key: {"run": old, "eval": new}}."""
-    folder, sha = checkpoint_identity(spec)
-    # what the hash is of: a checkpoint without its manifest is named by its learner.pt alone
-    hashed = (
-        None if folder is None else ("manifest.json" if (Path(folder) / MANIFEST).is_file() else "learner.pt")
-    )
+    folder, sha, hashed = checkpoint_identity(spec)  # without a manifest: its learner.pt's hash
     steps, _ = control_steps(cfg.env.control.hz, cfg.env.physics.timestep)
     base, base_name = run_base_config(spec)
     return {
