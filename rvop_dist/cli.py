@@ -91,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR")
     launch.add_argument("--learner-device", default=None, help="cpu or cuda")
     launch.add_argument(
+        "--learners",
+        type=int,
+        default=None,
+        help="Ray: N learner processes that share each gradient step (resources.learners)",
+    )
+    launch.add_argument(
         "--accept-changed-scenes",
         action="store_true",
         help="with --resume: train on scene files that changed since the launch (refused otherwise)",
@@ -268,6 +274,8 @@ def _launch(args: argparse.Namespace) -> int:
         overrides.append("rollout.num_workers=0")
     if args.learner_device:
         overrides.append(f"resources.learner_device={args.learner_device}")
+    if args.learners is not None:
+        overrides.append(f"resources.learners={args.learners}")
     cfg = load_config(paths, overrides)
     accept = bool(args.accept_changed_scenes)
     check_run_dir(cfg, resume=bool(args.resume), accept_changed_scenes=accept)  # before Ray starts
@@ -284,7 +292,7 @@ def _launch(args: argparse.Namespace) -> int:
             cfg.resources,
             address=args.address,
             num_workers=cfg.rollout.num_workers,
-            num_shards=cfg.replay.num_shards,
+            num_shards=cfg.total_shards,
         )
     try:
         summary = run(cfg, backend, resume=bool(args.resume), accept_changed_scenes=accept)

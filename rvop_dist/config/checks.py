@@ -1,5 +1,6 @@
-"""The checks that look outside one setting: the replay holds a batch, every scene the config
-names exists and yields a valid layout, and a local CUDA learner has a CUDA device. They run at
+"""The checks that look outside one setting: the replay holds a batch, a learner group splits the
+batch and the shards evenly, every scene the config names exists and yields a valid layout, and
+a local CUDA learner has a CUDA device. They run at
 load time so that a bad setting fails before a run folder, a checkpoint or a result is written."""
 
 from __future__ import annotations
@@ -10,14 +11,39 @@ from rvop_dist.config.tree import Config
 
 
 def check_replay_holds_a_batch(cfg: Config) -> None:
-    """Each replay shard (replay.capacity / replay.num_shards rows) holds at least one batch:
+    """Each replay shard (replay.capacity over every shard of the run) holds at least one batch:
     below that, the learner samples the same few rows again and again."""
-    per_shard = cfg.replay.capacity // cfg.replay.num_shards
+    shards = cfg.total_shards
+    per_shard = cfg.replay.capacity // shards
     if per_shard < cfg.sac.batch_size:
         raise ConfigError(
-            f"replay.capacity: {cfg.replay.capacity} rows over {cfg.replay.num_shards} shard(s) is "
+            f"replay.capacity: {cfg.replay.capacity} rows over {shards} shard(s) is "
             f"{per_shard} per shard, below sac.batch_size {cfg.sac.batch_size}; expected at least "
-            f"{cfg.sac.batch_size * cfg.replay.num_shards}"
+            f"{cfg.sac.batch_size * shards}"
+        )
+
+
+def check_learner_group(cfg: Config) -> None:
+    """``resources.learners`` N > 1: every learner samples sac.batch_size / N rows from its own
+    replay.num_shards shard actors, and the group needs Ray (one process each)."""
+    n = cfg.resources.learners
+    if n == 1:
+        return
+    if cfg.rollout.num_workers == 0:
+        raise ConfigError(
+            f"resources.learners: {n} learners need Ray, one process each; local mode runs one "
+            "(launch with --workers N, or set resources.learners to 1)"
+        )
+    if cfg.resources.replay_in_learner:
+        raise ConfigError(
+            f"resources.learners: {n}, but resources.replay_in_learner hosts the shards in one "
+            "learner; a group samples shard actors (set replay_in_learner to false)"
+        )
+    rows = cfg.sac.batch_size
+    if rows % cfg.total_shards:  # each learner's share, batch / N, splits over its own shards
+        raise ConfigError(
+            f"sac.batch_size: {rows} rows do not split evenly between {n} learners with "
+            f"{cfg.replay.num_shards} shard(s) each; expected a multiple of {cfg.total_shards}"
         )
 
 

@@ -77,7 +77,9 @@ class ReplayConfig(Section):
     its ratio from the training schedule (sac.batch_size x train.updates_per_transition)."""
 
     capacity: int = setting(1_000_000, "transitions, summed over shards", ge=1)
-    num_shards: int = setting(1, "replay shards (each one Ray actor in distributed mode)", ge=1)
+    num_shards: int = setting(
+        1, "replay shards of each learner (each one Ray actor in distributed mode)", ge=1
+    )
     snapshot: bool = setting(True, "write an Arrow snapshot of every shard with every checkpoint")
 
     def _check(self) -> None:

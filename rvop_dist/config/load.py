@@ -9,7 +9,12 @@ from typing import Any
 
 import yaml
 
-from rvop_dist.config.checks import check_local_device, check_replay_holds_a_batch, check_scenes
+from rvop_dist.config.checks import (
+    check_learner_group,
+    check_local_device,
+    check_replay_holds_a_batch,
+    check_scenes,
+)
 from rvop_dist.config.convert import from_dict
 from rvop_dist.config.errors import ConfigError
 from rvop_dist.config.tree import Config
@@ -62,6 +67,7 @@ def load_config(paths: Sequence[str | Path] = (), overrides: Sequence[str] = ())
         node[parts[-1]] = load_yaml(raw, f"override {item!r}")
     cfg = from_dict(Config, merged)
     check_replay_holds_a_batch(cfg)
+    check_learner_group(cfg)
     check_scenes(cfg)
     check_local_device(cfg)
     return cfg

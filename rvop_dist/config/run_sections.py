@@ -37,6 +37,13 @@ class ResourcesConfig(Section):
         factory=dict, help="extra Ray resources of the learner, e.g. {learner: 1}", gt=0
     )
     torch_threads: int = setting(1, "torch threads of the learner", ge=1)
+    learners: int = setting(
+        1,
+        "Ray: learner processes that take each gradient step together (torch.distributed, one "
+        "all-reduce per update), each on sac.batch_size / learners rows from its own replay shards",
+        ge=1,
+        le=64,
+    )
     placement_timeout_s: float = setting(60.0, "longest wait for cluster resources (s)", gt=0)
     placement_wait: bool = setting(
         False,

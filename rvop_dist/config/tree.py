@@ -25,3 +25,8 @@ class Config(Section):
     resources: ResourcesConfig = setting(factory=ResourcesConfig)
     run: RunConfig = setting(factory=RunConfig)
     safety: SafetyFilterConfig = setting(factory=SafetyFilterConfig)
+
+    @property
+    def total_shards(self) -> int:
+        """Replay shards in the run: replay.num_shards for each learner of the group."""
+        return self.replay.num_shards * self.resources.learners

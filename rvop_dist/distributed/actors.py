@@ -8,7 +8,9 @@ wire bytes (``wire.py``), so the methods that send or take a chunk say so in the
 * ``ReplayShardActor``: a ``ReplayShard``; after a restart by Ray it reloads its last Arrow
   snapshot from the run's latest checkpoint.
 * ``LearnerActor``: a ``LearnerLoop`` whose ``ShardSampler`` draws ``batch / S`` rows from every
-  shard actor, keeping one request in flight per shard so sampling overlaps the gradient step. With
+  shard actor, keeping one request in flight per shard so sampling overlaps the gradient step.
+  In a learner group (``resources.learners``) each actor is one member (``join_group``) and
+  samples only its own shards. With
   ``resources.replay_in_learner`` it hosts the shards itself instead (``host_shards``): chunks
   arrive on a second thread (the ``replay`` concurrency group) while ``train`` runs, and sampling
   is a local call, so no shard process, no sample round trips and no batch encoding.
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import threading
 import warnings
 from collections.abc import Callable
@@ -30,6 +33,7 @@ import ray
 import torch
 
 from rvop_dist.distributed.wire import decode_batch, encode_batch
+from rvop_dist.sac.group import LearnerGroup
 from rvop_dist.train.backend import TaskRunner
 from rvop_dist.train.checkpoint import CheckpointError, latest_checkpoint
 from rvop_dist.train.idle_eval import EvalSlice
@@ -189,6 +193,20 @@ class LearnerActor:
         self.loop = LearnerLoop(*args, **kwargs)
         self.hosted: list[ReplayShard] = []  # shards living in this process (replay_in_learner)
         self.hosted_lock = threading.Lock()  # inserts (replay thread) vs samples (train thread)
+
+    def free_address(self) -> str:
+        """HOST:PORT on this actor's node where a learner group can meet (rank 0 listens there;
+        the port is free now, and torch.distributed binds it moments later)."""
+        host = ray.util.get_node_ip_address()
+        with socket.socket() as probe:
+            probe.bind((host, 0))
+            return f"{host}:{probe.getsockname()[1]}"
+
+    def join_group(self, address: str, rank: int, size: int, timeout_s: float) -> int:
+        """Become learner ``rank`` of ``size``; returns once every member has joined."""
+        device = str(self.loop.learner.device)
+        self.loop.join_group(LearnerGroup(rank, size, address=address, device=device, timeout_s=timeout_s))
+        return rank
 
     def connect_shards(self, shards: list[Any]) -> int:
         """Sample from these ReplayShardActor handles, with prefetch."""

@@ -2,7 +2,8 @@
 
 Layout (the one of Ape-X, Horgan et al. 2018: replay next to the learner, actors spread):
 
-* **Learner group**: one ``STRICT_PACK`` placement group holding the learner bundle and one
+* **Learner group**: one ``STRICT_PACK`` placement group holding the learner bundle (one per
+  learner with ``resources.learners``, so their all-reduce stays on one node too) and one
   bundle per replay shard, so sampling never crosses the network. The learner bundle asks for
   the custom ``learner`` resource when the cluster has one (the GPU node of ``cluster/aws.yaml``),
   otherwise a sliver of the head-node marker, so on a CPU-only cluster the learner, the shards'
@@ -73,17 +74,19 @@ class NodeInfo:
 class Demand:
     """What one run asks for. Bundles are Ray resource dicts (``CPU``, ``GPU``, custom names)."""
 
-    learner_bundle: dict[str, float]
+    learner_bundle: dict[str, float]  # per learner
     replay_bundle: dict[str, float]  # per shard; empty when replay_cpus == 0 (shards share bundle 0)
     num_shards: int
     rollout_cpus: float
     num_workers: int
+    num_learners: int = 1
 
     @property
     def group_bundles(self) -> list[dict[str, float]]:
-        """The learner group's bundles: index 0 the learner, then one per shard (if non-empty)."""
+        """The learner group's bundles: the learners first (index = rank), then one per shard (if
+        non-empty)."""
         shards = [dict(self.replay_bundle) for _ in range(self.num_shards)] if self.replay_bundle else []
-        return [dict(self.learner_bundle), *shards]
+        return [dict(self.learner_bundle) for _ in range(self.num_learners)] + shards
 
     @property
     def group_total(self) -> dict[str, float]:
@@ -98,7 +101,8 @@ class Demand:
         return total
 
     def describe(self) -> str:
-        return f"{self.num_workers} rollout actors + learner + {self.num_shards} replay shards"
+        learners = "learner" if self.num_learners == 1 else f"{self.num_learners} learners"
+        return f"{self.num_workers} rollout actors + {learners} + {self.num_shards} replay shards"
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,9 +116,9 @@ def make_demand(
 ) -> Demand:
     """Bundles for ``cfg`` on a cluster of ``nodes``.
 
-    The learner reserves ``torch_threads`` CPUs, one GPU when ``learner_device`` is CUDA, plus
-    ``learner_resources``; ``learner: 1`` is added when any node offers it. Without a learner
-    node the group is pinned to the head (when the head can hold it).
+    Each learner reserves ``torch_threads`` CPUs, one GPU when ``learner_device`` is CUDA, plus
+    ``learner_resources``; ``learner: 1`` (shared by the learners) is added when any node offers
+    it. Without a learner node the group is pinned to the head (when the head can hold it).
     """
     if num_workers < 0 or num_shards < 1:
         raise ValueError(f"need num_workers >= 0 and num_shards >= 1, got {num_workers}, {num_shards}")
@@ -123,9 +127,9 @@ def make_demand(
         learner["GPU"] = 1.0
     learner.update({k: float(v) for k, v in cfg.learner_resources.items()})
     if any(n.has(LEARNER_RESOURCE) for n in nodes):
-        learner.setdefault(LEARNER_RESOURCE, 1.0)
+        learner.setdefault(LEARNER_RESOURCE, 1.0 / cfg.learners)
     replay = {"CPU": float(cfg.replay_cpus)} if cfg.replay_cpus > 0 else {}
-    demand = Demand(learner, replay, num_shards, float(cfg.rollout_cpus), num_workers)
+    demand = Demand(learner, replay, num_shards, float(cfg.rollout_cpus), num_workers, cfg.learners)
     if LEARNER_RESOURCE not in learner:
         head = next((n for n in nodes if n.is_head), None)
         if head is not None and _fits(demand.group_total, head.resources):
@@ -252,13 +256,15 @@ class Placement:
             else:
                 strategy = "SPREAD"
             return {"num_cpus": self.demand.rollout_cpus, "scheduling_strategy": strategy}
-        if role == "learner":
-            bundle, bundle_index = self.demand.learner_bundle, 0
+        if role == "learner":  # index = rank in the learner group
+            if not 0 <= index < self.demand.num_learners:
+                raise ValueError(f"learner index {index} outside 0..{self.demand.num_learners - 1}")
+            bundle, bundle_index = self.demand.learner_bundle, index
         elif role == "replay":
             if not 0 <= index < self.demand.num_shards:
                 raise ValueError(f"replay shard index {index} outside 0..{self.demand.num_shards - 1}")
             bundle = self.demand.replay_bundle or {"CPU": 0.0}
-            bundle_index = 1 + index if self.demand.replay_bundle else 0
+            bundle_index = self.demand.num_learners + index if self.demand.replay_bundle else 0
         else:
             raise ValueError(f"unknown role {role!r}; expected 'rollout', 'replay' or 'learner'")
         custom = {k: v for k, v in bundle.items() if k not in ("CPU", "GPU")}
@@ -277,7 +283,7 @@ class Placement:
             counts[nid[:8]] = counts.get(nid[:8], 0) + 1
         spread = ", ".join(f"{k} x{v}" for k, v in counts.items()) or "none"
         return (
-            f"learner + {self.demand.num_shards} replay shards on {self.plan.learner_node[:8]} "
+            f"{self.demand.describe().split(' + ', 1)[1]} on {self.plan.learner_node[:8]} "
             f"{_bundle_text(self.demand.group_total)}; rollouts: {spread}"
         )
 

@@ -190,12 +190,48 @@ class HostedShard:
         return f"HostedShard({self.index})"
 
 
+class LearnerGroupLost(RuntimeError):
+    """A member of the learner group was lost; the others cannot step without it."""
+
+
+class _GroupCall(RayFuture[T]):
+    """One call on every learner of a group: waited on through rank 0's reference (the members run
+    in lockstep, so rank 0 finishes last or fails with the others); ``result()`` is rank 0's
+    answer, after every member's has come back without an error."""
+
+    def __init__(self, refs: list[Any]) -> None:
+        super().__init__(refs[0])
+        self.refs = refs
+
+    def result(self) -> T:
+        answers, lost = [], []
+        for rank, ref in enumerate(self.refs):
+            try:
+                answers.append(ray.get(ref))
+            except Exception as err:  # a dead actor, or a survivor whose collective lost its peer
+                lost.append(f"learner {rank}: {type(err).__name__}: {str(err).splitlines()[0][:200]}")
+        if lost:
+            raise LearnerGroupLost(
+                f"the learner group lost a member ({'; '.join(lost)}). The run stops without a new "
+                "checkpoint; the last one stays, and `rvop-dist launch --resume RUN_DIR` goes on from it"
+            )
+        return answers[0]
+
+
 class RayLearner:
-    def __init__(self, actor: Any) -> None:
-        self.actor = actor
+    """The learner actor, or a group of them (``resources.learners``): every member trains and
+    loads state; rank 0 publishes the weights and gives the state for checkpoints (the members'
+    are identical)."""
+
+    def __init__(self, actors: list[Any]) -> None:
+        self.actors = actors
+        self.actor = actors[0]
+
+    def _all(self, calls: list[Any]) -> Future[Any]:
+        return RayFuture(calls[0]) if len(calls) == 1 else _GroupCall(calls)
 
     def train(self, num_updates: int, *, progress: float) -> Future[dict[str, float]]:
-        return RayFuture(self.actor.train.remote(num_updates, progress=progress))
+        return self._all([a.train.remote(num_updates, progress=progress) for a in self.actors])
 
     def get_weights(self) -> Future[PolicyWeights]:
         return RayFuture(self.actor.get_weights.remote())
@@ -204,7 +240,7 @@ class RayLearner:
         return RayFuture(self.actor.state_dict.remote())
 
     def load_state_dict(self, state: dict[str, Any]) -> Future[None]:
-        return RayFuture(self.actor.load_state_dict.remote(state))
+        return self._all([a.load_state_dict.remote(state) for a in self.actors])
 
 
 class RayTask(Generic[TaskIn, TaskOut]):
@@ -251,6 +287,11 @@ def actor_options(
             options["resources"] = dict(resources.learner_resources)
         return options
     raise ValueError(f"unknown actor role {role!r}")
+
+
+# A learner group's collectives wait this long for a lost member before they fail (and joining
+# waits this long for every member to start).
+GROUP_TIMEOUT_S = 120.0
 
 
 class RayBackend:
@@ -372,30 +413,43 @@ class RayBackend:
         seed: int,
         torch_threads: int,
         shards: Sequence[ShardHandle],
+        learners: int = 1,
     ) -> RayLearner:
         hosted = [shard for shard in shards if isinstance(shard, HostedShard)]
         actors = [shard.actor for shard in shards if isinstance(shard, RayShard)]
         if len(hosted) + len(actors) != len(shards) or (hosted and actors):
             kinds = sorted({type(shard).__name__ for shard in shards})
             raise TypeError(f"the Ray learner takes shard actors or hosted shards, not {kinds}")
-        actor = self.start_actor(
-            "learner",
-            0,
-            LearnerActor,
-            cfg,
-            obs_dim=obs_dim,
-            act_dim=act_dim,
-            device=device,
-            seed=seed,
-            torch_threads=torch_threads,
-        )
+        if learners > 1 and (hosted or len(actors) % learners):
+            raise ValueError(f"{learners} learners split shard actors evenly, got {len(shards)} shards")
+        # Every member is built with the same seed: the same initial weights and noise stream.
+        members = [
+            self.start_actor(
+                "learner",
+                rank,
+                LearnerActor,
+                cfg,
+                obs_dim=obs_dim,
+                act_dim=act_dim,
+                device=device,
+                seed=seed,
+                torch_threads=torch_threads,
+            )
+            for rank in range(learners)
+        ]
+        if learners > 1:  # they meet at rank 0's node; join_group returns once all have joined
+            address = ray.get(members[0].free_address.remote())
+            timeout = GROUP_TIMEOUT_S
+            joins = [m.join_group.remote(address, r, learners, timeout) for r, m in enumerate(members)]
+            ray.get(joins, timeout=GROUP_TIMEOUT_S)
         if hosted:  # the shards live in the learner's process and die with it (it does not restart)
-            ray.get(actor.host_shards.remote([shard.spec for shard in hosted]))
+            ray.get(members[0].host_shards.remote([shard.spec for shard in hosted]))
             for shard in hosted:
-                shard.learner = actor
-        else:
-            ray.get(actor.connect_shards.remote(actors))  # it samples the shards itself, with prefetch
-        return RayLearner(actor)
+                shard.learner = members[0]
+        else:  # each member samples its own slice of the shards itself, with prefetch
+            per = len(actors) // learners
+            ray.get([m.connect_shards.remote(actors[r * per : (r + 1) * per]) for r, m in enumerate(members)])
+        return RayLearner(members)
 
     def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> RayTask[TaskIn, TaskOut]:
         # Tasks are deterministic functions of their input: one lost with its actor is retried.

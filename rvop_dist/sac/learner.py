@@ -16,6 +16,7 @@ from torch import nn
 
 from rvop_dist.config import SACConfig
 from rvop_dist.sac import losses
+from rvop_dist.sac.group import LearnerGroup
 from rvop_dist.sac.networks import TanhGaussianActor, TwinQCritic
 from rvop_dist.types import Batch, PolicyWeights
 
@@ -41,6 +42,20 @@ def lr_factor(schedule: str, progress: float, final_fraction: float) -> float:
     raise ValueError(f"unknown lr_schedule {schedule!r}")
 
 
+def _merge_moments(parts: list[torch.Tensor]) -> tuple[float, torch.Tensor, torch.Tensor]:
+    """(count, mean, M2) of the union of samples given as [count, mean..., M2...] rows (Chan et al.)."""
+    dim = (len(parts[0]) - 1) // 2
+    n, mean, m2 = 0.0, torch.zeros(dim, dtype=torch.float64), torch.zeros(dim, dtype=torch.float64)
+    for part in parts:
+        k, part_mean, part_m2 = float(part[0]), part[1 : 1 + dim], part[1 + dim :]
+        total = n + k
+        delta = part_mean - mean
+        mean = mean + delta * (k / total)
+        m2 = m2 + part_m2 + delta**2 * (n * k / total)
+        n = total
+    return n, mean, m2
+
+
 class SACLearner:
     """Soft actor-critic with twin critics, Polyak targets and a learned temperature.
 
@@ -53,6 +68,9 @@ class SACLearner:
         total_updates: length of the linear LR schedule in gradient updates, for a caller that
             does not set ``progress`` (the training loop sets it from the env steps, so the
             schedule ends where the run does).
+        group: this learner's place in a data-parallel group (``sac/group.py``): each update
+            then takes its share of the batch, and every learner of the group, built with the
+            same seed, applies the same step. None: a learner on its own.
     """
 
     def __init__(
@@ -64,8 +82,10 @@ class SACLearner:
         device: str | torch.device = "cpu",
         seed: int = 0,
         total_updates: int | None = None,
+        group: LearnerGroup | None = None,
     ) -> None:
         self.cfg = cfg
+        self.group = group
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.device = torch.device(device)
         self.total_updates = total_updates
@@ -121,6 +141,25 @@ class SACLearner:
         names = ("obs", "action", "reward", "next_obs", "done")
         return {n: torch.as_tensor(getattr(batch, n), dtype=torch.float32).to(self.device) for n in names}
 
+    def _noise(self, rows: int) -> torch.Tensor:
+        """The policy noise for ``rows`` rows. In a group every learner draws the whole batch's
+        noise from the stream they share and keeps its own rows, so the group's noise is the one
+        a single learner would draw for the whole batch."""
+        size, rank = (1, 0) if self.group is None else (self.group.size, self.group.rank)
+        noise = torch.randn((rows * size, self.act_dim), generator=self.generator, device=self.device)
+        return noise[rank * rows : (rank + 1) * rows]
+
+    def _average_over_group(
+        self, modules: tuple[nn.Module | torch.Tensor, ...], values: list[torch.Tensor]
+    ) -> list[torch.Tensor]:
+        """In a group: the gradients of ``modules`` and the statistics ``values`` averaged over
+        every learner (one all-reduce). Alone: ``values`` as they are."""
+        if self.group is None:
+            return values
+        params = [p for m in modules for p in ([m] if isinstance(m, torch.Tensor) else m.parameters())]
+        grads = [p.grad for p in params if p.grad is not None]
+        return list(self.group.average(grads, torch.stack([v.detach() for v in values])).unbind())
+
     def _set_learning_rates(self) -> float:
         progress = self.progress
         if progress is None and self.cfg.lr_schedule != "constant":
@@ -138,7 +177,7 @@ class SACLearner:
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Twin-critic loss against the soft Bellman target; returns (loss, q1)."""
         with torch.no_grad():
-            next_action, next_log_prob = self.actor(t["next_obs"], generator=self.generator)
+            next_action, next_log_prob = self.actor(t["next_obs"], noise=self._noise(len(t["next_obs"])))
             next_q1, next_q2 = self.critic_target(t["next_obs"], next_action)
             target = losses.critic_target(
                 t["reward"], t["done"], next_q1, next_q2, next_log_prob, alpha, self.cfg.gamma
@@ -184,7 +223,7 @@ class SACLearner:
 
         self.critic.requires_grad_(False)  # the actor's gradient must not reach the critics
         try:
-            new_action, log_prob = self.actor(t["obs"], generator=self.generator)
+            new_action, log_prob = self.actor(t["obs"], noise=self._noise(len(t["obs"])))
             # the critic loss's observation features, detached: a constant for the actor's gradient
             q1_pi, q2_pi = self.critic.from_obs_features(t["obs_features"].detach(), new_action)
             actor_loss = losses.actor_loss(log_prob, q1_pi, q2_pi, alpha)
@@ -197,18 +236,13 @@ class SACLearner:
         critic_loss.backward()
         actor_loss.backward()
         alpha_loss.backward()
+        losses_now = self._average_over_group(
+            (self.critic, self.actor, self.log_alpha),
+            [critic_loss, actor_loss, alpha_loss, -log_prob.detach().mean(), q1.detach().mean()],
+        )
         grad_norms = self._clip_gradients()
 
-        stats = torch.stack(
-            [
-                critic_loss.detach(),
-                actor_loss.detach(),
-                alpha_loss.detach(),
-                -log_prob.detach().mean(),
-                q1.detach().mean(),
-                *grad_norms,
-            ]
-        ).tolist()  # one device sync for every metric
+        stats = torch.stack([v.detach() for v in losses_now] + grad_norms).tolist()  # one device sync
         if not all(math.isfinite(v) for v in stats):
             return self._skip(stats, factor)
 
@@ -227,10 +261,11 @@ class SACLearner:
         """The critic half of ``update`` (sac.policy_delay > 1): step the critics and the targets."""
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
+        losses_now = self._average_over_group((self.critic,), [critic_loss, q1.detach().mean()])
         grad_norms = []
         if self.cfg.grad_clip is not None:
             grad_norms = [nn.utils.clip_grad_norm_(self.critic.parameters(), self.cfg.grad_clip)]
-        raw = torch.stack([critic_loss.detach(), q1.detach().mean(), *grad_norms]).tolist()
+        raw = torch.stack([v.detach() for v in losses_now] + grad_norms).tolist()
         actor_loss, alpha_loss, entropy, actor_grad_norm = self._last_actor_stats
         stats: list[float | None] = [raw[0], actor_loss, alpha_loss, entropy, raw[1]]
         if grad_norms:
@@ -254,6 +289,10 @@ class SACLearner:
         n = float(len(x))
         batch_mean = x.mean(0)
         batch_m2 = ((x - batch_mean) ** 2).sum(0)
+        if self.group is not None:  # the whole batch's statistics: every share's, merged in rank order
+            n, batch_mean, batch_m2 = _merge_moments(
+                self.group.gather(torch.cat([torch.tensor([n], dtype=torch.float64), batch_mean, batch_m2]))
+            )
         total = self.obs_count + n
         delta = batch_mean - self.obs_mean
         self.obs_mean += delta * (n / total)

@@ -151,15 +151,18 @@ class TanhGaussianActor(nn.Module):
         obs: torch.Tensor,
         deterministic: bool = False,
         generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (B, obs_dim) -> action (B, act_dim) in [-1, 1], log_prob (B,).
 
         ``deterministic`` returns tanh(mu) (and its log-density). ``generator`` makes the
-        noise reproducible without touching torch's global RNG.
+        noise reproducible without touching torch's global RNG; ``noise`` (B, act_dim) is the
+        standard normal draw itself (a learner group draws it for the whole batch).
         """
         mu, log_std = self.distribution_params(obs)
-        noise = None
-        if not deterministic:
+        if deterministic:
+            noise = None
+        elif noise is None:
             noise = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
         return squash_sample(mu, log_std, noise)
 

@@ -136,6 +136,7 @@ class Backend(Protocol):
         seed: int,
         torch_threads: int,
         shards: Sequence[ShardHandle],
+        learners: int = 1,
     ) -> LearnerHandle: ...
     def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> TaskHandle[TaskIn, TaskOut]: ...
     def task_parallelism(self) -> int: ...
@@ -334,7 +335,10 @@ class LocalBackend:
         seed: int,
         torch_threads: int,
         shards: Sequence[ShardHandle],
+        learners: int = 1,
     ) -> LearnerHandle:
+        if learners != 1:  # the config check refuses it first (config/checks.py)
+            raise ValueError(f"local mode runs one learner, not a group of {learners}")
         from rvop_dist.train.learner_loop import LearnerLoop
         from rvop_dist.train.sampler import LocalSource, ShardSampler
 

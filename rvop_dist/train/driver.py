@@ -148,7 +148,7 @@ class Components:
         learner_seed, shard_seeds = seeds.spawn(2)
         obs_dim = cfg.env.obs.obs_dim
         num_workers = max(1, cfg.rollout.num_workers)
-        num_shards = cfg.replay.num_shards
+        num_shards = cfg.total_shards
         safety = SafetyConfig.of(cfg.safety) if cfg.safety.in_training else None
         workers = [
             backend.rollout_worker(
@@ -189,12 +189,14 @@ class Components:
             seed=int(learner_seed.generate_state(1)[0]),
             torch_threads=cfg.resources.torch_threads,
             shards=shards,
+            learners=cfg.resources.learners,
         )
         log.info(
-            "run %s: %d rollout worker(s), %d replay shard(s), backend %s, git %s",
+            "run %s: %d rollout worker(s), %d replay shard(s), %d learner(s), backend %s, git %s",
             run_dir,
             num_workers,
             num_shards,
+            cfg.resources.learners,
             type(backend).__name__,
             _git_sha(),
         )

@@ -246,9 +246,9 @@ def _check_snapshots(cfg: Config, folder: Path) -> None:
     """Snapshots that fit this replay config; a missing one is a loud warning (its shard starts empty)."""
     if not cfg.replay.snapshot:
         return
-    capacity = cfg.replay.capacity // cfg.replay.num_shards
+    capacity = cfg.replay.capacity // cfg.total_shards
     missing = []
-    for j in range(cfg.replay.num_shards):
+    for j in range(cfg.total_shards):
         path = folder / f"replay-{j}.arrow"
         if not path.is_file():
             missing.append(path.name)
@@ -259,7 +259,7 @@ def _check_snapshots(cfg: Config, folder: Path) -> None:
             raise RunDirError(
                 f"--resume: {path} holds a replay buffer of (capacity, obs_dim, act_dim) {saved}, the config "
                 f"asks for {(capacity, cfg.env.obs.obs_dim, ACTION_DIM)} per shard; resume with the run's "
-                "replay.capacity and replay.num_shards"
+                "replay.capacity, replay.num_shards and resources.learners"
             )
     if missing:
         log.warning(
