@@ -49,3 +49,14 @@ def test_every_variant_times_real_updates(tmp_path):
     rows = json.loads(out.read_text())
     assert [row["variant"] for row in rows] == list(VARIANTS)
     assert all(row["updates_per_s"] > 0 for row in rows)
+
+
+def test_a_learner_group_is_timed_beside_one_learner(tmp_path):
+    out = tmp_path / "rows.json"
+    argv = ["--presets", "2x64", "--batches", "32", "--threads", "1", "--learners", "1", "2"]
+    main([*argv, "--repeats", "1", "--updates", "2", "--replay-rows", "256", "--json", str(out)])
+    rows = {row["learners"]: row for row in json.loads(out.read_text())}
+    assert set(rows) == {1, 2}
+    assert rows[1]["ratio"] == 1.0 and rows[1]["group_share"] == 0.0
+    assert rows[2]["updates_per_s"] > 0 and 0.0 < rows[2]["group_share"] < 1.0
+    assert rows[2]["ratio"] == pytest.approx(rows[2]["updates_per_s"] / rows[1]["updates_per_s"], rel=1e-12)

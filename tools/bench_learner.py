@@ -9,6 +9,12 @@ Observations are 180-D (RVOp), actions 2-D.
 repeats are interleaved (today, variant, today, variant, ...) so that load drifting over the run
 hits every variant alike, and each row gives its median's ratio to today's.
 
+``--learners 1 2`` also times a data-parallel learner group (``rvop_dist/sac/group.py``): N
+spawned processes, each with its own filled replay, sampling batch / N rows and taking the
+group's step (one gloo all-reduce per update), driven repeat by repeat and interleaved with the
+others. Its rows give ``learners``, the group's updates/s (rank 0's clock) and ``group_share``,
+the all-reduces' share of an update.
+
 ``plain`` is the reference of issue 26: a plain single-file SAC update of the same sizes, written
 the way a textbook implementation is (``PlainSAC`` below: twin Q networks, a tanh-Gaussian actor,
 automatic alpha, Polyak targets, three default Adams, the actor's loss backpropagated through the
@@ -23,16 +29,21 @@ features and fused Adam. With ``plain`` among the variants every row also gives 
         --variants today delay2 --repeats 9 --updates 10
     .venv/bin/python tools/bench_learner.py --presets 2x128 2x256 --batches 128 256 512 --threads 1 \
         --variants today plain --repeats 9 --updates 10   # against the plain reference
+    .venv/bin/python tools/bench_learner.py --presets 2x128 --learners 1 2 --batches 1024 --threads 1 \
+        --json -                                          # one learner against a group of two
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
+import socket
 import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -173,6 +184,65 @@ def time_updates(
     return (time.perf_counter() - start) / updates
 
 
+def _group_member(rank: int, size: int, address: str, setup: dict, pipe: Any) -> None:
+    """One learner of a benchmarked group: builds its replay and learner, then times ``k``
+    updates on its share of the batch each time the parent sends ``k`` (None: stop)."""
+    from rvop_dist.sac.group import LearnerGroup
+
+    torch.set_num_threads(setup["threads"])
+    group = LearnerGroup(rank, size, address=address, device=setup["device"])
+    try:
+        cfg = SACConfig(
+            preset="custom", hidden_sizes=setup["hidden"], batch_size=setup["batch"], **setup["settings"]
+        )
+        learner = SACLearner(
+            cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device=setup["device"], seed=0, group=group
+        )
+        replay = filled_replay(setup["replay_rows"], seed=rank)
+        share = setup["batch"] // size
+        time_updates(learner, replay, share, 2 * setup["warmup"], setup["device"])
+        pipe.send("ready")
+        while (updates := pipe.recv()) is not None:
+            reduced = group.reduce_seconds
+            per_update = time_updates(learner, replay, share, updates, setup["device"])
+            pipe.send((per_update, (group.reduce_seconds - reduced) / updates))
+    finally:
+        group.close()
+
+
+class GroupBench:
+    """``size`` spawned learner processes (a LearnerGroup on localhost), timed repeat by repeat."""
+
+    def __init__(self, size: int, setup: dict) -> None:
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            address = f"127.0.0.1:{probe.getsockname()[1]}"
+        ctx = mp.get_context("spawn")
+        self.pipes, self.procs = [], []
+        for rank in range(size):
+            mine, theirs = ctx.Pipe()
+            proc = ctx.Process(target=_group_member, args=(rank, size, address, setup, theirs), daemon=True)
+            proc.start()
+            self.pipes.append(mine)
+            self.procs.append(proc)
+        for pipe in self.pipes:
+            if pipe.recv() != "ready":
+                raise RuntimeError("a group member did not start")
+
+    def repeat(self, updates: int) -> tuple[float, float]:
+        """(seconds per update on rank 0's clock, all-reduce seconds per update on rank 0)."""
+        for pipe in self.pipes:
+            pipe.send(updates)
+        answers = [pipe.recv() for pipe in self.pipes]
+        return answers[0]
+
+    def close(self) -> None:
+        for pipe in self.pipes:
+            pipe.send(None)
+        for proc in self.procs:
+            proc.join(timeout=30)
+
+
 def time_sample(replay: ReplayBuffer, batch: int, n: int = 20) -> float:
     """Seconds per ``replay.sample(batch)``."""
     start = time.perf_counter()
@@ -193,30 +263,60 @@ def bench_one(
     replay: ReplayBuffer,
     device: str,
     variants: tuple[str, ...] = ("today",),
+    learners: tuple[int, ...] = (1,),
 ) -> list[dict]:
-    """One table row per variant: medians (and best, robust to a shared machine) over ``repeats``."""
+    """One table row per variant and learner count: medians (and best, robust to a shared
+    machine) over ``repeats``, interleaved."""
     torch.set_num_threads(threads)
-    learners: dict[str, SACLearner | PlainSAC] = {}
+    runs: dict[tuple[str, int], SACLearner | PlainSAC | GroupBench] = {}
     for variant in variants:
         cfg = SACConfig(preset="custom", hidden_sizes=hidden, batch_size=batch, **VARIANTS[variant])  # type: ignore[arg-type]
-        if variant == "plain":
-            if device != "cpu":
-                raise SystemExit("--variants plain: the plain reference runs on the CPU only")
-            learners[variant] = PlainSAC(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, seed=0)
-        else:
-            learners[variant] = SACLearner(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device=device, seed=0)
-        # allocator and Adam state; an even count keeps policy_delay 2 in phase
-        time_updates(learners[variant], replay, batch, 2 * warmup, device)
-    loops: dict[str, list[float]] = {v: [] for v in variants}
-    for _ in range(repeats):
-        for variant in variants:  # interleaved: slow drift of the machine's load hits all alike
-            loops[variant].append(time_updates(learners[variant], replay, batch, updates, device))
+        for n in learners:
+            if n > 1:
+                if variant == "plain":
+                    raise SystemExit("--variants plain runs as one learner only")
+                setup = {
+                    "threads": threads,
+                    "device": device,
+                    "hidden": hidden,
+                    "batch": batch,
+                    "settings": VARIANTS[variant],
+                    "replay_rows": len(replay),
+                    "warmup": warmup,
+                }
+                runs[variant, n] = GroupBench(n, setup)
+                continue
+            if variant == "plain":
+                if device != "cpu":
+                    raise SystemExit("--variants plain: the plain reference runs on the CPU only")
+                learner: SACLearner | PlainSAC = PlainSAC(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, seed=0)
+            else:
+                learner = SACLearner(cfg, obs_dim=OBS_DIM, act_dim=ACT_DIM, device=device, seed=0)
+            # allocator and Adam state; an even count keeps policy_delay 2 in phase
+            time_updates(learner, replay, batch, 2 * warmup, device)
+            runs[variant, 1] = learner
+    loops: dict[tuple[str, int], list[float]] = {key: [] for key in runs}
+    shares: dict[tuple[str, int], list[float]] = {key: [] for key in runs}
+    try:
+        for _ in range(repeats):
+            for key, run in runs.items():  # interleaved: slow drift of the machine's load hits all alike
+                if isinstance(run, GroupBench):
+                    per_update, reduce_s = run.repeat(updates)
+                    loops[key].append(per_update)
+                    shares[key].append(reduce_s / per_update)
+                else:
+                    loops[key].append(time_updates(run, replay, batch, updates, device))
+    finally:
+        for run in runs.values():
+            if isinstance(run, GroupBench):
+                run.close()
     sample_s = statistics.median(time_sample(replay, batch) for _ in range(repeats))
-    reference = statistics.median(loops[variants[0]])
-    plain = statistics.median(loops["plain"]) if "plain" in loops else None
+    first = next(iter(runs))
+    reference = statistics.median(loops[first])
+    plain = statistics.median(loops["plain", 1]) if ("plain", 1) in loops else None
     rows = []
-    for variant in variants:
-        per_step = statistics.median(loops[variant])
+    for (variant, n), times in loops.items():
+        per_step = statistics.median(times)
         rows.append(
             {
                 "preset": name,
@@ -225,12 +325,14 @@ def bench_one(
                 "hidden": list(hidden),
                 "batch": batch,
                 "threads": threads,
+                "learners": n,
                 "device": device,
                 "updates_per_s": 1.0 / per_step,  # sample + update, the learner's real loop
-                "ratio": reference / per_step,  # updates/s over the first variant's (today's)
+                "ratio": reference / per_step,  # updates/s over the first row's (today's, one learner)
                 "vs_plain": None if plain is None else plain / per_step,  # over the plain reference's
                 "transitions_per_s": batch / per_step,
-                "best_updates_per_s": 1.0 / min(loops[variant]),
+                "best_updates_per_s": 1.0 / min(times),
+                "group_share": statistics.median(shares[variant, n]) if n > 1 else 0.0,
                 "update_ms": 1e3 * (per_step - sample_s),
                 "sample_ms": 1e3 * sample_s,
                 "repeats": repeats,
@@ -250,6 +352,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--paper-repeats", type=int, default=2)
     parser.add_argument("--paper-updates", type=int, default=1)
     parser.add_argument("--replay-rows", type=int, default=50_000)
+    parser.add_argument(
+        "--learners", nargs="+", type=int, default=[1], help="learner group sizes to time side by side"
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument(
         "--variants",
@@ -280,16 +385,19 @@ def main(argv: list[str] | None = None) -> int:
                     replay=replay,
                     device=args.device,
                     variants=tuple(args.variants),
+                    learners=tuple(args.learners),
                 )
                 rows += batch_rows
                 for row in batch_rows:
                     print(
-                        f"{name:>13} | {row['variant']:>27} | threads {threads} | batch {batch:5d} "
+                        f"{name:>13} | {row['variant']:>27} | threads {threads} | learners {row['learners']} "
+                        f"| batch {batch:5d} "
                         f"| {row['updates_per_s']:7.2f} upd/s (best {row['best_updates_per_s']:7.2f}) "
                         f"| x{row['ratio']:.3f}"
                         + ("" if row["vs_plain"] is None else f" (x{row['vs_plain']:.2f} plain)")
                         + f" | {row['transitions_per_s']:8.0f} trans/s "
-                        f"| update {row['update_ms']:8.1f} ms | sample {row['sample_ms']:5.2f} ms",
+                        f"| update {row['update_ms']:8.1f} ms | sample {row['sample_ms']:5.2f} ms"
+                        + (f" | all-reduce {100 * row['group_share']:.1f} %" if row["learners"] > 1 else ""),
                         file=sys.stderr if args.json == "-" else sys.stdout,
                         flush=True,
                     )
