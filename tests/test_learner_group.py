@@ -170,6 +170,11 @@ def test_each_learner_gets_its_own_shards_and_bundle():
     assert demand.group_bundles[:2] == [{"CPU": 2.0, LEARNER_RESOURCE: 0.5}] * 2
     assert demand.group_bundles[2:] == [{"CPU": 0.5}] * 4
     assert plan_placement([gpu], demand).learner_node == gpu.node_id
+    # a user's learner_resources are the group's, shared by its members
+    shared = ResourcesConfig(learners=4, learner_resources={"learner": 1})
+    named = make_demand(shared, num_workers=0, num_shards=4, nodes=[gpu])
+    assert named.group_bundles == [{"CPU": 1.0, LEARNER_RESOURCE: 0.25}] * 4
+    assert plan_placement([gpu], named).learner_node == gpu.node_id
 
 
 # ----------------------------------------------------------------------------- on Ray

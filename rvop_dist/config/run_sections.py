@@ -34,7 +34,9 @@ class ResourcesConfig(Section):
 
     learner_device: str = setting("cpu", "cpu, cuda or cuda:N (a GPU learner)")
     learner_resources: dict[str, float] = setting(
-        factory=dict, help="extra Ray resources of the learner, e.g. {learner: 1}", gt=0
+        factory=dict,
+        help="extra Ray resources of the learner (a learner group shares them), e.g. {learner: 1}",
+        gt=0,
     )
     torch_threads: int = setting(1, "torch threads of the learner", ge=1)
     learners: int = setting(

@@ -125,7 +125,8 @@ def make_demand(
     learner: dict[str, float] = {"CPU": float(max(1, cfg.torch_threads))}
     if cfg.learner_device.startswith("cuda"):
         learner["GPU"] = 1.0
-    learner.update({k: float(v) for k, v in cfg.learner_resources.items()})
+    # a group's members share the learner's custom resources (the one `learner` of its node)
+    learner.update({k: float(v) / cfg.learners for k, v in cfg.learner_resources.items()})
     if any(n.has(LEARNER_RESOURCE) for n in nodes):
         learner.setdefault(LEARNER_RESOURCE, 1.0 / cfg.learners)
     replay = {"CPU": float(cfg.replay_cpus)} if cfg.replay_cpus > 0 else {}
