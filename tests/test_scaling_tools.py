@@ -178,3 +178,46 @@ def test_bench_rollout_times_every_k_and_takes_ratios_against_one(tmp_path):
 def test_bench_rollout_wants_the_baseline():
     with pytest.raises(SystemExit):
         bench_rollout.main(["--envs", "2", "4"])
+
+
+def test_the_learner_group_terms_by_hand():
+    rows = [  # bench_learner rows: one learner at 256 and 1024, a group of two at 1024
+        {
+            "preset": "2x128",
+            "variant": "today",
+            "learners": 1,
+            "threads": 1,
+            "batch": 256,
+            "updates_per_s": 100.0,
+        },
+        {
+            "preset": "2x128",
+            "variant": "today",
+            "learners": 1,
+            "threads": 1,
+            "batch": 1024,
+            "updates_per_s": 25.0,
+        },
+        {
+            "preset": "2x128",
+            "variant": "today",
+            "learners": 2,
+            "threads": 1,
+            "batch": 1024,
+            "updates_per_s": 40.0,
+            "group_share": 0.04,
+        },
+    ]
+    terms = pipeline_model.learner_terms(rows)
+    assert terms["update_s"] == {"1": {"256": 0.01, "1024": 0.04}}
+    assert terms["allreduce_s"] == pytest.approx(0.001)  # 4 % of 25 ms
+    # two learners at 1024: each 512 rows, log-log between 10 ms (256) and 40 ms (1024) = 20 ms, + 1 ms
+    t, extrapolated = pipeline_model.group_update_seconds(terms, 1024, 2, 1)
+    assert t == pytest.approx(0.021) and not extrapolated
+    # four: 256 rows each (10 ms) + 3 ring steps of 1 ms; past two learners it is an extrapolation
+    assert pipeline_model.group_update_seconds(terms, 1024, 4, 1) == (pytest.approx(0.013), True)
+    # below the table: linear in B from its smallest batch
+    assert pipeline_model.group_update_seconds(terms, 128, 1, 1) == (pytest.approx(0.005), True)
+    check = {(r["learners"], r["batch"]): r for r in pipeline_model.learner_check(terms, rows)}
+    assert check[1, 256]["error"] == 0.0 and check[1, 256]["fitted"]
+    assert check[2, 1024]["error"] == pytest.approx(40.0 * 0.021 - 1.0, abs=1e-3)

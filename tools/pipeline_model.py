@@ -4,6 +4,8 @@
     python tools/pipeline_model.py predict --components docs/scaling/components.json
     python tools/pipeline_model.py check --components docs/scaling/components.json \\
         --measured docs/scaling/scaling.json --plot docs/scaling/model_vs_measured.png
+    python tools/pipeline_model.py learner --bench docs/scaling/learner_group.json \\
+        --components docs/scaling/components.json --batch 1024     # the learner-group terms
 
 **measure** times each component in this process on one torch thread: a rollout worker's
 robot-steps/s (env step, observation and policy forward) per scene size; a chunk's encode +
@@ -27,6 +29,14 @@ which the rate limiter enforces, so updates/s U = u X for robot-steps/s X). X is
 * *cores*: where the processes (W actors, the learner, shard actors, the driver and Ray's own
   services, ``overhead_cores``) want more cores than the node has, each runs at the share it gets
   (processor sharing): every rate above scales by cores / demand.
+
+**Learner group and threads** (``learner``): a group of L learners with T torch threads each
+takes one update in t_upd(B / L, T) + t_ar(L): each member's update on its share at T threads
+(``tools/bench_learner.py`` rows with one learner) plus the all-reduce and the wait for the
+slowest member (t_ar(2) from its two-learner rows; a ring over L members takes L - 1 steps of
+that, t_ar(L) = (L - 1) t_ar(2), on one node). The group wants L x T cores while it is busy.
+``learner`` checks these terms against every bench_learner row and predicts learner cores
+1 ... 16 on one node and robot-steps/s on 1-8 nodes of 16 cores, the group on one of them.
 
 The first bottleneck is the term that sets X. **check** compares the model with every
 configuration ``tools/bench_scaling.py`` measured and prints the error of robot-steps/s and
@@ -145,6 +155,8 @@ class Setup:
     learner: str = "cpu"  # or "gpu"
     robots: int = PHASE0_ROBOTS
     utd: float = 0.25
+    learners: int = 1  # a data-parallel learner group (its shards are actors)
+    threads: int = 1  # torch threads of each learner
 
 
 def interp_rate(table: dict[str, float], n: int) -> float:
@@ -162,9 +174,29 @@ def interp_rate(table: dict[str, float], n: int) -> float:
     return math.exp((1 - f) * math.log(table[str(lo)]) + f * math.log(table[str(hi)]))
 
 
+def group_update_seconds(terms: dict, batch: int, learners: int, threads: int) -> tuple[float, bool]:
+    """(seconds per group update, is an extrapolation): t_upd(B / L, T) + (L - 1) t_ar(2).
+    ``terms``: ``update_s`` {threads: {batch: s}} and ``allreduce_s`` (t_ar(2)) from bench_learner."""
+    table = {int(b): v for b, v in terms["update_s"][str(threads)].items()}
+    share = batch // learners
+    lo = max((b for b in table if b <= share), default=min(table))
+    hi = min((b for b in table if b >= share), default=max(table))
+    if lo == hi:  # on a measured batch, or outside the table (linear in B from its edge)
+        t, outside = table[lo] * share / lo, share != lo
+    else:  # log-log between the measured batches: an update's time is neither flat nor linear in B
+        f = (math.log(share) - math.log(lo)) / (math.log(hi) - math.log(lo))
+        t, outside = math.exp((1 - f) * math.log(table[lo]) + f * math.log(table[hi])), False
+    if learners > 1:
+        t += (learners - 1) * terms["allreduce_s"]
+    return t, outside or learners > 2
+
+
 def update_seconds(c: dict, setup: Setup) -> tuple[float, bool]:
     """(seconds per update, is an estimate) at the setup's batch and device; a CPU update in the
     loop takes 1 / ``learner_loop_efficiency`` of its time alone (``calibrate``)."""
+    if setup.learner == "cpu" and "learner_terms" in c:  # bench_learner's table (``learner``)
+        t, estimate = group_update_seconds(c["learner_terms"], setup.batch, setup.learners, setup.threads)
+        return t / c.get("learner_loop_efficiency", 1.0), estimate
     if setup.learner == "gpu":
         measured = c.get("gpu_update_s", {})
         if str(setup.batch) in measured:
@@ -182,9 +214,10 @@ def predict(c: dict, s: Setup, link_gbit: float = 10.0) -> dict:
     t_io = c["codec_s_per_row"] + c["insert_s_per_row"]
     t_samp = c["sample_s_per_row"] * s.batch * s.utd  # sampling per robot-step, at U = u X
     actor = s.workers * interp_rate(c["actor_robot_steps_per_s"], s.robots)
-    per_row_learner = s.utd * t_upd + (t_io + t_samp if s.shards_in_learner else 0.0)
+    in_learner = s.shards_in_learner and s.learners == 1  # a group samples shard actors
+    per_row_learner = s.utd * t_upd + (t_io + t_samp if in_learner else 0.0)
     limits = {"actors": actor, "learner": 1.0 / per_row_learner}
-    if not s.shards_in_learner:
+    if not in_learner:
         limits["shards"] = s.shards / (t_io + t_samp)
     rows_per_chunk = c["steps_per_chunk"] * s.robots
     spare = max(1.0 - c.get("driver_fixed_cores", 0.0), 1e-6)  # of the driver's one core
@@ -195,8 +228,8 @@ def predict(c: dict, s: Setup, link_gbit: float = 10.0) -> dict:
     x = min(limits.values())
     demand = (
         min(1.0, x / actor) * s.workers  # actors are held back once something else is the brake
-        + (x * per_row_learner if s.learner == "cpu" else 0.1)
-        + (0.0 if s.shards_in_learner else x * (t_io + t_samp))
+        + (x * per_row_learner * s.learners * s.threads if s.learner == "cpu" else 0.1)
+        + (0.0 if in_learner else x * (t_io + t_samp))
         + c.get("driver_fixed_cores", 0.0)
         + x * c.get("driver_s_per_chunk", 1e-3) / rows_per_chunk
         + c.get("overhead_cores", 0.4) * s.nodes
@@ -381,6 +414,85 @@ def predict_table(
     return out
 
 
+def learner_terms(rows: list[dict], preset: str = "2x128") -> dict:
+    """The group model's terms from bench_learner rows (``--learners 1 2 --threads 1 2``): one
+    learner's seconds per update by threads and batch, and t_ar(2), the two-learner rows'
+    collective time per update (median over batches and threads)."""
+    mine = [r for r in rows if r["preset"] == preset and r["variant"] == "today"]
+    update: dict[str, dict[str, float]] = {}
+    for r in mine:
+        if r["learners"] == 1:
+            update.setdefault(str(r["threads"]), {})[str(r["batch"])] = 1.0 / r["updates_per_s"]
+    pairs = [r["group_share"] / r["updates_per_s"] for r in mine if r["learners"] == 2]
+    if not update or not pairs:
+        raise SystemExit(f"--bench needs {preset} rows with learners 1 and 2 (bench_learner --learners 1 2)")
+    return {"update_s": update, "allreduce_s": statistics.median(pairs), "preset": preset}
+
+
+def learner_check(terms: dict, rows: list[dict]) -> list[dict]:
+    """The model against every measured (learners, threads, batch) row."""
+    out = []
+    for r in rows:
+        if r["variant"] != "today" or r["preset"] != terms["preset"]:
+            continue
+        t, _ = group_update_seconds(terms, r["batch"], r["learners"], r["threads"])
+        out.append(
+            {
+                "learners": r["learners"],
+                "threads": r["threads"],
+                "batch": r["batch"],
+                "measured_updates_per_s": round(r["updates_per_s"], 2),
+                "predicted_updates_per_s": round(1.0 / t, 2),
+                "error": round(r["updates_per_s"] * t - 1.0, 3),
+                "fitted": r["learners"] == 1,  # one learner's rows are the table itself
+            }
+        )
+    return out
+
+
+def learner_predictions(c: dict, batch: int, robots: int, spi: float) -> tuple[list[dict], list[dict]]:
+    """(learner cores 1-16 on one node: updates/s and sampled rows/s; robot-steps/s on 1-8 nodes of
+    16 cores with the learner group on one node, L learners x 1 thread, at ``spi`` sampled rows
+    per inserted row)."""
+    terms = c["learner_terms"]
+    cores = []
+    for learners in (1, 2, 4, 8, 16):
+        t, estimate = group_update_seconds(terms, batch, learners, 1)
+        cores.append(
+            {
+                "learners": learners,
+                "batch": batch,
+                "updates_per_s": 1.0 / t,
+                "sampled_rows_per_s": batch / t,
+                "extrapolated": estimate,
+            }
+        )
+    nodes = []
+    for n, learners in ((1, 1), (1, 2), (2, 4), (4, 8), (8, 8)):
+        workers = n * 16 - learners - 4  # the other cores run actors (shards, driver, Ray keep 4)
+        setup = Setup(
+            workers,
+            n,
+            16,
+            shards=max(2, learners),
+            shards_in_learner=False,
+            batch=batch,
+            robots=robots,
+            utd=spi / batch,
+            learners=learners,
+        )
+        p = predict(c, setup)
+        nodes.append(
+            {
+                "nodes": n,
+                "learners": learners,
+                "workers": workers,
+                **{k: v for k, v in p.items() if k != "limits"},
+            }
+        )
+    return cores, nodes
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -402,6 +514,13 @@ def main(argv: list[str] | None = None) -> int:
         "--measured", type=Path, required=True, help="bench_scaling's scaling.json"
     )
     sub.choices["check"].add_argument("--plot", type=Path, default=None)
+    lg = sub.add_parser("learner", help="the learner-group and thread terms: check and predict")
+    lg.add_argument("--bench", type=Path, required=True, help="bench_learner --json rows")
+    lg.add_argument("--components", type=Path, required=True)
+    lg.add_argument("--batch", type=int, default=1024)
+    lg.add_argument("--samples-per-insert", type=float, default=64.0)
+    lg.add_argument("--robots", type=int, default=PHASE0_ROBOTS)
+    lg.add_argument("--json", type=Path, default=None)
     pr = sub.choices["predict"]
     pr.add_argument("--measured", type=Path, default=None, help="calibrate driver and Ray overhead from it")
     pr.add_argument("--cores-per-node", type=int, default=16)
@@ -427,6 +546,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(out, indent=1))
         return 0
     c = json.loads(args.components.read_text())
+    if args.command == "learner":
+        return _learner_command(c, args)
     for item in args.gpu_update_ms or []:
         b, ms = item.split("=")
         c.setdefault("gpu_update_s", {})[str(int(b))] = float(ms) / 1e3
@@ -468,6 +589,51 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         tmp = args.json.with_suffix(".tmp")
         tmp.write_text(json.dumps({"predicted": rows, "learner_fed": fed, "components": c}, indent=1))
+        tmp.replace(args.json)
+    return 0
+
+
+def _learner_command(c: dict, args: argparse.Namespace) -> int:
+    rows = json.loads(args.bench.read_text())
+    c = {**c, "learner_terms": learner_terms(rows)}
+    checked = learner_check(c["learner_terms"], rows)
+    print("| learners | threads | batch | updates/s measured | predicted | error |")
+    print("|---|---|---|---|---|---|")
+    for r in checked:
+        mark = " (the table)" if r["fitted"] else ""
+        print(
+            f"| {r['learners']} | {r['threads']} | {r['batch']} | {r['measured_updates_per_s']:.1f} | "
+            f"{r['predicted_updates_per_s']:.1f}{mark} | {r['error']:+.0%} |"
+        )
+    cores, nodes = learner_predictions(c, args.batch, args.robots, args.samples_per_insert)
+    print(f"\npredicted learner group, batch {args.batch}, one thread a learner, one node")
+    print("| learners | updates/s | sampled rows/s | x one learner |")
+    print("|---|---|---|---|")
+    for r in cores:
+        mark = " (extrapolated)" if r["extrapolated"] else ""
+        print(
+            f"| {r['learners']} | {r['updates_per_s']:,.1f}{mark} | {r['sampled_rows_per_s']:,.0f} | "
+            f"{r['updates_per_s'] / cores[0]['updates_per_s']:.2f} |"
+        )
+    print(
+        f"\npredicted CPU cluster, 16-core nodes, {args.samples_per_insert:g} sampled rows per inserted row"
+    )
+    print("| nodes | learners | actors | robot-steps/s | updates/s | first bottleneck |")
+    print("|---|---|---|---|---|---|")
+    for r in nodes:
+        print(
+            f"| {r['nodes']} | {r['learners']} | {r['workers']} | {r['robot_steps_per_s']:,.0f} | "
+            f"{r['updates_per_s']:,.1f} | {r['bottleneck']} |"
+        )
+    if args.json:
+        tmp = args.json.with_suffix(".tmp")
+        result = {
+            "check": checked,
+            "learner_cores": cores,
+            "cluster": nodes,
+            "learner_terms": c["learner_terms"],
+        }
+        tmp.write_text(json.dumps(result, indent=1))
         tmp.replace(args.json)
     return 0
 
