@@ -134,6 +134,15 @@ def test_stopped_twice_ends_bit_identical(tmp_path):
     assert_same_run(tmp_path / "straight", tmp_path / "stopped")
 
 
+def test_a_finished_run_extended_by_resume_ends_bit_identical(tmp_path):
+    """A run that reached its budget (its owed updates done, the final checkpoint written) and is
+    then resumed with a larger one ends where the straight run to the larger budget does."""
+    run_straight(tmp_path / "straight", "train.total_env_steps=400")
+    run(config(tmp_path / "extended", "train.total_env_steps=200"), LocalBackend())
+    run(config(tmp_path / "extended", "train.total_env_steps=400"), LocalBackend(), resume=True)
+    assert_same_run(tmp_path / "straight", tmp_path / "extended")
+
+
 @pytest.mark.parametrize(
     "extra",
     [

@@ -300,7 +300,7 @@ class TrainingLoop:
                 self.book.checkpoint(self.state())
             if self.stop.is_set() or self.book.out_of_time():
                 break
-            self._queue_train_calls(data_coming=bool(self.chunks) or self.submitted < total)
+            self._train(data_coming=bool(self.chunks) or self.submitted < total)
             learner_is_the_brake = self._owed() > 0 and not self.learner_starved
             while self.ready and self.submitted < total and not learner_is_the_brake:
                 i = self.ready.pop(0)
@@ -319,11 +319,23 @@ class TrainingLoop:
                     self.ready.remove(i)
                     self.evaluating[parts.workers[i].evaluate(SLICE_STEPS, workers=len(parts.workers))] = i
             if not self._in_flight():
+                if learner_is_the_brake:  # the calls just counted did not cover the debt: ask again
+                    continue
                 break
             self._wait_and_account(
                 rollout_held=learner_is_the_brake and bool(self.ready) and self.submitted < total
             )
         self._drain()
+
+    def _train(self, *, data_coming: bool) -> None:
+        """Queue the owed train calls, and count those already finished (all of them in local
+        mode), which publishes their weights at once. So a chunk that goes out next starts from the
+        weights of every update asked before it, and the drained state a run ends in at its budget
+        is one that the same run extended past that budget passes through: --resume of a finished
+        run is exact."""
+        self._queue_train_calls(data_coming=data_coming)
+        if self.trains:
+            self._account_trains(set(self.backend.wait([call.result for call in self.trains], timeout=0)))
 
     def _in_flight(self) -> list[Future[Any]]:
         return [*self.chunks, *self.evaluating, *(call.result for call in self.trains)]
@@ -368,6 +380,11 @@ class TrainingLoop:
             if evaluated.steps == 0:  # nothing to evaluate before the next weights
                 self.eval_paused.add(i)
             self.book.on_eval(evaluated)
+        self._account_trains(done)
+
+    def _account_trains(self, done: set[Future[Any]]) -> None:
+        """Count the finished train calls, in the order the learner ran them, and publish each
+        call's weights."""
         while self.trains and self.trains[0].result in done:
             call = self.trains.pop(0)
             metrics = call.result.result()
