@@ -23,6 +23,8 @@ did not see, a horizon too short).
     python experiments/filter_lag.py step --out docs/research/filter_dynamics/step.json
     python experiments/filter_lag.py episodes --scenes 2-3,2-4,5-3,5-4,6-2 --episodes 20 \
         --set safety.dynamics=holonomic --out docs/research/filter_dynamics/episodes.json
+    python experiments/filter_lag.py episodes --collided-in docs/rvop_sac_cpu_lag/partial.jsonl \
+        --scenes 2-0,2-1,2-3,5-1,5-2,5-4,6-2 --out docs/research/filter_dynamics/lag-contacts.json
 """
 
 from __future__ import annotations
@@ -246,6 +248,15 @@ def analyse(rec: dict, layout: SceneLayout, radius: float, dt: float, window: fl
     return events, {"gap": gap, "speed_cmd": speed_cmd, "speed_ach": speed_ach}
 
 
+def _collided_episodes(results: Path) -> dict[str, list[int]]:
+    """Per scene, the episodes of an eval folder's ``partial.jsonl`` in which a robot collided."""
+    out: dict[str, list[int]] = {}
+    for line in results.read_text().splitlines():
+        entry = json.loads(line)
+        out[entry["row"]["scene"]] = [e["k"] for e in entry["episodes"] if e["collided"] > 0]
+    return out
+
+
 def measure_episodes(args: argparse.Namespace) -> dict:
     spec = PolicySpec("checkpoint", args.checkpoint)
     cfg = eval_config(spec, [], args.overrides)
@@ -255,8 +266,9 @@ def measure_episodes(args: argparse.Namespace) -> dict:
     dt = 1.0 / cfg.env.control.hz
     events, samples, robots = [], {"gap": [], "speed_cmd": [], "speed_ach": []}, 0
     started = time.monotonic()
+    chosen = _collided_episodes(args.collided_in) if args.collided_in else {}
     for scene in args.scenes.split(","):
-        for k in range(args.episodes):
+        for k in chosen.get(scene, []) if args.collided_in else range(args.episodes):
             rec = run_instrumented(env, policy, settings, scene, episode_seed(args.seed, scene, k))
             assert env.layout is not None
             ev, sample = analyse(rec, env.layout, cfg.env.robot.radius, dt, args.window)
@@ -277,7 +289,9 @@ def measure_episodes(args: argparse.Namespace) -> dict:
     summary = {
         "checkpoint": args.checkpoint,
         "scenes": args.scenes,
-        "episodes_per_scene": args.episodes,
+        "episodes_per_scene": "those with a collision in " + str(args.collided_in)
+        if args.collided_in
+        else args.episodes,
         "seed": args.seed,
         "window_s": args.window,
         "robots": robots,
@@ -321,6 +335,12 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--episodes", type=int, default=20)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--window", type=float, default=1.0, help="s of holonomic replay before a contact")
+    e.add_argument(
+        "--collided-in",
+        type=Path,
+        default=None,
+        help="an eval folder's partial.jsonl: run only its episodes with a collision (--episodes is ignored)",
+    )
     e.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     e.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)

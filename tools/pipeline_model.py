@@ -4,7 +4,7 @@
     python tools/pipeline_model.py predict --components docs/scaling/components.json
     python tools/pipeline_model.py check --components docs/scaling/components.json \\
         --measured docs/scaling/scaling.json --plot docs/scaling/model_vs_measured.png
-    python tools/pipeline_model.py learner --bench docs/scaling/learner_group.json \\
+    python tools/pipeline_model.py learner --bench docs/scaling/learner_group*.json \\
         --components docs/scaling/components.json --batch 1024     # the learner-group terms
 
 **measure** times each component in this process on one torch thread: a rollout worker's
@@ -515,7 +515,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     sub.choices["check"].add_argument("--plot", type=Path, default=None)
     lg = sub.add_parser("learner", help="the learner-group and thread terms: check and predict")
-    lg.add_argument("--bench", type=Path, required=True, help="bench_learner --json rows")
+    lg.add_argument("--bench", type=Path, nargs="+", required=True, help="bench_learner --json files")
     lg.add_argument("--components", type=Path, required=True)
     lg.add_argument("--batch", type=int, default=1024)
     lg.add_argument("--samples-per-insert", type=float, default=64.0)
@@ -594,7 +594,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _learner_command(c: dict, args: argparse.Namespace) -> int:
-    rows = json.loads(args.bench.read_text())
+    rows = [row for path in args.bench for row in json.loads(path.read_text())]
     c = {**c, "learner_terms": learner_terms(rows)}
     checked = learner_check(c["learner_terms"], rows)
     print("| learners | threads | batch | updates/s measured | predicted | error |")
