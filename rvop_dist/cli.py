@@ -122,6 +122,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="export the default robot/observation settings when the run's config.yaml is missing or empty",
     )
     _add_config_args(export)
+
+    robot = sub.add_parser(
+        "robot",
+        help="one robot's ROS 2 node: odometry and goal in, cmd_vel out (needs rclpy)",
+        description='Run an exported policy as one robot\'s ROS 2 node (docs/export.md, "ROS 2"): it '
+        "subscribes to /NS/odom and /NS/goal of this robot and its neighbours and publishes /NS/cmd_vel "
+        "at the policy's control rate, through the safety filter unless --no-safety-filter.",
+    )
+    robot.add_argument("--policy", type=Path, required=True, help="the export's policy.npz")
+    robot.add_argument("--namespace", required=True, help="this robot's namespace, e.g. r0")
+    robot.add_argument("--neighbours", default="", help="the other robots' namespaces, comma-separated")
+    robot.add_argument("--scene", default=None, help="static obstacles: a scene name or scene file")
+    robot.add_argument("--scene-seed", type=int, default=0, help="layout seed of a generated scene")
+    robot.add_argument("--no-safety-filter", action="store_true", help="the raw policy's commands")
+    robot.add_argument(
+        "--tick",
+        choices=["timer", "odom"],
+        default="timer",
+        help="command on a timer at the control rate (a robot) or on each own odometry (lockstep sim)",
+    )
+    robot.add_argument(
+        "--stale-after", type=float, default=0.5, help="s: older odometry stops the robot (default 0.5)"
+    )
     return parser
 
 
@@ -230,9 +253,41 @@ def _dispatch(args: argparse.Namespace) -> int:
         files = export_policy(args.checkpoint, args.out, cfg)
         print(f"{files.onnx}\n{files.npz}\n{files.json}")
         return 0
+    if args.command == "robot":
+        return _robot(args)
     from rvop_dist.eval.commands import run_eval_command
 
     return run_eval_command(args, lambda: _eval_backend(args))
+
+
+def _robot(args: argparse.Namespace) -> int:
+    if not args.policy.is_file():
+        raise UserError(f"--policy {args.policy}: no such file (the policy.npz that rvop-dist export writes)")
+    if not args.stale_after > 0:
+        raise UserError(f"--stale-after {args.stale_after}: must be > 0 (seconds)")
+    try:
+        import rclpy  # noqa: F401
+    except ImportError as err:
+        raise UserError(
+            f"rvop-dist robot needs ROS 2's rclpy ({err}): source your ROS 2 install's setup.bash, "
+            "or pip install -e '.[ros2]' for the registry's wheels"
+        ) from err
+    from rvop_dist.deploy.ros2 import run_robot
+
+    neighbours = [n.strip() for n in args.neighbours.split(",") if n.strip()]
+    if args.namespace in neighbours:
+        raise UserError(f"--neighbours names this robot's own namespace {args.namespace!r}")
+    run_robot(
+        str(args.policy),
+        args.namespace,
+        neighbours,
+        scene=args.scene,
+        scene_seed=args.scene_seed,
+        safety=not args.no_safety_filter,
+        tick=args.tick,
+        stale_after_s=args.stale_after,
+    )
+    return 0
 
 
 def _eval_backend(args: argparse.Namespace) -> Backend:

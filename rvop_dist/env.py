@@ -12,6 +12,7 @@ physical contacts reported by MuJoCo (shell-shell, shell-obstacle), never a rewa
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,9 +150,22 @@ class MultiRobotEnv:
         n = self.num_robots
         if actions.shape != (n, 2):
             raise ValueError(f"actions must have shape ({n}, 2), got {actions.shape}")
-        was_done = self.reached | self.crashed
         commands = np.clip(actions, -1.0, 1.0) * self.cfg.robot.max_speed
-        self.sim.step(commands, ~was_done)
+        return self._step(lambda active: self.sim.step(commands, active))
+
+    def step_wheels(self, wheel_speeds: np.ndarray) -> StepResult:
+        """``step`` with wheel speed set-points (N, 2) [left, right] rad/s instead of commands: a
+        robot that runs its own controller (``rvop_dist.deploy.ros2_sim`` applies cmd_vel twists)."""
+        wheel_speeds = np.asarray(wheel_speeds, dtype=np.float64)
+        if wheel_speeds.shape != (self.num_robots, 2):
+            raise ValueError(f"wheel_speeds must have shape ({self.num_robots}, 2), got {wheel_speeds.shape}")
+        return self._step(lambda active: self.sim.step_wheels(wheel_speeds, active))
+
+    def _step(self, advance: Callable[[np.ndarray], None]) -> StepResult:
+        """One control period: ``advance(active)`` moves the physics (robots done get zero wheels)."""
+        n = self.num_robots
+        was_done = self.reached | self.crashed
+        advance(~was_done)
         self.steps += 1
 
         robot_robot, robot_obstacle = self.sim.contacts()

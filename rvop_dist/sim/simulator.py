@@ -96,7 +96,20 @@ class Simulator:
             self._delay_head = (self._delay_head + 1) % len(self._delayed)
         else:
             applied = commands
-        targets = wheel_targets(applied, robot=self.robot_cfg, control=self.control_cfg)
+        self._advance(wheel_targets(applied, robot=self.robot_cfg, control=self.control_cfg), active)
+
+    def step_wheels(self, wheel_speeds: FloatArray, active: BoolArray) -> None:
+        """Advance one control period with wheel speed set-points (N, 2) [left, right] in rad/s,
+        as a robot's own controller gives them (``rvop_dist.deploy``: what a ROS 2 node's cmd_vel
+        twist is on its wheels). ``step`` is this with the training controller's wheel speeds."""
+        if self.data is None:
+            raise RuntimeError("call reset() before step_wheels()")
+        speeds = np.asarray(wheel_speeds, dtype=np.float64).reshape(-1, 2)
+        self._advance(self.robot_cfg.servo_gain * speeds, active)
+
+    def _advance(self, targets: FloatArray, active: BoolArray) -> None:
+        assert self.data is not None
+        targets = np.array(targets, dtype=np.float64)
         targets[~np.asarray(active, dtype=bool)] = 0.0
         self.data.ctrl[self.ctrl_index] = targets
         # Contacts are sampled after every sub-block of physics steps (10 ms at the default

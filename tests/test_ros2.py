@@ -1,0 +1,132 @@
+"""The ROS 2 robot node (rvop_dist/deploy/ros2.py), closed loop through ROS 2 with the MuJoCo bridge
+(rvop_dist/deploy/ros2_sim.py): the registry's rclpy, one process, one node per robot."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rvop_dist.deploy import RobotPolicy
+from rvop_dist.deploy.ros2 import Odometry, RobotInputs, yaw_of
+from rvop_dist.eval.policies import PolicySpec, eval_config
+
+MODEL = Path(__file__).resolve().parents[1] / "models" / "rvop-sac-cpu"
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory) -> Path:
+    from rvop_dist.cli import main
+
+    out = tmp_path_factory.mktemp("export") / "policy.onnx"
+    assert main(["export", "--checkpoint", str(MODEL), "--out", str(out)]) == 0
+    return out.with_suffix(".npz")
+
+
+# ----------------------------------------------------------------------------- the decision, no ROS
+
+
+def test_body_twist_and_quaternion_conventions():
+    assert yaw_of(0.0, 0.0, math.sin(0.6), math.cos(0.6)) == pytest.approx(1.2)
+    odo = Odometry.from_body_twist(1.0, 2.0, math.pi / 2, 0.5, 0.0, 0.1, heard_at=0.0)
+    assert (odo.vx, odo.vy) == (pytest.approx(0.0, abs=1e-12), pytest.approx(0.5))  # forward is +y
+
+
+def test_missing_stale_and_nan_inputs_stop_the_robot_with_a_reason(exported):
+    policy = RobotPolicy.load(exported, on_bad_input="stop", safety=True)
+    inputs = RobotInputs("r0", ["r1"], stale_after_s=0.5)
+    assert "no odometry from this robot r0" in inputs.command(policy, None, now=0.0).reason
+    inputs.odometry["r0"] = Odometry(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, heard_at=0.0)
+    assert "no goal for r0" in inputs.command(policy, None, now=0.1).reason
+    inputs.set_goal("r0", 3.0, 0.0)
+    assert "no odometry from neighbour r1" in inputs.command(policy, None, now=0.1).reason
+    inputs.odometry["r1"] = Odometry(0.0, 2.0, 0.0, 0.0, 0.0, 0.0, heard_at=0.1)
+    driving = inputs.command(policy, None, now=0.2)
+    assert driving.reason == "" and driving.v > 0  # a neighbour without a goal is parked, not a stop
+    stale = inputs.command(policy, None, now=0.65)
+    assert "odometry of this robot r0 is 0.65 s old" in stale.reason and stale.v == stale.omega == 0.0
+    inputs.odometry["r0"].heard_at = inputs.odometry["r1"].heard_at = 1.0
+    inputs.odometry["r1"].vx = float("nan")
+    nan = inputs.command(policy, None, now=1.0)
+    assert "nan" in nan.reason and nan.v == nan.omega == 0.0
+    inputs.odometry["r1"].vx = 0.0
+    inputs.odometry["r0"].x = 2.95  # within 0.075 m of its goal: parked until a new goal comes
+    assert "at its goal" in inputs.command(policy, None, now=1.0).reason
+    inputs.odometry["r0"].x = 2.0
+    assert "at its goal" in inputs.command(policy, None, now=1.0).reason
+    inputs.set_goal("r0", -3.0, 0.0)
+    assert inputs.command(policy, None, now=1.0).reason == ""
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+def _closed_loop(exported: Path, scene: str, seed: int):
+    """One episode: the bridge and one RobotNode per robot, spun by one executor."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from rvop_dist.deploy.ros2 import RobotNode, load_obstacles
+    from rvop_dist.deploy.ros2_sim import SimBridge
+    from rvop_dist.scenes.generators import make_layout
+
+    cfg = eval_config(PolicySpec("goal", None), [], [])
+    n = make_layout(scene, np.random.default_rng(0), robot_radius=cfg.env.robot.radius).num_robots
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes, logged = [], []
+    try:
+        bridge_node = rclpy.create_node("bridge", context=context)
+        nodes.append(bridge_node)
+        bridge = SimBridge(bridge_node, cfg.env)
+        names = bridge.robot_names(n)
+        # the obstacles each node loads from the scene must be the episode's: the layout of its seed
+        from rvop_dist.protocol import episode_seed
+
+        layout_seed = episode_seed(seed, scene, 0)
+        obstacles = load_obstacles(scene, layout_seed, cfg.env.robot.radius)
+        for name in names:
+            node = rclpy.create_node(f"robot_{name}", context=context)
+            nodes.append(node)
+            policy = RobotPolicy.load(exported, on_bad_input="stop", safety=True)
+            inputs = RobotInputs(name, [m for m in names if m != name])
+            RobotNode(node, policy, inputs, obstacles=obstacles, tick="odom", log=logged.append)
+        for node in nodes:
+            executor.add_node(node)
+        result = bridge.run_episode(scene, layout_seed, lambda t: executor.spin_once(timeout_sec=t))
+        simulated = bridge.env.layout.obstacles  # the nodes knew the obstacles the physics had
+        np.testing.assert_array_equal(obstacles.circles, simulated.circles)
+        assert len(obstacles.polygons) == len(simulated.polygons)
+        for mine, theirs in zip(obstacles.polygons, simulated.polygons, strict=True):
+            np.testing.assert_array_equal(mine, theirs)
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=context)
+    return result, logged
+
+
+@pytest.mark.parametrize("scene", ["circle:N=4,r=2", "2-2"])
+def test_robots_reach_their_goals_through_ros2_without_a_contact(exported, scene):
+    result, logged = _closed_loop(exported, scene, seed=0)
+    rates = result.rates
+    assert rates["robot_collision_rate"] == 0.0, logged
+    assert rates["robot_success_rate"] == 1.0, (rates, logged)
+    assert result.steps < 30 * 25  # before the time limit
+    # the log says why a robot stood: its goal not heard yet (before the first step), or arrived
+    assert all(("no goal" in x) or ("at its goal" in x) or ("commanding again" in x) for x in logged), logged
+
+
+def test_the_robot_command_refuses_bad_arguments_in_one_line(exported, capsys):
+    from rvop_dist.cli import main
+
+    assert main(["robot", "--policy", "missing.npz", "--namespace", "r0"]) != 0
+    assert "--policy missing.npz: no such file" in capsys.readouterr().err
+    assert main(["robot", "--policy", str(exported), "--namespace", "r0", "--neighbours", "r1,r0"]) != 0
+    assert "own namespace 'r0'" in capsys.readouterr().err
+    assert main(["robot", "--policy", str(exported), "--namespace", "r0", "--stale-after", "0"]) != 0
+    assert "--stale-after 0.0: must be > 0" in capsys.readouterr().err
