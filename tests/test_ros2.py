@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from rvop_dist.deploy import RobotPolicy
@@ -63,56 +62,14 @@ def test_missing_stale_and_nan_inputs_stop_the_robot_with_a_reason(exported):
 # ----------------------------------------------------------------------------- closed loop
 
 
-def _closed_loop(exported: Path, scene: str, seed: int):
-    """One episode: the bridge and one RobotNode per robot, spun by one executor."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from rvop_dist.deploy.ros2 import RobotNode, load_obstacles
-    from rvop_dist.deploy.ros2_sim import SimBridge
-    from rvop_dist.scenes.generators import make_layout
-
-    cfg = eval_config(PolicySpec("goal", None), [], [])
-    n = make_layout(scene, np.random.default_rng(0), robot_radius=cfg.env.robot.radius).num_robots
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    nodes, logged = [], []
-    try:
-        bridge_node = rclpy.create_node("bridge", context=context)
-        nodes.append(bridge_node)
-        bridge = SimBridge(bridge_node, cfg.env)
-        names = bridge.robot_names(n)
-        # the obstacles each node loads from the scene must be the episode's: the layout of its seed
-        from rvop_dist.protocol import episode_seed
-
-        layout_seed = episode_seed(seed, scene, 0)
-        obstacles = load_obstacles(scene, layout_seed, cfg.env.robot.radius)
-        for name in names:
-            node = rclpy.create_node(f"robot_{name}", context=context)
-            nodes.append(node)
-            policy = RobotPolicy.load(exported, on_bad_input="stop", safety=True)
-            inputs = RobotInputs(name, [m for m in names if m != name])
-            RobotNode(node, policy, inputs, obstacles=obstacles, tick="odom", log=logged.append)
-        for node in nodes:
-            executor.add_node(node)
-        result = bridge.run_episode(scene, layout_seed, lambda t: executor.spin_once(timeout_sec=t))
-        simulated = bridge.env.layout.obstacles  # the nodes knew the obstacles the physics had
-        np.testing.assert_array_equal(obstacles.circles, simulated.circles)
-        assert len(obstacles.polygons) == len(simulated.polygons)
-        for mine, theirs in zip(obstacles.polygons, simulated.polygons, strict=True):
-            np.testing.assert_array_equal(mine, theirs)
-    finally:
-        executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.shutdown(context=context)
-    return result, logged
-
-
 @pytest.mark.parametrize("scene", ["circle:N=4,r=2", "2-2"])
 def test_robots_reach_their_goals_through_ros2_without_a_contact(exported, scene):
-    result, logged = _closed_loop(exported, scene, seed=0)
+    from rvop_dist.deploy.ros2_sim import closed_loop_episode
+    from rvop_dist.protocol import episode_seed
+
+    cfg = eval_config(PolicySpec("goal", None), [], [])  # the evaluation protocol's env
+    result, logged = closed_loop_episode(str(exported), cfg.env, scene, episode_seed(0, scene, 0))
+    assert result.obstacles_match  # the nodes knew the obstacles the physics had
     rates = result.rates
     assert rates["robot_collision_rate"] == 0.0, logged
     assert rates["robot_success_rate"] == 1.0, (rates, logged)

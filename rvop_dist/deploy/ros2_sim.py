@@ -32,6 +32,7 @@ class EpisodeResult:
     outcomes: dict[str, np.ndarray]
     seconds: float  # wall clock of the episode
     wait_seconds: float  # of it, waiting for the robots' cmd_vel (messages, policy, filter)
+    obstacles_match: bool | None = None  # the robots' obstacles were the physics' (closed_loop_episode)
 
     @property
     def rates(self) -> dict[str, float]:
@@ -167,3 +168,58 @@ class SimBridge:
             collided |= result.info.collided & ~result.info.was_done
         outcomes = robot_outcomes(env.reached, collided)
         return EpisodeResult(scene, seed, env.steps, outcomes, time.perf_counter() - started, waited)
+
+
+def closed_loop_episode(
+    policy_path: str, env_cfg: EnvConfig, scene: str, seed: int, *, safety: bool = True
+) -> tuple[EpisodeResult, list[str]]:
+    """One episode through ROS 2 in this process: the bridge and one ``RobotNode`` per robot (each
+    its own rclpy node, ticking on its odometry, obstacles from the scene's layout of ``seed``),
+    spun by one executor in a private rclpy context. Returns the result and the nodes' log lines."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from rvop_dist.deploy.robot import RobotPolicy
+    from rvop_dist.deploy.ros2 import RobotInputs, RobotNode, load_obstacles
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes: list = []
+    logged: list[str] = []
+    try:
+        bridge_node = rclpy.create_node("rvop_sim_bridge", context=context)
+        nodes.append(bridge_node)
+        bridge = SimBridge(bridge_node, env_cfg)
+        bridge.env.reset(seed, scene=scene)
+        names = bridge.robot_names(bridge.env.num_robots)
+        obstacles = load_obstacles(scene, seed, env_cfg.robot.radius)
+        for name in names:
+            node = rclpy.create_node(f"rvop_robot_{name}", context=context)
+            nodes.append(node)
+            policy = RobotPolicy.load(policy_path, on_bad_input="stop", safety=safety)
+            inputs = RobotInputs(name, [other for other in names if other != name])
+            RobotNode(node, policy, inputs, obstacles=obstacles, tick="odom", log=logged.append)
+        for node in nodes:
+            executor.add_node(node)
+        result = bridge.run_episode(scene, seed, lambda t: executor.spin_once(timeout_sec=t))
+        assert bridge.env.layout is not None
+        result.obstacles_match = _same_obstacles(obstacles, bridge.env.layout.obstacles)
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=context)
+    return result, logged
+
+
+def _same_obstacles(mine, simulated) -> bool:
+    """The nodes' obstacles (from the scene) are the ones the physics has."""
+    if mine is None:
+        return simulated is None or simulated.count == 0
+    return (
+        np.array_equal(mine.circles, simulated.circles)
+        and np.array_equal(mine.walls, simulated.walls)
+        and len(mine.polygons) == len(simulated.polygons)
+        and all(np.array_equal(a, b) for a, b in zip(mine.polygons, simulated.polygons, strict=True))
+    )
