@@ -89,6 +89,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     launch.add_argument("--run-dir", default=None, help="run directory (default: run.run_dir)")
     launch.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR")
+    launch.add_argument(
+        "--init-from",
+        metavar="MODEL",
+        type=Path,
+        default=None,
+        help="fine-tune: a new run starting from MODEL's weights, optimisers and normaliser (a model, "
+        "run or checkpoint folder; its config.yaml under --config/--set), acting with MODEL's policy "
+        "from the first step; MODEL is only read",
+    )
+    launch.add_argument(
+        "--init-replay", action="store_true", help="with --init-from: also load MODEL's replay snapshots"
+    )
     launch.add_argument("--learner-device", default=None, help="cpu or cuda")
     launch.add_argument(
         "--learners",
@@ -312,6 +324,10 @@ def _launch(args: argparse.Namespace) -> int:
         raise UserError(f"--workers {args.workers}: must be >= 1 (for one process without Ray use --local)")
     if args.resume and args.run_dir:
         raise UserError("--resume RUN_DIR names the run folder; drop --run-dir")
+    if args.init_from is not None and args.resume:
+        raise UserError("--init-from starts a new run, --resume continues one: give one of them")
+    if args.init_replay and args.init_from is None:
+        raise UserError("--init-replay loads the replay of --init-from MODEL: give --init-from")
     _refuse_conflicting_launch_flags(args)
     from rvop_dist.train.run_dir import RunDirError, check_run_dir  # imports torch: after the quick checks
 
@@ -321,6 +337,8 @@ def _launch(args: argparse.Namespace) -> int:
             raise RunDirError(f"--resume {args.resume}: no run there (no config.yaml in that folder)")
         paths = [saved, *paths]
         overrides.append(f"run.run_dir={args.resume}")
+    if args.init_from is not None:
+        paths, overrides = _init_from_config(args, paths, overrides)
     if args.run_dir:
         overrides.append(f"run.run_dir={args.run_dir}")
     if args.workers is not None:
@@ -334,6 +352,10 @@ def _launch(args: argparse.Namespace) -> int:
     cfg = load_config(paths, overrides)
     accept = bool(args.accept_changed_scenes)
     check_run_dir(cfg, resume=bool(args.resume), accept_changed_scenes=accept)  # before Ray starts
+    if args.init_from is not None:
+        from rvop_dist.train.init_from import check_source
+
+        check_source(cfg, args.init_from)  # the network fits, before a run folder is made
 
     from rvop_dist.train.driver import run
 
@@ -350,11 +372,42 @@ def _launch(args: argparse.Namespace) -> int:
             num_shards=cfg.total_shards,
         )
     try:
-        summary = run(cfg, backend, resume=bool(args.resume), accept_changed_scenes=accept)
+        summary = run(
+            cfg,
+            backend,
+            resume=bool(args.resume),
+            accept_changed_scenes=accept,
+            init_from=args.init_from,
+            init_replay=args.init_replay,
+        )
     finally:
         backend.shutdown()
     _print_summary(summary)
     return 130 if summary.interrupted else 0
+
+
+def _init_from_config(args: argparse.Namespace, paths: list, overrides: list[str]) -> tuple[list, list[str]]:
+    """Fine-tuning's config: the source's own config.yaml (its robot, observation and network),
+    then the user's files and settings; a new run folder unless one is named."""
+    import time
+
+    from rvop_dist.eval.policies import run_config_path
+
+    source = args.init_from
+    if not source.exists():
+        raise UserError(f"--init-from {source}: no such folder")
+    own = run_config_path(source)
+    if own is None and not paths:
+        raise UserError(
+            f"--init-from {source}: no config.yaml there; give the config it was trained with (--config)"
+        )
+    if not args.run_dir and not any(o.split("=", 1)[0].strip() == "run.run_dir" for o in overrides):
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        overrides = [*overrides, f"run.run_dir=runs/{Path(source).resolve().name}-finetune-{stamp}"]
+    # the model acts from the first step (no random warm-up) and learns as soon as replay holds a
+    # batch; the user's --set come after, so they can say otherwise
+    starts_at_once = ["train.warmup_env_steps=0", "train.update_after_env_steps=0"]
+    return ([own] if own else []) + paths, [*starts_at_once, *overrides]
 
 
 def _refuse_conflicting_launch_flags(args: argparse.Namespace) -> None:

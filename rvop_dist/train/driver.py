@@ -31,6 +31,7 @@ from rvop_dist.train.backend import Backend, Future, LearnerHandle, RolloutHandl
 from rvop_dist.train.bookkeeping import Bookkeeping
 from rvop_dist.train.counters import Counters, RunSummary
 from rvop_dist.train.idle_eval import SLICE_STEPS, EvalSlice
+from rvop_dist.train.init_from import init_learner
 from rvop_dist.train.rollout import RolloutStats
 from rvop_dist.train.run_dir import start_run_dir
 from rvop_dist.train.schedule import updates_due
@@ -48,6 +49,8 @@ def run(
     stop: threading.Event | None = None,
     accept_changed_scenes: bool = False,
     on_checkpoint: Callable[[Path], None] | None = None,
+    init_from: Path | None = None,
+    init_replay: bool = False,
 ) -> RunSummary:
     """Train until ``cfg.train.total_env_steps``; Ctrl-C or SIGTERM stops cleanly with a final checkpoint.
 
@@ -55,7 +58,8 @@ def run(
     the work in flight (a chunk, a train call) so that the final checkpoint is a state the run
     passes through; a second signal stops at once, keeping the last checkpoint written.
     ``on_checkpoint(folder)``: called with each checkpoint folder once it is written
-    (``experiments/audit_checkpoints.py`` checks every one).
+    (``experiments/audit_checkpoints.py`` checks every one). ``init_from``: a new run that starts
+    from that model's learner (and with ``init_replay`` its replay; ``train/init_from.py``).
     """
     stop = stop or threading.Event()
     # Refuses a used or locked folder; checks a resume completely before writing.
@@ -66,6 +70,8 @@ def run(
         loop = TrainingLoop(cfg, backend, parts, book, stop=stop)
         if resume:
             loop.restore(book.restore())
+        elif init_from is not None:
+            init_learner(cfg, parts, init_from, plan.run_dir, replay=init_replay)
         book.open_sinks()
         with _StopOnSignals(stop, book):
             _train_then_close(loop, book)
