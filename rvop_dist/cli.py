@@ -284,7 +284,7 @@ def _robot(args: argparse.Namespace) -> int:
             f"rvop-dist robot needs ROS 2's rclpy ({err}): source your ROS 2 install's setup.bash, "
             "or pip install -e '.[ros2]' for the registry's wheels"
         ) from err
-    from rvop_dist.deploy.ros2 import run_robot
+    from rvop_dist.ros2.node import run_robot
 
     neighbours = [n.strip() for n in args.neighbours.split(",") if n.strip()]
     if args.namespace in neighbours:

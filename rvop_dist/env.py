@@ -155,7 +155,7 @@ class MultiRobotEnv:
 
     def step_wheels(self, wheel_speeds: np.ndarray) -> StepResult:
         """``step`` with wheel speed set-points (N, 2) [left, right] rad/s instead of commands: a
-        robot that runs its own controller (``rvop_dist.deploy.ros2_sim`` applies cmd_vel twists)."""
+        robot that runs its own controller (``rvop_dist.ros2.sim`` applies cmd_vel twists)."""
         wheel_speeds = np.asarray(wheel_speeds, dtype=np.float64)
         if wheel_speeds.shape != (self.num_robots, 2):
             raise ValueError(f"wheel_speeds must have shape ({self.num_robots}, 2), got {wheel_speeds.shape}")

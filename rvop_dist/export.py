@@ -44,7 +44,7 @@ from torch import nn
 
 from rvop_dist.config import Config, UserError, load_config, to_dict
 from rvop_dist.deploy.network import FORMAT, FORMAT_VERSION, exported_paths
-from rvop_dist.eval.policies import checkpoint_hash, run_config_path
+from rvop_dist.eval.policies import run_config_path
 from rvop_dist.io import atomic_write, atomic_write_text, check_output_file
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, SELF_DIM, SLOT_DIM
 from rvop_dist.sac.networks import (
@@ -59,6 +59,7 @@ from rvop_dist.train.checkpoint import (
     MANIFEST,
     CheckpointError,
     check_weights_fit_config,
+    checkpoint_hash,
     latest_checkpoint,
     load_checkpoint,
 )

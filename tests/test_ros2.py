@@ -1,5 +1,5 @@
-"""The ROS 2 robot node (rvop_dist/deploy/ros2.py), closed loop through ROS 2 with the MuJoCo bridge
-(rvop_dist/deploy/ros2_sim.py): the registry's rclpy, one process, one node per robot."""
+"""The ROS 2 robot node (rvop_dist/ros2/node.py), closed loop through ROS 2 with the MuJoCo bridge
+(rvop_dist/ros2/sim.py): the registry's rclpy, one process, one node per robot."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from rvop_dist.deploy import RobotPolicy
-from rvop_dist.deploy.ros2 import Odometry, RobotInputs, yaw_of
 from rvop_dist.eval.policies import PolicySpec, eval_config
+from rvop_dist.ros2.node import Odometry, RobotInputs, yaw_of
 
 MODEL = Path(__file__).resolve().parents[1] / "models" / "rvop-sac-cpu"
 
@@ -64,8 +64,8 @@ def test_missing_stale_and_nan_inputs_stop_the_robot_with_a_reason(exported):
 
 @pytest.mark.parametrize("scene", ["circle:N=4,r=2", "2-2"])
 def test_robots_reach_their_goals_through_ros2_without_a_contact(exported, scene):
-    from rvop_dist.deploy.ros2_sim import closed_loop_episode
     from rvop_dist.protocol import episode_seed
+    from rvop_dist.ros2.sim import closed_loop_episode
 
     cfg = eval_config(PolicySpec("goal", None), [], [])  # the evaluation protocol's env
     result, logged = closed_loop_episode(str(exported), cfg.env, scene, episode_seed(0, scene, 0))

@@ -5,7 +5,7 @@ the evaluation's), two runs, interleaved so that load drifting over the run hits
 
 * **eval**: ``rvop-dist eval``'s own episode (``eval.episodes.run_episode``): the checkpoint's
   actor in torch, the safety filter on the whole scene at once;
-* **ROS 2**: ``rvop_dist.deploy.ros2_sim.closed_loop_episode``: the exported policy in numpy, one
+* **ROS 2**: ``rvop_dist.ros2.sim.closed_loop_episode``: the exported policy in numpy, one
   ROS 2 node per robot with its own filter, odometry and cmd_vel through the middleware, a
   MuJoCo bridge stepping in lockstep.
 
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
 
-    from rvop_dist.deploy.ros2_sim import closed_loop_episode
+    from rvop_dist.ros2.sim import closed_loop_episode
 
     spec = PolicySpec("checkpoint", args.checkpoint, safety=SafetyConfig())
     cfg = eval_config(spec, [], [])

@@ -15,7 +15,6 @@ no torch module or MuJoCo object ever crosses a process boundary.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -215,22 +214,9 @@ def checkpoint_identity(spec: PolicySpec) -> tuple[str | None, str | None, str |
     names exactly what it measured; (None, None, None) for ORCA and the goal baseline."""
     if spec.kind != "checkpoint":
         return None, None, None
+    from rvop_dist.train.checkpoint import checkpoint_hash  # torch: only for a checkpoint policy
+
     return checkpoint_hash(Path(str(spec.folder or spec.path)))
-
-
-def checkpoint_hash(path: Path) -> tuple[str, str, str]:
-    """(resolved folder, SHA-256, the file hashed) of a checkpoint folder or a run directory's
-    latest: its manifest.json, or without one (written before manifests, or lost) its learner.pt."""
-    from rvop_dist.train.checkpoint import MANIFEST, CheckpointError, latest_checkpoint
-
-    folder = path
-    if (folder / "checkpoints").is_dir():
-        found = latest_checkpoint(folder)
-        if found is None:
-            raise CheckpointError(f"{folder}: no checkpoint found under {folder / 'checkpoints'}")
-        folder = found
-    named = folder / MANIFEST if (folder / MANIFEST).is_file() else folder / "learner.pt"
-    return str(folder.resolve()), hashlib.sha256(named.read_bytes()).hexdigest(), named.name
 
 
 def config_changes(base: Config, cfg: Config) -> dict[str, dict[str, Any]]:

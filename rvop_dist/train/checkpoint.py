@@ -350,3 +350,16 @@ def load_workers(folder: Path) -> list[dict[str, Any]] | None:
     if not isinstance(state, list):
         raise CheckpointError(f"{file} is not a list of rollout worker states")
     return to_numpy(state)
+
+
+def checkpoint_hash(path: Path) -> tuple[str, str, str]:
+    """(resolved folder, SHA-256, the file hashed) of a checkpoint folder or a run directory's
+    latest: its manifest.json, or without one (written before manifests, or lost) its learner.pt."""
+    folder = path
+    if (folder / "checkpoints").is_dir():
+        found = latest_checkpoint(folder)
+        if found is None:
+            raise CheckpointError(f"{folder}: no checkpoint found under {folder / 'checkpoints'}")
+        folder = found
+    named = folder / MANIFEST if (folder / MANIFEST).is_file() else folder / "learner.pt"
+    return str(folder.resolve()), hashlib.sha256(named.read_bytes()).hexdigest(), named.name

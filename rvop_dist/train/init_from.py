@@ -19,6 +19,7 @@ from rvop_dist.io import atomic_write_text
 from rvop_dist.train.checkpoint import (
     CheckpointError,
     check_weights_fit_config,
+    checkpoint_hash,
     latest_checkpoint,
     load_checkpoint,
 )
@@ -68,8 +69,6 @@ def init_learner(
 ) -> dict[str, Any]:
     """Load the source's learner (and with ``replay`` its shards' snapshots) into this run's
     components before its first step; returns the record written to ``RUN_DIR/init.json``."""
-    from rvop_dist.eval.policies import checkpoint_hash
-
     folder = source_folder(source)
     state, counters = load_checkpoint(folder)
     check_weights_fit_config(state, cfg, folder)  # obs_dim and hidden sizes, before anything loads

@@ -11,7 +11,7 @@ Topics, all standard messages (no message package to build), under the robot's n
 
 The node commands at the policy's control rate (``RobotPolicy.control_hz``), on a timer of the
 node's clock (``tick="timer"``, a real robot), or once per own odometry message (``tick="odom"``,
-a simulator that steps in lockstep with its robots, ``rvop_dist.deploy.ros2_sim``). Static
+a simulator that steps in lockstep with its robots, ``rvop_dist.ros2.sim``). Static
 obstacles come from a scene (a name or a scene file).
 
 Nothing stale becomes a command: no own odometry yet, own odometry or a neighbour's older than

@@ -180,7 +180,7 @@ def closed_loop_episode(
     from rclpy.executors import SingleThreadedExecutor
 
     from rvop_dist.deploy.robot import RobotPolicy
-    from rvop_dist.deploy.ros2 import RobotInputs, RobotNode, load_obstacles
+    from rvop_dist.ros2.node import RobotInputs, RobotNode, load_obstacles
 
     context = rclpy.Context()
     rclpy.init(context=context)
