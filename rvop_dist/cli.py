@@ -18,7 +18,7 @@ from typing import Any
 
 from rvop_dist.config import ConfigError, UserError, describe, load_config
 from rvop_dist.io import OutputPathError
-from rvop_dist.train.backend import Backend, LocalBackend
+from rvop_dist.train.backend import Backend, LearnerLost, LocalBackend
 
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
@@ -171,6 +171,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print("rvop-dist: interrupted", file=sys.stderr)
         return 130
+    except LearnerLost as err:  # a fault, not bad input: its own exit status, and how to go on
+        if args.debug:
+            raise
+        print(f"rvop-dist: training stopped: {' '.join(str(err).split())}", file=sys.stderr)
+        return 3
     except Exception as err:
         message = user_error_message(err)
         if message is None or args.debug:

@@ -76,7 +76,7 @@ def test_actor_options_per_role():
     rollout = actor_options("rollout", 0, ResourcesConfig())
     assert rollout["num_cpus"] == 1 and rollout["max_restarts"] == -1 and rollout["max_task_retries"] == 0
     replay = actor_options("replay", 1, ResourcesConfig())
-    assert replay["num_cpus"] <= 0.1 and replay["max_restarts"] > 0
+    assert replay["num_cpus"] <= 0.1 and replay["max_restarts"] == -1  # each restart reloads its snapshot
     assert "num_gpus" not in actor_options("learner", 0, ResourcesConfig())
     gpu = actor_options(
         "learner", 0, ResourcesConfig(learner_device="cuda:0", learner_resources={"learner": 1})

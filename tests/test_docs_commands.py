@@ -159,11 +159,7 @@ def test_readme_test_command_is_what_ci_runs():
 def test_the_resume_section_names_files_that_exist():
     """The resume guarantees point at the test and the audit that back them."""
     section = GUIDE.read_text().split("## Resume\n", 1)[1].split("\n## ", 1)[0]
-    for name in (
-        "tests/test_resume_exact.py",
-        "experiments/audit_checkpoints.py",
-        "docs/resume/audit-ray-2workers.json",
-    ):
+    for name in ("tests/test_resume_exact.py", "tools/soak_faults.py"):
         assert name in section and (ROOT / name).is_file(), name
 
 

@@ -38,7 +38,8 @@ def _sampled(snapshot: str, new_stream: list[int] | None) -> list[int]:
 def test_a_shard_samples_from_the_snapshot_stream_or_from_the_new_one(tmp_path):
     shard = ReplayShard(100, OBS, ACT, seed=7)
     shard.add(_rows(80))
-    snapshot = shard.save_snapshot(str(tmp_path / "replay-0.arrow"))
+    snapshot = str(tmp_path / "replay-0.arrow")
+    assert shard.save_snapshot(snapshot) == 80  # the rows it accounts for
     expected = shard.sample(16)  # what the saved stream draws next
     assert expected is not None
     assert _sampled(snapshot, None) == expected.reward.astype(int).tolist()

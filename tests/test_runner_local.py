@@ -315,6 +315,7 @@ def test_a_restarted_worker_gets_the_weights_again_before_its_next_chunk(tmp_pat
     cfg = debug_config(tmp_path / "r", "train.update_after_env_steps=1000000", "train.warmup_env_steps=0")
     summary = run(cfg, backend)
     assert summary.worker_restarts == 1 and summary.counters.env_steps == 200
+    assert read_metrics_csv(summary.run_dir / "metrics.csv")["workers/lost_calls"][-1][1] == 1
     assert len(backend.versions) == 200 // cfg.rollout.steps_per_chunk
     assert backend.versions == [0] * len(backend.versions)  # -1 would be a chunk of random actions
 

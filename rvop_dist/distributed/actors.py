@@ -59,7 +59,7 @@ class RolloutActor:
         self.worker = RolloutWorker(*args, **kwargs)
         if _was_restarted():  # Ray re-ran the constructor: never replay the stream from its start
             self.worker.new_stream(int.from_bytes(os.urandom(8), "little"))
-            log.warning(
+            log.info(  # the driver says when it is back
                 "rollout worker %d restarted: it continues on a new random stream", self.worker.worker_id
             )
 
@@ -71,11 +71,13 @@ class RolloutActor:
         )
         return encode_batch(batch), stats
 
-    def set_weights(self, weights: PolicyWeights) -> None:
+    def set_weights(self, weights: PolicyWeights) -> int:
+        """Load the weights; answers the worker's incarnation (new after a restart)."""
         # Ray hands numpy arguments over as read-only views of the object store; torch wants
         # writable arrays, and the actor weights are small, so copy.
         arrays = {name: np.array(value) for name, value in weights.actor_state.items()}
         self.worker.set_weights(PolicyWeights(weights.version, arrays))
+        return self.worker.incarnation
 
     def evaluate(self, num_steps: int, *, workers: int) -> EvalSlice:
         return self.worker.evaluate(num_steps, workers=workers)
@@ -130,7 +132,7 @@ class ReplayShardActor:
     def stats(self) -> dict[str, Any]:
         return {**self.shard.stats(), "restored_from": self.restored_from}
 
-    def save_snapshot(self, path: str) -> str:
+    def save_snapshot(self, path: str) -> int:
         return self.shard.save_snapshot(path)
 
     def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> None:
@@ -226,7 +228,7 @@ class LearnerActor:
             self.hosted[index].add(batch)
 
     @ray.method(concurrency_group="replay")
-    def shard_save_snapshot(self, index: int, path: str) -> str:
+    def shard_save_snapshot(self, index: int, path: str) -> int:
         with self.hosted_lock:
             return self.hosted[index].save_snapshot(path)
 

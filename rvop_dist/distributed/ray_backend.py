@@ -34,7 +34,13 @@ from rvop_dist.distributed.actors import (
 from rvop_dist.distributed.placement import Placement
 from rvop_dist.distributed.wire import decode_batch, encode_batch
 from rvop_dist.safety import SafetyConfig
-from rvop_dist.train.backend import MAX_UPDATES_PER_TRAIN_CALL, Future, ShardHandle, TaskRunner
+from rvop_dist.train.backend import (
+    MAX_UPDATES_PER_TRAIN_CALL,
+    Future,
+    LearnerLost,
+    ShardHandle,
+    TaskRunner,
+)
 from rvop_dist.train.idle_eval import EvalSlice
 from rvop_dist.train.rollout import RolloutStats
 from rvop_dist.train.shard import RateLimiter
@@ -46,7 +52,9 @@ T = TypeVar("T")
 TaskIn = TypeVar("TaskIn")
 TaskOut = TypeVar("TaskOut")
 
-REPLAY_SHARD_RESTARTS = 3
+# Shards restart without limit: each restart reloads the last snapshot and is logged, and the
+# rows it lost are counted (counters.replay_rows_lost); a bounded count would end a long run.
+REPLAY_SHARD_RESTARTS = -1
 
 
 REACH_TIMEOUT_S = 10.0  # how long a cluster address may take to accept a TCP connection
@@ -126,7 +134,7 @@ class RayRollout:
         )
         return RayFuture(encoded, decode_batch), RayFuture(stats)
 
-    def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
+    def set_weights(self, weights: Future[PolicyWeights]) -> Future[int]:
         return RayFuture(self.actor.set_weights.remote(_argument(weights)))
 
     def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]:
@@ -154,7 +162,7 @@ class RayShard:
     def add(self, batch: Future[Batch]) -> Future[None]:
         return RayFuture(self.actor.add_encoded.remote(_chunk_argument(batch)))
 
-    def save_snapshot(self, path: str) -> Future[str]:
+    def save_snapshot(self, path: str) -> Future[int]:
         return RayFuture(self.actor.save_snapshot.remote(path))
 
     def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[None]:
@@ -180,7 +188,7 @@ class HostedShard:
     def add(self, batch: Future[Batch]) -> Future[None]:
         return RayFuture(self._host().shard_add_encoded.remote(self.index, _chunk_argument(batch)))
 
-    def save_snapshot(self, path: str) -> Future[str]:
+    def save_snapshot(self, path: str) -> Future[int]:
         return RayFuture(self._host().shard_save_snapshot.remote(self.index, path))
 
     def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[None]:
@@ -190,7 +198,21 @@ class HostedShard:
         return f"HostedShard({self.index})"
 
 
-class LearnerGroupLost(RuntimeError):
+class _LearnerCall(RayFuture[T]):
+    """A call on the learner actor: losing the actor is ``LearnerLost`` (it does not restart)."""
+
+    def result(self) -> T:
+        try:
+            return super().result()
+        except ACTOR_FAILURES as err:
+            raise LearnerLost(f"the learner actor was lost ({_first_line(err)})") from None
+
+
+def _first_line(err: BaseException) -> str:
+    return f"{type(err).__name__}: {str(err).strip().splitlines()[0][:200] if str(err).strip() else ''}"
+
+
+class LearnerGroupLost(LearnerLost):
     """A member of the learner group was lost; the others cannot step without it."""
 
 
@@ -209,12 +231,9 @@ class _GroupCall(RayFuture[T]):
             try:
                 answers.append(ray.get(ref))
             except Exception as err:  # a dead actor, or a survivor whose collective lost its peer
-                lost.append(f"learner {rank}: {type(err).__name__}: {str(err).splitlines()[0][:200]}")
+                lost.append(f"learner {rank}: {_first_line(err)}")
         if lost:
-            raise LearnerGroupLost(
-                f"the learner group lost a member ({'; '.join(lost)}). The run stops without a new "
-                "checkpoint; the last one stays, and `rvop-dist launch --resume RUN_DIR` goes on from it"
-            )
+            raise LearnerGroupLost(f"the learner group lost a member ({'; '.join(lost)})")
         return answers[0]
 
 
@@ -228,16 +247,16 @@ class RayLearner:
         self.actor = actors[0]
 
     def _all(self, calls: list[Any]) -> Future[Any]:
-        return RayFuture(calls[0]) if len(calls) == 1 else _GroupCall(calls)
+        return _LearnerCall(calls[0]) if len(calls) == 1 else _GroupCall(calls)
 
     def train(self, num_updates: int, *, progress: float) -> Future[dict[str, float]]:
         return self._all([a.train.remote(num_updates, progress=progress) for a in self.actors])
 
     def get_weights(self) -> Future[PolicyWeights]:
-        return RayFuture(self.actor.get_weights.remote())
+        return _LearnerCall(self.actor.get_weights.remote())
 
     def state_dict(self) -> Future[dict[str, Any]]:
-        return RayFuture(self.actor.state_dict.remote())
+        return _LearnerCall(self.actor.state_dict.remote())
 
     def load_state_dict(self, state: dict[str, Any]) -> Future[None]:
         return self._all([a.load_state_dict.remote(state) for a in self.actors])

@@ -47,6 +47,11 @@ class Future(Generic[T_co]):
         raise NotImplementedError
 
 
+class LearnerLost(RuntimeError):
+    """The learner was lost (its process died; it does not restart): the run stops, keeping its
+    last checkpoint, and ``launch --resume`` goes on from there."""
+
+
 class Done(Future[T]):
     """A call that already finished (local backend)."""
 
@@ -63,7 +68,8 @@ class RolloutHandle(Protocol):
     def collect(
         self, num_steps: int, *, env_steps_so_far: int, curriculum_phase: int = 0
     ) -> tuple[Future[Batch], Future[RolloutStats]]: ...
-    def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]: ...
+    # answers the worker's incarnation (a new value: the worker was restarted)
+    def set_weights(self, weights: Future[PolicyWeights]) -> Future[int]: ...
     def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]: ...
     def state_dict(self) -> Future[dict[str, Any]]: ...
     def load_state_dict(self, state: dict[str, Any]) -> Future[None]: ...
@@ -71,7 +77,7 @@ class RolloutHandle(Protocol):
 
 class ShardHandle(Protocol):
     def add(self, batch: Future[Batch]) -> Future[None]: ...
-    def save_snapshot(self, path: str) -> Future[str]: ...
+    def save_snapshot(self, path: str) -> Future[int]: ...  # the rows ever inserted it holds
     # False: no saved limiter state; new_stream: sample from a new stream seeded with it (a fork)
     def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[None]: ...
 
@@ -160,9 +166,9 @@ class _LocalRollout:
         )
         return Done(batch), Done(stats)
 
-    def set_weights(self, weights: Future[PolicyWeights]) -> Future[None]:
+    def set_weights(self, weights: Future[PolicyWeights]) -> Future[int]:
         self.worker.set_weights(weights.result())
-        return Done(None)
+        return Done(self.worker.incarnation)
 
     def evaluate(self, num_steps: int, *, workers: int) -> Future[EvalSlice]:
         return Done(self.worker.evaluate(num_steps, workers=workers))
@@ -183,7 +189,7 @@ class _LocalShard:
         self.shard.add(batch.result())
         return Done(None)
 
-    def save_snapshot(self, path: str) -> Future[str]:
+    def save_snapshot(self, path: str) -> Future[int]:
         return Done(self.shard.save_snapshot(path))
 
     def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> Future[None]:

@@ -47,7 +47,7 @@ class Bookkeeping:
         self.writing = False  # a checkpoint is being written (signals wait for it)
         self.metrics = RunMetrics(cfg, run_dir, workers=len(parts.workers))
         self.gate = CurriculumGate(cfg.train)
-        self.checkpoints = Checkpointer(cfg, run_dir, parts, on_written=on_checkpoint)
+        self.checkpoints = Checkpointer(cfg, run_dir, parts, on_written=on_checkpoint, failures=failures)
         self._segment_start = time.monotonic()
         self._out_of_time_logged = False
 
@@ -83,9 +83,13 @@ class Bookkeeping:
         self.metrics.on_train(metrics)
         self.maybe_log()
 
+    def on_incarnation(self, worker: int, incarnation: int) -> None:
+        """Worker ``worker`` answered as ``incarnation`` (a new one: it was restarted)."""
+        self.metrics.on_incarnation(worker, incarnation)
+
     def on_worker_lost(self) -> None:
         """A rollout worker lost a call (its actor crashed or its node went away)."""
-        self.metrics.worker_restarts += 1
+        self.metrics.worker_lost_calls += 1
 
     def on_shard_failure(self) -> None:
         """A replay shard lost a chunk."""
@@ -149,17 +153,18 @@ class Bookkeeping:
         """What the driver needs to go on as if never stopped (JSON): every part's and the loop's."""
         return {**self.metrics.state_dict(), "gate": self.gate.state_dict(), "loop": loop}
 
-    def close(self, loop: dict[str, Any] | None) -> None:
+    def close(self, loop: dict[str, Any] | None, *, say_kept: bool = True) -> None:
         """The final checkpoint (``loop``: the loop's state, drained), then the last metrics row
         (after the checkpoint, so a resume trims it). ``loop`` None: the run was stopped at once
-        or failed; the last checkpoint written stays the one to resume from."""
+        or failed; the last checkpoint written stays the one to resume from (logged, unless
+        ``say_kept`` is False: the caller's error says it)."""
         try:
             if loop is not None:
                 try:
                     self.checkpoint(loop)
                 except self.failures as err:  # e.g. the learner died: keep the previous checkpoint
                     log.error("final checkpoint failed (%s); --resume continues from the previous one", err)
-            else:
+            elif say_kept:
                 self.checkpoints.say_what_was_kept()
             self.maybe_log(force=True)
         finally:

@@ -54,26 +54,29 @@ def save_checkpoint(
     run_dir: Path,
     *,
     learner_state: dict[str, Any],
-    counters: dict[str, Any],
+    counters: dict[str, Any] | Callable[[], dict[str, Any]],
     workers: list[dict[str, Any]] | None = None,
     write_replay: Callable[[Path], None] | None = None,
     keep_weights: bool = False,
 ) -> Path:
     """Write a complete checkpoint; ``write_replay(folder)`` writes the shard snapshots there.
-    ``workers``: each rollout worker's ``state_dict()`` (numpy arrays and plain values).
-    ``keep_weights``: also keep its learner state and counters in ``RUN_DIR/kept/`` for good."""
+    ``counters``: a dict, or a function asked for it once the snapshots are written (they may
+    change the count of lost rows). ``workers``: each rollout worker's ``state_dict()`` (numpy
+    arrays and plain values). ``keep_weights``: also keep its learner state and counters in
+    ``RUN_DIR/kept/`` for good."""
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
-    name = f"ckpt-{int(counters.get('updates', 0)):010d}-{int(counters.get('env_steps', 0)):010d}"
-    tmp = root / f".{name}.tmp"
+    tmp = root / f".ckpt-{os.getpid()}.tmp"  # the name follows the counters, known at the end
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     atomic_write(tmp / "learner.pt", lambda p: torch.save(learner_state, p))
     if workers is not None:
         atomic_write(tmp / "workers.pt", lambda p: torch.save(to_tensors(workers), p))
-    atomic_write_text(tmp / "counters.json", json.dumps(counters, indent=2))
     if write_replay is not None:
         write_replay(tmp)
+    counters = counters() if callable(counters) else counters
+    atomic_write_text(tmp / "counters.json", json.dumps(counters, indent=2))
+    name = f"ckpt-{int(counters.get('updates', 0)):010d}-{int(counters.get('env_steps', 0)):010d}"
     sequence = max((_written(p)[0] for p in root.glob("ckpt-*") if p.is_dir()), default=0) + 1
     atomic_write_text(tmp / MANIFEST, json.dumps({"sequence": sequence, **_manifest(tmp)}, indent=2))
     final = root / name
@@ -363,3 +366,37 @@ def checkpoint_hash(path: Path) -> tuple[str, str, str]:
         folder = found
     named = folder / MANIFEST if (folder / MANIFEST).is_file() else folder / "learner.pt"
     return str(folder.resolve()), hashlib.sha256(named.read_bytes()).hexdigest(), named.name
+
+
+def audit_checkpoint(folder: Path) -> dict[str, Any]:
+    """Whether a checkpoint's parts agree with its counters, as every checkpoint must, even on Ray
+    and after faults: the learner's version equals the counted updates, and the replay snapshots
+    hold the counted rows less those a restarted shard lost (``replay_rows_lost``)."""
+    from rvop_dist.train.replay import SnapshotError, read_snapshot_meta  # replay is the heavy part
+
+    state, counters = load_checkpoint(folder)
+    try:
+        snapshot_rows = sum(
+            int(read_snapshot_meta(p)["inserted_total"]) for p in sorted(folder.glob("replay-*.arrow"))
+        )
+    except SnapshotError as err:
+        raise CheckpointError(str(err)) from None
+    row: dict[str, Any] = {
+        "checkpoint": folder.name,
+        "learner_version": int(state["version"]),
+        "updates": int(counters["updates"]),
+        "snapshot_rows": snapshot_rows,
+        "robot_transitions": int(counters["robot_transitions"]),
+        "replay_rows_lost": int(counters.get("replay_rows_lost", 0)),
+        "env_steps": int(counters["env_steps"]),
+        "wall_seconds": float(counters["wall_seconds"]),
+    }
+    problems = []
+    if row["learner_version"] != row["updates"]:
+        problems.append(f"learner version {row['learner_version']} != {row['updates']} counted updates")
+    if row["snapshot_rows"] != row["robot_transitions"] - row["replay_rows_lost"]:
+        problems.append(
+            f"snapshots hold {row['snapshot_rows']} rows, counted {row['robot_transitions']} "
+            f"less {row['replay_rows_lost']} lost"
+        )
+    return row | {"consistent": not problems, "problem": "; ".join(problems)}

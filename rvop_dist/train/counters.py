@@ -7,6 +7,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+# Counters left out of a checkpoint's counters.json at these values: runs that never use them
+# keep the counters they always wrote.
+_QUIET: dict[str, Any] = {
+    "curriculum_phase": 0,
+    "schedule_origin": (0, 0),
+    "skipped_updates": 0,
+    "replay_rows_lost": 0,
+}
+
 
 @dataclass
 class Counters:
@@ -21,14 +30,17 @@ class Counters:
     updates_per_transition: float = 0.0
     schedule_origin: tuple[int, int] = (0, 0)
     skipped_updates: int = 0  # updates skipped for a non-finite loss (not in ``updates``)
+    # Rows counted in ``robot_transitions`` that no replay shard holds: lost with a shard that
+    # died and restarted from its last snapshot (found at the next checkpoint).
+    replay_rows_lost: int = 0
 
     def __post_init__(self) -> None:
         self.schedule_origin = (int(self.schedule_origin[0]), int(self.schedule_origin[1]))  # JSON: a list
 
     def as_dict(self) -> dict[str, Any]:
         out = dict(self.__dict__)
-        for name, quiet in (("curriculum_phase", 0), ("schedule_origin", (0, 0)), ("skipped_updates", 0)):
-            if out[name] == quiet:  # runs that do not use them keep the counters they always wrote
+        for name, quiet in _QUIET.items():
+            if out[name] == quiet:
                 del out[name]
         return out
 
@@ -50,4 +62,4 @@ class RunSummary:
     interrupted: bool = False
     last_metrics: dict[str, float] = field(default_factory=dict)
     worker_chunks: list[int] = field(default_factory=list)  # chunks counted per rollout worker
-    worker_restarts: int = 0  # lost collect calls (actor crashed or its node went away)
+    worker_restarts: int = 0  # rollout workers seen back from a restart (crash, lost node)

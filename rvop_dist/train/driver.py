@@ -20,14 +20,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from rvop_dist.config import Config, idle_eval_scenes
 from rvop_dist.sac.learner import NonFiniteLossError
 from rvop_dist.safety import SafetyConfig
-from rvop_dist.train.backend import Backend, Future, LearnerHandle, RolloutHandle, ShardHandle
+from rvop_dist.train.backend import Backend, Future, LearnerHandle, LearnerLost, RolloutHandle, ShardHandle
 from rvop_dist.train.bookkeeping import Bookkeeping
 from rvop_dist.train.counters import Counters, RunSummary
 from rvop_dist.train.idle_eval import SLICE_STEPS, EvalSlice
@@ -39,6 +39,7 @@ from rvop_dist.train.shard import RateLimiter
 from rvop_dist.types import ACTION_DIM, PolicyWeights
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 def run(
@@ -58,7 +59,7 @@ def run(
     the work in flight (a chunk, a train call) so that the final checkpoint is a state the run
     passes through; a second signal stops at once, keeping the last checkpoint written.
     ``on_checkpoint(folder)``: called with each checkpoint folder once it is written
-    (``experiments/audit_checkpoints.py`` checks every one). ``init_from``: a new run that starts
+    (``tools/soak_faults.py`` audits every one). ``init_from``: a new run that starts
     from that model's learner (and with ``init_replay`` its replay; ``train/init_from.py``).
     """
     stop = stop or threading.Event()
@@ -75,6 +76,8 @@ def run(
         book.open_sinks()
         with _StopOnSignals(stop, book):
             _train_then_close(loop, book)
+    except LearnerLost as err:
+        raise type(err)(f"{err}; {book.checkpoints.kept_line()}") from None
     finally:
         # The run started its actors, so it ends them: on a shared cluster they would otherwise
         # hold their CPUs until the last handle is collected (the next run's placement waits).
@@ -87,13 +90,17 @@ def run(
 
 def _train_then_close(loop: TrainingLoop, book: Bookkeeping) -> None:
     """Run the loop, then close the books: with a final checkpoint of the drained loop if it
-    ended by itself (done, stopped, out of time), without one if it raised."""
-    finished = False
+    ended by itself (done, stopped, out of time), without one if it raised (a lost learner's
+    error names the checkpoint kept itself)."""
     try:
         loop.run()
-        finished = True
-    finally:
-        book.close(loop.state() if finished else None)
+    except LearnerLost:
+        book.close(None, say_kept=False)
+        raise
+    except BaseException:
+        book.close(None)
+        raise
+    book.close(loop.state())
 
 
 def _nonfinite_error(cfg: Config, c: Counters) -> NonFiniteLossError:
@@ -259,6 +266,15 @@ class TrainingLoop:
         self.learner_starved = False  # the last train call did fewer updates than asked
         self.nonfinite = False  # the learner stopped on a streak of non-finite losses
         self.eval_paused: set[int] = set()  # workers with nothing to evaluate until new weights
+        # set_weights calls not yet seen to finish (worker, answer): each answer names the
+        # worker's incarnation (a restart shows as a new one); a worker's loss fails them, and an
+        # error nobody looks at is printed by Ray as an "unhandled error" traceback
+        self.weight_acks: list[tuple[int, Future[int]]] = []
+        # Workers lost and being restarted by the backend: the call that tells when one is back
+        # (set_weights, asked again until it answers) and how many of its chunk slots wait for it.
+        # Resubmitting at once would fail again and again while the actor restarts.
+        self.restarting: dict[int, tuple[Future[int], int]] = {}
+        self.lost_since: dict[int, float] = {}
         self.idle_eval = bool(idle_eval_scenes(cfg.train)) and (
             backend.workers_beside_learner or cfg.train.idle_eval_local
         )
@@ -344,12 +360,15 @@ class TrainingLoop:
             self._account_trains(set(self.backend.wait([call.result for call in self.trains], timeout=0)))
 
     def _in_flight(self) -> list[Future[Any]]:
-        return [*self.chunks, *self.evaluating, *(call.result for call in self.trains)]
+        probes = [probe for probe, _ in self.restarting.values()]
+        return [*self.chunks, *self.evaluating, *(call.result for call in self.trains), *probes]
 
     def _drain(self) -> None:
-        """Wait for every chunk, evaluation slice and train call in flight and account for it."""
+        """Wait for every chunk, evaluation slice and train call in flight, and every lost worker
+        to be back, and account for them."""
         while self._in_flight():
             self._wait_and_account(rollout_held=False)
+        self._settle_acks()
 
     def _wait_and_account(self, *, rollout_held: bool) -> None:
         backend, parts = self.backend, self.parts
@@ -365,28 +384,30 @@ class TrainingLoop:
             except backend.failures as err:  # worker lost: the backend restarts it, resubmit there
                 self.submitted -= size
                 self.chunk_count -= 1
-                self._worker_lost(i, err, "its chunk (resubmitted)")
-                self.ready.append(i)
+                self._settle(added)  # it fails too (its chunk never came): seen here, not by Ray
+                self._worker_lost(i, err)
                 continue
             self.book.on_chunk(i, stats)
             self._check_added(added)
             if stats.policy_version < 0 and self.weights is not None:
                 # Back from a restart, but the re-sent weights were lost with the restart
                 # (Ray refuses tasks while an actor restarts): send them again.
-                parts.workers[i].set_weights(self.weights)
+                self.weight_acks.append((i, parts.workers[i].set_weights(self.weights)))
             self.ready.append(i)
         for slice_future in [f for f in self.evaluating if f in done]:
             i = self.evaluating.pop(slice_future)
-            self.ready.append(i)
             try:
                 evaluated = slice_future.result()
             except backend.failures as err:
-                self._worker_lost(i, err, "an idle-evaluation slice")
+                self._worker_lost(i, err)
                 continue
+            self.ready.append(i)
             if evaluated.steps == 0:  # nothing to evaluate before the next weights
                 self.eval_paused.add(i)
             self.book.on_eval(evaluated)
         self._account_trains(done)
+        self._check_restarting(done)
+        self._settle_acks()
 
     def _account_trains(self, done: set[Future[Any]]) -> None:
         """Count the finished train calls, in the order the learner ran them, and publish each
@@ -434,14 +455,64 @@ class TrainingLoop:
     def _publish(self, weights: Future[PolicyWeights]) -> None:
         self.weights = weights  # kept to re-send to a restarted worker
         self.eval_paused.clear()
-        for worker in self.parts.workers:  # the same object goes to every worker
-            worker.set_weights(weights)
+        for i, worker in enumerate(self.parts.workers):  # the same object goes to every worker
+            if i not in self.restarting:  # one coming back gets the latest weights then
+                self.weight_acks.append((i, worker.set_weights(weights)))
+        self._settle_acks()
 
-    def _worker_lost(self, i: int, err: BaseException, what: str) -> None:
+    def _settle_acks(self) -> None:
+        """Look at the set_weights calls that have finished: one a worker's loss failed needs
+        nothing more (the worker gets the weights again when it is back, ``_worker_lost``)."""
+        if self.weight_acks:
+            done = set(self.backend.wait([ack for _, ack in self.weight_acks], timeout=0))
+            for i, ack in [(i, a) for i, a in self.weight_acks if a in done]:
+                incarnation = self._settle(ack)
+                if incarnation is not None:
+                    self.book.on_incarnation(i, incarnation)
+            self.weight_acks = [(i, a) for i, a in self.weight_acks if a not in done]
+
+    def _settle(self, future: Future[T]) -> T | None:
+        """A finished call's result; None if it was lost with its actor (accounted elsewhere)."""
+        try:
+            return future.result()
+        except self.backend.failures:
+            return None
+
+    def _worker_lost(self, i: int, err: BaseException) -> None:
+        """A call of worker ``i`` was lost with its actor: hold the call's slot until it is back
+        (its other calls in flight fail too; one line for all of them)."""
         self.book.on_worker_lost()
-        log.warning("rollout worker %d lost %s (%s); it gets the latest weights", i, what, type(err).__name__)
-        if self.weights is not None:  # queued before the next collect on the restarted worker
-            self.parts.workers[i].set_weights(self.weights)
+        if i in self.restarting:
+            probe, held = self.restarting[i]
+            self.restarting[i] = (probe, held + 1)
+            return
+        if self.weights is None:  # nothing to probe with (before the first publish): resubmit
+            self.ready.append(i)
+            return
+        log.warning(
+            "rollout worker %d was lost (%s): its work in flight goes again once Ray has restarted it",
+            i,
+            type(err).__name__,
+        )
+        self.restarting[i] = (self.parts.workers[i].set_weights(self.weights), 1)
+        self.lost_since[i] = time.monotonic()
+
+    def _check_restarting(self, done: set[Future[Any]]) -> None:
+        """A lost worker whose probe answered is back (with the latest weights): its held slots
+        are free again. One that failed (still restarting) is asked again."""
+        for i, (probe, held) in list(self.restarting.items()):
+            if probe not in done:
+                continue
+            incarnation = self._settle(probe)
+            if incarnation is None:
+                assert self.weights is not None
+                self.restarting[i] = (self.parts.workers[i].set_weights(self.weights), held)
+                continue
+            del self.restarting[i]
+            self.book.on_incarnation(i, incarnation)
+            self.ready.extend([i] * held)
+            back_after = time.monotonic() - self.lost_since.pop(i)
+            log.info("rollout worker %d is back after %.1f s, on a new random stream", i, back_after)
 
     def _check_added(self, added: Future[None]) -> None:
         """A dead shard loses that chunk; the backend restarts it from its last snapshot."""

@@ -8,10 +8,12 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from rvop_dist.config import Config
+from rvop_dist.train.backend import Future
 from rvop_dist.train.checkpoint import (
     CheckpointError,
     latest_checkpoint,
@@ -27,6 +29,10 @@ if TYPE_CHECKING:
     from rvop_dist.train.driver import Components
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+# How long a checkpoint waits for a rollout worker or shard that Ray is restarting.
+RESTART_WAIT_S = 120.0
 
 
 @dataclass
@@ -50,8 +56,10 @@ class Checkpointer:
         parts: Components,
         *,
         on_written: Callable[[Path], None] | None = None,
+        failures: tuple[type[BaseException], ...] = (),
     ) -> None:
         self.cfg, self.run_dir, self.parts, self.on_written = cfg, run_dir, parts, on_written
+        self.failures = failures  # the backend's "actor lost" errors
         self._last = time.monotonic()
 
     def due(self) -> bool:
@@ -59,23 +67,42 @@ class Checkpointer:
 
     def write(self, counters: Counters, driver: Callable[[], dict[str, Any]]) -> Path:
         """A checkpoint of the run as it stands (the caller has drained the loop: nothing in
-        flight). ``driver()``: the driver's state, asked once the learner and workers answered."""
+        flight). ``driver()``: the driver's state, asked once the learner and workers answered.
+
+        A rollout worker or shard that dies meanwhile is asked again once Ray has restarted it
+        (a restarted worker gives its new state; a restarted shard its snapshot's rows, and the
+        rows it lost are counted in ``counters.replay_rows_lost``)."""
         parts = self.parts
-        state = parts.learner.state_dict().result()
-        workers = [future.result() for future in [w.state_dict() for w in parts.workers]]
+        state = parts.learner.state_dict().result()  # the learner does not restart: no retry
+        workers = [
+            self._ask(f"rollout worker {i}", worker.state_dict) for i, worker in enumerate(parts.workers)
+        ]
 
         def write_replay(folder: Path) -> None:
-            if self.cfg.replay.snapshot:
-                shards = parts.shards
-                saved = [s.save_snapshot(str(folder / f"replay-{j}.arrow")) for j, s in enumerate(shards)]
-                for future in saved:
-                    future.result()
+            if not self.cfg.replay.snapshot:
+                return
+            held = 0
+            for j, shard in enumerate(parts.shards):
+                path = str(folder / f"replay-{j}.arrow")
+                held += self._ask(f"replay shard {j}", partial(shard.save_snapshot, path))
+            lost = counters.robot_transitions - counters.replay_rows_lost - held
+            if lost > 0:  # a shard restarted from its last snapshot since then (or lost a chunk)
+                counters.replay_rows_lost += lost
+                log.warning(
+                    "the replay shards hold %d rows fewer than counted: lost with a shard that "
+                    "restarted from its last snapshot (%d lost in this run)",
+                    lost,
+                    counters.replay_rows_lost,
+                )
 
-        saved_counters = counters.as_dict()
+        def saved() -> dict[str, Any]:
+            saved_counters = counters.as_dict()
+            return {"counters": saved_counters, **saved_counters, "driver": driver()}
+
         path = save_checkpoint(
             self.run_dir,
             learner_state=state,
-            counters={"counters": saved_counters, **saved_counters, "driver": driver()},
+            counters=saved,
             workers=workers,
             write_replay=write_replay,
             keep_weights=self.cfg.run.keep_weights,
@@ -85,6 +112,22 @@ class Checkpointer:
         if self.on_written is not None:
             self.on_written(path)
         return path
+
+    def _ask(self, what: str, call: Callable[[], Future[T]]) -> T:
+        """``call().result()``, asked again while Ray restarts the actor (``failures``)."""
+        deadline = time.monotonic() + RESTART_WAIT_S
+        said = False
+        while True:
+            try:
+                return call().result()
+            except self.failures as err:
+                if time.monotonic() > deadline:
+                    raise
+                if not said:
+                    name = type(err).__name__
+                    log.warning("%s was lost during a checkpoint (%s); asking it again", what, name)
+                    said = True
+                time.sleep(1.0)
 
     def restore(self) -> Restored | None:
         """Put the latest checkpoint back into the learner, the replay shards and the rollout
@@ -147,13 +190,14 @@ class Checkpointer:
 
     def say_what_was_kept(self) -> None:
         """A run stopped without its final checkpoint: which one a resume continues from."""
+        log.warning("stopped without a final checkpoint; %s", self.kept_line())
+
+    def kept_line(self) -> str:
+        """Where ``--resume`` goes on from, in words."""
         try:
             folder = latest_checkpoint(self.run_dir)
         except CheckpointError:
             folder = None
         if folder is None:
-            log.warning("stopped without a final checkpoint; %s holds none yet", self.run_dir)
-        else:
-            log.warning(
-                "stopped without a final checkpoint; --resume %s continues from %s", self.run_dir, folder
-            )
+            return f"{self.run_dir} holds no checkpoint yet (`--resume {self.run_dir}` starts afresh)"
+        return f"`rvop-dist launch --resume {self.run_dir}` continues from its last checkpoint, {folder.name}"

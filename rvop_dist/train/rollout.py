@@ -9,6 +9,7 @@ chunks (a resume's last chunk, say) changes no row.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -54,6 +55,8 @@ class RolloutStats:
     policy_version: int
     episodes: list[EpisodeStats] = field(default_factory=list)
     safety: SafetyCounts | None = None  # with safety.in_training: what the filter did in this chunk
+    # Drawn when the worker is built: a new value from the same worker id means it was restarted.
+    incarnation: int = 0
 
 
 def lane_streams(entropy: list[int], lanes: int) -> list[np.random.Generator]:
@@ -138,6 +141,7 @@ class RolloutWorker:
         self.policy = InferencePolicy(env_cfg.obs.obs_dim, ACTION_DIM, hidden_sizes)
         self._weights: PolicyWeights | None = None  # the latest, for the idle evaluator's episodes
         self._evaluator: IdleEvaluator | None = None  # built on the first evaluate() call
+        self.incarnation = int.from_bytes(os.urandom(7), "little")  # not from the seed: a restart differs
 
     @property
     def env(self) -> MultiRobotEnv:
@@ -265,6 +269,7 @@ class RolloutWorker:
             policy_version=self.policy.version,
             episodes=finished,
             safety=counts if self.safety is not None else None,
+            incarnation=self.incarnation,
         )
         return batch, stats
 

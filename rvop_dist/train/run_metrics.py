@@ -65,7 +65,9 @@ class RunMetrics:
         # safety.in_training: what the filter did in the chunks since the last metrics row
         self.safety_counts = SafetyCounts(0, 0, 0.0)
         self.worker_chunks = [0] * workers
-        self.worker_restarts = 0
+        self.worker_restarts = 0  # restarts seen: a worker's chunk from a new incarnation
+        self.worker_lost_calls = 0  # calls lost with a worker (one restart can lose several)
+        self.incarnations: dict[int, int] = {}  # worker -> incarnation of its last chunk (this segment)
         self.shard_failures = 0
         # Where the driver saw time go while it waited (cumulative seconds; tools/bench_dist.py).
         self.pace = {
@@ -86,12 +88,19 @@ class RunMetrics:
 
     def on_chunk(self, worker: int, stats: RolloutStats) -> None:
         self.worker_chunks[worker] += 1
+        self.on_incarnation(worker, stats.incarnation)
         self.window.add(stats.episodes)
         if stats.safety is not None:
             self.safety_counts = add_counts(self.safety_counts, stats.safety)
         self.worker_robot_steps_per_s = stats.robot_transitions / max(stats.seconds, 1e-9)
         if self.bar is not None:
             self.bar.update(stats.env_steps)
+
+    def on_incarnation(self, worker: int, incarnation: int) -> None:
+        """A worker answered as ``incarnation``: a new one since its last answer is a restart."""
+        if self.incarnations.setdefault(worker, incarnation) != incarnation:
+            self.worker_restarts += 1
+            self.incarnations[worker] = incarnation
 
     def on_wait(self, seconds: float, *, learner_idle: bool, rollout_held: bool) -> None:
         """The driver waited ``seconds`` with no train call queued / with a worker held back."""
@@ -153,6 +162,7 @@ class RunMetrics:
                 "time/robot_steps_per_s": c.robot_transitions / max(elapsed, 1e-9),
                 "time/worker_robot_steps_per_s": self.worker_robot_steps_per_s,
                 "workers/restarts": self.worker_restarts,
+                "workers/lost_calls": self.worker_lost_calls,
                 "workers/shard_failures": self.shard_failures,
                 **self.pace,
             }
@@ -213,6 +223,7 @@ class RunMetrics:
         return {
             "worker_chunks": list(self.worker_chunks),
             "worker_restarts": self.worker_restarts,
+            "worker_lost_calls": self.worker_lost_calls,
             "shard_failures": self.shard_failures,
             "pace": dict(self.pace),
             "eval_rounds": self.eval_rounds.state_dict(),
@@ -227,6 +238,7 @@ class RunMetrics:
         chunks = [int(n) for n in state["worker_chunks"]]
         self.worker_chunks = (chunks + [0] * len(self.worker_chunks))[: len(self.worker_chunks)]
         self.worker_restarts = int(state["worker_restarts"])
+        self.worker_lost_calls = int(state.get("worker_lost_calls", 0))  # checkpoints before the counter
         self.shard_failures = int(state["shard_failures"])
         self.pace.update({k: float(v) for k, v in state["pace"].items()})
         self.eval_rounds.load_state_dict(state["eval_rounds"])

@@ -68,10 +68,12 @@ class ReplayShard:
             "sampled": self.sampled_rows,
         }
 
-    def save_snapshot(self, path: str) -> str:
+    def save_snapshot(self, path: str) -> int:
+        """Write the snapshot; returns the rows ever inserted that it accounts for (the driver
+        checks them against its count: a shard restarted since the last snapshot lost rows)."""
         rate = self.limiter.samples_per_insert if self.limiter is not None else None
         self.buffer.save_snapshot(path, extra={"sampled_rows": self.sampled_rows, "samples_per_insert": rate})
-        return path
+        return self.buffer.inserted_total
 
     def load_snapshot(self, path: str, new_stream: list[int] | None = None) -> None:
         """Restore a snapshot with the limiter where it stood. When the rate changed (a resume with
