@@ -456,6 +456,15 @@ class RayBackend:
             )
             for rank in range(learners)
         ]
+        try:
+            self._wire_learners(members, hosted, actors)
+        except ACTOR_FAILURES as err:
+            raise LearnerLost(f"the learner actor was lost while starting ({_first_line(err)})") from None
+        return RayLearner(members)
+
+    def _wire_learners(self, members: list[Any], hosted: list[HostedShard], actors: list[Any]) -> None:
+        """Group the members (more than one) and give them their shards."""
+        learners = len(members)
         if learners > 1:  # they meet at rank 0's node; join_group returns once all have joined
             address = ray.get(members[0].free_address.remote())
             timeout = GROUP_TIMEOUT_S
@@ -468,7 +477,6 @@ class RayBackend:
         else:  # each member samples its own slice of the shards itself, with prefetch
             per = len(actors) // learners
             ray.get([m.connect_shards.remote(actors[r * per : (r + 1) * per]) for r, m in enumerate(members)])
-        return RayLearner(members)
 
     def task_worker(self, make: Callable[[], TaskRunner[TaskIn, TaskOut]]) -> RayTask[TaskIn, TaskOut]:
         # Tasks are deterministic functions of their input: one lost with its actor is retried.

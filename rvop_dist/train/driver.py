@@ -32,6 +32,7 @@ from rvop_dist.train.bookkeeping import Bookkeeping
 from rvop_dist.train.counters import Counters, RunSummary
 from rvop_dist.train.idle_eval import SLICE_STEPS, EvalSlice
 from rvop_dist.train.init_from import init_learner
+from rvop_dist.train.resume import resume_hint
 from rvop_dist.train.rollout import RolloutStats
 from rvop_dist.train.run_dir import start_run_dir
 from rvop_dist.train.schedule import updates_due
@@ -77,7 +78,7 @@ def run(
         with _StopOnSignals(stop, book):
             _train_then_close(loop, book)
     except LearnerLost as err:
-        raise type(err)(f"{err}; {book.checkpoints.kept_line()}") from None
+        raise type(err)(f"{err}; {resume_hint(plan.run_dir)}") from None
     finally:
         # The run started its actors, so it ends them: on a shared cluster they would otherwise
         # hold their CPUs until the last handle is collected (the next run's placement waits).

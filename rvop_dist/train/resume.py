@@ -114,7 +114,8 @@ class Checkpointer:
         return path
 
     def _ask(self, what: str, call: Callable[[], Future[T]]) -> T:
-        """``call().result()``, asked again while Ray restarts the actor (``failures``)."""
+        """``call().result()``, asked again while Ray restarts the actor (``failures``): while
+        a checkpoint is written or restored."""
         deadline = time.monotonic() + RESTART_WAIT_S
         said = False
         while True:
@@ -125,7 +126,7 @@ class Checkpointer:
                     raise
                 if not said:
                     name = type(err).__name__
-                    log.warning("%s was lost during a checkpoint (%s); asking it again", what, name)
+                    log.warning("%s was lost (%s); asking it again once restarted", what, name)
                     said = True
                 time.sleep(1.0)
 
@@ -157,7 +158,7 @@ class Checkpointer:
             snapshot = folder / f"replay-{j}.arrow"
             stream = None if new_streams is None else [new_streams, counters.env_steps, j]
             if snapshot.is_file():  # none: replay.snapshot off, or a fork without replay
-                shard.load_snapshot(str(snapshot), stream).result()
+                self._ask(f"replay shard {j}", partial(shard.load_snapshot, str(snapshot), stream))
         self._restore_workers(folder, counters.env_steps, new_streams)
         if new_streams is not None:
             log.info(
@@ -172,14 +173,14 @@ class Checkpointer:
         if new_streams is not None:  # a fork of its own: new streams, whatever was saved
             for i, worker in enumerate(workers):
                 state = fresh_stream_state(self.cfg.run.seed, i, env_steps, new_streams)
-                worker.load_state_dict(state).result()
+                self._ask(f"rollout worker {i}", partial(worker.load_state_dict, state))
             return
         states = load_workers(folder)
         if states is None:
             raise CheckpointError(f"{folder / 'workers.pt'} is missing: the rollout workers cannot continue")
         for i, worker in enumerate(workers):
             if i < len(states):
-                worker.load_state_dict(states[i]).result()
+                self._ask(f"rollout worker {i}", partial(worker.load_state_dict, states[i]))
             else:  # more workers than the stopped run: a worker id it never used, a stream of its own
                 log.info("rollout worker %d is new in this segment: it starts its own stream", i)
         if len(states) > len(workers):
@@ -193,11 +194,15 @@ class Checkpointer:
         log.warning("stopped without a final checkpoint; %s", self.kept_line())
 
     def kept_line(self) -> str:
-        """Where ``--resume`` goes on from, in words."""
-        try:
-            folder = latest_checkpoint(self.run_dir)
-        except CheckpointError:
-            folder = None
-        if folder is None:
-            return f"{self.run_dir} holds no checkpoint yet (`--resume {self.run_dir}` starts afresh)"
-        return f"`rvop-dist launch --resume {self.run_dir}` continues from its last checkpoint, {folder.name}"
+        return resume_hint(self.run_dir)
+
+
+def resume_hint(run_dir: Path) -> str:
+    """Where ``--resume`` goes on from, in words."""
+    try:
+        folder = latest_checkpoint(run_dir)
+    except CheckpointError:
+        folder = None
+    if folder is None:
+        return f"{run_dir} holds no checkpoint yet (`--resume {run_dir}` starts afresh)"
+    return f"`rvop-dist launch --resume {run_dir}` continues from its last checkpoint, {folder.name}"
