@@ -40,7 +40,7 @@ def table(out: Path) -> str:
             f"| {path.stem.split('-')[1]} | {len(r['faults'])} ({kinds}) | {r['survived']} | "
             f"{r['consistent_checkpoints']} of {r['checkpoints']} | {r['tracebacks']} | "
             f"{r['unhandled_error_blocks']} | {r['segments']} | {'yes' if r['reached_budget'] else 'NO'} | "
-            f"{r['final'].get('replay_rows_lost') or 0} |"
+            f"{r['checkpoint_audit'][-1]['replay_rows_lost'] if r['checkpoint_audit'] else 0} |"
         )
         totals["runs"] += 1
         totals["passed"] += bool(r["passed"])

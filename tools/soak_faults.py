@@ -51,6 +51,7 @@ TITLES = {"rollout": "ray::RolloutActor", "shard": "ray::ReplayShardActor", "lea
 SETTLE_S = 8.0  # after a (re)start, wait this long with actors up before the next kill
 EXIT_WAIT_S = 90.0  # a learner kill must end the run within this
 ORPHAN_WAIT_S = 120.0  # at the end: how long a killed driver's processes may outlive it
+FINAL_COUNTERS = ("updates", "robot_transitions", "env_steps", "wall_seconds", "replay_rows_lost")
 TRACEBACK = "Traceback (most recent call last)"
 UNHANDLED = "Unhandled error"
 
@@ -346,9 +347,7 @@ class Soak:
             "unplanned_exits": self.unplanned_exits,
             "stray_processes": self.stray_processes,
             "reached_budget": reached,
-            "final": {
-                k: counters.get(k) for k in ("updates", "robot_transitions", "env_steps", "wall_seconds")
-            },
+            "final": {k: counters.get(k) for k in FINAL_COUNTERS},
             "checkpoint_audit": self.audit.rows,
             "logs": str(self.logs),
         }
