@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     scene_sub = scene.add_subparsers(dest="scene_command", required=True)
     show = scene_sub.add_parser("show", help="draw a scene layout to a PNG")
     show.add_argument("name", help="scene name, parametric family or scene YAML")
-    show.add_argument("--seed", type=int, default=0, help="layout seed (>= 0)")
+    show.add_argument("--seed", type=int, default=0, help="layout seed, in [0, 2^32)")
     show.add_argument("--out", type=Path, default=None, help="PNG path (default: scene-NAME-SEED.png)")
 
     launch = sub.add_parser(
@@ -282,6 +282,9 @@ def _robot(args: argparse.Namespace) -> int:
         raise UserError(f"--policy {args.policy}: no such file (the policy.npz that rvop-dist export writes)")
     if not args.stale_after > 0:
         raise UserError(f"--stale-after {args.stale_after}: must be > 0 (seconds)")
+    from rvop_dist.scenes.validation import check_seed
+
+    check_seed("--scene-seed", args.scene_seed)
     try:
         import rclpy  # noqa: F401
     except ImportError as err:

@@ -152,6 +152,7 @@ BAD_INPUTS: list[tuple[str, Setup, list[str], str]] = [
     ("device gpu", _nothing, [*LAUNCH, "--learner-device", "gpu"], "resources.learner_device"),
     ("tau", _nothing, [*LAUNCH, "--set", "sac.tau=2"], "sac.tau: must be <= 1"),
     ("negative seed", _nothing, [*LAUNCH, "--set", "run.seed=-1"], "run.seed: must be >= 0"),
+    ("64-bit seed", _nothing, [*LAUNCH, "--set", "run.seed=4294967296"], "run.seed: must be < 4294967296"),
     ("bad scene", _nothing, [*LAUNCH, "--set", "env.scene=2-22"], "env.scene: unknown scene"),
     (
         "workers 0",
@@ -190,7 +191,9 @@ BAD_INPUTS: list[tuple[str, Setup, list[str], str]] = [
         "learner.pt is damaged",
     ),
     ("orca margin nan", _nothing, [*ORCA, "--orca-margin", "nan", "--out", "o"], "--orca-margin nan"),
-    ("eval seed", _nothing, [*ORCA, "--seed", "-3", "--out", "o"], "--seed -3: must be >= 0"),
+    ("eval seed", _nothing, [*ORCA, "--seed", "-3", "--out", "o"], "--seed -3: must be in [0, 2^32)"),
+    # above 32 bits an episode seed would repeat a smaller seed's layouts (and the column overflow)
+    ("eval big seed", _nothing, [*ORCA, "--seed", str(10**23), "--out", "o"], "(seeds are 32-bit)"),
     ("eval out is a file", _a_file, [*ORCA, "--out", "a_file"], "a_file: is a file"),
     (
         "eval out below a file",
@@ -212,6 +215,7 @@ BAD_INPUTS: list[tuple[str, Setup, list[str], str]] = [
     ("scene show out", _a_file, ["scene", "show", "2-0", "--out", "a_file/x.png"], "is a file"),
     ("scene show name", _nothing, ["scene", "show", "2-22", "--out", "x.png"], "unknown scene"),
     ("scene show seed", _nothing, ["scene", "show", "2-0", "--seed", "-1"], "--seed -1"),
+    ("scene show big seed", _nothing, ["scene", "show", "2-0", "--seed", str(2**40)], "must be in [0, 2^32)"),
     (
         "scene start on goal",
         _start_on_goal_scene,

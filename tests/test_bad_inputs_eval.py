@@ -264,6 +264,33 @@ def test_a_gif_rendered_again_to_its_path_is_replaced_atomically(
     assert sorted(p.name for p in (tmp_path / "img").iterdir()) == ["d.gif", "s.png"]  # no temp files
 
 
+def test_a_second_render_to_the_same_picture_is_refused_naming_the_first(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """While a live process renders OUT (OUT.lock beside it), another render to OUT is one line
+    naming it and writes nothing; a gone process's lock is taken over; a render leaves no lock."""
+    import socket
+    import subprocess
+
+    monkeypatch.chdir(tmp_path)
+    _existing_picture(tmp_path)
+    first = subprocess.Popen(["sleep", "60"])
+    try:
+        lock = {"pid": first.pid, "host": socket.gethostname(), "since": "2026-12-24 10:00:00"}
+        (tmp_path / "img" / "d.gif.lock").write_text(json.dumps(lock))
+        before = tree(tmp_path)
+        capsys.readouterr()
+        assert cli.main([*RENDER, "--out", "img/d.gif"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"in use by process {first.pid}" in err[0] and "d.gif" in err[0]
+        assert tree(tmp_path) == before
+    finally:
+        first.kill()
+        first.wait()
+    assert cli.main([*RENDER, "--out", "img/d.gif"]) == 0
+    assert sorted(p.name for p in (tmp_path / "img").iterdir()) == ["d.gif", "s.png"]
+
+
 def test_a_scene_picture_drawn_again_to_its_path_is_replaced(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

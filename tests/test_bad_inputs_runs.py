@@ -208,3 +208,75 @@ def test_a_torch_file_that_is_no_learner_state_is_one_line(tmp_path, capsys, com
     line = one_line(capsys)
     assert rc == 2 and "learner.pt is not an rvop-dist learner state: missing keys" in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt"]  # nothing written
+
+
+# --------------------------------------------------------------------------- the refusal walk
+
+
+def fingerprint(root: Path) -> dict[str, str]:
+    """Every file under ``root`` by its SHA-256 (and every folder): byte-identical or not."""
+    import hashlib
+
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir"
+        for p in sorted(root.rglob("*"))
+    }
+
+
+def test_every_refused_command_leaves_the_run_byte_identical(finished_run, tmp_path, capsys):
+    """A refused command changes nothing: walk the refusals a finished run can meet (resume with a
+    config that does not fit it, relaunch into it, evaluate, render or export into it, flags that
+    conflict) and compare every file's bytes before and after each."""
+    run = str(finished_run)
+    (tmp_path / "cfgdir").mkdir()
+    more = ["--resume", run, "--set", "train.total_env_steps=400"]  # past the finish: the rest is checked
+    refusals = {
+        "resume a finished run": ["--resume", run],
+        "resume with other network sizes": [*more, "--set", "sac.preset=cpu"],
+        "resume with another critic": [*more, "--set", "sac.critic_layer_norm=true"],
+        "resume with another actor": [*more, "--set", "sac.goal_features=true"],
+        "resume with another capacity": [*more, "--set", "replay.capacity=5000"],
+        "resume naming another folder": [*more, "--set", f"run.run_dir={tmp_path / 'x'}"],
+        "resume with an unknown key": [*more, "--set", "sac.lrr=1"],
+        "resume with a config folder": [*more, "--config", str(tmp_path / "cfgdir")],
+        "resume with a bad value": [*more, "--set", "sac.gamma=1.5"],
+        "resume and init-from": [*more, "--init-from", run],
+        "relaunch into it": ["--config", str(DEBUG), "--run-dir", run],
+    }
+    outside = {
+        "eval into it": ["eval", "--policy", "orca", "--scenes", "circle:N=2,r=1", "--out", run],
+        "render into it": [
+            "render",
+            "--checkpoint",
+            run,
+            "--scene",
+            "circle:N=2,r=1",
+            "--out",
+            f"{run}/a.gif",
+        ],
+        "export into it": ["export", "--checkpoint", run, "--out", f"{run}/policy.onnx"],
+        "eval with a 64-bit seed": [
+            "eval",
+            "--checkpoint",
+            run,
+            "--seed",
+            str(2**40),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+    }
+    before = fingerprint(finished_run)
+    assert before and any(name.endswith("learner.pt") for name in before)
+    for case, argv in [*refusals.items(), *outside.items()]:
+        capsys.readouterr()
+        # (not launch(): its debug.yaml on top of the saved config would raise the budget)
+        code = cli.main(["launch", "--local", *argv] if case in refusals else argv)
+        err = capsys.readouterr().err
+        lines = [line for line in err.splitlines() if line.startswith("rvop-dist:")]
+        assert len(lines) == 1 and "Traceback" not in err, (case, code, err[-1500:])
+        line = lines[0]
+        assert code == 2, (case, line)
+        assert fingerprint(finished_run) == before, f"{case}: {line}"
+        if "another critic" in case or "another actor" in case:  # named, not a state_dict traceback
+            assert "another structure" in line and ("critic_layer_norm" in line or "goal_features" in line)
+    assert not (tmp_path / "x").exists() and not (tmp_path / "o").exists()

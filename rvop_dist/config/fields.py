@@ -79,15 +79,20 @@ def _check_field(section: Any, f: dataclasses.Field) -> None:
             limit = f.metadata.get(key)
             if limit is not None and not holds(item, limit):
                 raise FieldError(
-                    section, f.name, f"must{' each' if several else ''} be {word} {limit:g}, {got}"
+                    section, f.name, f"must{' each' if several else ''} be {word} {_number(limit)}, {got}"
                 )
 
 
 def range_text(f: dataclasses.Field) -> str:
     """The field's bounds as ``config show`` prints them: ``>= 0, < 1``."""
     return ", ".join(
-        f"{word} {f.metadata[key]:g}" for key, word, _ in _BOUNDS if f.metadata.get(key) is not None
+        f"{word} {_number(f.metadata[key])}" for key, word, _ in _BOUNDS if f.metadata.get(key) is not None
     )
+
+
+def _number(limit: float) -> str:
+    """A bound as written: integers in full (2^32 is 4294967296, not 4.29497e+09)."""
+    return str(limit) if isinstance(limit, int) else f"{limit:g}"
 
 
 _ROOTS: list[type] = []  # Config, once tree.py has defined it (see tree_root)

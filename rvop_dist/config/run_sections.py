@@ -78,7 +78,8 @@ class ResourcesConfig(Section):
 class RunConfig(Section):
     """The run folder, seeding, checkpoints and logging."""
 
-    seed: int = setting(0, "seeds networks, replay sampling and every worker's scenes", ge=0)
+    # 32-bit, as every seed (scenes/validation.py SEED_LIMIT)
+    seed: int = setting(0, "seeds networks, replay sampling and every worker's scenes", ge=0, lt=2**32)
     run_dir: str = setting("runs/default", "run folder: config.yaml, metrics.csv, tb/, checkpoints/")
     checkpoint_minutes: float = setting(10.0, "wall-clock minutes between checkpoints", gt=0)
     keep_weights: bool = setting(

@@ -13,6 +13,7 @@ from rvop_dist.config import UserError
 from rvop_dist.eval.output_folder import check_output_argument
 from rvop_dist.eval.policies import ORCA_MARGIN, ORIGINAL_ORCA_MARGIN
 from rvop_dist.outputs import check_picture_path
+from rvop_dist.scenes.validation import check_seed
 
 RENDER_SUFFIXES = (".gif", ".mp4", ".png")
 
@@ -120,8 +121,7 @@ def check_arguments(args: argparse.Namespace) -> None:
     """Argument ranges and output paths, before any episode runs or any file is written."""
     if not (math.isfinite(args.orca_margin) and args.orca_margin >= 0):
         raise UserError(f"--orca-margin {args.orca_margin}: must be a finite number >= 0")
-    if args.seed < 0:
-        raise UserError(f"--seed {args.seed}: must be >= 0")
+    check_seed("--seed", args.seed)
     sweep_key = (getattr(args, "sweep", None) or "").partition("=")[0].strip()
     if sweep_key == "orca_margin" and args.policy != "orca":
         raise UserError("--sweep orca_margin needs --policy orca")

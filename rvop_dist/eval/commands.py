@@ -262,10 +262,18 @@ def _render(args: argparse.Namespace, spec: PolicySpec, overrides: list[str]) ->
     policy = spec.build(cfg.env)
     env = MultiRobotEnv(cfg.env, observe=needs_observation(policy))
     seed = episode_seed(args.seed, args.scene, args.episode)
-    trajectory = run_episode(env, policy, scene=args.scene, seed=seed)
-    title = f"{spec.label} on {args.scene} (seed {args.seed}, episode {args.episode})"
-    path = render_episode(
-        trajectory, args.out, robot_radius=cfg.env.robot.radius, every=args.every, title=title
-    )
+    # One writer per picture, as per results folder: OUT.lock beside it while this one is made.
+    out = Path(args.out)
+    lock = out.with_name(out.name + ".lock")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    take_lock(lock, f"one render at a time writes {out.name}")
+    try:
+        trajectory = run_episode(env, policy, scene=args.scene, seed=seed)
+        title = f"{spec.label} on {args.scene} (seed {args.seed}, episode {args.episode})"
+        path = render_episode(
+            trajectory, out, robot_radius=cfg.env.robot.radius, every=args.every, title=title
+        )
+    finally:
+        release_lock(lock)
     print(path)
     return 0

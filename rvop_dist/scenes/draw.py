@@ -124,10 +124,9 @@ def show_scene(name: str, seed: int, out: Path | None) -> Path:
     layout is built, then the PNG. Returns the path written."""
     from rvop_dist.outputs import check_picture_path
     from rvop_dist.scenes.generators import make_layout
-    from rvop_dist.scenes.validation import SceneError
+    from rvop_dist.scenes.validation import SceneError, check_seed
 
-    if seed < 0:
-        raise SceneError(f"--seed {seed}: must be >= 0")
+    check_seed("--seed", seed)
     out = out or Path(f"scene-{Path(name).stem.replace(':', '_')}-{seed}.png")
     check_picture_path(out, (".png",))
     try:

@@ -28,6 +28,17 @@ class SceneError(ValueError):
     """A scene layout (generated or read from a file) is invalid; the message names the item."""
 
 
+# Every seed is 32-bit: an evaluation episode's seed keeps its base seed's low 32 bits
+# (``protocol.episode_seed``), so a larger seed would silently repeat a smaller one's layouts.
+SEED_LIMIT = 2**32
+
+
+def check_seed(flag: str, seed: int) -> None:
+    """A seed option in [0, 2^32), or one line naming it."""
+    if not 0 <= seed < SEED_LIMIT:
+        raise SceneError(f"{flag} {seed}: must be in [0, 2^32) (seeds are 32-bit)")
+
+
 # --------------------------------------------------------------------------- geometry
 
 

@@ -18,6 +18,7 @@ before anything is written.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -25,7 +26,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from rvop_dist.config import Config, UserError, dump_config, idle_eval_scenes
+from rvop_dist.config import Config, UserError, dump_config, idle_eval_scenes, load_config
 from rvop_dist.folder_lock import refuse_if_locked, release_lock, take_lock
 from rvop_dist.io import atomic_write_text, check_output_folder
 from rvop_dist.train.checkpoint import (
@@ -34,6 +35,7 @@ from rvop_dist.train.checkpoint import (
     recover_checkpoints,
     rewrite_manifest,
 )
+from rvop_dist.train.memory import network_bytes, replay_bytes, replay_row_bytes
 from rvop_dist.train.replay import read_snapshot_meta
 from rvop_dist.train.schedule import updates_due
 
@@ -126,6 +128,7 @@ def check_run_dir(cfg: Config, *, resume: bool, accept_changed_scenes: bool = Fa
             f"--set train.total_env_steps={2 * done}"
         )
     _check_learner_fits(state, cfg, folder)
+    _check_learner_structure(state, cfg, folder, run_dir)
     _check_snapshots(cfg, folder)
     if not accept_changed_scenes:
         _check_scene_files(cfg, run_dir)
@@ -216,18 +219,20 @@ def _check_exact_resume(folder: Path) -> None:
 
 
 def _check_memory(cfg: Config) -> None:
-    """Refuse a replay buffer that cannot fit in this machine's memory, before anything is built."""
-    row = 4 * (2 * cfg.env.obs.obs_dim + ACTION_DIM + 2) + 8  # obs, next_obs, action, reward, done; version
-    need = cfg.replay.capacity * row
+    """Refuse a replay buffer and networks that cannot fit in this machine's memory, before
+    anything is built (``memory.py``: the estimate, checked against what is allocated)."""
+    row, replay = replay_row_bytes(cfg), replay_bytes(cfg)
+    networks = network_bytes(cfg) * cfg.resources.learners
     try:
         have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError):
         return
-    if need > have:
+    if replay + networks > have:
         raise RunDirError(
             f"replay.capacity {cfg.replay.capacity} at env.obs.max_entities {cfg.env.obs.max_entities}: "
-            f"the replay buffer needs {need / 2**30:.1f} GiB ({row} bytes a row), this machine has "
-            f"{have / 2**30:.1f} GiB; lower replay.capacity (or env.obs.max_entities)"
+            f"the replay buffer needs {replay / 2**30:.1f} GiB ({row} bytes a row) and the networks "
+            f"{networks / 2**30:.1f} GiB, this machine has {have / 2**30:.1f} GiB; lower "
+            "replay.capacity (or env.obs.max_entities, sac.hidden_sizes)"
         )
 
 
@@ -240,6 +245,40 @@ def _check_learner_fits(state: dict, cfg: Config, folder: Path) -> None:
             f"the config asks for {wanted}; resume with the run's own sac.preset, sac.hidden_sizes and "
             "env.obs settings (drop the --set or --config that changed them)"
         )
+
+
+def _check_learner_structure(state: dict, cfg: Config, folder: Path, run_dir: Path) -> None:
+    """The saved weights are the ones the config's networks have, name for name and shape for
+    shape: a setting that changes a network's layers (``sac.critic_layer_norm``,
+    ``sac.goal_features``) would otherwise fail deep in ``load_state_dict`` with a traceback."""
+    from rvop_dist.sac.learner import SACLearner  # torch: only once a resume gets this far
+
+    built = SACLearner(cfg.sac, obs_dim=cfg.env.obs.obs_dim, act_dim=ACTION_DIM, seed=0).state_dict()
+    for net in ("actor", "critic"):
+        saved = {k: tuple(v.shape) for k, v in dict(state.get(net) or {}).items()}
+        wanted = {k: tuple(v.shape) for k, v in built[net].items()}
+        if saved == wanted:
+            continue
+        differ = sorted(set(saved) ^ set(wanted)) or sorted(k for k in saved if saved[k] != wanted[k])
+        changed = _changed_sac_settings(cfg, run_dir)
+        raise RunDirError(
+            f"--resume: {folder / 'learner.pt'}: its {net} has another structure than the config "
+            f"builds ({len(differ)} weights differ, e.g. {differ[0]}); resume with the run's own "
+            + (f"settings: {', '.join(changed)} changed" if changed else "sac settings")
+        )
+
+
+def _changed_sac_settings(cfg: Config, run_dir: Path) -> list[str]:
+    """The sac.* settings the resume changes against the run's saved config.yaml."""
+    try:
+        saved = load_config([run_dir / "config.yaml"], []).sac
+    except UserError:
+        return []
+    return [
+        f"sac.{f.name} ({getattr(saved, f.name)!r} -> {getattr(cfg.sac, f.name)!r})"
+        for f in dataclasses.fields(cfg.sac)
+        if getattr(saved, f.name) != getattr(cfg.sac, f.name)
+    ]
 
 
 def _check_snapshots(cfg: Config, folder: Path) -> None:
