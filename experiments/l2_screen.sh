@@ -47,3 +47,22 @@ arm layernorm-seed3 configs/l2_control.yaml --first-seed 3 --seeds 1 --set sac.c
 # delay 3: best final (0.965) and 0.95 on all three seeds, level per sample, 0.9 later than delay 2
 arm delay3-seed2 configs/l2_control.yaml --first-seed 2 --seeds 1 --set sac.policy_delay=3
 arm delay3-seed3 configs/l2_control.yaml --first-seed 3 --seeds 1 --set sac.policy_delay=3
+# ---- The batch screen (issue 46 item 1): does a larger batch learn as well per sample?
+# Every arm keeps the recipe's 64 sampled rows per inserted row (batch x updates per transition)
+# and the per-sample time constants of the recipe at batch 256:
+#   * learning rates by the square-root rule for Adam (Malladi et al., NeurIPS 2022: lr ~ sqrt(B)
+#     keeps the SDE of adaptive methods; the linear rule is SGD's), 5e-4 x sqrt(B / 256);
+#   * the target critics' Polyak step so that they move as far per inserted row:
+#     tau_B = 1 - (1 - 0.005)^(B / 256).
+# Interleaved seed by seed (control, 256, 1,024, 4,096, then the next seed) so that every batch
+# runs on the same days, and the control beside the recipe (the slow-day confound of its L2 row).
+for s in 1 2 3; do
+  arm "batch-control-seed$s" configs/l2_control.yaml --first-seed $s --seeds 1
+  arm "batch256-seed$s" configs/recipe_cpu.yaml --first-seed $s --seeds 1
+  arm "batch1024-seed$s" configs/recipe_cpu.yaml --first-seed $s --seeds 1 --set sac.batch_size=1024 \
+      --set train.updates_per_transition=0.0625 --set sac.lr=1.0e-3 --set sac.alpha_lr=1.0e-3 \
+      --set sac.tau=0.019850
+  arm "batch4096-seed$s" configs/recipe_cpu.yaml --first-seed $s --seeds 1 --set sac.batch_size=4096 \
+      --set train.updates_per_transition=0.015625 --set sac.lr=2.0e-3 --set sac.alpha_lr=2.0e-3 \
+      --set sac.tau=0.077068
+done
