@@ -144,7 +144,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     robot.add_argument("--policy", type=Path, required=True, help="the export's policy.npz")
     robot.add_argument("--namespace", required=True, help="this robot's namespace, e.g. r0")
-    robot.add_argument("--neighbours", default="", help="the other robots' namespaces, comma-separated")
+    robot.add_argument(
+        "--neighbours",
+        default="",
+        help="the other robots' namespaces, comma-separated, or a pattern found on the graph (r*)",
+    )
     robot.add_argument("--scene", default=None, help="static obstacles: a scene name or scene file")
     robot.add_argument("--scene-seed", type=int, default=0, help="layout seed of a generated scene")
     robot.add_argument("--no-safety-filter", action="store_true", help="the raw policy's commands")
@@ -292,9 +296,10 @@ def _robot(args: argparse.Namespace) -> int:
             f"rvop-dist robot needs ROS 2's rclpy ({err}): source your ROS 2 install's setup.bash, "
             "or pip install -e '.[ros2]' for the registry's wheels"
         ) from err
-    from rvop_dist.ros2.node import run_robot
+    from rvop_dist.ros2.node import is_pattern, run_robot
 
-    neighbours = [n.strip() for n in args.neighbours.split(",") if n.strip()]
+    pattern = args.neighbours.strip() if is_pattern(args.neighbours) else None
+    neighbours = [] if pattern else [n.strip() for n in args.neighbours.split(",") if n.strip()]
     if args.namespace in neighbours:
         raise UserError(f"--neighbours names this robot's own namespace {args.namespace!r}")
     run_robot(
@@ -306,6 +311,7 @@ def _robot(args: argparse.Namespace) -> int:
         safety=not args.no_safety_filter,
         tick=args.tick,
         stale_after_s=args.stale_after,
+        discover=pattern,
     )
     return 0
 

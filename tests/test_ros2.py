@@ -78,6 +78,40 @@ def test_robots_reach_their_goals_through_ros2_without_a_contact(exported, scene
     assert all(("no goal" in x) or ("at its goal" in x) or ("commanding again" in x) for x in logged), logged
 
 
+def test_a_neighbour_pattern_matches_odometry_namespaces_only():
+    from rvop_dist.ros2.node import is_pattern, matching_namespaces
+
+    odom, pose = ["nav_msgs/msg/Odometry"], ["geometry_msgs/msg/PoseStamped"]
+    topics = [
+        ("/r1/odom", odom),
+        ("/r12/odom", odom),
+        ("/r2/goal", pose),
+        ("/x9/odom", odom),
+        ("/r3/odom", ["std_msgs/msg/String"]),
+        ("/fleet/r4/odom", odom),
+        ("/r0/odom", odom),
+    ]
+    assert matching_namespaces(topics, "r*") == ["r0", "r1", "r12"]
+    assert matching_namespaces(topics, "r?") == ["r0", "r1"]
+    assert is_pattern("r*") and is_pattern("robot_[0-9]") and not is_pattern("r1,r2")
+
+
+def test_robots_that_find_their_neighbours_by_a_pattern_reach_their_goals(exported):
+    """The same closed loop with every node given only ``r*``: each finds the others on the graph
+    before its first command (logged), and no robot touches another."""
+    from rvop_dist.protocol import episode_seed
+    from rvop_dist.ros2.sim import closed_loop_episode
+
+    scene = "circle:N=4,r=2"
+    cfg = eval_config(PolicySpec("goal", None), [], [])
+    result, logged = closed_loop_episode(
+        str(exported), cfg.env, scene, episode_seed(0, scene, 0), discover="r*"
+    )
+    found = [line for line in logged if "found (matches 'r*')" in line]
+    assert len(found) == 4 * 3, logged  # every robot found the three others, once each
+    assert result.rates["robot_collision_rate"] == 0.0 and result.rates["robot_success_rate"] == 1.0, logged
+
+
 def test_the_robot_command_refuses_bad_arguments_in_one_line(exported, capsys):
     from rvop_dist.cli import main
 

@@ -5,7 +5,10 @@ Topics, all standard messages (no message package to build), under the robot's n
 
 * in: ``/NS/odom`` (``nav_msgs/Odometry``: pose in the world frame, twist in the body frame as
   REP 105 has it), ``/NS/goal`` (``geometry_msgs/PoseStamped``, world frame; latched), and the same
-  two topics of every neighbour namespace;
+  two topics of every neighbour namespace: a list, or a glob pattern (``r*``) matched against the
+  namespaces of the ``/*/odom`` topics on the graph, looked for at start and before every command
+  (a neighbour found joins for good: once its odometry goes stale, the robot stops, as for a
+  listed one);
 * out: ``/NS/cmd_vel`` (``geometry_msgs/Twist``: ``linear.x`` = v, ``angular.z`` = omega, the body
   twist of the wheel speeds the training controller gives).
 
@@ -25,6 +28,7 @@ a ROS 2 install's own rclpy on a robot. ``RobotInputs`` holds the decision logic
 
 from __future__ import annotations
 
+import fnmatch
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -36,6 +40,22 @@ from rvop_dist.layout import Obstacles
 
 ARRIVE_WITHIN = 0.075  # m: the evaluation protocol's d_reach (env.reward.reach_distance)
 STALE_AFTER_S = 0.5
+
+
+def is_pattern(neighbours: str) -> bool:
+    """``--neighbours`` is a glob pattern (``r*``, ``robot_[0-9]``) rather than a list."""
+    return any(c in neighbours for c in "*?[")
+
+
+def matching_namespaces(topics: Sequence[tuple[str, Sequence[str]]], pattern: str) -> list[str]:
+    """The namespaces NS of the ``/NS/odom`` Odometry topics whose NS matches ``pattern``."""
+    found = []
+    for name, types in topics:
+        parts = name.strip("/").split("/")
+        if len(parts) == 2 and parts[1] == "odom" and "nav_msgs/msg/Odometry" in types:
+            if fnmatch.fnmatchcase(parts[0], pattern):
+                found.append(parts[0])
+    return sorted(found)
 
 
 def yaw_of(qx: float, qy: float, qz: float, qw: float) -> float:
@@ -80,7 +100,7 @@ class RobotInputs:
     """
 
     name: str
-    neighbours: Sequence[str]
+    neighbours: list[str]
     stale_after_s: float = STALE_AFTER_S
     arrive_within: float = ARRIVE_WITHIN
     odometry: dict[str, Odometry] = field(default_factory=dict)
@@ -139,6 +159,7 @@ class RobotNode:
         obstacles: Obstacles | None = None,
         tick: str = "timer",
         log: Callable[[str], None] | None = None,
+        discover: str | None = None,
     ) -> None:
         from geometry_msgs.msg import PoseStamped, Twist
         from nav_msgs.msg import Odometry as OdometryMsg
@@ -151,13 +172,34 @@ class RobotNode:
         self._twist = Twist
         self.last_reason = ""
         self.commands = 0
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._messages = (OdometryMsg, PoseStamped)
+        self._latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         for who in (inputs.name, *inputs.neighbours):
-            node.create_subscription(OdometryMsg, f"/{who}/odom", self._on_odometry(who), 10)
-            node.create_subscription(PoseStamped, f"/{who}/goal", self._on_goal(who), latched)
+            self._listen_to(who)
         self.publisher = node.create_publisher(Twist, f"/{inputs.name}/cmd_vel", 10)
         if tick == "timer":
             node.create_timer(1.0 / policy.control_hz, self.publish_command)
+        self.discover = discover
+        if discover is not None:
+            self.discover_neighbours()
+
+    def _listen_to(self, who: str) -> None:
+        odometry, pose = self._messages
+        self.node.create_subscription(odometry, f"/{who}/odom", self._on_odometry(who), 10)
+        self.node.create_subscription(pose, f"/{who}/goal", self._on_goal(who), self._latched)
+
+    def discover_neighbours(self) -> list[str]:
+        """Join every namespace on the graph that matches the pattern (and is not this robot or
+        known already); returns the ones found now."""
+        assert self.discover is not None
+        known = {self.inputs.name, *self.inputs.neighbours}
+        found = matching_namespaces(self.node.get_topic_names_and_types(), self.discover)
+        new = [ns for ns in found if ns not in known]
+        for ns in new:
+            self.inputs.neighbours.append(ns)
+            self._listen_to(ns)
+            self.log(f"{self.inputs.name}: neighbour {ns} found (matches {self.discover!r})")
+        return new
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
@@ -181,6 +223,8 @@ class RobotNode:
         return on_message
 
     def publish_command(self) -> Command:
+        if self.discover is not None:  # before every command: a robot never drives past a new one
+            self.discover_neighbours()
         command = self.inputs.command(self.policy, self.obstacles, self.now())
         if command.reason != self.last_reason:  # once per change: a stop's reason, or driving again
             self.log(f"{self.inputs.name}: {command.reason or 'commanding again'}")
@@ -211,8 +255,10 @@ def run_robot(
     safety: bool = True,
     tick: str = "timer",
     stale_after_s: float = STALE_AFTER_S,
+    discover: str | None = None,
 ) -> None:
-    """``rvop-dist robot``: one robot node, spun until Ctrl-C."""
+    """``rvop-dist robot``: one robot node, spun until Ctrl-C. ``discover``: a namespace pattern
+    the neighbours are found by (instead of the ``neighbours`` list)."""
     import rclpy
 
     policy = RobotPolicy.load(policy_path, on_bad_input="stop", safety=safety)
@@ -225,9 +271,11 @@ def run_robot(
         RobotInputs(namespace, list(neighbours), stale_after_s=stale_after_s),
         obstacles=obstacles,
         tick=tick,
+        discover=discover,
     )
+    listed = f"matching {discover!r}" if discover else ", ".join(neighbours) or "none"
     node.get_logger().info(
-        f"{namespace}: {policy.control_hz:g} Hz, neighbours {', '.join(neighbours) or 'none'}, "
+        f"{namespace}: {policy.control_hz:g} Hz, neighbours {listed}, "
         f"safety filter {'on' if safety else 'off'}, obstacles from {scene or 'nowhere'}"
     )
     try:

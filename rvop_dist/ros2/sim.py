@@ -171,11 +171,18 @@ class SimBridge:
 
 
 def closed_loop_episode(
-    policy_path: str, env_cfg: EnvConfig, scene: str, seed: int, *, safety: bool = True
+    policy_path: str,
+    env_cfg: EnvConfig,
+    scene: str,
+    seed: int,
+    *,
+    safety: bool = True,
+    discover: str | None = None,
 ) -> tuple[EpisodeResult, list[str]]:
     """One episode through ROS 2 in this process: the bridge and one ``RobotNode`` per robot (each
     its own rclpy node, ticking on its odometry, obstacles from the scene's layout of ``seed``),
-    spun by one executor in a private rclpy context. Returns the result and the nodes' log lines."""
+    spun by one executor in a private rclpy context. Returns the result and the nodes' log lines.
+    ``discover``: the nodes find their neighbours by this namespace pattern, not from a list."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -198,8 +205,11 @@ def closed_loop_episode(
             node = rclpy.create_node(f"rvop_robot_{name}", context=context)
             nodes.append(node)
             policy = RobotPolicy.load(policy_path, on_bad_input="stop", safety=safety)
-            inputs = RobotInputs(name, [other for other in names if other != name])
-            RobotNode(node, policy, inputs, obstacles=obstacles, tick="odom", log=logged.append)
+            listed = [] if discover else [other for other in names if other != name]
+            inputs = RobotInputs(name, listed)
+            RobotNode(
+                node, policy, inputs, obstacles=obstacles, tick="odom", log=logged.append, discover=discover
+            )
         for node in nodes:
             executor.add_node(node)
         result = bridge.run_episode(scene, seed, lambda t: executor.spin_once(timeout_sec=t))
