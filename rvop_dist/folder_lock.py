@@ -41,6 +41,8 @@ def lock_holder(path: Path) -> str | None:
     holder = _read(path)
     if holder is None:
         return None
+    if not holder:  # being written this instant, or damaged: no way to tell whose, so it counts
+        return f"a process whose {path.name} cannot be read (being written, or damaged)"
     pid, host = holder.get("pid"), holder.get("host")
     who = f"process {pid} on {host} since {holder.get('since', '?')}"
     if host != _host() or not isinstance(pid, int):

@@ -72,7 +72,25 @@ def test_the_lock_of_a_process_that_is_gone_is_taken_over(finished_run, caplog):
     assert load_checkpoint(finished_run)[1]["env_steps"] == 200
 
 
+def test_an_unreadable_lock_is_named_as_such(finished_run, capsys):
+    (finished_run / "run.lock").write_text("garbage{")
+    before = tree(finished_run)
+    rc = launch("--resume", str(finished_run), "--set", "train.total_env_steps=200")
+    line = one_line(capsys)
+    assert rc == 2 and "whose run.lock cannot be read" in line and "None" not in line
+    assert tree(finished_run) == before
+
+
 # --------------------------------------------------------------------------- crash-proof resume
+
+
+def test_a_deleted_metrics_csv_starts_again_at_the_checkpoint(finished_run, caplog):
+    (finished_run / "metrics.csv").unlink()
+    with caplog.at_level("WARNING"):
+        assert launch("--resume", str(finished_run), "--set", "train.total_env_steps=200") == 0
+    assert "metrics.csv is missing: it starts again at this checkpoint (100 env steps)" in caplog.text
+    steps = [step for series in read_metrics_csv(finished_run / "metrics.csv").values() for step, _ in series]
+    assert steps and min(steps) > 100 and max(steps) == 200
 
 
 def test_metrics_written_after_the_checkpoint_are_trimmed(finished_run):

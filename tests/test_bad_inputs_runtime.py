@@ -282,6 +282,32 @@ def test_non_finite_weights_are_refused_even_with_a_matching_hash(export_copy: P
         RobotPolicy.load(export_copy)
 
 
+@pytest.mark.parametrize(
+    "damage, text",
+    [
+        (lambda meta_text: meta_text[: len(meta_text) // 2], "not valid JSON"),
+        (lambda meta_text: "[1, 2]", "expected a JSON object, got list"),
+        (
+            lambda meta_text: json.dumps({k: v for k, v in json.loads(meta_text).items() if k != "network"}),
+            "field 'network' is missing or malformed",
+        ),
+        (
+            lambda meta_text: json.dumps({k: v for k, v in json.loads(meta_text).items() if k != "robot"}),
+            "field 'robot' is missing or malformed",
+        ),
+    ],
+    ids=["truncated", "a list", "no network", "no robot"],
+)
+def test_a_damaged_policy_json_is_named(export_copy: Path, damage, text) -> None:
+    from rvop_dist.deploy import ExportFileError
+
+    meta_path = export_copy.with_suffix(".json")
+    meta_path.write_text(damage(meta_path.read_text()))
+    with pytest.raises(ExportFileError) as info:
+        RobotPolicy.load(export_copy)
+    assert str(meta_path) in str(info.value) and text in str(info.value)
+
+
 # --------------------------------------------------------------------------- rvop-dist export
 
 Setup = Callable[[Path], None]

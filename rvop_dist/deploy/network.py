@@ -151,7 +151,26 @@ def load_exported(path: str | Path) -> tuple[ActorNetwork, dict[str, Any]]:
     for p in (npz_path, json_path):
         if not p.is_file():
             raise FileNotFoundError(f"{p}: missing (an export is policy.onnx + policy.npz + policy.json)")
-    meta = json.loads(json_path.read_text())
+    meta = _read_metadata(json_path)
+    try:
+        return _build(meta, npz_path, json_path)
+    except (KeyError, TypeError, IndexError) as err:  # a field missing or of the wrong kind
+        raise ExportFileError(
+            f"{json_path}: field {err} is missing or malformed (export again with rvop-dist export)"
+        ) from None
+
+
+def _read_metadata(json_path: Path) -> dict[str, Any]:
+    try:
+        meta = json.loads(json_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ExportFileError(f"{json_path}: not valid JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise ExportFileError(f"{json_path}: expected a JSON object, got {type(meta).__name__}")
+    return meta
+
+
+def _build(meta: dict[str, Any], npz_path: Path, json_path: Path) -> tuple[ActorNetwork, dict[str, Any]]:
     check_format(meta, json_path)
     check_weights_hash(meta, npz_path, json_path)
     layers = []

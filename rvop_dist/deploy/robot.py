@@ -32,7 +32,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from rvop_dist.deploy.network import ActorNetwork, load_exported
+from rvop_dist.deploy.network import ActorNetwork, ExportFileError, exported_paths, load_exported
 from rvop_dist.layout import Obstacles
 from rvop_dist.obs.contours import Contours, static_contours
 from rvop_dist.obs.observation import INDEX_MAP_VERSION, assemble_observation
@@ -158,7 +158,14 @@ class RobotPolicy:
         safety: SafetyConfig | bool = False,
     ) -> RobotPolicy:
         """From an export: ``policy.npz`` (or the ``.json`` / ``.onnx`` beside it)."""
-        return cls(*load_exported(path), on_bad_input=on_bad_input, safety=safety)
+        network, meta = load_exported(path)
+        try:
+            return cls(network, meta, on_bad_input=on_bad_input, safety=safety)
+        except (KeyError, TypeError) as err:  # a field the runtime needs is missing or malformed
+            raise ExportFileError(
+                f"{exported_paths(path)[1]}: field {err} is missing or malformed "
+                "(export again with rvop-dist export)"
+            ) from None
 
     def observe(
         self,

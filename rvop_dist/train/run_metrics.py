@@ -244,7 +244,13 @@ class RunMetrics:
         self.eval_rounds.load_state_dict(state["eval_rounds"])
         self.window.items = [EpisodeStats(**e) for e in state["window"]]
         self.train_metrics = {k: float(v) for k, v in state["train_metrics"].items()}
-        removed = trim_csv(self.run_dir / "metrics.csv", int(state["metrics_bytes"]))
-        if removed:
+        csv = self.run_dir / "metrics.csv"
+        if not csv.is_file():  # deleted by hand: the run goes on, its metrics start again here
+            log.warning(
+                "%s is missing: it starts again at this checkpoint (%d env steps); the rows before are gone",
+                csv,
+                env_steps,
+            )
+        elif removed := trim_csv(csv, int(state["metrics_bytes"])):
             log.info("metrics.csv: removed %d rows written after the checkpoint", removed)
         self._purge_step = env_steps + 1
