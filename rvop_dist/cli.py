@@ -109,6 +109,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="Ray: N learner processes that share each gradient step (resources.learners)",
     )
     launch.add_argument(
+        "--learner-restarts",
+        type=int,
+        default=0,
+        metavar="N",
+        help="a lost learner (it does not restart by itself) resumes the run from its last checkpoint, "
+        "up to N times; 0 (default): the run stops with exit status 3 and how to resume",
+    )
+    launch.add_argument(
         "--accept-changed-scenes",
         action="store_true",
         help="with --resume: train on scene files that changed since the launch (refused otherwise)",
@@ -338,6 +346,8 @@ def _launch(args: argparse.Namespace) -> int:
         raise UserError(f"--workers {args.workers}: must be >= 1 (for one process without Ray use --local)")
     if args.resume and args.run_dir:
         raise UserError("--resume RUN_DIR names the run folder; drop --run-dir")
+    if args.learner_restarts < 0:
+        raise UserError(f"--learner-restarts {args.learner_restarts}: must be >= 0")
     if args.init_from is not None and args.resume:
         raise UserError("--init-from starts a new run, --resume continues one: give one of them")
     if args.init_replay and args.init_from is None:
@@ -385,15 +395,27 @@ def _launch(args: argparse.Namespace) -> int:
             num_workers=cfg.rollout.num_workers,
             num_shards=cfg.total_shards,
         )
+    resume, restarts_left = bool(args.resume), args.learner_restarts
     try:
-        summary = run(
-            cfg,
-            backend,
-            resume=bool(args.resume),
-            accept_changed_scenes=accept,
-            init_from=args.init_from,
-            init_replay=args.init_replay,
-        )
+        while True:
+            try:
+                summary = run(
+                    cfg,
+                    backend,
+                    resume=resume,
+                    accept_changed_scenes=accept,
+                    init_from=args.init_from,
+                    init_replay=args.init_replay,
+                )
+                break
+            except LearnerLost as err:  # the run kept its last checkpoint: go on from it, if allowed
+                if restarts_left <= 0:
+                    raise
+                restarts_left -= 1
+                logging.getLogger("rvop_dist.cli").warning(
+                    "%s: resuming from it (--learner-restarts: %d left)", err, restarts_left
+                )
+                resume = True
     finally:
         backend.shutdown()
     _print_summary(summary)

@@ -81,6 +81,26 @@ def test_the_cli_says_a_lost_learner_in_one_line_with_exit_3(monkeypatch, capsys
     ]
 
 
+def test_launch_with_learner_restarts_resumes_after_a_lost_learner(tmp_path, monkeypatch, caplog):
+    """--learner-restarts 1: the lost learner's run goes on from its last checkpoint, in the same
+    command, to its budget; without it the command ends with exit status 3."""
+    died: list[int] = []
+
+    class DiesOnce(_LearnerDiesBackend):
+        def __init__(self) -> None:
+            super().__init__(die_at=6 if not died else 0)  # 0: never (calls count from 1)
+            died.append(1)
+
+    monkeypatch.setattr(cli, "LocalBackend", DiesOnce)
+    argv = ["launch", "--local", "--config", str(DEBUG), "--set", "run.checkpoint_minutes=0.0001"]
+    assert cli.main([*argv, "--set", f"run.run_dir={tmp_path / 'a'}"]) == 3
+    died.clear()
+    with caplog.at_level("WARNING"):
+        assert cli.main([*argv, "--set", f"run.run_dir={tmp_path / 'b'}", "--learner-restarts", "1"]) == 0
+    assert "resuming from it (--learner-restarts: 0 left)" in caplog.text
+    assert audit_checkpoint(latest_checkpoint(tmp_path / "b"))["env_steps"] == 200
+
+
 class _ShardRestartsBackend(LocalBackend):
     """Keeps its shards, so a test can 'restart' one from an older snapshot, as Ray would."""
 

@@ -8,7 +8,8 @@ drawn from a seeded schedule, with SIGKILL as a crash would:
 * a rollout actor (Ray restarts it; its lost chunk is resubmitted),
 * a replay shard actor (Ray restarts it from its last snapshot),
 * the learner actor (the run ends with its last consistent checkpoint and one line;
-  the soak then resumes it with ``--resume``),
+  the soak then resumes it with ``--resume``; with ``--learner-restarts N`` the run resumes
+  itself, in the same command),
 * the driver itself (then ``--resume``).
 
 Every checkpoint the run writes is audited as it appears: the learner's version must equal the
@@ -136,7 +137,7 @@ class Soak:
     def launch(self, *, resume: bool) -> Segment:
         exe = [sys.executable, "-m", "rvop_dist.cli", "launch"]  # the CLI, as a user runs it
         if resume:
-            cmd = [*exe, "--resume", str(self.run_dir)]
+            cmd = [*exe, "--resume", str(self.run_dir), "--learner-restarts", str(self.args.learner_restarts)]
         else:
             cmd = [
                 *exe,
@@ -156,6 +157,7 @@ class Soak:
                 f"run.checkpoint_minutes={self.args.every / 60}",
                 "--set",
                 "run.log_every_seconds=5",
+                *("--learner-restarts", str(self.args.learner_restarts)),
             ]
         index = len(self.segments)
         log = self.logs / f"segment-{index}.log"
@@ -202,7 +204,7 @@ class Soak:
             return True
         victim = self.rng.choice(actors[kind])
         self.faults.append(Fault(kind, self.clock(), segment.index, victim.pid))
-        if kind == "learner":
+        if kind == "learner" and not self.args.learner_restarts:
             segment.expected_exit = True
         try:
             victim.kill()
@@ -236,7 +238,10 @@ class Soak:
             for fault in self.faults:
                 # A rollout or shard fault is survived once a later checkpoint of the same segment
                 # is consistent: the run went on, and its books still add up.
-                actor = fault.kind in ("rollout", "shard")
+                # with --learner-restarts the run resumes a lost learner by itself: the same test
+                actor = fault.kind in ("rollout", "shard") or (
+                    fault.kind == "learner" and self.args.learner_restarts
+                )
                 if fault.outcome == "pending" and actor and fault.at_s < row["at_s"]:
                     if row["consistent"]:
                         self.resolve(fault, "survived", f"next checkpoint {folder.name} consistent")
@@ -287,7 +292,7 @@ class Soak:
             if self.kill(kind, segment):
                 plan.pop(0)
                 up_since = None
-                if kind in ("learner", "driver"):
+                if kind == "driver" or (kind == "learner" and not self.args.learner_restarts):
                     self.await_planned_exit(segment)
         return self.summary(finished, plan)
 
@@ -309,7 +314,7 @@ class Soak:
         for fault in [f for f in self.faults if f.segment == segment.index and f.outcome == "pending"]:
             if fault.kind == "driver":
                 self.resolve(fault, "survived", "driver gone; --resume continues from its last checkpoint")
-            elif fault.kind == "learner":
+            elif fault.kind == "learner" and not self.args.learner_restarts:
                 ok = rc != 0 and "--resume" in last_line and tracebacks == 0
                 self.resolve(
                     fault,
@@ -374,6 +379,12 @@ def main() -> int:
     parser.add_argument("--shards", type=int, default=2)
     parser.add_argument("--every", type=float, default=10.0, help="seconds between checkpoints")
     parser.add_argument("--run-dir", default=None, help="default: a fresh temporary folder, removed after")
+    parser.add_argument(
+        "--learner-restarts",
+        type=int,
+        default=0,
+        help="launch with --learner-restarts N: a learner kill is then survived inside the run",
+    )
     parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON ('-': stdout)")
     args = parser.parse_args()
     args.kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
