@@ -511,6 +511,9 @@ class TrainingLoop:
                 continue
             del self.restarting[i]
             self.book.on_incarnation(i, incarnation)
+            # the probe carried the weights of when it was sent: newer ones may have come since
+            assert self.weights is not None
+            self.weight_acks.append((i, self.parts.workers[i].set_weights(self.weights)))
             self.ready.extend([i] * held)
             back_after = time.monotonic() - self.lost_since.pop(i)
             log.info("rollout worker %d is back after %.1f s, on a new random stream", i, back_after)
