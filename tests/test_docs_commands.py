@@ -266,7 +266,7 @@ def test_what_is_loaded_is_stated_exactly():
     from rvop_dist.train import replay
 
     text = " ".join(GUIDE.read_text().split())
-    assert "allow_pickle=False" in inspect.getsource(network.load_exported)
+    assert "allow_pickle=False" in inspect.getsource(network._build)  # what load_exported reads with
     assert "numpy.load(allow_pickle=False)" in text
     assert "pa.ipc" in inspect.getsource(replay)
     assert "Arrow IPC" in text
