@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -77,6 +78,25 @@ def test_robot_driving_at_a_wall_approaches_it_at_most_at_gap_over_tau(command: 
     expected = [min(command[0], bound), command[1]]
     np.testing.assert_allclose(out.velocity, expected, atol=1e-12)
     assert out.changed == (command[0] > bound)
+
+
+def test_an_obstacle_margin_of_its_own_moves_only_the_obstacle_lines() -> None:
+    """safety.obstacle_margin: the wall's bound is (gap - obstacle_margin) / tau; a robot's line
+    keeps the robots' margin."""
+    contours = static_contours(Obstacles(walls=np.array([[1.0, -5.0, 1.0, 5.0]])), R)
+    wide = dataclasses.replace(CFG, obstacle_margin=0.2)
+    assert wide.margin_obstacle == 0.2 and CFG.margin_obstacle == CFG.margin
+    out = safe_velocity(
+        [0.0, 0.0], [1.0, 0.0], [1.0, 0.0], radius=R, max_speed=VMAX, contours=contours, config=wide
+    )
+    np.testing.assert_allclose(out.velocity, [(1.0 - R - 0.2) / CFG.tau_obstacle, 0.0], atol=1e-12)
+    pos, vel = np.array([[-1.0, 0.0], [1.0, 0.0]]), np.array([[0.8, 0.0], [-0.8, 0.0]])
+    same = safe_velocities(pos, vel, vel, radius=R, max_speed=VMAX, config=wide).velocities
+    np.testing.assert_array_equal(
+        same, safe_velocities(pos, vel, vel, radius=R, max_speed=VMAX, config=CFG).velocities
+    )
+    with pytest.raises(ValueError, match="obstacle_margin"):
+        dataclasses.replace(CFG, obstacle_margin=-0.1)
 
 
 def test_robot_inside_the_margin_of_a_wall_must_back_off() -> None:

@@ -19,6 +19,7 @@ class SafetyFilterConfig(Section):
     margin: float = setting(0.03, "gap (m) kept to other robots and obstacles beyond the seen radius", ge=0)
     horizon: float = setting(1.0, "tau (s): no robot contact within this time at constant velocities", gt=0)
     obstacle_horizon: float | None = setting(None, "tau (s) against static obstacles; null: horizon", gt=0)
+    obstacle_margin: float | None = setting(None, "gap (m) kept to static obstacles; null: margin", ge=0)
     dynamics: Literal["lag", "holonomic"] = setting(
         "lag",
         "lag: the lines constrain where the robot will be (its velocity converges to the command with "

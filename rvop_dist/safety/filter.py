@@ -67,11 +67,15 @@ LP_EPSILON = 1e-12  # parallel-line tolerance of LP 2: RVO2's 1e-5 would let a l
 @dataclass(frozen=True)
 class SafetyConfig:
     """Filter settings. margin: m of extra gap kept to robots and obstacles; horizon: s, ORCA's tau
-    against robots; obstacle_horizon: s, tau against static obstacles (None: ``horizon``)."""
+    against robots; obstacle_horizon: s, tau against static obstacles (None: ``horizon``);
+    obstacle_margin: m of gap kept to static obstacles (None: ``margin``). Most of the contacts
+    left through the filter are with obstacles (docs/research/filter-dynamics.md section 8), so
+    their gap is a setting of its own."""
 
     margin: float = 0.03
     horizon: float = 1.0
     obstacle_horizon: float | None = None
+    obstacle_margin: float | None = None
     dynamics: str = "lag"
     forward_lag: float = FORWARD_LAG
     turn_lag: float = TURN_LAG
@@ -83,8 +87,10 @@ class SafetyConfig:
         return cls(**{f: getattr(section, f) for f in cls.__dataclass_fields__})
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.margin) and self.margin >= 0.0):
-            raise ValueError(f"safety margin must be finite and >= 0, got {self.margin}")
+        for name in ("margin", "obstacle_margin"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"safety {name} must be finite and >= 0, got {value}")
         for name in ("horizon", "obstacle_horizon"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0.0):
@@ -99,6 +105,10 @@ class SafetyConfig:
     @property
     def tau_obstacle(self) -> float:
         return self.horizon if self.obstacle_horizon is None else self.obstacle_horizon
+
+    @property
+    def margin_obstacle(self) -> float:
+        return self.margin if self.obstacle_margin is None else self.obstacle_margin
 
 
 class Neighbours(NamedTuple):
@@ -387,7 +397,9 @@ def _lines(
         tau_o = config.tau_obstacle
         # with the lag, the robot's momentum can make a line bind from farther away
         reach = max_speed * tau_o * (2.0 if lag else 1.0)
-        obst = contour_lines(rows.pos, contours, margin=config.margin, inv_tau=1.0 / tau_o, reach=reach)
+        obst = contour_lines(
+            rows.pos, contours, margin=config.margin_obstacle, inv_tau=1.0 / tau_o, reach=reach
+        )
         if lag and obst[0].shape[1]:
             assert rows.heading is not None
             gap = np.sqrt(dot(obst[0], obst[0])) * tau_o  # the line's point is n * |gap| / tau
