@@ -159,6 +159,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     robot.add_argument("--scene", default=None, help="static obstacles: a scene name or scene file")
     robot.add_argument("--scene-seed", type=int, default=0, help="layout seed of a generated scene")
+    robot.add_argument(
+        "--map-topic",
+        default=None,
+        help="static obstacles also from a nav_msgs/OccupancyGrid topic (a map server's /map)",
+    )
     robot.add_argument("--no-safety-filter", action="store_true", help="the raw policy's commands")
     robot.add_argument(
         "--tick",
@@ -320,6 +325,7 @@ def _robot(args: argparse.Namespace) -> int:
         tick=args.tick,
         stale_after_s=args.stale_after,
         discover=pattern,
+        map_topic=args.map_topic,
     )
     return 0
 

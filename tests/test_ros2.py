@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rvop_dist.deploy import RobotPolicy
@@ -110,6 +111,58 @@ def test_robots_that_find_their_neighbours_by_a_pattern_reach_their_goals(export
     found = [line for line in logged if "found (matches 'r*')" in line]
     assert len(found) == 4 * 3, logged  # every robot found the three others, once each
     assert result.rates["robot_collision_rate"] == 0.0 and result.rates["robot_success_rate"] == 1.0, logged
+
+
+def test_obstacles_come_from_a_map_topic_and_the_robot_stands_until_one_does(exported):
+    import time
+
+    import rclpy
+    from nav_msgs.msg import OccupancyGrid
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from rvop_dist.ros2.node import RobotNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = [rclpy.create_node(name, context=context) for name in ("rvop_robot_r0", "map_server")]
+    try:
+        logged: list[str] = []
+        policy = RobotPolicy.load(exported, on_bad_input="stop", safety=True)
+        robot = RobotNode(
+            nodes[0], policy, RobotInputs("r0", []), tick="odom", log=logged.append, map_topic="/map"
+        )
+        assert robot.publish_command().reason == "no map on /map yet"
+        latched = QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+        )
+        publisher = nodes[1].create_publisher(OccupancyGrid, "/map", latched)
+        for node in nodes:
+            executor.add_node(node)
+
+        def send(data: list[int]) -> None:
+            msg = OccupancyGrid()
+            msg.info.width, msg.info.height, msg.info.resolution = 4, 3, 0.5
+            msg.info.origin.position.x, msg.info.origin.orientation.w = -1.0, 1.0
+            msg.data = data
+            publisher.publish(msg)
+            deadline = time.monotonic() + 10
+            seen = len(logged), robot.map_problem
+            while (len(logged), robot.map_problem) == seen and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+
+        send([0, 0, 100, 100, 0, 0, 100, 100, 0, 0, 0, 0])  # a 2 x 2 block of cells, 0.5 m each
+        assert robot.map_problem == "" and logged[-1] == "r0: 1 obstacle rectangles from /map"
+        (block,) = robot.obstacles.polygons
+        np.testing.assert_allclose(block, [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+        send([100] * 5)  # does not fit 4 x 3: the robot stands again, saying why
+        assert "map on /map refused: occupancy grid: 5 cells for 4 x 3" in robot.publish_command().reason
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=context)
 
 
 def test_the_robot_command_refuses_bad_arguments_in_one_line(exported, capsys):

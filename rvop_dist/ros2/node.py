@@ -15,7 +15,10 @@ Topics, all standard messages (no message package to build), under the robot's n
 The node commands at the policy's control rate (``RobotPolicy.control_hz``), on a timer of the
 node's clock (``tick="timer"``, a real robot), or once per own odometry message (``tick="odom"``,
 a simulator that steps in lockstep with its robots, ``rvop_dist.ros2.sim``). Static
-obstacles come from a scene (a name or a scene file).
+obstacles come from a scene (a name or a scene file), and/or from an occupancy grid on a topic
+(``nav_msgs/OccupancyGrid``, a map server's ``/map``; ``grid.py`` turns it into rectangles). The
+robot stands until the first map arrives, and a map it cannot use keeps it standing, with the
+reason logged.
 
 Nothing stale becomes a command: no own odometry yet, own odometry or a neighbour's older than
 ``stale_after_s``, no goal yet, or a nan anywhere give a zero command and a logged reason (once per
@@ -160,6 +163,7 @@ class RobotNode:
         tick: str = "timer",
         log: Callable[[str], None] | None = None,
         discover: str | None = None,
+        map_topic: str | None = None,
     ) -> None:
         from geometry_msgs.msg import PoseStamped, Twist
         from nav_msgs.msg import Odometry as OdometryMsg
@@ -182,6 +186,17 @@ class RobotNode:
         self.discover = discover
         if discover is not None:
             self.discover_neighbours()
+        self.map_topic, self.scene_obstacles = map_topic, obstacles
+        self.map_problem = f"no map on {map_topic} yet" if map_topic else ""
+        if map_topic is not None:
+            from nav_msgs.msg import OccupancyGrid
+            from rclpy.qos import ReliabilityPolicy
+
+            # a map server's QoS: latched and reliable, so a node started later still gets the map
+            qos = QoSProfile(
+                depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+            )
+            node.create_subscription(OccupancyGrid, map_topic, self._on_map, qos)
 
     def _listen_to(self, who: str) -> None:
         odometry, pose = self._messages
@@ -222,10 +237,28 @@ class RobotNode:
 
         return on_message
 
+    def _on_map(self, msg) -> None:
+        from rvop_dist.ros2.grid import obstacles_from_grid
+
+        info, q = msg.info, msg.info.origin.orientation
+        origin = (info.origin.position.x, info.origin.position.y, yaw_of(q.x, q.y, q.z, q.w))
+        try:
+            grid = obstacles_from_grid(msg.data, info.width, info.height, info.resolution, origin)
+        except ValueError as err:
+            self.map_problem = f"map on {self.map_topic} refused: {err}"
+            return
+        scene = self.scene_obstacles or Obstacles()
+        self.obstacles = Obstacles(scene.circles, scene.polygons + grid.polygons, scene.walls)
+        self.map_problem = ""
+        self.log(f"{self.inputs.name}: {len(grid.polygons)} obstacle rectangles from {self.map_topic}")
+
     def publish_command(self) -> Command:
         if self.discover is not None:  # before every command: a robot never drives past a new one
             self.discover_neighbours()
-        command = self.inputs.command(self.policy, self.obstacles, self.now())
+        if self.map_problem:
+            command = stop_command(self.map_problem)
+        else:
+            command = self.inputs.command(self.policy, self.obstacles, self.now())
         if command.reason != self.last_reason:  # once per change: a stop's reason, or driving again
             self.log(f"{self.inputs.name}: {command.reason or 'commanding again'}")
             self.last_reason = command.reason
@@ -256,6 +289,7 @@ def run_robot(
     tick: str = "timer",
     stale_after_s: float = STALE_AFTER_S,
     discover: str | None = None,
+    map_topic: str | None = None,
 ) -> None:
     """``rvop-dist robot``: one robot node, spun until Ctrl-C. ``discover``: a namespace pattern
     the neighbours are found by (instead of the ``neighbours`` list)."""
@@ -272,11 +306,13 @@ def run_robot(
         obstacles=obstacles,
         tick=tick,
         discover=discover,
+        map_topic=map_topic,
     )
     listed = f"matching {discover!r}" if discover else ", ".join(neighbours) or "none"
     node.get_logger().info(
         f"{namespace}: {policy.control_hz:g} Hz, neighbours {listed}, "
-        f"safety filter {'on' if safety else 'off'}, obstacles from {scene or 'nowhere'}"
+        f"safety filter {'on' if safety else 'off'}, "
+        f"obstacles from {' and '.join(x for x in (scene, map_topic) if x) or 'nowhere'}"
     )
     try:
         rclpy.spin(node)
