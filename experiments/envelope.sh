@@ -26,4 +26,7 @@ sweep robots-random --scenes "random:N=10,size=10" --sweep robots=2,5,10,20,30,4
 sweep radius --scenes 2-4,5-4 --sweep env.robot.radius=0.1,0.15,0.2,0.25,0.3
 sweep max-speed --scenes 2-4,5-4 --sweep env.robot.max_speed=0.5,0.75,1.0,1.25
 sweep added-mass --scenes 2-4,5-4 --sweep added_mass=0,50,100,300
-# sensing noise on neighbour positions and velocities: not in the env yet (a setting to add first)
+# sensing noise: every robot's position and velocity as the policy knows them (the safety filter
+# and the physics keep the true ones), std in m and m/s
+sweep position-noise --scenes 2-4,5-4,6-2 --sweep env.obs.position_noise=0,0.02,0.05,0.1
+sweep velocity-noise --scenes 2-4,5-4,6-2 --sweep env.obs.velocity_noise=0,0.05,0.1,0.2

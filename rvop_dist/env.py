@@ -26,6 +26,8 @@ from rvop_dist.reward import compute_reward
 from rvop_dist.scenes.generators import make_layout
 from rvop_dist.sim.simulator import Simulator
 
+SENSING_STREAM = 0x5E45  # the sensing noise's own stream, apart from layouts and exploration
+
 
 @dataclass
 class StepInfo:
@@ -230,14 +232,30 @@ class MultiRobotEnv:
         """The radius the policy's geometry and reward use: the true one plus the safety margin."""
         return self.cfg.robot.radius + self.cfg.obs.safety_margin
 
+    def sensed_states(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (N, 2) as the robots know them: the true ones plus
+        ``obs.position_noise`` / ``obs.velocity_noise`` (Gaussian std). The noise of a step is
+        drawn from a stream of the episode's seed and step number, not from a stream that runs on:
+        the same in the geometry and the observation of a step, and nothing to save for an
+        exact resume."""
+        pos, vel = self.sim.positions, self.sim.velocities
+        obs = self.cfg.obs
+        if obs.position_noise == 0.0 and obs.velocity_noise == 0.0:
+            return pos, vel
+        rng = np.random.default_rng([int(self._layout_seed or 0), self.steps, SENSING_STREAM])
+        return pos + rng.normal(0.0, obs.position_noise, pos.shape), vel + rng.normal(
+            0.0, obs.velocity_noise, vel.shape
+        )
+
     def observe_geometry(self) -> RVOpResult:
         """The RVOp geometry every robot sees in the current state (``compute_rvop``: per robot its
         nearest neighbours and obstacles, distances and RVOp vectors), with the robot radius the
         policy sees (true radius plus ``obs.safety_margin``). ``step`` and ``reset`` call it once;
         the benchmarks time it."""
+        positions, velocities = self.sensed_states()
         return compute_rvop(
-            self.sim.positions,
-            self.sim.velocities,
+            positions,
+            velocities,
             self.contours,
             robot_radius=self.seen_radius,
             sensing_range=self.cfg.obs.sensing_range,
@@ -247,11 +265,12 @@ class MultiRobotEnv:
     def observation(self) -> np.ndarray:
         """The observation vector (N, obs_dim) float32 of the current state, built from the geometry
         of the last ``reset``/``step``."""
+        positions, velocities = self.sensed_states()
         return build_observation(
             self._rvop,
-            positions=self.sim.positions,
+            positions=positions,
             headings=self.sim.headings,
-            velocities=self.sim.velocities,
+            velocities=velocities,
             yaw_rates=self.sim.yaw_rates,
             goals=self.goals,
             cfg=self.cfg.obs,

@@ -79,6 +79,15 @@ class ObsConfig(Section):
         "evaluation keep the true radius)",
         ge=0,
     )
+    position_noise: float = setting(
+        0.0,
+        "m (std): every robot's position as the policy knows it, its own and the others' (localisation "
+        "noise; physics, reward and the safety filter keep the true ones)",
+        ge=0,
+    )
+    velocity_noise: float = setting(
+        0.0, "m/s (std): every robot's velocity as the policy knows it (odometry noise), likewise", ge=0
+    )
 
     @property
     def self_dim(self) -> int:

@@ -27,9 +27,18 @@ FILE_NAME = "partial.jsonl"
 MATCH_KEYS = ("scene", "policy", "control_hz", "added_mass", "episodes", "seed", "sweep_key", "sweep_value")
 
 
+# Settings added after results were first recorded, left out of the digest at their defaults:
+# an older partial.jsonl still resumes (its episodes were run at those defaults).
+_DIGEST_QUIET = {("obs", "position_noise"): 0.0, ("obs", "velocity_noise"): 0.0}
+
+
 def env_digest(env_cfg: EnvConfig) -> str:
     """A short, stable fingerprint of everything that shapes an episode."""
-    text = json.dumps(dataclasses.asdict(env_cfg), sort_keys=True, default=str)
+    settings = dataclasses.asdict(env_cfg)
+    for (section, name), quiet in _DIGEST_QUIET.items():
+        if settings[section].get(name) == quiet:
+            del settings[section][name]
+    text = json.dumps(settings, sort_keys=True, default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
