@@ -49,7 +49,7 @@ from rvop_dist.train.checkpoint import CheckpointError, audit_checkpoint  # noqa
 KINDS = ("rollout", "shard", "learner", "driver")
 # The Ray process title of each kind's actor (an idle actor, or one running a method: "ray::X.m").
 TITLES = {"rollout": "ray::RolloutActor", "shard": "ray::ReplayShardActor", "learner": "ray::LearnerActor"}
-SETTLE_S = 8.0  # after a (re)start, wait this long with actors up before the next kill
+SETTLE_S = 8.0  # after a (re)start or a kill, wait up to this long with actors up before the next
 EXIT_WAIT_S = 90.0  # a learner kill must end the run within this
 ORPHAN_WAIT_S = 120.0  # at the end: how long a killed driver's processes may outlive it
 FINAL_COUNTERS = ("updates", "robot_transitions", "env_steps", "wall_seconds", "replay_rows_lost")
@@ -124,6 +124,9 @@ class Soak:
         self.stray_processes: list[str] = []
         self.orphans: list[psutil.Process] = []  # processes of killed drivers, checked at the end
         self.rng = random.Random(args.seed + 1)  # which actor of a kind: its own stream
+        # every kill waits for this much time with all actors up: at most SETTLE_S, and short
+        # enough that all the kills fit in the budget (each takes that much of the run's time)
+        self.settle_s = min(SETTLE_S, args.seconds / (2 * max(args.kills, 1)))
 
     def clock(self) -> float:
         return time.monotonic() - self.start
@@ -287,7 +290,7 @@ class Soak:
                 up_since = None
                 continue
             up_since = up_since or self.clock()
-            if self.clock() - up_since < SETTLE_S:
+            if self.clock() - up_since < self.settle_s:
                 continue
             if self.kill(kind, segment):
                 plan.pop(0)
