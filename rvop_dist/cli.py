@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     scene_sub = scene.add_subparsers(dest="scene_command", required=True)
     show = scene_sub.add_parser("show", help="draw a scene layout to a PNG")
     show.add_argument("name", help="scene name, parametric family or scene YAML")
-    show.add_argument("--seed", type=int, default=0, help="layout seed (>= 0)")
+    show.add_argument("--seed", type=int, default=0, help="layout seed, in [0, 2^32)")
     show.add_argument("--out", type=Path, default=None, help="PNG path (default: scene-NAME-SEED.png)")
 
     launch = sub.add_parser(
@@ -109,6 +109,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="Ray: N learner processes that share each gradient step (resources.learners)",
     )
     launch.add_argument(
+        "--learner-restarts",
+        type=int,
+        default=0,
+        metavar="N",
+        help="a lost learner (it does not restart by itself) resumes the run from its last checkpoint, "
+        "up to N times; 0 (default): the run stops with exit status 3 and how to resume",
+    )
+    launch.add_argument(
         "--accept-changed-scenes",
         action="store_true",
         help="with --resume: train on scene files that changed since the launch (refused otherwise)",
@@ -144,9 +152,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     robot.add_argument("--policy", type=Path, required=True, help="the export's policy.npz")
     robot.add_argument("--namespace", required=True, help="this robot's namespace, e.g. r0")
-    robot.add_argument("--neighbours", default="", help="the other robots' namespaces, comma-separated")
+    robot.add_argument(
+        "--neighbours",
+        default="",
+        help="the other robots' namespaces, comma-separated, or a pattern found on the graph (r*)",
+    )
     robot.add_argument("--scene", default=None, help="static obstacles: a scene name or scene file")
     robot.add_argument("--scene-seed", type=int, default=0, help="layout seed of a generated scene")
+    robot.add_argument(
+        "--map-topic",
+        default=None,
+        help="static obstacles also from a nav_msgs/OccupancyGrid topic (a map server's /map)",
+    )
     robot.add_argument("--no-safety-filter", action="store_true", help="the raw policy's commands")
     robot.add_argument(
         "--tick",
@@ -282,6 +299,9 @@ def _robot(args: argparse.Namespace) -> int:
         raise UserError(f"--policy {args.policy}: no such file (the policy.npz that rvop-dist export writes)")
     if not args.stale_after > 0:
         raise UserError(f"--stale-after {args.stale_after}: must be > 0 (seconds)")
+    from rvop_dist.scenes.validation import check_seed
+
+    check_seed("--scene-seed", args.scene_seed)
     try:
         import rclpy  # noqa: F401
     except ImportError as err:
@@ -289,9 +309,10 @@ def _robot(args: argparse.Namespace) -> int:
             f"rvop-dist robot needs ROS 2's rclpy ({err}): source your ROS 2 install's setup.bash, "
             "or pip install -e '.[ros2]' for the registry's wheels"
         ) from err
-    from rvop_dist.ros2.node import run_robot
+    from rvop_dist.ros2.node import is_pattern, run_robot
 
-    neighbours = [n.strip() for n in args.neighbours.split(",") if n.strip()]
+    pattern = args.neighbours.strip() if is_pattern(args.neighbours) else None
+    neighbours = [] if pattern else [n.strip() for n in args.neighbours.split(",") if n.strip()]
     if args.namespace in neighbours:
         raise UserError(f"--neighbours names this robot's own namespace {args.namespace!r}")
     run_robot(
@@ -303,6 +324,8 @@ def _robot(args: argparse.Namespace) -> int:
         safety=not args.no_safety_filter,
         tick=args.tick,
         stale_after_s=args.stale_after,
+        discover=pattern,
+        map_topic=args.map_topic,
     )
     return 0
 
@@ -329,6 +352,8 @@ def _launch(args: argparse.Namespace) -> int:
         raise UserError(f"--workers {args.workers}: must be >= 1 (for one process without Ray use --local)")
     if args.resume and args.run_dir:
         raise UserError("--resume RUN_DIR names the run folder; drop --run-dir")
+    if args.learner_restarts < 0:
+        raise UserError(f"--learner-restarts {args.learner_restarts}: must be >= 0")
     if args.init_from is not None and args.resume:
         raise UserError("--init-from starts a new run, --resume continues one: give one of them")
     if args.init_replay and args.init_from is None:
@@ -376,15 +401,27 @@ def _launch(args: argparse.Namespace) -> int:
             num_workers=cfg.rollout.num_workers,
             num_shards=cfg.total_shards,
         )
+    resume, restarts_left = bool(args.resume), args.learner_restarts
     try:
-        summary = run(
-            cfg,
-            backend,
-            resume=bool(args.resume),
-            accept_changed_scenes=accept,
-            init_from=args.init_from,
-            init_replay=args.init_replay,
-        )
+        while True:
+            try:
+                summary = run(
+                    cfg,
+                    backend,
+                    resume=resume,
+                    accept_changed_scenes=accept,
+                    init_from=args.init_from,
+                    init_replay=args.init_replay,
+                )
+                break
+            except LearnerLost as err:  # the run kept its last checkpoint: go on from it, if allowed
+                if restarts_left <= 0:
+                    raise
+                restarts_left -= 1
+                logging.getLogger("rvop_dist.cli").warning(
+                    "%s: resuming from it (--learner-restarts: %d left)", err, restarts_left
+                )
+                resume = True
     finally:
         backend.shutdown()
     _print_summary(summary)

@@ -8,7 +8,8 @@ drawn from a seeded schedule, with SIGKILL as a crash would:
 * a rollout actor (Ray restarts it; its lost chunk is resubmitted),
 * a replay shard actor (Ray restarts it from its last snapshot),
 * the learner actor (the run ends with its last consistent checkpoint and one line;
-  the soak then resumes it with ``--resume``),
+  the soak then resumes it with ``--resume``; with ``--learner-restarts N`` the run resumes
+  itself, in the same command),
 * the driver itself (then ``--resume``).
 
 Every checkpoint the run writes is audited as it appears: the learner's version must equal the
@@ -48,7 +49,7 @@ from rvop_dist.train.checkpoint import CheckpointError, audit_checkpoint  # noqa
 KINDS = ("rollout", "shard", "learner", "driver")
 # The Ray process title of each kind's actor (an idle actor, or one running a method: "ray::X.m").
 TITLES = {"rollout": "ray::RolloutActor", "shard": "ray::ReplayShardActor", "learner": "ray::LearnerActor"}
-SETTLE_S = 8.0  # after a (re)start, wait this long with actors up before the next kill
+SETTLE_S = 8.0  # after a (re)start or a kill, wait up to this long with actors up before the next
 EXIT_WAIT_S = 90.0  # a learner kill must end the run within this
 ORPHAN_WAIT_S = 120.0  # at the end: how long a killed driver's processes may outlive it
 FINAL_COUNTERS = ("updates", "robot_transitions", "env_steps", "wall_seconds", "replay_rows_lost")
@@ -123,6 +124,9 @@ class Soak:
         self.stray_processes: list[str] = []
         self.orphans: list[psutil.Process] = []  # processes of killed drivers, checked at the end
         self.rng = random.Random(args.seed + 1)  # which actor of a kind: its own stream
+        # every kill waits for this much time with all actors up: at most SETTLE_S, and short
+        # enough that all the kills fit in the budget (each takes that much of the run's time)
+        self.settle_s = min(SETTLE_S, args.seconds / (2 * max(args.kills, 1)))
 
     def clock(self) -> float:
         return time.monotonic() - self.start
@@ -136,7 +140,7 @@ class Soak:
     def launch(self, *, resume: bool) -> Segment:
         exe = [sys.executable, "-m", "rvop_dist.cli", "launch"]  # the CLI, as a user runs it
         if resume:
-            cmd = [*exe, "--resume", str(self.run_dir)]
+            cmd = [*exe, "--resume", str(self.run_dir), "--learner-restarts", str(self.args.learner_restarts)]
         else:
             cmd = [
                 *exe,
@@ -156,6 +160,7 @@ class Soak:
                 f"run.checkpoint_minutes={self.args.every / 60}",
                 "--set",
                 "run.log_every_seconds=5",
+                *("--learner-restarts", str(self.args.learner_restarts)),
             ]
         index = len(self.segments)
         log = self.logs / f"segment-{index}.log"
@@ -202,7 +207,7 @@ class Soak:
             return True
         victim = self.rng.choice(actors[kind])
         self.faults.append(Fault(kind, self.clock(), segment.index, victim.pid))
-        if kind == "learner":
+        if kind == "learner" and not self.args.learner_restarts:
             segment.expected_exit = True
         try:
             victim.kill()
@@ -236,7 +241,10 @@ class Soak:
             for fault in self.faults:
                 # A rollout or shard fault is survived once a later checkpoint of the same segment
                 # is consistent: the run went on, and its books still add up.
-                actor = fault.kind in ("rollout", "shard")
+                # with --learner-restarts the run resumes a lost learner by itself: the same test
+                actor = fault.kind in ("rollout", "shard") or (
+                    fault.kind == "learner" and self.args.learner_restarts
+                )
                 if fault.outcome == "pending" and actor and fault.at_s < row["at_s"]:
                     if row["consistent"]:
                         self.resolve(fault, "survived", f"next checkpoint {folder.name} consistent")
@@ -282,12 +290,12 @@ class Soak:
                 up_since = None
                 continue
             up_since = up_since or self.clock()
-            if self.clock() - up_since < SETTLE_S:
+            if self.clock() - up_since < self.settle_s:
                 continue
             if self.kill(kind, segment):
                 plan.pop(0)
                 up_since = None
-                if kind in ("learner", "driver"):
+                if kind == "driver" or (kind == "learner" and not self.args.learner_restarts):
                     self.await_planned_exit(segment)
         return self.summary(finished, plan)
 
@@ -309,7 +317,7 @@ class Soak:
         for fault in [f for f in self.faults if f.segment == segment.index and f.outcome == "pending"]:
             if fault.kind == "driver":
                 self.resolve(fault, "survived", "driver gone; --resume continues from its last checkpoint")
-            elif fault.kind == "learner":
+            elif fault.kind == "learner" and not self.args.learner_restarts:
                 ok = rc != 0 and "--resume" in last_line and tracebacks == 0
                 self.resolve(
                     fault,
@@ -374,6 +382,12 @@ def main() -> int:
     parser.add_argument("--shards", type=int, default=2)
     parser.add_argument("--every", type=float, default=10.0, help="seconds between checkpoints")
     parser.add_argument("--run-dir", default=None, help="default: a fresh temporary folder, removed after")
+    parser.add_argument(
+        "--learner-restarts",
+        type=int,
+        default=0,
+        help="launch with --learner-restarts N: a learner kill is then survived inside the run",
+    )
     parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON ('-': stdout)")
     args = parser.parse_args()
     args.kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
