@@ -504,15 +504,14 @@ class TrainingLoop:
         for i, (probe, held) in list(self.restarting.items()):
             if probe not in done:
                 continue
+            assert self.weights is not None  # a worker is only held once weights exist
             incarnation = self._settle(probe)
             if incarnation is None:
-                assert self.weights is not None
                 self.restarting[i] = (self.parts.workers[i].set_weights(self.weights), held)
                 continue
             del self.restarting[i]
             self.book.on_incarnation(i, incarnation)
             # the probe carried the weights of when it was sent: newer ones may have come since
-            assert self.weights is not None
             self.weight_acks.append((i, self.parts.workers[i].set_weights(self.weights)))
             self.ready.extend([i] * held)
             back_after = time.monotonic() - self.lost_since.pop(i)

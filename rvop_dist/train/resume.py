@@ -191,10 +191,7 @@ class Checkpointer:
 
     def say_what_was_kept(self) -> None:
         """A run stopped without its final checkpoint: which one a resume continues from."""
-        log.warning("stopped without a final checkpoint; %s", self.kept_line())
-
-    def kept_line(self) -> str:
-        return resume_hint(self.run_dir)
+        log.warning("stopped without a final checkpoint; %s", resume_hint(self.run_dir))
 
 
 def resume_hint(run_dir: Path) -> str:
