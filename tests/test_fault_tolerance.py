@@ -16,7 +16,7 @@ from rvop_dist.train.driver import run
 
 from conftest import logged_metrics, random_batch
 
-pytestmark = pytest.mark.ray
+pytestmark = [pytest.mark.ray, pytest.mark.faults]  # CI's fault step, beside the soak
 REPO = Path(__file__).resolve().parents[1]
 
 

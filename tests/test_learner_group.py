@@ -226,6 +226,7 @@ def test_two_learners_train_checkpoint_and_resume_with_identical_weights(tmp_pat
 
 
 @pytest.mark.ray
+@pytest.mark.faults
 def test_a_lost_learner_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, ray_local, tiny_config):
     """The group cannot step without a member: the run stops with a one-line reason, the last
     checkpoint stays, and a resume goes on from it."""
