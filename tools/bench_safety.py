@@ -8,9 +8,11 @@ control step, interleaved so that machine noise hits all alike:
 
 * observation: ``compute_rvop`` + ``build_observation`` for all robots at O_max = 16 (what
   ``MultiRobotEnv`` builds per step), per robot-step = time / N;
-* filter, scene form: ``filter_actions`` for all active robots (evaluation), time / active robots;
-  then the same call with ``safety.dynamics=holonomic`` (the lines of a robot that takes the
-  velocity at once, the filter before the lag lines);
+* filter, scene form: ``filter_actions`` for all active robots (evaluation), time / active robots,
+  with the compiled lines (``rvop_dist.safety.fast``, where numba is installed: what eval and
+  training run) and with the numpy ones (``kernel="numpy"``); then the numpy call with
+  ``safety.dynamics=holonomic`` (the lines of a robot that takes the velocity at once, the filter
+  before the lag lines);
 * filter, one robot: ``filter_action`` per active robot with the others as its neighbours (the
   deploy call), per call;
 * observation, one robot: what ``RobotPolicy.observe`` computes for one robot (``compute_rvop``
@@ -23,7 +25,8 @@ how often the filter acted.
 Then the evaluation-time ratio filtered / raw on the same scene: ``--eval-episodes`` episodes of
 the shipped policy (``--checkpoint``, default models/rvop-sac-cpu, under the evaluation protocol,
 as ``rvop-dist eval``) run by the workers ``evaluate`` uses (``EpisodeWorker``, in this process),
-raw, with the filter and with its holonomic lines, interleaved episode by episode on the same
+raw, with the filter (compiled lines where numba is installed, then numpy lines) and with its
+holonomic lines, interleaved episode by episode on the same
 seeds (episode k of ``rvop-dist eval --seed 0``). It prints the compute seconds summed over the
 episodes, their ratio, and the median over episodes of the per-control-step ratio (a filtered
 episode may take another number of steps than the raw one: the first ratio counts that, the
@@ -48,11 +51,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import rvop_dist.safety.fast as fast  # noqa: E402
 from rvop_dist.config import EnvConfig  # noqa: E402
 from rvop_dist.env import MultiRobotEnv  # noqa: E402
 from rvop_dist.obs.observation import assemble_observation, build_observation  # noqa: E402
 from rvop_dist.obs.rvop import compute_rvop  # noqa: E402
 from rvop_dist.safety import Neighbours, SafetyConfig, command_velocity, filter_action, filter_actions  # noqa: E402
+
+KERNEL_NAME = "compiled (numba)" if fast.KERNEL is not None else "numpy (numba not installed)"
 
 
 def record(
@@ -124,6 +130,9 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
     batch_us: list[float] = []
     holonomic_us: list[float] = []  # the same call with the lines of a robot that takes v at once
     holonomic = replace(config, dynamics="holonomic")
+    numpy_us: list[float] = []  # the lag lines without numba
+    pos, vel, head, _, actions, active = states[0]
+    filter_actions(actions, head, pos, vel, **filter_kwargs(env, config, active))  # compiled (or loaded) once
     single_us: list[float] = []
     one_obs_us: list[float] = []
     acted: list[float] = []
@@ -151,6 +160,8 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
         kw = filter_kwargs(env, config, active)
         _, out = filter_actions(actions, head, pos, vel, **kw)
         t2 = time.perf_counter()
+        filter_actions(actions, head, pos, vel, **kw, kernel="numpy")
+        t2n = time.perf_counter()
         filter_actions(actions, head, pos, vel, **{**kw, "config": holonomic})
         t2h = time.perf_counter()
         rows = np.flatnonzero(active)
@@ -160,7 +171,8 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
             nb = Neighbours(pos[others], vel[others], cfg.robot.radius, reciprocal=active[others])
             filter_action(actions[i], head[i], pos[i], vel[i], neighbours=nb, **kw)
         t3 = time.perf_counter()
-        holonomic_us.append(1e6 * (t2h - t2) / len(rows))
+        numpy_us.append(1e6 * (t2n - t2) / len(rows))
+        holonomic_us.append(1e6 * (t2h - t2n) / len(rows))
         picked = rows[(len(one_obs_us) + np.arange(deploy_robots)) % len(rows)]
         for i in picked:
             observe_one(env, i, pos, vel, head)
@@ -177,6 +189,7 @@ def bench(scene: str, steps: int, noise: float, seed: int, config: SafetyConfig,
     samples = (
         ("obs", obs_us),
         ("batch", batch_us),
+        ("numpy", numpy_us),
         ("holonomic", holonomic_us),
         ("single", single_us),
         ("one_obs", one_obs_us),
@@ -205,15 +218,21 @@ def bench_eval(scene: str, episodes: int, checkpoint: str) -> dict:
     specs = {
         "raw": raw,
         "filtered": PolicySpec("checkpoint", checkpoint, safety=lag),
+        "numpy": PolicySpec("checkpoint", checkpoint, safety=lag),  # run with the compiled kernel off
         "holonomic": PolicySpec("checkpoint", checkpoint, safety=replace(lag, dynamics="holonomic")),
     }
     workers = {name: EpisodeWorker(cfg.env, spec) for name, spec in specs.items()}
     seconds: dict[str, list[float]] = {name: [] for name in specs}
     steps: dict[str, list[int]] = {name: [] for name in specs}
     names = list(specs)
+    compiled = fast.KERNEL
     for k in range(episodes):
-        for name in names[k % 3 :] + names[: k % 3]:  # rotate who goes first
-            _, _, record, sec = workers[name].run((scene, k, episode_seed(0, scene, k)))
+        for name in names[k % 4 :] + names[: k % 4]:  # rotate who goes first
+            fast.KERNEL = None if name == "numpy" else compiled  # "auto" falls back to numpy
+            try:
+                _, _, record, sec = workers[name].run((scene, k, episode_seed(0, scene, k)))
+            finally:
+                fast.KERNEL = compiled
             seconds[name].append(sec)
             steps[name].append(len(record.collided))
 
@@ -224,7 +243,11 @@ def bench_eval(scene: str, episodes: int, checkpoint: str) -> dict:
     out: dict = {"episodes": episodes}
     for name in specs:
         out[f"{name}_s"], out[f"{name}_steps"] = sum(seconds[name]), sum(steps[name])
-    return out | {"per_step": per_step("filtered"), "holonomic_per_step": per_step("holonomic")}
+    return out | {
+        "per_step": per_step("filtered"),
+        "numpy_per_step": per_step("numpy"),
+        "holonomic_per_step": per_step("holonomic"),
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -253,7 +276,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     rows = (
         ("observation, scene form (compute_rvop + build_observation)", "obs"),
-        ("filter, scene form (filter_actions)", "batch"),
+        (f"filter, scene form (filter_actions; lines {KERNEL_NAME})", "batch"),
+        ("filter, scene form, numpy lines (kernel=numpy)", "numpy"),
         ("filter, scene form, holonomic lines (safety.dynamics=holonomic)", "holonomic"),
         ("observation, one robot (as RobotPolicy.observe)", "one_obs"),
         ("filter, one robot (filter_action, deploy)", "single"),
@@ -268,8 +292,11 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"\nevaluation of {args.checkpoint} on {args.scene}, {e['episodes']} episodes each, interleaved: "
             f"raw {e['raw_s']:.1f} s ({e['raw_steps']} steps), filtered {e['filtered_s']:.1f} s "
-            f"({e['filtered_steps']} steps); filtered / raw = {e['filtered_s'] / e['raw_s']:.2f} in time, "
-            f"{e['per_step']:.2f} per control step (median over episodes); holonomic lines "
+            f"({e['filtered_steps']} steps, lines {KERNEL_NAME}); filtered / raw = "
+            f"{e['filtered_s'] / e['raw_s']:.2f} in time, {e['per_step']:.2f} per control step (median over "
+            f"episodes); numpy lines {e['numpy_s']:.1f} s ({e['numpy_steps']} steps), "
+            f"{e['numpy_s'] / e['raw_s']:.2f} in time, {e['numpy_per_step']:.2f} per control step; "
+            "holonomic lines "
             f"{e['holonomic_s']:.1f} s ({e['holonomic_steps']} steps), "
             f"{e['holonomic_s'] / e['raw_s']:.2f} in time, {e['holonomic_per_step']:.2f} per control step"
         )

@@ -10,7 +10,7 @@ from typing import Any
 
 from rvop_dist.config import control_steps
 from rvop_dist.eval.policies import PolicySpec, checkpoint_identity, config_changes, run_base_config
-from rvop_dist.safety import SafetyConfig
+from rvop_dist.safety import SafetyConfig, fast
 
 
 def provenance(spec: PolicySpec, cfg: Any) -> dict[str, Any]:
@@ -33,6 +33,9 @@ def provenance(spec: PolicySpec, cfg: Any) -> dict[str, Any]:
             f"safety_{f.name}": None if spec.safety is None else getattr(spec.safety, f.name)
             for f in dataclasses.fields(SafetyConfig)
         },
+        # the filter's implementation: compiled lines equal the numpy ones to rounding only, and an
+        # episode can amplify rounding (a contact by a hair), so a result says which ran
+        "safety_kernel": None if spec.safety is None else fast.kernel_for(spec.safety),
     }
 
 

@@ -15,7 +15,15 @@ import numpy as np
 import numpy.typing as npt
 
 from rvop_dist.geometry2d import pair
-from rvop_dist.safety.filter import SafetyBatch, SafetyResult, finite, safe_velocities, safe_velocity
+from rvop_dist.safety.filter import (
+    SafetyBatch,
+    SafetyConfig,
+    SafetyResult,
+    compiled_filter,
+    finite,
+    safe_velocities,
+    safe_velocity,
+)
 from rvop_dist.sim.control import clip_norm, differential_wheel_speeds
 
 FloatArray = npt.NDArray[np.float64]
@@ -35,6 +43,8 @@ def command_velocity(actions: npt.ArrayLike, headings: npt.ArrayLike, max_speed:
     # the rotation may round the norm an ulp above v_max; the filter would count that as a change
     speed = np.hypot(v[..., 0], v[..., 1])[..., None]
     over = speed > max_speed
+    if not over.any():  # the common case, and the scene filter's hot path: nothing to pull in
+        return v
     # divide only where it is used: a robot at rest (speed 0) would warn of a division by zero
     scale = np.divide(max_speed, speed, out=np.ones_like(speed), where=over)
     return np.where(over, v * (scale * (1.0 - 4.0 * np.finfo(float).eps)), v)
@@ -93,9 +103,13 @@ def filter_actions(
     max_speed = float(kwargs["max_speed"])
     acts = finite("actions", actions, (-1, 2)).copy()
     heads = finite("headings", np.broadcast_to(np.asarray(headings, dtype=np.float64), acts.shape[:-1]))
-    out = safe_velocities(
-        positions, velocities, command_velocity(acts, heads, max_speed), headings=heads, **kwargs
-    )
+    fast = compiled_filter(kwargs.get("config", SafetyConfig()), kwargs.get("kernel", "auto"))
+    to_velocity = command_velocity if fast is None else fast.command_velocities  # same to rounding
+    commands = to_velocity(acts, heads, max_speed)
+    out = safe_velocities(positions, velocities, commands, headings=heads, **kwargs)
+    if fast is not None:
+        fast.actions_of(acts, out.velocities, heads, out.changed, max_speed)
+        return acts, out
     rows = np.flatnonzero(out.changed)
     acts[rows] = velocity_to_action(out.velocities[rows], heads[rows], max_speed)
     return acts, out

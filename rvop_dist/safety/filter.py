@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -56,6 +56,7 @@ IntArray = npt.NDArray[np.intp]
 
 MAX_NEIGHBOURS = 16  # O_max of the observation: the filter sees as many robots as the policy
 DYNAMICS = ("lag", "holonomic")
+KERNELS = ("auto", "numba", "numpy")  # safe_velocities' implementations of the "lag" lines
 # Time constants (s) of the MuJoCo robot's velocity response to a command, along its heading and
 # across it (docs/research/filter-dynamics.md: the position lag of the forward step, and of
 # sideways steps that need a turn).
@@ -293,13 +294,17 @@ def safe_velocities(
     max_neighbours: int = MAX_NEIGHBOURS,
     sensing_range: float = math.inf,
     headings: npt.ArrayLike | None = None,
+    kernel: str = "auto",
 ) -> SafetyBatch:
     """``safe_velocity`` for every robot of a scene, each seeing all the others as neighbours.
 
     positions, velocities, commands: (N, 2); headings (N,); one ``radius`` for all. Inactive robots (parked at
     their goal) are not filtered (their command comes back as is) and count as non-reciprocal
     neighbours. Row i equals ``safe_velocity`` of robot i given the others in index order.
+    kernel: "numba" runs the "lag" lines compiled (``rvop_dist.safety.fast``, the ``fast`` extra;
+    the same velocities to rounding), "numpy" the arrays below, "auto" numba where it is installed.
     """
+    fast = compiled_filter(config, kernel)
     pos = finite("positions", positions, (-1, 2))
     n = len(pos)
     vel = finite("velocities", velocities, (n, 2))
@@ -308,6 +313,18 @@ def safe_velocities(
     act = np.ones(n, bool) if active is None else np.asarray(active, dtype=bool).reshape(n)
     heads = _headings("headings", headings, (n,), config)
     rows = np.flatnonzero(act)
+    if fast is not None:
+        assert heads is not None  # checked above: the lag lines need headings
+        return _scene_batch(
+            cmd,
+            rows,
+            *fast.lag_filter(
+                pos, vel, cmd, heads, act, rows, radius=radius, max_speed=max_speed,
+                sensing_range=sensing_range, max_neighbours=max_neighbours, contours=contours,
+                config=config, min_contact=MIN_CONTACT_TIME, brake_time=BRAKE_TIME,
+                brake_speeds=BRAKE_SPEEDS, lp_eps=LP_EPSILON,
+            ),
+        )  # fmt: skip
     rel = pos[None, :, :] - pos[rows, None, :]
     dsq = dot(rel, rel)
     dsq[np.arange(len(rows)), rows] = np.inf  # not your own neighbour
@@ -324,14 +341,37 @@ def safe_velocities(
         act,
     )
     lines = _lines(robots, max_speed, contours, config)
-    out = solve(*lines, cmd[rows], max_speed, _brake_headings(robots, config))
+    return _scene_batch(cmd, rows, *solve(*lines, cmd[rows], max_speed, _brake_headings(robots, config)))
+
+
+def compiled_filter(config: SafetyConfig, kernel: str) -> Any:
+    """``rvop_dist.safety.fast`` where ``safe_velocities(kernel=kernel)`` runs compiled, else None."""
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+    if config.dynamics != "lag" or kernel == "numpy":
+        return None
+    from rvop_dist.safety import fast  # numba's import (a second) only where the scene filter runs
+
+    return fast if fast.kernel_for(config, kernel) == "numba" else None
+
+
+def _scene_batch(
+    cmd: FloatArray,
+    rows: IntArray,
+    velocities: FloatArray,
+    changed: BoolArray,
+    feasible: BoolArray,
+    violation: FloatArray,
+) -> SafetyBatch:
+    """The filtered ``rows`` as the scene's batch: the other robots keep their commands."""
+    n = len(cmd)
     if len(rows) == n:  # every robot filtered (the common case): the rows are the scene's
-        return out
+        return SafetyBatch(velocities, changed, feasible, violation)
     velocities_out = cmd.copy()
-    velocities_out[rows] = out.velocities
-    changed, feasible, violation = np.zeros(n, bool), np.ones(n, bool), np.zeros(n)
-    changed[rows], feasible[rows], violation[rows] = out.changed, out.feasible, out.violation
-    return SafetyBatch(velocities_out, changed, feasible, violation)
+    velocities_out[rows] = velocities
+    changed_out, feasible_out, violation_out = np.zeros(n, bool), np.ones(n, bool), np.zeros(n)
+    changed_out[rows], feasible_out[rows], violation_out[rows] = changed, feasible, violation
+    return SafetyBatch(velocities_out, changed_out, feasible_out, violation_out)
 
 
 def _nearest(dsq: FloatArray, max_neighbours: int, sensing_range: float) -> tuple[IntArray, BoolArray]:
