@@ -20,6 +20,7 @@ from rvop_dist.safety.filter import (
     contact_time,
     convergence,
     lag_lines,
+    solve,
 )
 
 R, VMAX = 0.2, 1.0
@@ -102,6 +103,26 @@ def test_an_infeasible_robot_brakes_along_its_heading_without_a_sideways_command
     assert not out.feasible[0]
     h = np.array([math.cos(0.3), math.sin(0.3)])
     assert det(h, out.velocities[0]) == pytest.approx(0.0, abs=1e-12) and out.velocities[0] @ h >= 0.0
+
+
+def test_a_changed_command_keeps_the_robots_forward_side_where_the_other_lines_allow_it() -> None:
+    # heading +x; lines (allowed on the left of d): v_y >= 0.3, and in a second row v_x <= -0.2
+    points = np.array([[[0.0, 0.3]], [[-0.2, 0.0]]])
+    dirs = np.array([[[1.0, 0.0]], [[0.0, 1.0]]])
+    valid = np.ones((2, 1), bool)
+    commands = np.array([[-0.5, 0.0], [-0.1, 0.5]])  # both behind the robot, both cut by their line
+    heads = np.zeros(2)
+    plain = solve(points, dirs, valid, 0, commands, VMAX, heads, keep_forward=False)
+    forward = solve(points, dirs, valid, 0, commands, VMAX, heads, keep_forward=True)
+    np.testing.assert_allclose(plain.velocities, [[-0.5, 0.3], [-0.2, 0.5]], atol=1e-12)
+    # row 0 by hand: the point of {v_y >= 0.3, v_x >= 0} nearest (-0.5, 0) is (0, 0.3)
+    np.testing.assert_allclose(forward.velocities[0], [0.0, 0.3], atol=1e-12)
+    # row 1: v_x <= -0.2 leaves no forward velocity, so the other lines' optimum stands, feasible
+    np.testing.assert_allclose(forward.velocities[1], plain.velocities[1], atol=1e-12)
+    assert forward.feasible.all() and forward.changed.all()
+    # a command behind the robot that meets every line is the policy's: it passes unchanged
+    passing = solve(points[:1], dirs[:1], valid[:1], 0, np.array([[-0.5, 0.5]]), VMAX, heads[:1], True)
+    assert not passing.changed[0] and passing.velocities[0].tolist() == [-0.5, 0.5]
 
 
 def test_a_robot_moving_fast_at_a_near_neighbour_is_told_to_slow_before_the_holonomic_filter_would() -> None:

@@ -119,6 +119,7 @@ OBSTACLES = Obstacles(
     margin=st.sampled_from([0.0, 0.03, 0.1]),
     obstacle_margin=st.sampled_from([None, 0.08]),
     lags=st.sampled_from([(0.12, 0.6), (0.0, 0.0), (0.3, 0.0)]),
+    keep_forward=st.booleans(),
 )
 def test_random_crowds_give_the_numpy_velocities(
     seed: int,
@@ -130,6 +131,7 @@ def test_random_crowds_give_the_numpy_velocities(
     margin: float,
     obstacle_margin: float | None,
     lags: tuple[float, float],
+    keep_forward: bool,
 ) -> None:
     rng = np.random.default_rng(seed)
     pos = rng.uniform(-half_width, half_width, (n, 2))
@@ -143,6 +145,7 @@ def test_random_crowds_give_the_numpy_velocities(
         obstacle_margin=obstacle_margin,
         forward_lag=lags[0],
         turn_lag=lags[1],
+        keep_forward=keep_forward,
     )
     a, b = both(
         pos,

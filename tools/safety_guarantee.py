@@ -18,7 +18,9 @@ is 0 onsets; each one left is listed with ``--list``.
 
 A long run keeps every finished episode in ``--episodes-file`` (one JSON line each, flushed); run
 the same command again and the episodes already there are read back instead of run, so a stopped
-run goes on where it stopped (a line cut by the stop is ignored and that episode runs again).
+run goes on where it stopped (a line cut by the stop is ignored and that episode runs again). Each
+line records the seed, length, ``--set`` and the filter's settings; lines of other settings (an
+earlier default) are not read back.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -122,14 +124,16 @@ def main(argv: list[str] | None = None) -> int:
         "--episodes-file", type=Path, help="keep each finished episode here; a rerun skips those in it"
     )
     args = p.parse_args(argv)
-    run = {"seed": args.seed, "seconds": args.seconds, "set": sorted(args.overrides)}
+    cfg = load_config([], [f"env.episode_seconds={args.seconds}", *args.overrides])
+    base = SafetyConfig.of(cfg.safety)
+    # the filter's settings too (but its dynamics, which is per row): a changed default reruns
+    safety = {k: v for k, v in asdict(base).items() if k != "dynamics"}
+    run = {"seed": args.seed, "seconds": args.seconds, "set": sorted(args.overrides), "safety": safety}
     done = read_episodes(args.episodes_file, run)
     log = args.episodes_file.open("a") if args.episodes_file else None
     if log is not None and log.tell() and not args.episodes_file.read_bytes().endswith(b"\n"):
         log.write("\n")  # end the cut line, so the next episode gets a line of its own
-    cfg = load_config([], [f"env.episode_seconds={args.seconds}", *args.overrides])
     env = MultiRobotEnv(cfg.env, observe=False)
-    base = SafetyConfig.of(cfg.safety)
     rows = []
     for dynamics in args.filters.split(","):
         settings = replace(base, dynamics=dynamics)

@@ -28,6 +28,12 @@ class SafetyFilterConfig(Section):
     )
     forward_lag: float = setting(0.12, "time constant (s) of the velocity along the heading", ge=0)
     turn_lag: float = setting(0.6, "time constant (s) of the velocity across the heading (a turn)", ge=0)
+    keep_forward: bool = setting(
+        True,
+        "lag only: a command the filter changes stays on the robot's forward side (v . h >= 0) where "
+        "the other lines allow it (a differential drive turns on the spot before it follows a "
+        "command behind it, which the lag lines do not model)",
+    )
     in_training: bool = setting(
         False,
         "training: the rollout workers filter every action (warm-up included) before the env "

@@ -6,10 +6,11 @@ numpy calls per control step, each costing more in Python than in arithmetic. He
 formulas run one robot at a time in compiled loops, with no arrays of padding.
 
 Same lines, same order (obstacles nearest first, then each neighbour's ORCA or overlap line, then
-its braking line), same LP, so the velocities equal the numpy path's to rounding (tested on
-recorded scenes and random ones, ``tests/test_safety_fast.py``). Two differences that cannot
-change a result: a braking line that cannot bind in its own row is left out (numpy keeps it when it
-can bind in another row), and lines are not compacted (the numpy path moves valid ones to the front).
+its braking line, then the forward line), same LP, so the velocities equal the numpy path's to
+rounding (tested on recorded scenes and random ones, ``tests/test_safety_fast.py``). Two
+differences that cannot change a result: a braking line that cannot bind in its own row is left
+out (numpy keeps it when it can bind in another row), and lines are not compacted (the numpy path
+moves valid ones to the front).
 
 numba is imported only here, and only if installed; without it ``KERNEL`` is None and the numpy
 path runs. The robot-side (``deploy``) path never comes here: ``safe_velocity`` stays numpy.
@@ -34,7 +35,7 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
 def _kernel(
     pos, vel, cmd, heads, act, rows, radius, max_speed, sensing_sq, max_neighbours, margin, tau,
     margin_o, tau_o, forward_lag, turn_lag, reach, circ_c, circ_r, starts, edges, inv_len_sq,
-    out_normals, inflates, poly_bounds, min_contact, brake_time, brake_speeds, lp_eps,
+    out_normals, inflates, poly_bounds, min_contact, brake_time, brake_speeds, lp_eps, keep_forward,
 ):  # fmt: skip
     """Filter robots ``rows`` of the scene: returns velocities (R, 2), changed, feasible (R,) bool,
     violation (R,). Arguments as ``safe_velocities``' after its checks; the contours as ``_shapes``."""
@@ -47,7 +48,7 @@ def _kernel(
     changed = np.zeros(n_rows, np.bool_)
     feasible = np.ones(n_rows, np.bool_)
     violation = np.zeros(n_rows)
-    max_lines = n_circ + n_poly + 2 * n
+    max_lines = n_circ + n_poly + 2 * n + 1  # + the forward line
     lp = np.empty((max_lines, 2))  # line points
     ld = np.empty((max_lines, 2))  # line directions
     ob_gap = np.empty(n_circ + n_poly)
@@ -190,6 +191,12 @@ def _kernel(
                 ok, resx, resy = _lp1(lp, ld, i, max_speed, cx, cy, resx, resy, lp_eps)
                 if not ok:
                     break
+        if ok and keep_forward:  # the forward line last: where it fails, the optimum above stands
+            lp[nl, 0], lp[nl, 1], ld[nl, 0], ld[nl, 1] = 0.0, 0.0, hy, -hx  # -perp(h): allowed v . h >= 0
+            if ld[nl, 0] * (lp[nl, 1] - resy) - ld[nl, 1] * (lp[nl, 0] - resx) > 0.0:
+                fwd, fx, fy = _lp1(lp, ld, nl, max_speed, cx, cy, resx, resy, lp_eps)
+                if fwd:
+                    resx, resy = fx, fy
         if not ok:  # brake along the heading: the speed that violates the worst line least
             best_s, best_v = 0.0, np.inf
             for k in range(brake_speeds.shape[0]):
@@ -376,5 +383,5 @@ def lag_filter(
         np.ascontiguousarray(edges), np.ascontiguousarray(inv_len_sq),
         np.ascontiguousarray(out_normals), np.ascontiguousarray(inflates, dtype=np.float64),
         np.ascontiguousarray(bounds, dtype=np.float64), float(min_contact), float(brake_time),
-        brake_speeds, float(lp_eps),
+        brake_speeds, float(lp_eps), bool(config.keep_forward),
     )  # fmt: skip

@@ -71,7 +71,10 @@ class SafetyConfig:
     against robots; obstacle_horizon: s, tau against static obstacles (None: ``horizon``);
     obstacle_margin: m of gap kept to static obstacles (None: ``margin``). Most of the contacts
     left through the filter are with obstacles (docs/research/filter-dynamics.md section 8), so
-    their gap is a setting of its own."""
+    their gap is a setting of its own. keep_forward ("lag" only): a command the filter changes
+    stays on the robot's forward side (v . h >= 0) where the other lines allow it; the lag
+    lines model a robot that keeps its heading, and a command behind it makes a differential drive
+    turn on the spot first (section 9)."""
 
     margin: float = 0.03
     horizon: float = 1.0
@@ -80,6 +83,7 @@ class SafetyConfig:
     dynamics: str = "lag"
     forward_lag: float = FORWARD_LAG
     turn_lag: float = TURN_LAG
+    keep_forward: bool = True
 
     @classmethod
     def of(cls, section: object) -> SafetyConfig:
@@ -203,7 +207,9 @@ def safe_velocity(
     cmd = finite("command", command, (2,))
     rows = _one_robot(position, velocity, heading, radius, neighbours, max_neighbours, sensing_range, config)
     points, dirs, valid, n_hard = _lines(rows, _positive("max_speed", max_speed), contours, config)
-    out = solve(points, dirs, valid, n_hard, cmd[None], max_speed, _brake_headings(rows, config))
+    out = solve(
+        points, dirs, valid, n_hard, cmd[None], max_speed, _brake_headings(rows, config), config.keep_forward
+    )
     return SafetyResult(
         out.velocities[0], bool(out.changed[0]), bool(out.feasible[0]), float(out.violation[0])
     )
@@ -341,7 +347,8 @@ def safe_velocities(
         act,
     )
     lines = _lines(robots, max_speed, contours, config)
-    return _scene_batch(cmd, rows, *solve(*lines, cmd[rows], max_speed, _brake_headings(robots, config)))
+    headings = _brake_headings(robots, config)
+    return _scene_batch(cmd, rows, *solve(*lines, cmd[rows], max_speed, headings, config.keep_forward))
 
 
 def compiled_filter(config: SafetyConfig, kernel: str) -> Any:
@@ -560,11 +567,14 @@ def solve(
     commands: FloatArray,
     max_speed: float,
     brake_headings: FloatArray | None = None,
+    keep_forward: bool = False,
 ) -> SafetyBatch:
     """Closest velocity to each command (B, 2) inside the valid lines (B, L) and |v| <= max_speed.
     Commands already inside pass. Where the lines cannot all be met: with ``brake_headings`` (B,),
     ``brake_along_heading``; without, the least-violating velocity (LP 3), the first ``n_hard``
-    slots hard."""
+    slots hard. ``keep_forward`` (with ``brake_headings``): a changed command also keeps
+    v . h >= 0 where the other lines allow it, else it is their optimum (the line goes last: LP 2's
+    result at a failed line is the optimum of the lines before it)."""
     speed = np.hypot(commands[:, 0], commands[:, 1])
     passes = (speed <= max_speed) & (violations(points, dirs, valid, commands) <= 0.0)
     out = commands.copy()
@@ -572,7 +582,17 @@ def solve(
     rows = np.flatnonzero(~passes)
     if rows.size:
         p, d, ok = points[rows], dirs[rows], valid[rows]
-        result, fail = linear_program2(p, d, ok, max_speed, commands[rows], False, eps=LP_EPSILON)
+        if keep_forward and brake_headings is not None:
+            h = pair(np.cos(brake_headings[rows]), np.sin(brake_headings[rows]))
+            lp_p = np.concatenate([p, np.zeros((len(rows), 1, 2))], 1)
+            lp_d = np.concatenate([d, -perp(h)[:, None, :]], 1)  # allowed side: perp(-perp(h)) = h
+            lp_ok = np.concatenate([ok, np.ones((len(rows), 1), bool)], 1)
+            result, fail = linear_program2(
+                lp_p, lp_d, lp_ok, max_speed, commands[rows], False, eps=LP_EPSILON
+            )
+            fail = np.minimum(fail, ok.shape[1])  # only the forward line failed: the others hold
+        else:
+            result, fail = linear_program2(p, d, ok, max_speed, commands[rows], False, eps=LP_EPSILON)
         infeasible = fail < ok.shape[1]
         if infeasible.any() and brake_headings is not None:
             g = np.flatnonzero(infeasible)
