@@ -312,7 +312,9 @@ def test_deploy_safety_filter_matches_the_evaluation_filter_step_by_step(exports
             parked = env.reached[others]
             command = robot.act(own, env.goals[i], neighbours, env.layout.obstacles, parked=parked)
             executed, did = robot.safe_action(raw[i], own, neighbours, parked)
-            np.testing.assert_array_equal(executed, filtered[i])  # the same filter, bit for bit
+            # the same filter: evaluation runs the compiled kernel where numba is installed, the
+            # robot the numpy path; they agree to rounding (tests/test_safety_fast.py)
+            np.testing.assert_allclose(executed, filtered[i], atol=1e-12, rtol=0)
             changed += did
             # act() runs the numpy actor (within 1e-6 of torch's), then the same filter and controller
             np.testing.assert_allclose(command.action, filtered[i], atol=1e-4, rtol=0)
