@@ -125,33 +125,6 @@ def test_a_changed_command_keeps_the_robots_forward_side_where_the_other_lines_a
     assert not passing.changed[0] and passing.velocities[0].tolist() == [-0.5, 0.5]
 
 
-@pytest.mark.parametrize(
-    ("fallback", "expected"),
-    [("optimum", [-0.2, 0.5]), ("stop", [0.0, 0.0]), ("turn", [0.0, 0.5])],
-)
-def test_where_no_forward_command_meets_the_lines_the_fallback_decides(fallback: str, expected: list) -> None:
-    # heading +x; the one line v_x <= -0.2 leaves nothing on the forward side for (-0.1, 0.5):
-    # its optimum (-0.2, 0.5) is behind; a stop is (0, 0); the part across the heading is (0, 0.5)
-    out = solve(
-        np.array([[[-0.2, 0.0]]]),
-        np.array([[[0.0, 1.0]]]),
-        np.ones((1, 1), bool),
-        0,
-        np.array([[-0.1, 0.5]]),
-        VMAX,
-        np.zeros(1),
-        keep_forward=True,
-        forward_fallback=fallback,
-    )
-    np.testing.assert_allclose(out.velocities[0], expected, atol=1e-12)
-    assert out.changed[0] and out.feasible[0]  # the lines could be met, by a command behind
-
-
-def test_a_bad_forward_fallback_names_the_setting() -> None:
-    with pytest.raises(ValueError, match="forward_fallback must be one of optimum, stop, turn"):
-        SafetyConfig(forward_fallback="brake")
-
-
 def test_a_robot_moving_fast_at_a_near_neighbour_is_told_to_slow_before_the_holonomic_filter_would() -> None:
     # A at 1 m/s along +x, B parked 0.6 m ahead, slightly off axis: A's command keeps its speed.
     kwargs = dict(radius=R, max_speed=VMAX, active=np.array([True, False]))

@@ -120,7 +120,6 @@ OBSTACLES = Obstacles(
     obstacle_margin=st.sampled_from([None, 0.08]),
     lags=st.sampled_from([(0.12, 0.6), (0.0, 0.0), (0.3, 0.0)]),
     keep_forward=st.booleans(),
-    forward_fallback=st.sampled_from(["optimum", "stop", "turn"]),
 )
 def test_random_crowds_give_the_numpy_velocities(
     seed: int,
@@ -133,7 +132,6 @@ def test_random_crowds_give_the_numpy_velocities(
     obstacle_margin: float | None,
     lags: tuple[float, float],
     keep_forward: bool,
-    forward_fallback: str,
 ) -> None:
     rng = np.random.default_rng(seed)
     pos = rng.uniform(-half_width, half_width, (n, 2))
@@ -148,7 +146,6 @@ def test_random_crowds_give_the_numpy_velocities(
         forward_lag=lags[0],
         turn_lag=lags[1],
         keep_forward=keep_forward,
-        forward_fallback=forward_fallback,
     )
     a, b = both(
         pos,

@@ -34,12 +34,6 @@ class SafetyFilterConfig(Section):
         "the other lines allow it (a differential drive turns on the spot before it follows a "
         "command behind it, which the lag lines do not model)",
     )
-    forward_fallback: Literal["optimum", "stop", "turn"] = setting(
-        "optimum",
-        "keep_forward: where the forward side cannot meet the other lines, optimum keeps their "
-        "optimum (behind the robot, which a differential drive turns to rather than reverses); "
-        "stop commands a stop; turn keeps only the optimum's part across the heading",
-    )
     in_training: bool = setting(
         False,
         "training: the rollout workers filter every action (warm-up included) before the env "

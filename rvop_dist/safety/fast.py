@@ -191,17 +191,12 @@ def _kernel(
                 ok, resx, resy = _lp1(lp, ld, i, max_speed, cx, cy, resx, resy, lp_eps)
                 if not ok:
                     break
-        if ok and keep_forward:  # the forward line last: where it fails, the fallback below
+        if ok and keep_forward:  # the forward line last: where it fails, the optimum above stands
             lp[nl, 0], lp[nl, 1], ld[nl, 0], ld[nl, 1] = 0.0, 0.0, hy, -hx  # -perp(h): allowed v . h >= 0
             if ld[nl, 0] * (lp[nl, 1] - resy) - ld[nl, 1] * (lp[nl, 0] - resx) > 0.0:
                 fwd, fx, fy = _lp1(lp, ld, nl, max_speed, cx, cy, resx, resy, lp_eps)
                 if fwd:
                     resx, resy = fx, fy
-                elif keep_forward == 2:  # stop
-                    resx, resy = 0.0, 0.0
-                elif keep_forward == 3:  # the part across the heading
-                    along = resx * hx + resy * hy
-                    resx, resy = resx - along * hx, resy - along * hy
         if not ok:  # brake along the heading: the speed that violates the worst line least
             best_s, best_v = 0.0, np.inf
             for k in range(brake_speeds.shape[0]):
@@ -347,11 +342,6 @@ def kernel_for(config: Any, kernel: str = "auto") -> str:
     return "numba"
 
 
-def _forward_mode(config: Any) -> int:
-    """The kernel's keep_forward: 0 off, 1 the optimum behind the robot, 2 stop, 3 turn."""
-    return {"optimum": 1, "stop": 2, "turn": 3}[config.forward_fallback] if config.keep_forward else 0
-
-
 def lag_filter(
     pos: np.ndarray,
     vel: np.ndarray,
@@ -393,5 +383,5 @@ def lag_filter(
         np.ascontiguousarray(edges), np.ascontiguousarray(inv_len_sq),
         np.ascontiguousarray(out_normals), np.ascontiguousarray(inflates, dtype=np.float64),
         np.ascontiguousarray(bounds, dtype=np.float64), float(min_contact), float(brake_time),
-        brake_speeds, float(lp_eps), _forward_mode(config),
+        brake_speeds, float(lp_eps), bool(config.keep_forward),
     )  # fmt: skip

@@ -56,9 +56,6 @@ IntArray = npt.NDArray[np.intp]
 
 MAX_NEIGHBOURS = 16  # O_max of the observation: the filter sees as many robots as the policy
 DYNAMICS = ("lag", "holonomic")
-# keep_forward where the forward side cannot meet the other lines: their optimum (behind the robot),
-# a stop, or the optimum's part across the heading (a turn on the spot that also brakes)
-FORWARD_FALLBACKS = ("optimum", "stop", "turn")
 KERNELS = ("auto", "numba", "numpy")  # safe_velocities' implementations of the "lag" lines
 # Time constants (s) of the MuJoCo robot's velocity response to a command, along its heading and
 # across it (docs/research/filter-dynamics.md: the position lag of the forward step, and of
@@ -87,7 +84,6 @@ class SafetyConfig:
     forward_lag: float = FORWARD_LAG
     turn_lag: float = TURN_LAG
     keep_forward: bool = True
-    forward_fallback: str = "optimum"
 
     @classmethod
     def of(cls, section: object) -> SafetyConfig:
@@ -104,11 +100,6 @@ class SafetyConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"safety {name} must be finite and > 0, got {value}")
-        if self.forward_fallback not in FORWARD_FALLBACKS:
-            raise ValueError(
-                f"safety forward_fallback must be one of {', '.join(FORWARD_FALLBACKS)}, "
-                f"got {self.forward_fallback!r}"
-            )
         if self.dynamics not in DYNAMICS:
             raise ValueError(f"safety dynamics must be one of {', '.join(DYNAMICS)}, got {self.dynamics!r}")
         for name in ("forward_lag", "turn_lag"):
@@ -217,15 +208,7 @@ def safe_velocity(
     rows = _one_robot(position, velocity, heading, radius, neighbours, max_neighbours, sensing_range, config)
     points, dirs, valid, n_hard = _lines(rows, _positive("max_speed", max_speed), contours, config)
     out = solve(
-        points,
-        dirs,
-        valid,
-        n_hard,
-        cmd[None],
-        max_speed,
-        _brake_headings(rows, config),
-        config.keep_forward,
-        config.forward_fallback,
+        points, dirs, valid, n_hard, cmd[None], max_speed, _brake_headings(rows, config), config.keep_forward
     )
     return SafetyResult(
         out.velocities[0], bool(out.changed[0]), bool(out.feasible[0]), float(out.violation[0])
@@ -365,8 +348,7 @@ def safe_velocities(
     )
     lines = _lines(robots, max_speed, contours, config)
     headings = _brake_headings(robots, config)
-    batch = solve(*lines, cmd[rows], max_speed, headings, config.keep_forward, config.forward_fallback)
-    return _scene_batch(cmd, rows, *batch)
+    return _scene_batch(cmd, rows, *solve(*lines, cmd[rows], max_speed, headings, config.keep_forward))
 
 
 def compiled_filter(config: SafetyConfig, kernel: str) -> Any:
@@ -586,7 +568,6 @@ def solve(
     max_speed: float,
     brake_headings: FloatArray | None = None,
     keep_forward: bool = False,
-    forward_fallback: str = "optimum",
 ) -> SafetyBatch:
     """Closest velocity to each command (B, 2) inside the valid lines (B, L) and |v| <= max_speed.
     Commands already inside pass. Where the lines cannot all be met: with ``brake_headings`` (B,),
@@ -609,13 +590,7 @@ def solve(
             result, fail = linear_program2(
                 lp_p, lp_d, lp_ok, max_speed, commands[rows], False, eps=LP_EPSILON
             )
-            behind = fail == ok.shape[1]  # only the forward line failed: the others hold
-            fail = np.minimum(fail, ok.shape[1])
-            if forward_fallback == "stop":
-                result[behind] = 0.0
-            elif forward_fallback == "turn":
-                hb = h[behind]
-                result[behind] -= dot(result[behind], hb)[:, None] * hb
+            fail = np.minimum(fail, ok.shape[1])  # only the forward line failed: the others hold
         else:
             result, fail = linear_program2(p, d, ok, max_speed, commands[rows], False, eps=LP_EPSILON)
         infeasible = fail < ok.shape[1]
