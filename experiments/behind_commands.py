@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from rvop_dist.config import EnvConfig
 from rvop_dist.eval.policies import PolicySpec, eval_config
 from rvop_dist.layout import Obstacles, SceneLayout
 from rvop_dist.sim.simulator import Simulator
@@ -33,8 +34,7 @@ COMMANDS: dict[str, Callable[[int], tuple[float, float]]] = {
 }
 
 
-def run(command: Callable[[int], tuple[float, float]]) -> tuple[list[float], float, float]:
-    env = eval_config(PolicySpec("checkpoint", "models/rvop-sac-cpu"), [], []).env
+def run(env: EnvConfig, command: Callable[[int], tuple[float, float]]) -> tuple[list[float], float, float]:
     sim = Simulator(env)
     sim.reset(SceneLayout("behind", np.zeros((1, 2)), np.zeros(1), np.array([[50.0, 0.0]]), Obstacles()))
     on = np.ones(1, bool)
@@ -56,8 +56,9 @@ def main() -> int:
         "| in 1 s (m) |"
     )
     print("|---|---|---|---|")
+    env = eval_config(PolicySpec("checkpoint", "models/rvop-sac-cpu"), [], []).env  # the evaluation protocol
     for name, command in COMMANDS.items():
-        v, t04, t1 = run(command)
+        v, t04, t1 = run(env, command)
         print(f"| {name} | {v[0]:+.2f} / {v[2]:+.2f} / {v[4]:+.2f} / {v[9]:+.2f} | {t04:+.3f} | {t1:+.3f} |")
     return 0
 
