@@ -81,3 +81,19 @@ def test_chosen_metrics_without_intervals_and_a_dash_for_what_a_run_did_not_reco
 def test_unknown_metric_names_the_known_ones():
     with pytest.raises(SystemExit, match="unknown collision; known: robot_success"):
         metric_names("robot_success,collision")
+
+
+def test_means_give_one_row_per_run_over_the_chosen_scenes(tmp_path):
+    import compare_results
+
+    a = load_column("a=" + write(tmp_path / "a.json", {"2-0": 0.9, "2-2": 0.7, "circle:N=20,r=4": 0.1}))
+    b = load_column("b=" + write(tmp_path / "b.json", {"2-0": 0.5, "2-2": 0.3, "circle:N=20,r=4": 0.1}))
+    text = compare_results.means_table(compare_results.only_scenes([a, b], "2-0;2-2"), ("robot_success",))
+    assert text.splitlines() == [
+        "| mean of 2 scenes | robot success |",
+        "|---|---|",
+        "| a | 0.800 |",
+        "| b | 0.400 |",
+    ]
+    with pytest.raises(SystemExit, match="--scenes: a has no 2-1, 2-3, 2-4, 5-0"):
+        compare_results.only_scenes([a, b], "all")

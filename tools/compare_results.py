@@ -10,9 +10,10 @@ Per scene, robot success and episode success with their 95 % intervals (``--metr
 others, e.g. ``--metrics robot_success,collisions,arrival,timeouts,time_to_goal``;
 ``--no-intervals`` keeps a wide table narrow); ``--thesis`` adds the original's published
 success (docs/reference.md#published-results, 100 trials at 25 Hz, its own collision rule). A
-last row gives the mean over the scenes every column has. Scenes a column lacks, and metrics a
-run did not record (the filter's on a raw run), show "-". Runs whose evaluation protocols differ
-are refused: a table compares like with like.
+last row gives the mean over the scenes every column has; ``--means`` prints only the means, one
+row per run (``--scenes all`` keeps the 15 evaluation scenes, as in eval). Scenes a column
+lacks, and metrics a run did not record (the filter's on a raw run), show "-". Runs whose
+evaluation protocols differ are refused: a table compares like with like.
 """
 
 from __future__ import annotations
@@ -132,6 +133,30 @@ def table(
     return "\n".join(lines)
 
 
+def means_table(columns: list[tuple[str, dict[str, dict]]], metrics: tuple[str, ...]) -> str:
+    """One row per run: its mean of each metric over the scenes every run has (like with like)."""
+    table(columns, thesis=False, metrics=metrics)  # the same protocol check
+    common = sorted(set.intersection(*(set(results) for _, results in columns)))
+    if not common:
+        raise SystemExit("the runs share no scene: nothing to average")
+    head = [f"mean of {len(common)} scenes"] + [HEADINGS.get(m, m.replace("_", " ")) for m in metrics]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, results in columns:
+        lines.append("| " + " | ".join([label] + [mean(results, common, METRICS[m]) for m in metrics]) + " |")
+    return "\n".join(lines)
+
+
+def only_scenes(columns: list[tuple[str, dict[str, dict]]], text: str) -> list[tuple[str, dict[str, dict]]]:
+    wanted = [s.strip() for s in text.split(";") if s.strip()]
+    if wanted == ["all"]:  # as in `rvop-dist eval --scenes all`: the 15 evaluation scenes
+        wanted = list(THESIS_SUCCESS)
+    for label, results in columns:
+        missing = [s for s in wanted if s not in results]
+        if missing:
+            raise SystemExit(f"--scenes: {label} has no {', '.join(missing)}")
+    return [(label, {s: results[s] for s in wanted}) for label, results in columns]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -148,11 +173,25 @@ def main(argv: list[str] | None = None) -> int:
         default=["robot_success", "episode_success"],
         help=f"comma-separated, from: {', '.join(METRICS)} (default: robot_success,episode_success)",
     )
+    parser.add_argument("--means", action="store_true", help="one row per run: its means over the scenes")
+    parser.add_argument(
+        "--scenes",
+        default=None,
+        help="only these scenes, separated by ';' (scene names hold commas), or all: the 15 "
+        "evaluation scenes",
+    )
     parser.add_argument("--no-intervals", action="store_true", help="leave out the 95 %% intervals")
     parser.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
     args = parser.parse_args(argv)
     columns = [load_column(spec) for spec in args.columns]
-    text = table(columns, thesis=args.thesis, metrics=tuple(args.metrics), intervals=not args.no_intervals)
+    if args.scenes is not None:
+        columns = only_scenes(columns, args.scenes)
+    if args.means:
+        text = means_table(columns, tuple(args.metrics))
+    else:
+        text = table(
+            columns, thesis=args.thesis, metrics=tuple(args.metrics), intervals=not args.no_intervals
+        )
     print(text)
     if args.out is not None:
         from rvop_dist.io import atomic_write_text
