@@ -45,6 +45,12 @@ ARMS: dict[str, list[str]] = {
     "CrossQ-128": ["L2-crossq-seed1", "L2-crossq-seed2", "L2-crossq-seed3"],
     # configs/recipe_cpu.yaml since 2026-12-17: delay 2 with the same-maths fast path
     "new recipe (delay 2 + fast path)": ["L2-recipe2-seed1", "L2-recipe2-seed2", "L2-recipe2-seed3"],
+    # The batch screen of issue 46 (experiments/l2_screen.sh): 64 sampled rows per inserted row at
+    # every batch, learning rates by the square-root rule, run seed by seed on the same days.
+    "batch screen: control, same days": [f"L2-batch-control-seed{s}" for s in (1, 2, 3)],
+    "batch screen: recipe, batch 256": [f"L2-batch256-seed{s}" for s in (1, 2, 3)],
+    "batch screen: batch 1,024": [f"L2-batch1024-seed{s}" for s in (1, 2, 3)],
+    "batch screen: batch 4,096": [f"L2-batch4096-seed{s}" for s in (1, 2, 3)],
 }
 
 
