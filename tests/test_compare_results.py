@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-from compare_results import load_column, metric_names, table  # noqa: E402
+from compare_results import load_column, means_table, metric_names, only_scenes, table  # noqa: E402
 
 
 def write(path: Path, scenes: dict[str, float], hz: float = 25.0) -> str:
@@ -84,11 +84,9 @@ def test_unknown_metric_names_the_known_ones():
 
 
 def test_means_give_one_row_per_run_over_the_chosen_scenes(tmp_path):
-    import compare_results
-
     a = load_column("a=" + write(tmp_path / "a.json", {"2-0": 0.9, "2-2": 0.7, "circle:N=20,r=4": 0.1}))
     b = load_column("b=" + write(tmp_path / "b.json", {"2-0": 0.5, "2-2": 0.3, "circle:N=20,r=4": 0.1}))
-    text = compare_results.means_table(compare_results.only_scenes([a, b], "2-0;2-2"), ("robot_success",))
+    text = means_table(only_scenes([a, b], "2-0,2-2"), ("robot_success",))
     assert text.splitlines() == [
         "| mean of 2 scenes | robot success |",
         "|---|---|",
@@ -96,4 +94,4 @@ def test_means_give_one_row_per_run_over_the_chosen_scenes(tmp_path):
         "| b | 0.400 |",
     ]
     with pytest.raises(SystemExit, match="--scenes: a has no 2-1, 2-3, 2-4, 5-0"):
-        compare_results.only_scenes([a, b], "all")
+        only_scenes([a, b], "all")

@@ -11,7 +11,7 @@ others, e.g. ``--metrics robot_success,collisions,arrival,timeouts,time_to_goal`
 ``--no-intervals`` keeps a wide table narrow); ``--thesis`` adds the original's published
 success (docs/reference.md#published-results, 100 trials at 25 Hz, its own collision rule). A
 last row gives the mean over the scenes every column has; ``--means`` prints only the means, one
-row per run (``--scenes all`` keeps the 15 evaluation scenes, as in eval). Scenes a column
+row per run (``--scenes`` as in eval: ``all`` keeps the 15 evaluation scenes). Scenes a column
 lacks, and metrics a run did not record (the filter's on a raw run), show "-". Runs whose
 evaluation protocols differ are refused: a table compares like with like.
 """
@@ -91,13 +91,7 @@ def mean(results: dict[str, dict], scenes: list[str], key: str) -> str:
     return "-" if any(v is None for v in values) else f"{sum(values) / len(values):.3f}"
 
 
-def table(
-    columns: list[tuple[str, dict[str, dict]]],
-    *,
-    thesis: bool,
-    metrics: tuple[str, ...] = ("robot_success", "episode_success"),
-    intervals: bool = True,
-) -> str:
+def check_same_protocol(columns: list[tuple[str, dict[str, dict]]]) -> None:
     rows = [row for _, results in columns for row in results.values()]
     shared = [key for key in PROTOCOL_KEYS if all(key in row for row in rows)]  # older runs store fewer
     protocols = {protocol_of(row, shared) for row in rows}
@@ -106,6 +100,20 @@ def table(
             f"the results were evaluated under different protocols ({', '.join(shared)} differ); "
             "compare like with like"
         )
+
+
+def common_scenes(columns: list[tuple[str, dict[str, dict]]]) -> list[str]:
+    return sorted(set.intersection(*(set(results) for _, results in columns)))
+
+
+def table(
+    columns: list[tuple[str, dict[str, dict]]],
+    *,
+    thesis: bool,
+    metrics: tuple[str, ...] = ("robot_success", "episode_success"),
+    intervals: bool = True,
+) -> str:
+    check_same_protocol(columns)
     scenes = sorted({scene for _, results in columns for scene in results})
     head = ["scene"]
     for label, _ in columns:
@@ -121,7 +129,7 @@ def table(
         if thesis:
             row.append(f"{THESIS_SUCCESS[scene]:.3f}" if scene in THESIS_SUCCESS else "-")
         lines.append("| " + " | ".join(row) + " |")
-    common = [s for s in scenes if all(s in results for _, results in columns)]
+    common = common_scenes(columns)
     if len(common) > 1:
         row = [f"mean of {len(common)}"]
         for _, results in columns:
@@ -135,8 +143,8 @@ def table(
 
 def means_table(columns: list[tuple[str, dict[str, dict]]], metrics: tuple[str, ...]) -> str:
     """One row per run: its mean of each metric over the scenes every run has (like with like)."""
-    table(columns, thesis=False, metrics=metrics)  # the same protocol check
-    common = sorted(set.intersection(*(set(results) for _, results in columns)))
+    check_same_protocol(columns)
+    common = common_scenes(columns)
     if not common:
         raise SystemExit("the runs share no scene: nothing to average")
     head = [f"mean of {len(common)} scenes"] + [HEADINGS.get(m, m.replace("_", " ")) for m in metrics]
@@ -146,10 +154,15 @@ def means_table(columns: list[tuple[str, dict[str, dict]]], metrics: tuple[str, 
     return "\n".join(lines)
 
 
-def only_scenes(columns: list[tuple[str, dict[str, dict]]], text: str) -> list[tuple[str, dict[str, dict]]]:
-    wanted = [s.strip() for s in text.split(";") if s.strip()]
-    if wanted == ["all"]:  # as in `rvop-dist eval --scenes all`: the 15 evaluation scenes
-        wanted = list(THESIS_SUCCESS)
+def only_scenes(columns: list[tuple[str, dict[str, dict]]], spec: str) -> list[tuple[str, dict[str, dict]]]:
+    """Keep the scenes of ``spec``, read as ``rvop-dist eval --scenes`` reads it (``all``, groups,
+    names, ``circle:N=20,r=4``); every run must have each of them."""
+    from rvop_dist.scenes.registry import resolve_scenes
+
+    try:
+        wanted = resolve_scenes(spec)
+    except ValueError as err:
+        raise SystemExit(f"--scenes: {err}") from None
     for label, results in columns:
         missing = [s for s in wanted if s not in results]
         if missing:
@@ -177,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--scenes",
         default=None,
-        help="only these scenes, separated by ';' (scene names hold commas), or all: the 15 "
-        "evaluation scenes",
+        help="only these scenes, as eval's --scenes (all: the 15 evaluation scenes; groups, names, "
+        "circle:N=20,r=4)",
     )
     parser.add_argument("--no-intervals", action="store_true", help="leave out the 95 %% intervals")
     parser.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
